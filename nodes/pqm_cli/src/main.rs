@@ -1,0 +1,70 @@
+//! `pqm`: train planning quasi-metric agents and their baselines, check the
+//! learned metric, and benchmark the learning core.
+
+mod accuracy;
+mod bench;
+mod plot;
+mod study;
+mod train;
+
+use clap::{Parser, Subcommand};
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// Multi-task RL with a planning quasi-metric (PQM): a task-agnostic
+/// quasi-metric f(s, s', a) and its actor, shared by every task, and one
+/// light aimer per task that picks the target state.
+#[derive(Parser)]
+#[command(name = "pqm", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an agent (PQM or a baseline) and write its curve and checkpoint.
+    Train(train::TrainArgs),
+    /// Compare the learned metric min_a f(s, s', a) with the true distance
+    /// (paper figure 4): writes a CSV and a PNG.
+    MetricAccuracy(accuracy::AccuracyArgs),
+    /// Benchmarks (each prints figures; the last line is `steps_per_s=<n>`).
+    Bench {
+        #[command(subcommand)]
+        which: bench::BenchCommand,
+    },
+    /// The paper's bit-flip study (figures 3 and 4): DQN+HER and PQM on both
+    /// tasks, PQM with the metric transferred from `last` to `first`, three
+    /// seeds; prints a summary and its wall time.
+    Study(study::StudyArgs),
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Train(args) => train::run(args),
+        Command::MetricAccuracy(args) => accuracy::run(args),
+        Command::Bench { which } => bench::run(which),
+        Command::Study(args) => study::run(args),
+    };
+    if let Err(err) = result {
+        eprintln!("error: {err:#}");
+        std::process::exit(1);
+    }
+}
+
+/// Sets the number of threads candle's CPU kernels use. Must run before the
+/// first tensor operation.
+pub(crate) fn set_compute_threads(n: usize) {
+    // SAFETY-free in edition 2021; called before any thread is spawned.
+    std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+}

@@ -1,0 +1,255 @@
+//! PNG plots: learning curves (success rate and time to goal against
+//! epochs, with ±1 std bands over seeds) and metric accuracy.
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use pqm_core::curve::EpochRecord;
+use pqm_core::eval::DistanceRow;
+use std::path::Path;
+use std::sync::Once;
+
+/// One line with an optional ±std band: points `(x, mean, std)`.
+pub struct Band {
+    pub label: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+const COLORS: [RGBColor; 5] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+];
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            let _ = plotters::style::register_font("sans-serif", style, dejavu::sans::regular());
+        }
+    });
+}
+
+struct Panel<'a> {
+    caption: String,
+    x_label: &'a str,
+    y_label: &'a str,
+    y_range: (f64, f64),
+    bands: Vec<Band>,
+    diagonal: bool,
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e:?}");
+    let x_max = panel
+        .bands
+        .iter()
+        .flat_map(|b| b.points.iter().map(|p| p.0))
+        .fold(1.0f64, f64::max);
+    let x_min = panel
+        .bands
+        .iter()
+        .flat_map(|b| b.points.iter().map(|p| p.0))
+        .fold(x_max, f64::min)
+        .min(0.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.caption, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x_min..x_max, panel.y_range.0..panel.y_range.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(panel.x_label)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc(panel.y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    if panel.diagonal {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (x_max, x_max)],
+                BLACK.mix(0.4).stroke_width(1),
+            ))
+            .map_err(err)?
+            .label("true distance")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK.mix(0.4)));
+    }
+    for (i, band) in panel.bands.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        if band.points.iter().any(|p| p.2 > 0.0) {
+            let mut poly: Vec<(f64, f64)> =
+                band.points.iter().map(|&(x, m, s)| (x, m + s)).collect();
+            poly.extend(band.points.iter().rev().map(|&(x, m, s)| (x, m - s)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(poly, color.mix(0.2).filled())))
+                .map_err(err)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                band.points.iter().map(|&(x, m, _)| (x, m)),
+                color.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(&band.label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
+    register_font();
+    let width = 560 * panels.len() as u32;
+    let root = BitMapBackend::new(path, (width, 440)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e:?}"))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| anyhow!("plot: {e:?}"))?;
+    let areas = root.split_evenly((1, panels.len()));
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel)?;
+    }
+    root.present()
+        .map_err(|e| anyhow!("cannot write {}: {e:?}", path.display()))?;
+    Ok(())
+}
+
+fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// `(epoch, (success mean, std), (time to goal mean, std))`.
+pub type MeanPoint = (usize, (f64, f64), (f64, f64));
+
+/// Per-epoch mean and std over seeds of `(success, time to goal)`, over the
+/// epochs every seed has.
+pub fn mean_curves(seeds: &[Vec<EpochRecord>]) -> Vec<MeanPoint> {
+    let n = seeds.iter().map(Vec::len).min().unwrap_or(0);
+    (0..n)
+        .map(|i| {
+            let s: Vec<f64> = seeds.iter().map(|r| r[i].success_rate).collect();
+            let t: Vec<f64> = seeds.iter().map(|r| r[i].median_time_to_goal).collect();
+            (seeds[0][i].epoch, mean_std(&s), mean_std(&t))
+        })
+        .collect()
+}
+
+/// Writes the mean curve over seeds as CSV.
+pub fn write_mean_csv(path: &Path, seeds: &[Vec<EpochRecord>]) -> Result<()> {
+    let mut s =
+        String::from("epoch,seeds,success_mean,success_std,time_to_goal_mean,time_to_goal_std\n");
+    for (epoch, (sm, ss), (tm, ts)) in mean_curves(seeds) {
+        s.push_str(&format!(
+            "{epoch},{},{sm:.4},{ss:.4},{tm:.3},{ts:.3}\n",
+            seeds.len()
+        ));
+    }
+    std::fs::write(path, s)?;
+    Ok(())
+}
+
+fn curve_panels(series: &[(String, Vec<Vec<EpochRecord>>)], t_max: f64) -> Vec<Panel<'static>> {
+    let mut success = Vec::new();
+    let mut time = Vec::new();
+    for (label, seeds) in series {
+        let m = mean_curves(seeds);
+        success.push(Band {
+            label: label.clone(),
+            points: m.iter().map(|&(e, (s, sd), _)| (e as f64, s, sd)).collect(),
+        });
+        time.push(Band {
+            label: label.clone(),
+            points: m.iter().map(|&(e, _, (t, sd))| (e as f64, t, sd)).collect(),
+        });
+    }
+    vec![
+        Panel {
+            caption: "success rate".into(),
+            x_label: "epoch",
+            y_label: "success rate (greedy test episodes)",
+            y_range: (0.0, 1.05),
+            bands: success,
+            diagonal: false,
+        },
+        Panel {
+            caption: "median time to goal".into(),
+            x_label: "epoch",
+            y_label: "steps",
+            y_range: (0.0, t_max),
+            bands: time,
+            diagonal: false,
+        },
+    ]
+}
+
+fn time_axis_max(series: &[(String, Vec<Vec<EpochRecord>>)]) -> f64 {
+    series
+        .iter()
+        .flat_map(|(_, s)| s.iter().flatten().map(|r| r.median_time_to_goal))
+        .fold(1.0, f64::max)
+        * 1.1
+}
+
+/// Success rate and time to goal of one run.
+pub fn single_curve(path: &Path, title: &str, records: &[EpochRecord]) -> Result<()> {
+    band_curves(path, title, &[(title.to_string(), vec![records.to_vec()])])
+}
+
+/// Mean ±1 std bands over seeds for several series (figure 3).
+pub fn band_curves(
+    path: &Path,
+    title: &str,
+    series: &[(String, Vec<Vec<EpochRecord>>)],
+) -> Result<()> {
+    draw_panels(path, title, &curve_panels(series, time_axis_max(series)))
+}
+
+/// Estimate against true distance with ±1 std, and the diagonal (figure 4).
+pub fn accuracy(path: &Path, title: &str, panels: &[(String, Vec<DistanceRow>)]) -> Result<()> {
+    let y_max = panels
+        .iter()
+        .flat_map(|(_, rows)| {
+            rows.iter()
+                .map(|r| (r.mean + r.std).max(r.true_distance as f64))
+        })
+        .fold(1.0, f64::max)
+        * 1.05;
+    let panels: Vec<Panel> = panels
+        .iter()
+        .map(|(caption, rows)| Panel {
+            caption: caption.clone(),
+            x_label: "true distance (Hamming)",
+            y_label: "min_a f(s, s', a)",
+            y_range: (0.0, y_max),
+            bands: vec![Band {
+                label: "PQM estimate ±1 std".into(),
+                points: rows
+                    .iter()
+                    .map(|r| (r.true_distance as f64, r.mean, r.std))
+                    .collect(),
+            }],
+            diagonal: true,
+        })
+        .collect();
+    draw_panels(path, title, &panels)
+}

@@ -1,0 +1,268 @@
+//! `pqm train`: one run per seed, side by side on the available cores.
+
+use crate::plot;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pqm_core::curve::{write_csv, EpochRecord};
+use pqm_core::{Algo, EnvSpec, TrainConfig, Trainer};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// Learner choice on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AlgoArg {
+    /// Planning quasi-metric with an aimer (the paper's method).
+    Pqm,
+    /// DQN + HER baseline.
+    Dqn,
+}
+
+impl From<AlgoArg> for Algo {
+    fn from(a: AlgoArg) -> Self {
+        match a {
+            AlgoArg::Pqm => Algo::Pqm,
+            AlgoArg::Dqn => Algo::Dqn,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Environment to train on (valid: bitflip).
+    #[arg(long, default_value = "bitflip")]
+    pub env: String,
+    /// Number of bits of the bit-flip environment (the paper uses 30).
+    #[arg(long, default_value_t = 30)]
+    pub bits: usize,
+    /// Task: `first` (bits 0..n/2), `last` (bits n/2..n), or explicit bit
+    /// indices such as `0,1,5`.
+    #[arg(long, default_value = "first")]
+    pub task: String,
+    /// Learner: `pqm` (quasi-metric + aimer) or `dqn` (DQN+HER baseline).
+    #[arg(long, value_enum, default_value = "pqm")]
+    pub algo: AlgoArg,
+    /// Epochs; each runs 16 episodes then 40 optimisation steps of batch 256.
+    #[arg(long, default_value_t = 500)]
+    pub epochs: usize,
+    /// Seed of a single run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Several seeds (e.g. `1,2,3`): one run each in DIR/seed<K>/, and
+    /// DIR/curve.png with the mean and ±1 std bands (overrides --seed).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Option<Vec<u64>>,
+    /// Output folder: curve.csv, curve.png and model/ (the checkpoint).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Start from another PQM run's metric (transfer): a run folder written
+    /// by `pqm train`; with --seeds, RUN_DIR/seed<K> is used when present.
+    /// A fresh aimer is trained and the metric fine-tuned.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub transfer_from: Option<PathBuf>,
+    /// Epsilon of the epsilon-greedy exploration during training episodes.
+    #[arg(long, default_value_t = 0.3)]
+    pub epsilon: f64,
+    /// Greedy test episodes after each epoch (success rate, time to goal).
+    #[arg(long, default_value_t = 50)]
+    pub test_episodes: usize,
+    /// Runs trained at once (default: one per core, at most one per seed).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Write the checkpoint every this many epochs (and at the end).
+    #[arg(long, default_value_t = 50)]
+    pub checkpoint_every: usize,
+}
+
+/// One run to train: its configuration and output folder.
+#[derive(Debug, Clone)]
+pub struct Job {
+    pub config: TrainConfig,
+    pub out: PathBuf,
+    pub label: String,
+}
+
+/// A progress bar (hidden when stdout is not a terminal).
+pub fn progress_group() -> MultiProgress {
+    if std::io::stdout().is_terminal() {
+        MultiProgress::new()
+    } else {
+        MultiProgress::with_draw_target(ProgressDrawTarget::hidden())
+    }
+}
+
+/// Trains one run, writing curve.csv, curve.png and model/ under `job.out`.
+pub fn train_one(
+    job: &Job,
+    bar: &ProgressBar,
+    checkpoint_every: usize,
+) -> Result<Vec<EpochRecord>> {
+    let device = candle_core::Device::Cpu;
+    let mut trainer = Trainer::new(job.config.clone(), &device)
+        .with_context(|| format!("cannot start run {}", job.label))?;
+    std::fs::create_dir_all(&job.out)
+        .with_context(|| format!("cannot create {}", job.out.display()))?;
+    let mut records = Vec::with_capacity(job.config.epochs);
+    for epoch in 1..=job.config.epochs {
+        let rec = trainer.run_epoch()?;
+        bar.set_message(format!(
+            "{} success {:.2} time-to-goal {:.1}",
+            job.label, rec.success_rate, rec.median_time_to_goal
+        ));
+        bar.inc(1);
+        records.push(rec);
+        if epoch % checkpoint_every.max(1) == 0 || epoch == job.config.epochs {
+            trainer.save(&job.out)?;
+            write_csv(&job.out.join("curve.csv"), &records)?;
+        }
+    }
+    plot::single_curve(&job.out.join("curve.png"), &job.label, &records)?;
+    Ok(records)
+}
+
+/// Trains `jobs` with `workers` at a time; results are in job order.
+pub fn train_many(
+    jobs: &[Job],
+    workers: usize,
+    checkpoint_every: usize,
+) -> Vec<Result<Vec<EpochRecord>>> {
+    let group = progress_group();
+    let style =
+        ProgressStyle::with_template("{bar:30} {pos:>4}/{len} epochs {elapsed_precise} {msg}")
+            .expect("valid template");
+    let next = Mutex::new(0usize);
+    let results: Vec<Mutex<Option<Result<Vec<EpochRecord>>>>> =
+        jobs.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..workers.max(1).min(jobs.len()) {
+            scope.spawn(|| loop {
+                let i = {
+                    let mut n = next.lock().expect("job counter");
+                    let i = *n;
+                    *n += 1;
+                    i
+                };
+                let Some(job) = jobs.get(i) else { break };
+                let bar =
+                    group.add(ProgressBar::new(job.config.epochs as u64).with_style(style.clone()));
+                let result = train_one(job, &bar, checkpoint_every);
+                bar.finish();
+                if let Ok(records) = &result {
+                    if let Some(last) = records.last() {
+                        tracing::info!(
+                            run = %job.label,
+                            success = last.success_rate,
+                            time_to_goal = last.median_time_to_goal,
+                            wall_s = format!("{:.1}", last.wall_s),
+                            "finished"
+                        );
+                    }
+                }
+                *results[i].lock().expect("result slot") = Some(result);
+            });
+        }
+    });
+    results
+        .into_iter()
+        .map(|r| r.into_inner().expect("result slot").expect("every job ran"))
+        .collect()
+}
+
+/// Default number of runs trained at once.
+pub fn default_workers(runs: usize) -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(runs)
+        .max(1)
+}
+
+/// The transfer source of a seed: `dir/seed<K>` when it exists, else `dir`.
+pub fn transfer_source(dir: &Path, seed: u64) -> PathBuf {
+    let per_seed = dir.join(format!("seed{seed}"));
+    if per_seed.join("model").exists() {
+        per_seed
+    } else {
+        dir.to_path_buf()
+    }
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    crate::set_compute_threads(1);
+    if !EnvSpec::VALID.contains(&args.env.as_str()) {
+        bail!(
+            "unknown environment `{}`: valid environments are {}",
+            args.env,
+            EnvSpec::VALID.join(", ")
+        );
+    }
+    let multi = args.seeds.is_some();
+    let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
+    let jobs: Vec<Job> = seeds
+        .iter()
+        .map(|&seed| {
+            let mut config =
+                TrainConfig::bitflip(args.bits, &args.task, args.algo.into(), seed, args.epochs);
+            config.env.name = args.env.clone();
+            config.epsilon = args.epsilon;
+            config.test_episodes = args.test_episodes;
+            config.transfer_from = args
+                .transfer_from
+                .as_deref()
+                .map(|d| transfer_source(d, seed));
+            let out = if multi {
+                args.out.join(format!("seed{seed}"))
+            } else {
+                args.out.clone()
+            };
+            Job {
+                label: format!("{}-{}-seed{seed}", config.algo.name(), config.env.task),
+                config,
+                out,
+            }
+        })
+        .collect();
+    // Fail fast on bad configuration before any thread starts.
+    for job in &jobs {
+        job.config.validate()?;
+        if let Some(src) = &job.config.transfer_from {
+            pqm_core::train::read_manifest(src)
+                .with_context(|| format!("--transfer-from {}", src.display()))?;
+        }
+    }
+    let workers = args.jobs.unwrap_or_else(|| default_workers(jobs.len()));
+    let results = train_many(&jobs, workers, args.checkpoint_every);
+    let mut curves = Vec::new();
+    for (job, result) in jobs.iter().zip(results) {
+        let records = result.with_context(|| format!("run {} failed", job.label))?;
+        let last = records.last().copied();
+        if let Some(last) = last {
+            println!(
+                "{}: final success_rate={:.3} median_time_to_goal={:.1} wall_s={:.1} -> {}",
+                job.label,
+                last.success_rate,
+                last.median_time_to_goal,
+                last.wall_s,
+                job.out.display()
+            );
+        }
+        curves.push(records);
+    }
+    if multi {
+        let label = format!("{} {}", args.algo_name(), args.task);
+        plot::write_mean_csv(&args.out.join("curve_mean.csv"), &curves)?;
+        plot::band_curves(
+            &args.out.join("curve.png"),
+            &format!("bit-flip {} bits", args.bits),
+            &[(label, curves)],
+        )?;
+        println!("mean curve: {}", args.out.join("curve.png").display());
+    }
+    Ok(())
+}
+
+impl TrainArgs {
+    fn algo_name(&self) -> &'static str {
+        Algo::from(self.algo).name()
+    }
+}

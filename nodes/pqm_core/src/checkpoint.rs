@@ -1,0 +1,165 @@
+//! Checkpoint files: safetensors for tensors, YAML for the human-readable
+//! config beside them. Writes are atomic (temporary file, fsync, rename), so
+//! a checkpoint is never half-written; reads name the file and what is wrong.
+
+use crate::normalizer::Normalizer;
+use candle_core::{Device, Tensor};
+use std::collections::HashMap;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Errors reading or writing checkpoints.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("checkpoint file {path} does not exist; expected a run folder written by `pqm train` (it holds model/weights.safetensors and model/config.yaml)")]
+    Missing { path: PathBuf },
+    #[error("checkpoint file {path} is corrupt or truncated: {reason}")]
+    Corrupt { path: PathBuf, reason: String },
+    #[error("checkpoint file {path} does not fit this network: {reason}")]
+    Mismatch { path: PathBuf, reason: String },
+    #[error("cannot write checkpoint {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+/// Named tensors as read from or written to one safetensors file.
+pub type TensorMap = HashMap<String, Tensor>;
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let err = |e: std::io::Error| CheckpointError::Write {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(err)?;
+    }
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = fs::File::create(&tmp).map_err(err)?;
+        f.write_all(bytes).map_err(err)?;
+        f.sync_all().map_err(err)?;
+    }
+    fs::rename(&tmp, path).map_err(err)
+}
+
+/// Saves named tensors to a safetensors file, atomically.
+pub fn save_tensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), CheckpointError> {
+    let map: HashMap<String, Tensor> = tensors.iter().cloned().collect();
+    let tmp = path.with_extension("safetensors.tmp");
+    let werr = |reason: String| CheckpointError::Write {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(|e| werr(e.to_string()))?;
+    }
+    candle_core::safetensors::save(&map, &tmp).map_err(|e| werr(e.to_string()))?;
+    fs::File::open(&tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| werr(e.to_string()))?;
+    fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
+}
+
+/// Loads a safetensors file, with errors that name the file.
+pub fn load_tensors(path: &Path, device: &Device) -> Result<TensorMap, CheckpointError> {
+    if !path.exists() {
+        return Err(CheckpointError::Missing {
+            path: path.to_path_buf(),
+        });
+    }
+    candle_core::safetensors::load(path, device).map_err(|e| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// A normaliser's statistics as named tensors (`{prefix}.sum`, ...).
+pub fn normalizer_tensors(
+    norm: &Normalizer,
+    prefix: &str,
+) -> candle_core::Result<Vec<(String, Tensor)>> {
+    let (sum, sum_sq, count) = norm.stats();
+    Ok(vec![
+        (format!("{prefix}.sum"), Tensor::new(sum, &Device::Cpu)?),
+        (
+            format!("{prefix}.sum_sq"),
+            Tensor::new(sum_sq, &Device::Cpu)?,
+        ),
+        (
+            format!("{prefix}.count"),
+            Tensor::new(&[count], &Device::Cpu)?,
+        ),
+    ])
+}
+
+/// Restores a normaliser saved by [`normalizer_tensors`].
+pub fn load_normalizer(map: &TensorMap, prefix: &str, norm: &mut Normalizer) -> Result<(), String> {
+    let get = |name: &str| -> Result<Vec<f64>, String> {
+        let key = format!("{prefix}.{name}");
+        map.get(&key)
+            .ok_or_else(|| format!("tensor `{key}` is missing"))?
+            .to_vec1::<f64>()
+            .map_err(|e| format!("tensor `{key}`: {e}"))
+    };
+    let count = get("count")?.first().copied().unwrap_or(-1.0);
+    norm.set_stats(get("sum")?, get("sum_sq")?, count)
+        .map_err(|e| format!("`{prefix}`: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensors_round_trip_bit_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.safetensors");
+        let data: Vec<f32> = (0..12).map(|i| (i as f32 * 0.1).sin() / 3.0).collect();
+        let t = Tensor::from_slice(&data, (3, 4), &Device::Cpu).unwrap();
+        save_tensors(&path, &[("x".into(), t)]).unwrap();
+        let back = load_tensors(&path, &Device::Cpu).unwrap();
+        let got: Vec<f32> = back["x"].flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(
+            got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            data.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        assert!(!path.with_extension("safetensors.tmp").exists());
+    }
+
+    #[test]
+    fn missing_and_corrupt_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("nope.safetensors");
+        let err = load_tensors(&missing, &Device::Cpu)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("nope.safetensors") && err.contains("does not exist"),
+            "{err}"
+        );
+        let bad = dir.path().join("bad.safetensors");
+        let t = Tensor::zeros((64, 64), candle_core::DType::F32, &Device::Cpu).unwrap();
+        save_tensors(&bad, &[("x".into(), t)]).unwrap();
+        let bytes = fs::read(&bad).unwrap();
+        fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+        let err = load_tensors(&bad, &Device::Cpu).unwrap_err().to_string();
+        assert!(
+            err.contains("bad.safetensors") && err.contains("corrupt or truncated"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn normalizer_statistics_round_trip() {
+        let mut n = Normalizer::new(2);
+        n.update(&[1.0, 2.0, 3.0, 5.0]);
+        let map: TensorMap = normalizer_tensors(&n, "s").unwrap().into_iter().collect();
+        let mut m = Normalizer::new(2);
+        load_normalizer(&map, "s", &mut m).unwrap();
+        assert_eq!(n, m);
+        let mut wrong = Normalizer::new(3);
+        let err = load_normalizer(&map, "s", &mut wrong).unwrap_err();
+        assert!(err.contains("expected 3"), "{err}");
+    }
+}

@@ -1,0 +1,39 @@
+//! The PQM learning core: planning quasi-metric, actor, aimers, the DQN+HER
+//! baseline, HER replay and normalisation, and the training loop. Written on
+//! candle; it knows nothing of ROS or MuJoCo, and drives any
+//! [`pqm_envs::GoalEnv`].
+
+pub mod agent;
+pub mod checkpoint;
+pub mod config;
+pub mod curve;
+pub mod discrete;
+pub mod eval;
+pub mod mlp;
+pub mod normalizer;
+pub mod optim;
+pub mod replay;
+pub mod train;
+
+pub use agent::{Algo, DiscreteAgent, GoalTest};
+pub use config::{EnvSpec, TrainConfig};
+pub use curve::EpochRecord;
+pub use train::{AnyAgent, Trainer};
+
+/// Errors of the learning core.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Env(#[from] pqm_envs::EnvError),
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Result of the learning core.
+pub type Result<T> = std::result::Result<T, CoreError>;

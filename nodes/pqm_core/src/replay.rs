@@ -1,0 +1,343 @@
+//! Episode replay buffer with HER "future" relabelling.
+//!
+//! Episodes have a fixed length `T`; each stores `T + 1` states, `T` actions
+//! and the goal it was collected for. A sampled transition `t` (uniform over
+//! stored transitions) is relabelled with probability
+//! `future_p = 1 - 1 / (1 + replay_k)` (0.8 for `replay_k = 4`) by a future
+//! index `t' ~ U{t + 1, ..., T}`:
+//! - metric targets `s'` are `s_{t'}`; otherwise a state drawn uniformly
+//!   from the whole buffer (ALGORITHM.md: the best of the variants tried);
+//! - aimer/DQN goals `g` are the task coordinates of `s_{t'}`; otherwise
+//!   the episode's own goal.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// One finished episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// `T + 1` states, flat (`(T + 1) * state_dim`).
+    pub states: Vec<f32>,
+    /// `T` actions, flat (`T * action_dim`; a discrete action is stored as
+    /// its index).
+    pub actions: Vec<f32>,
+    /// The goal the episode was collected for (`goal_dim`).
+    pub goal: Vec<f32>,
+}
+
+/// Shapes of what the buffer stores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReplayShape {
+    pub state_dim: usize,
+    pub action_dim: usize,
+    pub goal_dim: usize,
+    /// Steps per episode (`T`).
+    pub episode_len: usize,
+}
+
+/// A batch of transitions for the metric: `(s_t, a_t, s_{t+1}, s')`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MetricBatch {
+    pub states: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub next_states: Vec<f32>,
+    pub targets: Vec<f32>,
+    /// `1.0` where the target is exactly `s_{t+1}` (the remaining distance
+    /// after the step is then 0), else `0.0`.
+    pub target_is_next: Vec<f32>,
+}
+
+/// A batch for goal-conditioned learners (aimer, DQN): `(s_t, a_t, s_{t+1}, g)`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GoalBatch {
+    pub states: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub next_states: Vec<f32>,
+    pub goals: Vec<f32>,
+}
+
+/// Fixed-capacity ring buffer of episodes.
+#[derive(Debug, Clone)]
+pub struct ReplayBuffer {
+    shape: ReplayShape,
+    max_episodes: usize,
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    goals: Vec<f32>,
+    len: usize,
+    next: usize,
+    future_p: f64,
+    goal_indices: Vec<usize>,
+}
+
+impl ReplayBuffer {
+    /// A buffer holding at least one and at most `capacity_transitions / T`
+    /// episodes; `goal_indices` are the state coordinates a goal constrains.
+    pub fn new(
+        shape: ReplayShape,
+        capacity_transitions: usize,
+        replay_k: f64,
+        goal_indices: Vec<usize>,
+    ) -> Self {
+        assert_eq!(
+            goal_indices.len(),
+            shape.goal_dim,
+            "goal indices vs goal_dim"
+        );
+        let max_episodes = (capacity_transitions / shape.episode_len.max(1)).max(1);
+        Self {
+            shape,
+            max_episodes,
+            states: Vec::new(),
+            actions: Vec::new(),
+            goals: Vec::new(),
+            len: 0,
+            next: 0,
+            future_p: 1.0 - 1.0 / (1.0 + replay_k),
+            goal_indices,
+        }
+    }
+
+    /// The stored shapes.
+    pub fn shape(&self) -> ReplayShape {
+        self.shape
+    }
+
+    /// Probability that a sample is relabelled with a future state.
+    pub fn future_p(&self) -> f64 {
+        self.future_p
+    }
+
+    /// Number of stored episodes.
+    pub fn episodes(&self) -> usize {
+        self.len
+    }
+
+    /// Most episodes kept before the oldest is overwritten.
+    pub fn max_episodes(&self) -> usize {
+        self.max_episodes
+    }
+
+    /// Number of stored transitions.
+    pub fn transitions(&self) -> usize {
+        self.len * self.shape.episode_len
+    }
+
+    /// Stores an episode, overwriting the oldest when full.
+    pub fn push(&mut self, ep: &Episode) {
+        let ReplayShape {
+            state_dim,
+            action_dim,
+            goal_dim,
+            episode_len: t,
+        } = self.shape;
+        assert_eq!(ep.states.len(), (t + 1) * state_dim, "episode states");
+        assert_eq!(ep.actions.len(), t * action_dim, "episode actions");
+        assert_eq!(ep.goal.len(), goal_dim, "episode goal");
+        if self.len < self.max_episodes {
+            self.states.extend_from_slice(&ep.states);
+            self.actions.extend_from_slice(&ep.actions);
+            self.goals.extend_from_slice(&ep.goal);
+            self.len += 1;
+        } else {
+            let i = self.next;
+            self.states[i * (t + 1) * state_dim..(i + 1) * (t + 1) * state_dim]
+                .copy_from_slice(&ep.states);
+            self.actions[i * t * action_dim..(i + 1) * t * action_dim].copy_from_slice(&ep.actions);
+            self.goals[i * goal_dim..(i + 1) * goal_dim].copy_from_slice(&ep.goal);
+        }
+        self.next = (self.next + 1) % self.max_episodes;
+    }
+
+    /// State `t` (0..=T) of episode `e`.
+    pub fn state(&self, e: usize, t: usize) -> &[f32] {
+        let d = self.shape.state_dim;
+        let start = (e * (self.shape.episode_len + 1) + t) * d;
+        &self.states[start..start + d]
+    }
+
+    /// Action `t` (0..T) of episode `e`.
+    pub fn action(&self, e: usize, t: usize) -> &[f32] {
+        let d = self.shape.action_dim;
+        let start = (e * self.shape.episode_len + t) * d;
+        &self.actions[start..start + d]
+    }
+
+    /// Goal of episode `e`.
+    pub fn goal(&self, e: usize) -> &[f32] {
+        let d = self.shape.goal_dim;
+        &self.goals[e * d..(e + 1) * d]
+    }
+
+    /// Draws a uniform transition `(episode, t)` and, with probability
+    /// `future_p`, a future index in `t + 1..=T`.
+    fn draw(&self, rng: &mut ChaCha8Rng) -> (usize, usize, Option<usize>) {
+        assert!(self.len > 0, "sampling from an empty replay buffer");
+        let t_len = self.shape.episode_len;
+        let e = rng.random_range(0..self.len);
+        let t = rng.random_range(0..t_len);
+        let future = if rng.random_bool(self.future_p) {
+            Some(rng.random_range(t + 1..=t_len))
+        } else {
+            None
+        };
+        (e, t, future)
+    }
+
+    /// Samples `n` metric transitions.
+    pub fn sample_metric(&self, n: usize, rng: &mut ChaCha8Rng, out: &mut MetricBatch) {
+        let ds = self.shape.state_dim;
+        out.states.clear();
+        out.actions.clear();
+        out.next_states.clear();
+        out.targets.clear();
+        out.target_is_next.clear();
+        for _ in 0..n {
+            let (e, t, future) = self.draw(rng);
+            let target = match future {
+                Some(tf) => self.state(e, tf),
+                None => {
+                    let e2 = rng.random_range(0..self.len);
+                    self.state(e2, rng.random_range(0..=self.shape.episode_len))
+                }
+            };
+            let next = self.state(e, t + 1);
+            out.states.extend_from_slice(self.state(e, t));
+            out.actions.extend_from_slice(self.action(e, t));
+            out.next_states.extend_from_slice(next);
+            out.targets.extend_from_slice(target);
+            out.target_is_next.push(f32::from(u8::from(next == target)));
+        }
+        debug_assert_eq!(out.states.len(), n * ds);
+    }
+
+    /// Samples `n` goal-conditioned transitions.
+    pub fn sample_goal(&self, n: usize, rng: &mut ChaCha8Rng, out: &mut GoalBatch) {
+        out.states.clear();
+        out.actions.clear();
+        out.next_states.clear();
+        out.goals.clear();
+        for _ in 0..n {
+            let (e, t, future) = self.draw(rng);
+            out.states.extend_from_slice(self.state(e, t));
+            out.actions.extend_from_slice(self.action(e, t));
+            out.next_states.extend_from_slice(self.state(e, t + 1));
+            match future {
+                Some(tf) => {
+                    let s = self.state(e, tf);
+                    out.goals.extend(self.goal_indices.iter().map(|&i| s[i]));
+                }
+                None => out.goals.extend_from_slice(self.goal(e)),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// A 1-d "counter" episode: state t of episode e is 100 e + t, action t
+    /// is t, goal is -1 - e; the goal coordinate is the state itself.
+    fn buffer(episodes: usize, t_len: usize, capacity: usize) -> ReplayBuffer {
+        let shape = ReplayShape {
+            state_dim: 1,
+            action_dim: 1,
+            goal_dim: 1,
+            episode_len: t_len,
+        };
+        let mut b = ReplayBuffer::new(shape, capacity, 4.0, vec![0]);
+        for e in 0..episodes {
+            b.push(&Episode {
+                states: (0..=t_len).map(|t| (100 * e + t) as f32).collect(),
+                actions: (0..t_len).map(|t| t as f32).collect(),
+                goal: vec![-1.0 - e as f32],
+            });
+        }
+        b
+    }
+
+    #[test]
+    fn future_probability_is_four_fifths_for_replay_k_4() {
+        assert!((buffer(1, 3, 100).future_p() - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ring_buffer_overwrites_the_oldest_episode() {
+        // capacity 6 transitions / T=3 -> 2 episodes; after 3 pushes, episode 2 is in slot 0.
+        let b = buffer(3, 3, 6);
+        assert_eq!(b.episodes(), 2);
+        assert_eq!(b.state(0, 0), &[200.0]);
+        assert_eq!(b.state(1, 3), &[103.0]);
+        assert_eq!(b.goal(0), &[-3.0]);
+        assert_eq!(b.transitions(), 6);
+    }
+
+    #[test]
+    fn goal_relabelling_draws_only_future_states_or_the_episode_goal() {
+        // T = 4. For transition t the relabelled goal is s_{t'} with t' in t+1..=4
+        // (probability 0.8, uniform), else the episode goal (0.2).
+        let b = buffer(1, 4, 100);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut batch = GoalBatch::default();
+        let n = 200_000;
+        b.sample_goal(n, &mut rng, &mut batch);
+        let mut own = 0usize;
+        // counts[t][t'] for t in 0..4, t' in 0..=4
+        let mut counts = [[0usize; 5]; 4];
+        for i in 0..n {
+            let t = batch.states[i] as usize;
+            assert_eq!(batch.next_states[i], batch.states[i] + 1.0);
+            assert_eq!(batch.actions[i] as usize, t);
+            let g = batch.goals[i];
+            if g == -1.0 {
+                own += 1;
+            } else {
+                let tf = g as usize;
+                assert!(tf > t && tf <= 4, "goal {tf} drawn for t = {t}");
+                counts[t][tf] += 1;
+            }
+        }
+        let own_p = own as f64 / n as f64;
+        assert!((own_p - 0.2).abs() < 0.005, "own-goal rate {own_p}");
+        // P(t, t') = 1/4 * 0.8 * 1/(4 - t): e.g. t = 0 -> 0.05 each, t = 3 -> 0.2.
+        for (t, row) in counts.iter().enumerate() {
+            for (tf, &c) in row.iter().enumerate().skip(t + 1) {
+                let expected = 0.25 * 0.8 / (4 - t) as f64;
+                let p = c as f64 / n as f64;
+                assert!(
+                    (p - expected).abs() < 0.004,
+                    "P(t={t}, t'={tf}) = {p}, expected {expected}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn metric_targets_are_future_states_or_random_buffer_states() {
+        let b = buffer(2, 3, 100);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut batch = MetricBatch::default();
+        let n = 100_000;
+        b.sample_metric(n, &mut rng, &mut batch);
+        let mut future = 0usize;
+        for i in 0..n {
+            let s = batch.states[i];
+            let target = batch.targets[i];
+            let same_episode = (target / 100.0).floor() == (s / 100.0).floor();
+            if same_episode && target > s {
+                future += 1;
+            }
+            assert_eq!(batch.target_is_next[i] == 1.0, target == s + 1.0);
+            assert!((0..2)
+                .any(|e| (target - 100.0 * e as f32) >= 0.0 && target - 100.0 * (e as f32) <= 3.0));
+        }
+        // 0.8 future + 0.2 * P(random state happens to be a later one of the same episode).
+        // Random state: 8 states; for a given t in episode e, later states of e: 3 - t.
+        // Mean over t in 0..3 of (3 - t)/8 = 2/8 -> 0.8 + 0.2 * 0.25 = 0.85.
+        let p = future as f64 / n as f64;
+        assert!((p - 0.85).abs() < 0.006, "future rate {p}");
+    }
+}

@@ -1,0 +1,89 @@
+//! Environments for PQM: goal-conditioned tasks defined as subsets of state
+//! coordinates. Nothing here knows about candle or ROS.
+//!
+//! The learning core drives any [`GoalEnv`]; a *task* ([`Task`]) names the
+//! state coordinates its goals constrain, so the same environment carries as
+//! many tasks as there are coordinate subsets.
+
+pub mod bitflip;
+pub mod task;
+
+pub use bitflip::BitFlip;
+pub use task::Task;
+
+use rand_chacha::ChaCha8Rng;
+
+/// Errors raised by environments and task definitions: each names what was
+/// wrong and what was expected.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnvError {
+    #[error("unknown task `{name}`: expected one of {valid} or an explicit comma-separated list of coordinate indices such as `0,1,2`")]
+    UnknownTask { name: String, valid: String },
+    #[error("task coordinate {index} is out of range: the state has {dim} coordinates (valid indices 0..={max})", max = dim - 1)]
+    IndexOutOfRange { index: usize, dim: usize },
+    #[error("task `{name}` lists coordinate {index} twice")]
+    DuplicateIndex { name: String, index: usize },
+    #[error("task `{name}` is empty: it must constrain at least one coordinate")]
+    EmptyTask { name: String },
+    #[error("unknown environment `{name}`: valid environments are {valid}")]
+    UnknownEnv { name: String, valid: String },
+    #[error("invalid action {action}: this environment has {n} discrete actions (0..={max})", max = n - 1)]
+    InvalidAction { action: usize, n: usize },
+    #[error("invalid parameter `{name}` = {value}: {expected}")]
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        expected: String,
+    },
+    #[error("`{field}` has length {got}, expected {expected}")]
+    WrongLength {
+        field: &'static str,
+        got: usize,
+        expected: usize,
+    },
+}
+
+/// The action space of an environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSpace {
+    /// `n` discrete actions, `0..n`.
+    Discrete(usize),
+    /// A box `[-1, 1]^dim`.
+    Continuous(usize),
+}
+
+/// One action, discrete or continuous.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    Discrete(usize),
+    Continuous(Vec<f32>),
+}
+
+/// What a step returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The state after the step.
+    pub state: Vec<f32>,
+    /// Whether the goal's coordinates are matched after the step.
+    pub success: bool,
+}
+
+/// A goal-conditioned environment whose goals constrain the coordinates of
+/// a [`Task`]. States are flat `f32` vectors; goals are the target values of
+/// the task's coordinates.
+pub trait GoalEnv: Send {
+    /// Dimension of the state vector.
+    fn state_dim(&self) -> usize;
+    /// The action space.
+    fn action_space(&self) -> ActionSpace;
+    /// The task whose goals this environment samples.
+    fn task(&self) -> &Task;
+    /// Steps per episode.
+    fn episode_len(&self) -> usize;
+    /// Starts a new episode; returns the initial state and the goal.
+    fn reset(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>);
+    /// Applies one action.
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError>;
+    /// Whether `state` is in the goal `goal` (the task's coordinates match).
+    fn is_success(&self, state: &[f32], goal: &[f32]) -> bool;
+}

@@ -1,0 +1,221 @@
+//! End-to-end tests of the `pqm` command: outputs, help, and bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn pqm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pqm"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run pqm")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = pqm(args);
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "pqm {args:?} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = pqm(args);
+    assert!(!out.status.success(), "pqm {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+fn is_png(path: &Path) -> bool {
+    std::fs::read(path)
+        .map(|b| b.starts_with(b"\x89PNG\r\n\x1a\n"))
+        .unwrap_or(false)
+}
+
+#[test]
+fn help_explains_every_training_flag() {
+    let help = ok(&["train", "--help"]);
+    for flag in [
+        "--env",
+        "--bits",
+        "--task",
+        "--algo",
+        "--epochs",
+        "--seed",
+        "--seeds",
+        "--out",
+        "--transfer-from",
+        "--epsilon",
+    ] {
+        assert!(help.contains(flag), "train --help lacks {flag}:\n{help}");
+    }
+    assert!(help.contains("DQN+HER") && help.contains("first"), "{help}");
+    let top = ok(&["--help"]);
+    for cmd in ["train", "metric-accuracy", "bench", "study"] {
+        assert!(top.contains(cmd), "--help lacks {cmd}");
+    }
+}
+
+#[test]
+fn train_writes_curve_plot_and_checkpoint_then_accuracy_and_transfer_use_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("last");
+    let run_s = run.to_str().unwrap();
+    let out = ok(&[
+        "train", "--bits", "8", "--task", "last", "--algo", "pqm", "--epochs", "4", "--seed", "2",
+        "--out", run_s,
+    ]);
+    assert!(out.contains("final success_rate="), "{out}");
+    let csv = std::fs::read_to_string(run.join("curve.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(
+        header.starts_with("epoch,env_steps,opt_steps,success_rate,median_time_to_goal,"),
+        "{header}"
+    );
+    assert!(header.contains("wall_s"));
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 4);
+    // epoch 4: 4 epochs x 16 episodes x 4 steps, 4 x 40 optimisation steps.
+    assert!(rows[3].starts_with("4,256,160,"), "{}", rows[3]);
+    assert!(is_png(&run.join("curve.png")));
+    for f in [
+        "weights.safetensors",
+        "optimizer.safetensors",
+        "config.yaml",
+    ] {
+        assert!(run.join("model").join(f).exists(), "model/{f} missing");
+    }
+    let yaml = std::fs::read_to_string(run.join("model/config.yaml")).unwrap();
+    assert!(
+        yaml.contains("algo: pqm") && yaml.contains("task: last") && yaml.contains("epoch: 4"),
+        "{yaml}"
+    );
+
+    let prefix = dir.path().join("acc");
+    let table = ok(&[
+        "metric-accuracy",
+        "--run",
+        run_s,
+        "--pairs",
+        "random",
+        "--samples",
+        "500",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert!(table.contains("true_distance"), "{table}");
+    let acc = std::fs::read_to_string(prefix.with_extension("csv")).unwrap();
+    assert!(acc.starts_with("true_distance,count,mean_estimate,std_estimate\n"));
+    let counted: usize = acc
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(counted, 500);
+    assert!(is_png(&prefix.with_extension("png")));
+
+    let multi = dir.path().join("transfer");
+    ok(&[
+        "train",
+        "--bits",
+        "8",
+        "--task",
+        "first",
+        "--epochs",
+        "2",
+        "--seeds",
+        "1,2",
+        "--transfer-from",
+        run_s,
+        "--out",
+        multi.to_str().unwrap(),
+    ]);
+    for seed in ["seed1", "seed2"] {
+        let yaml = std::fs::read_to_string(multi.join(seed).join("model/config.yaml")).unwrap();
+        assert!(yaml.contains("transfer_from:"), "{yaml}");
+    }
+    assert!(is_png(&multi.join("curve.png")));
+    let mean = std::fs::read_to_string(multi.join("curve_mean.csv")).unwrap();
+    assert_eq!(mean.lines().count(), 3, "{mean}");
+}
+
+#[test]
+fn bad_input_gets_errors_that_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x");
+    let out_s = out.to_str().unwrap();
+    let err = fails(&["train", "--task", "middle", "--epochs", "1", "--out", out_s]);
+    assert!(
+        err.contains("unknown task `middle`") && err.contains("`first`, `last`"),
+        "{err}"
+    );
+    let err = fails(&[
+        "train", "--bits", "8", "--task", "2,8", "--epochs", "1", "--out", out_s,
+    ]);
+    assert!(err.contains("coordinate 8 is out of range"), "{err}");
+    let err = fails(&["train", "--env", "maze", "--epochs", "1", "--out", out_s]);
+    assert!(
+        err.contains("unknown environment `maze`") && err.contains("bitflip"),
+        "{err}"
+    );
+    let missing = dir.path().join("no-such-run");
+    let err = fails(&[
+        "train",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+        "--transfer-from",
+        missing.to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("no-such-run") && err.contains("does not exist"),
+        "{err}"
+    );
+    let err = fails(&[
+        "train",
+        "--algo",
+        "dqn",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+        "--transfer-from",
+        out_s,
+    ]);
+    assert!(err.contains("algo") && err.contains("pqm"), "{err}");
+
+    // A truncated checkpoint is refused with the file's name.
+    let run = dir.path().join("run");
+    ok(&[
+        "train",
+        "--bits",
+        "6",
+        "--epochs",
+        "1",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let weights = run.join("model/weights.safetensors");
+    let bytes = std::fs::read(&weights).unwrap();
+    std::fs::write(&weights, &bytes[..bytes.len() / 3]).unwrap();
+    let err = fails(&[
+        "metric-accuracy",
+        "--run",
+        run.to_str().unwrap(),
+        "--samples",
+        "10",
+    ]);
+    assert!(
+        err.contains("weights.safetensors") && err.contains("corrupt or truncated"),
+        "{err}"
+    );
+    let err = fails(&["metric-accuracy", "--run", dir.path().to_str().unwrap()]);
+    assert!(
+        err.contains("config.yaml") && err.contains("does not exist"),
+        "{err}"
+    );
+}
