@@ -9,6 +9,7 @@ pub mod config;
 pub mod curve;
 pub mod discrete;
 pub mod eval;
+pub mod linear_op;
 pub mod mlp;
 pub mod normalizer;
 pub mod optim;

@@ -2,6 +2,7 @@
 //! agents need: frozen forward passes (no weight gradients), polyak
 //! averaging into a target copy, and named tensors for checkpoints.
 
+use crate::linear_op::FusedLinear;
 use crate::optim::polyak_in_place;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use rand::Rng;
@@ -73,9 +74,14 @@ impl Mlp {
             } else {
                 (layer.w.as_tensor().clone(), layer.b.as_tensor().clone())
             };
-            h = h.matmul(&w)?.broadcast_add(&b)?;
-            if i < last {
-                h = h.relu()?;
+            let relu = i < last;
+            if matches!(h.device(), Device::Cpu) {
+                h = h.contiguous()?.apply_op3(&w, &b, FusedLinear { relu })?;
+            } else {
+                h = h.matmul(&w)?.broadcast_add(&b)?;
+                if relu {
+                    h = h.relu()?;
+                }
             }
         }
         Ok(h)
