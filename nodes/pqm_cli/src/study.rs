@@ -31,7 +31,7 @@ pub struct StudyArgs {
     #[arg(long, default_value_t = 30)]
     pub bits: usize,
     /// Epsilon of the epsilon-greedy exploration.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]
     pub epsilon: f64,
     /// Runs trained at once (default: one per core).
     #[arg(long)]

@@ -62,7 +62,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "RUN_DIR")]
     pub transfer_from: Option<PathBuf>,
     /// Epsilon of the epsilon-greedy exploration during training episodes.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]
     pub epsilon: f64,
     /// Greedy test episodes after each epoch (success rate, time to goal).
     #[arg(long, default_value_t = 50)]

@@ -7,6 +7,11 @@ use pqm_envs::{BitFlip, GoalEnv};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+/// Default epsilon of the bit-flip epsilon-greedy exploration: the fastest
+/// of 0.1, 0.2, 0.3 and 0.5 for both PQM and DQN+HER over three seeds
+/// (docs/RESULTS.md, "Exploration").
+pub const BITFLIP_EPSILON: f64 = 0.5;
+
 /// Which environment and task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -92,7 +97,7 @@ impl TrainConfig {
             episodes_per_epoch: 16,
             opt_steps_per_epoch: 40,
             test_episodes: 50,
-            epsilon: 0.3,
+            epsilon: BITFLIP_EPSILON,
             buffer_size: 1_000_000,
             replay_k: 4.0,
             pqm: PqmConfig::default(),
