@@ -1,29 +1,49 @@
 #!/usr/bin/env bash
-# Training-step benchmark: candle (pqm) vs PyTorch CPU, same work, same run.
-# Installs PyTorch into .venv-bench on first use (several GB; the test
-# command never does). Prints one line per measurement and the ratios.
+# Benchmarks, each against its anchor in the same run (ratios are what to
+# quote: the machine is shared and noisy). Usage: scripts/bench.sh [all|train-step|sim]
+#  - train-step: candle (pqm) vs PyTorch CPU on the bit-flip update; installs
+#    PyTorch into .venv-bench on first use (several GB; the test command never does);
+#  - sim: the Rust Fetch env vs gymnasium-robotics' env.step, the physics-only
+#    limit, and 1/2/4 environments side by side.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+which="${1:-all}"
 ./scripts/setup.sh
-if ! .venv-bench/bin/python -c 'import torch, numpy' 2>/dev/null; then
-    python3 -m venv .venv-bench
-    .venv-bench/bin/pip install -q torch numpy
-fi
-steps="${STEPS:-2000}"
 rounds="${ROUNDS:-3}"
-for algo in pqm dqn; do
-    for threads in 1 2; do
-        best_rust=0
-        best_torch=0
-        # Interleave the two implementations and keep each one's best round:
-        # the machine is shared and noisy.
-        for _ in $(seq "$rounds"); do
-            r=$(./target/release/pqm bench train-step --env bitflip --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)
-            t=$(.venv-bench/bin/python benches/torch_bitflip.py --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)
-            best_rust=$(python3 -c "print(max($best_rust, $r))")
-            best_torch=$(python3 -c "print(max($best_torch, $t))")
+best() { python3 -c "import sys; print(max(float(x) for x in sys.argv[1:]))" "$@"; }
+ratio() { python3 -c "import sys; print(f'{float(sys.argv[1]) / float(sys.argv[2]):.2f}')" "$1" "$2"; }
+
+if [ "$which" = all ] || [ "$which" = train-step ]; then
+    if ! .venv-bench/bin/python -c 'import torch, numpy' 2>/dev/null; then
+        python3 -m venv .venv-bench
+        .venv-bench/bin/pip install -q torch numpy
+    fi
+    steps="${STEPS:-2000}"
+    for algo in pqm dqn; do
+        for threads in 1 2; do
+            r=(); t=()
+            # Interleave the implementations; keep each one's best round.
+            for _ in $(seq "$rounds"); do
+                r+=("$(./target/release/pqm bench train-step --env bitflip --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)")
+                t+=("$(.venv-bench/bin/python benches/torch_bitflip.py --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)")
+            done
+            br=$(best "${r[@]}"); bt=$(best "${t[@]}")
+            echo "train-step bitflip algo=$algo threads=$threads candle_steps_per_s=$br pytorch_steps_per_s=$bt ratio=$(ratio "$br" "$bt")"
         done
-        ratio=$(python3 -c "print(f'{$best_rust / $best_torch:.2f}')")
-        echo "train-step bitflip algo=$algo threads=$threads candle_steps_per_s=$best_rust pytorch_steps_per_s=$best_torch ratio=$ratio"
     done
-done
+fi
+
+if [ "$which" = all ] || [ "$which" = sim ]; then
+    steps="${SIM_STEPS:-5000}"
+    for env in fetch-reach fetch-push fetch-pick-and-place; do
+        r=(); p=()
+        for _ in $(seq "$rounds"); do
+            out=$(./target/release/pqm bench sim --env "$env" --steps "$steps" --envs 1,2,4)
+            echo "$out" | grep -v '^steps_per_s=' | sed 's/^/  /'
+            r+=("$(echo "$out" | tail -1 | cut -d= -f2)")
+            p+=("$(.deps/venv/bin/python benches/fetch_sim_python.py --env "$env" --steps "$steps" 2>/dev/null | tail -1 | cut -d= -f2)")
+        done
+        br=$(best "${r[@]}"); bp=$(best "${p[@]}")
+        echo "sim env=$env rust_steps_per_s=$br python_gym_steps_per_s=$bp ratio=$(ratio "$br" "$bp")"
+    done
+fi

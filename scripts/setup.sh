@@ -1,7 +1,14 @@
 #!/usr/bin/env bash
-# Idempotent set-up shared by the README's two commands: checks the Rust
-# toolchain and builds the workspace. Later issues add MuJoCo, the Fetch
-# assets and the Python peers here; each step is skipped when already done.
+# Idempotent set-up shared by the README's two commands. Each step is skipped
+# when already done:
+#  - .deps/venv: Python with mujoco==3.17.0 (the MuJoCo library mujoco-rs
+#    7.0.0 needs, and the reference simulator) and gymnasium-robotics==1.4.2
+#    (the Fetch MJCF assets and the reference environments);
+#  - .deps/mujoco: libmujoco.so links to the wheel's libmujoco.so.3.17.0
+#    (.cargo/config.toml points mujoco-rs there and sets the rpath);
+#  - .deps/assets: the gymnasium-robotics asset folder (fetch/, stls/,
+#    textures/ in their relative layout);
+#  - the release build of the `pqm` command.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,6 +20,24 @@ need() {
 }
 need cargo "install the Rust toolchain (https://rustup.rs), then rerun"
 need python3 "install Python 3 (used by the benchmark references)"
+
+deps=.deps
+venv="$deps/venv"
+py="$venv/bin/python"
+if ! "$py" -c 'import mujoco, gymnasium_robotics; assert mujoco.__version__ == "3.17.0"' 2>/dev/null; then
+    echo "setup: installing mujoco 3.17.0 and gymnasium-robotics 1.4.2 into $venv"
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install -q --disable-pip-version-check "mujoco==3.17.0" "gymnasium-robotics==1.4.2"
+fi
+site=$("$py" -c 'import os, mujoco; print(os.path.dirname(mujoco.__file__))')
+lib="$site/libmujoco.so.3.17.0"
+[ -f "$lib" ] || { echo "setup: $lib not found in the mujoco wheel" >&2; exit 1; }
+mkdir -p "$deps/mujoco"
+ln -sfn "$(realpath "$lib")" "$deps/mujoco/libmujoco.so.3.17.0"
+ln -sfn libmujoco.so.3.17.0 "$deps/mujoco/libmujoco.so"
+assets=$("$py" -c 'import os, gymnasium_robotics; print(os.path.join(os.path.dirname(gymnasium_robotics.__file__), "envs", "assets"))')
+[ -f "$assets/fetch/push.xml" ] || { echo "setup: Fetch assets not found in $assets" >&2; exit 1; }
+ln -sfn "$(realpath "$assets")" "$deps/assets"
 
 profile="${PQM_PROFILE:-release}"
 if [ "$profile" = release ]; then

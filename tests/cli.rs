@@ -219,3 +219,114 @@ fn bad_input_gets_errors_that_name_the_problem() {
         "{err}"
     );
 }
+
+#[test]
+fn replay_reproduces_the_python_reference_and_rejects_bad_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let python = root.join(".deps/venv/bin/python");
+    assert!(
+        python.exists(),
+        "run ./scripts/setup.sh first (Python reference env)"
+    );
+    let status = Command::new(&python)
+        .arg(root.join("tests/python/fetch_reference.py"))
+        .arg(dir.path())
+        .args(["--steps", "60", "--seeds", "4"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let rec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("fetch-pick-and-place-seed4.json")).unwrap(),
+    )
+    .unwrap();
+    let state = dir.path().join("state.json");
+    let actions = dir.path().join("actions.json");
+    std::fs::write(&state, rec["state"].to_string()).unwrap();
+    std::fs::write(&actions, rec["actions"].to_string()).unwrap();
+    let out = ok(&[
+        "replay",
+        "--env",
+        "fetch-pick-and-place",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 60);
+    for (t, line) in lines.iter().enumerate() {
+        let ours: serde_json::Value = serde_json::from_str(line).unwrap();
+        let theirs = &rec["steps"][t];
+        for key in ["observation", "achieved_goal", "desired_goal", "qpos"] {
+            let (a, b) = (
+                ours[key].as_array().unwrap(),
+                theirs[key].as_array().unwrap(),
+            );
+            assert_eq!(a.len(), b.len(), "step {t} {key}");
+            for (x, y) in a.iter().zip(b) {
+                assert!(
+                    (x.as_f64().unwrap() - y.as_f64().unwrap()).abs() <= 1e-9,
+                    "step {t} {key}: {x} vs {y}"
+                );
+            }
+        }
+        assert_eq!(ours["reward"], theirs["reward"], "step {t}");
+        assert_eq!(ours["is_success"], theirs["is_success"], "step {t}");
+    }
+
+    let mut short = rec["state"].clone();
+    short["qvel"].as_array_mut().unwrap().truncate(3);
+    std::fs::write(&state, short.to_string()).unwrap();
+    let err = fails(&[
+        "replay",
+        "--env",
+        "fetch-push",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(err.contains("`qvel` has length 3, expected"), "{err}");
+    std::fs::write(&state, rec["state"].to_string()).unwrap();
+    std::fs::write(
+        &actions,
+        "[[0.1, 0.2, 0.3, 0.4], [0.1, 0.2, 0.3, 0.4, 0.5]]",
+    )
+    .unwrap();
+    let err = fails(&[
+        "replay",
+        "--env",
+        "fetch-push",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(err.contains("actions[1] has length 5, expected 4"), "{err}");
+    let err = fails(&[
+        "replay",
+        "--env",
+        "fetch-fly",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("unknown environment `fetch-fly`") && err.contains("fetch-reach"),
+        "{err}"
+    );
+    let err = fails(&[
+        "replay",
+        "--env",
+        "fetch-push",
+        "--assets",
+        "/nowhere",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        dir.path().join("state.json").to_str().unwrap(),
+    ]);
+    assert!(err.contains("actions"), "{err}");
+}

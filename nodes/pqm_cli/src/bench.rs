@@ -11,6 +11,27 @@ pub enum BenchCommand {
     /// Optimisation steps per second (sampling from the HER buffer, losses,
     /// backward, Adam, polyak) at batch 256; last line `steps_per_s=<n>`.
     TrainStep(TrainStepArgs),
+    /// Fetch environment steps per second (random actions, a reset every 50
+    /// steps), against raw `mj_step` x 20 on the same model, and for several
+    /// environments side by side (one per thread); last line `steps_per_s=<n>`
+    /// (one environment, one thread).
+    Sim(SimArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Environment: fetch-reach, fetch-push, fetch-slide or fetch-pick-and-place.
+    #[arg(long, default_value = "fetch-push")]
+    pub env: String,
+    /// Timed steps per environment.
+    #[arg(long, default_value_t = 5000)]
+    pub steps: usize,
+    /// Numbers of environments stepped side by side, one thread each.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    pub envs: Vec<usize>,
+    /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long)]
+    pub assets: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -38,7 +59,76 @@ pub struct TrainStepArgs {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::TrainStep(args) => train_step(args),
+        BenchCommand::Sim(args) => sim(args),
     }
+}
+
+/// Steps `steps` times with random actions and a reset every 50 steps;
+/// returns the seconds taken.
+fn run_env(env: &mut pqm_envs::fetch::FetchEnv, steps: usize, seed: u64) -> Result<f64> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let actions: Vec<[f64; 4]> = (0..steps)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+        .collect();
+    env.reset_f64(&mut rng);
+    let start = Instant::now();
+    for (i, a) in actions.iter().enumerate() {
+        if i % pqm_envs::fetch::EPISODE_STEPS == 0 {
+            env.reset_f64(&mut rng);
+        }
+        let s = env.step_f64(a)?;
+        std::hint::black_box(&s);
+    }
+    Ok(start.elapsed().as_secs_f64())
+}
+
+fn sim(args: SimArgs) -> Result<()> {
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+    let task = FetchTask::parse(&args.env)?;
+    let assets = find_assets(args.assets.as_deref())?;
+    let mut env = FetchEnv::new(task, &assets)?;
+    run_env(&mut env, 200, 0)?; // warm-up
+    let (step0, callback0) = env.physics_seconds();
+    let secs = run_env(&mut env, args.steps, 1)?;
+    let (step1, callback1) = env.physics_seconds();
+    let env_rate = args.steps as f64 / secs;
+    let raw_rate = args.steps as f64 / (step1 - step0);
+    let mujoco_rate = args.steps as f64 / (step1 - step0 + callback1 - callback0);
+    println!(
+        "bench=sim impl=rust env={} threads=1 steps={} env_steps_per_s={env_rate:.1} mj_step_x20_per_s={raw_rate:.1} env_vs_mj_step_x20={:.3} mj_step_x20_plus_callback_forward_per_s={mujoco_rate:.1} env_vs_all_mujoco_step_work={:.3}",
+        task.name(),
+        args.steps,
+        env_rate / raw_rate,
+        env_rate / mujoco_rate
+    );
+    for &n in &args.envs {
+        let mut envs = (0..n)
+            .map(|_| FetchEnv::new(task, &assets))
+            .collect::<Result<Vec<_>, _>>()?;
+        let start = Instant::now();
+        let results: Vec<Result<f64>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = envs
+                .iter_mut()
+                .enumerate()
+                .map(|(i, e)| scope.spawn(move || run_env(e, args.steps, 10 + i as u64)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("bench thread"))
+                .collect()
+        });
+        for r in results {
+            r?;
+        }
+        let total = (n * args.steps) as f64 / start.elapsed().as_secs_f64();
+        println!(
+            "bench=sim impl=rust env={} envs={n} threads={n} total_steps_per_s={total:.1}",
+            task.name()
+        );
+    }
+    println!("steps_per_s={env_rate:.1}");
+    Ok(())
 }
 
 fn train_step(args: TrainStepArgs) -> Result<()> {

@@ -4,6 +4,7 @@
 mod accuracy;
 mod bench;
 mod plot;
+mod replay;
 mod study;
 mod train;
 
@@ -34,6 +35,10 @@ enum Command {
         #[command(subcommand)]
         which: bench::BenchCommand,
     },
+    /// Replay a Fetch environment from a saved state through a list of
+    /// actions; prints one JSON object per step (observation, achieved_goal,
+    /// desired_goal, reward, is_success, qpos).
+    Replay(replay::ReplayArgs),
     /// The paper's bit-flip study (figures 3 and 4): DQN+HER and PQM on both
     /// tasks, PQM with the metric transferred from `last` to `first`, three
     /// seeds; prints a summary and its wall time.
@@ -55,6 +60,7 @@ fn main() {
         Command::MetricAccuracy(args) => accuracy::run(args),
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),
+        Command::Replay(args) => replay::run(args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

@@ -139,6 +139,7 @@ impl GoalEnv for BitFlip {
         Ok(Step {
             success: self.is_success(&self.state, &self.goal),
             state: self.state.clone(),
+            unstable: None,
         })
     }
 

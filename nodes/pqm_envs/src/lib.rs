@@ -6,6 +6,8 @@
 //! many tasks as there are coordinate subsets.
 
 pub mod bitflip;
+#[cfg(feature = "fetch")]
+pub mod fetch;
 pub mod task;
 
 pub use bitflip::BitFlip;
@@ -35,6 +37,14 @@ pub enum EnvError {
         value: String,
         expected: String,
     },
+    #[error("cannot load MuJoCo model {path}: {reason}")]
+    Model { path: String, reason: String },
+    #[error("the model has no {kind} named `{name}`")]
+    MissingName { kind: String, name: String },
+    #[error("Fetch assets not found (looked in: {tried}); run ./scripts/setup.sh, which installs them into .deps/assets, or point PQM_FETCH_ASSETS (or --assets) at a folder holding fetch/push.xml")]
+    MissingAssets { tried: String },
+    #[error("`{field}` holds NaN or infinite values; refusing to simulate them")]
+    NonFinite { field: &'static str },
     #[error("`{field}` has length {got}, expected {expected}")]
     WrongLength {
         field: &'static str,
@@ -66,6 +76,8 @@ pub struct Step {
     pub state: Vec<f32>,
     /// Whether the goal's coordinates are matched after the step.
     pub success: bool,
+    /// Why the episode must end now (simulation unstable), if it must.
+    pub unstable: Option<String>,
 }
 
 /// A goal-conditioned environment whose goals constrain the coordinates of

@@ -1,0 +1,875 @@
+//! The four Fetch tasks of gymnasium-robotics (v4: Reach, Push, Slide,
+//! PickAndPlace) on MuJoCo, step for step the same computation as
+//! `gymnasium_robotics.envs.fetch.fetch_env.MujocoFetchEnv` with its
+//! `mujoco_utils` (as fixed by the plain-integer enum shim, see
+//! `tests/python/fetch_reference.py`).
+//!
+//! A step: clip the action to [-1, 1]; position deltas scaled by 0.05; the
+//! mocap is moved to the gripper body then by the delta, its quaternion
+//! incremented by (1, 0, 1, 0); gripper actuators get the gripper command
+//! (zero when the gripper is blocked); 20 `mj_step`s of 0.002 s; blocked
+//! fingers are put back to 0 and `mj_forward` runs; then the observation.
+
+mod sim;
+
+use crate::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use sim::{Obj, Sim, EQ_WELD, JNT_BALL, JNT_FREE};
+use std::path::{Path, PathBuf};
+
+/// Steps per episode (gymnasium-robotics' `max_episode_steps`).
+pub const EPISODE_STEPS: usize = 50;
+/// Distance to the goal below which an episode is a success (m).
+pub const DISTANCE_THRESHOLD: f64 = 0.05;
+const N_SUBSTEPS: usize = 20;
+
+/// Which Fetch task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FetchTask {
+    Reach,
+    Push,
+    Slide,
+    PickAndPlace,
+}
+
+impl FetchTask {
+    /// Environment names accepted on command lines.
+    pub const NAMES: [&'static str; 4] = [
+        "fetch-reach",
+        "fetch-push",
+        "fetch-slide",
+        "fetch-pick-and-place",
+    ];
+
+    /// Parses `fetch-reach`, `fetch-push`, `fetch-slide`, `fetch-pick-and-place`.
+    pub fn parse(name: &str) -> Result<Self, EnvError> {
+        match name {
+            "fetch-reach" => Ok(Self::Reach),
+            "fetch-push" => Ok(Self::Push),
+            "fetch-slide" => Ok(Self::Slide),
+            "fetch-pick-and-place" => Ok(Self::PickAndPlace),
+            _ => Err(EnvError::UnknownEnv {
+                name: name.into(),
+                valid: Self::NAMES.join(", "),
+            }),
+        }
+    }
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reach => Self::NAMES[0],
+            Self::Push => Self::NAMES[1],
+            Self::Slide => Self::NAMES[2],
+            Self::PickAndPlace => Self::NAMES[3],
+        }
+    }
+
+    fn params(self) -> Params {
+        let arm = |x: f64| {
+            vec![
+                ("robot0:slide0", vec![x]),
+                ("robot0:slide1", vec![0.48]),
+                ("robot0:slide2", vec![0.0]),
+            ]
+        };
+        let with_object = |x: f64, obj: [f64; 3]| {
+            let mut q = arm(x);
+            q.push((
+                "object0:joint",
+                vec![obj[0], obj[1], obj[2], 1.0, 0.0, 0.0, 0.0],
+            ));
+            q
+        };
+        match self {
+            Self::Reach => Params {
+                xml: "reach.xml",
+                has_object: false,
+                block_gripper: true,
+                gripper_extra_height: 0.2,
+                target_in_the_air: true,
+                target_offset: [0.0; 3],
+                obj_range: 0.15,
+                target_range: 0.15,
+                initial_qpos: arm(0.4049),
+            },
+            Self::Push => Params {
+                xml: "push.xml",
+                has_object: true,
+                block_gripper: true,
+                gripper_extra_height: 0.0,
+                target_in_the_air: false,
+                target_offset: [0.0; 3],
+                obj_range: 0.15,
+                target_range: 0.15,
+                initial_qpos: with_object(0.405, [1.25, 0.53, 0.4]),
+            },
+            Self::Slide => Params {
+                xml: "slide.xml",
+                has_object: true,
+                block_gripper: true,
+                gripper_extra_height: -0.02,
+                target_in_the_air: false,
+                target_offset: [0.4, 0.0, 0.0],
+                obj_range: 0.1,
+                target_range: 0.3,
+                initial_qpos: with_object(0.05, [1.7, 1.1, 0.41]),
+            },
+            Self::PickAndPlace => Params {
+                xml: "pick_and_place.xml",
+                has_object: true,
+                block_gripper: false,
+                gripper_extra_height: 0.2,
+                target_in_the_air: true,
+                target_offset: [0.0; 3],
+                obj_range: 0.15,
+                target_range: 0.15,
+                initial_qpos: with_object(0.405, [1.25, 0.53, 0.4]),
+            },
+        }
+    }
+
+    /// Observation size: 25, or 10 for Reach.
+    pub fn obs_dim(self) -> usize {
+        if self == Self::Reach {
+            10
+        } else {
+            25
+        }
+    }
+
+    /// The observation coordinates a goal constrains: the object position
+    /// `obs[3..6]`, or the gripper position `obs[0..3]` for Reach.
+    pub fn goal_indices(self) -> Vec<usize> {
+        if self == Self::Reach {
+            vec![0, 1, 2]
+        } else {
+            vec![3, 4, 5]
+        }
+    }
+}
+
+struct Params {
+    xml: &'static str,
+    has_object: bool,
+    block_gripper: bool,
+    gripper_extra_height: f64,
+    target_in_the_air: bool,
+    target_offset: [f64; 3],
+    obj_range: f64,
+    target_range: f64,
+    initial_qpos: Vec<(&'static str, Vec<f64>)>,
+}
+
+/// Environment variable naming the asset folder (holding `fetch/`).
+pub const ASSETS_ENV: &str = "PQM_FETCH_ASSETS";
+
+/// Finds the asset folder: `explicit`, else `$PQM_FETCH_ASSETS`, else the
+/// project-local `.deps/assets` (made by `scripts/setup.sh`), looked up
+/// from the current directory and from the source tree.
+pub fn find_assets(explicit: Option<&Path>) -> Result<PathBuf, EnvError> {
+    let mut tried = Vec::new();
+    let candidates: Vec<PathBuf> = if let Some(p) = explicit {
+        vec![p.to_path_buf()]
+    } else if let Some(p) = std::env::var_os(ASSETS_ENV) {
+        vec![PathBuf::from(p)]
+    } else {
+        vec![
+            PathBuf::from(".deps/assets"),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.deps/assets"),
+        ]
+    };
+    for c in candidates {
+        if c.join("fetch").join("push.xml").is_file() {
+            return Ok(c);
+        }
+        tried.push(c.display().to_string());
+    }
+    Err(EnvError::MissingAssets {
+        tried: tried.join(", "),
+    })
+}
+
+/// The state a run can start from (as read from the Python env after reset).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FetchState {
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+    pub time: f64,
+    pub goal: Vec<f64>,
+    /// Mocap position and quaternion; absent means "as after a reset"
+    /// (every step re-seats the mocap on the gripper before moving it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mocap_pos: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mocap_quat: Option<Vec<f64>>,
+}
+
+/// What one step returns, in f64 as gymnasium-robotics computes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FetchStep {
+    pub observation: Vec<f64>,
+    pub achieved_goal: Vec<f64>,
+    pub desired_goal: Vec<f64>,
+    /// Sparse reward: 0 within the threshold, else -1.
+    pub reward: f64,
+    pub is_success: bool,
+    pub qpos: Vec<f64>,
+    /// Set when MuJoCo warned (instability) or the state became non-finite
+    /// during this step: the episode must end (`reset`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unstable: Option<String>,
+}
+
+/// One Fetch environment.
+pub struct FetchEnv {
+    task: FetchTask,
+    goal_task: Task,
+    p: Params,
+    sim: Sim,
+    grip_site: usize,
+    object_site: Option<usize>,
+    object_qpos: Option<usize>,
+    finger_qpos: [usize; 2],
+    /// (qpos address, dof address) of the robot joints, in joint-id order.
+    robot_joints: Vec<(usize, usize)>,
+    welds: Vec<(usize, usize)>,
+    actuators: Vec<(i32, usize)>,
+    initial_time: f64,
+    initial_qpos: Vec<f64>,
+    initial_qvel: Vec<f64>,
+    initial_gripper_xpos: [f64; 3],
+    height_offset: f64,
+    goal: [f64; 3],
+    jacp: Vec<f64>,
+    jacr: Vec<f64>,
+    steps: usize,
+    physics: std::time::Duration,
+    callback_physics: std::time::Duration,
+}
+
+fn joint_qpos_len(jtype: i32) -> usize {
+    match jtype {
+        JNT_FREE => 7,
+        JNT_BALL => 4,
+        _ => 1,
+    }
+}
+
+fn joint_qvel_len(jtype: i32) -> usize {
+    match jtype {
+        JNT_FREE => 6,
+        // As gymnasium-robotics' get_joint_qvel (4 for a ball joint).
+        JNT_BALL => 4,
+        _ => 1,
+    }
+}
+
+impl FetchEnv {
+    /// Loads the task's model from `assets` (see [`find_assets`]) and runs
+    /// gymnasium-robotics' `_env_setup`.
+    pub fn new(task: FetchTask, assets: &Path) -> Result<Self, EnvError> {
+        let p = task.params();
+        let sim = Sim::load(&assets.join("fetch").join(p.xml))?;
+        let grip_site = sim.id(Obj::Site, "robot0:grip")?;
+        let (object_site, object_qpos) = if p.has_object {
+            let j = sim.id(Obj::Joint, "object0:joint")?;
+            (Some(sim.id(Obj::Site, "object0")?), Some(sim.joint(j).1))
+        } else {
+            (None, None)
+        };
+        let finger = |sim: &Sim, name: &str| -> Result<usize, EnvError> {
+            Ok(sim.joint(sim.id(Obj::Joint, name)?).1)
+        };
+        let finger_qpos = [
+            finger(&sim, "robot0:l_gripper_finger_joint")?,
+            finger(&sim, "robot0:r_gripper_finger_joint")?,
+        ];
+        let robot_joints = sim
+            .joint_names()
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| n.starts_with("robot"))
+            .map(|(j, _)| {
+                let (t, q, d) = sim.joint(j);
+                assert_eq!(
+                    (joint_qpos_len(t), joint_qvel_len(t)),
+                    (1, 1),
+                    "robot joints are 1-dof"
+                );
+                (q, d)
+            })
+            .collect();
+        let mut welds = Vec::new();
+        for (t, o1, o2) in sim.equalities() {
+            if t != EQ_WELD {
+                continue;
+            }
+            let (mocap, body) = match sim.body_mocapid(o1) {
+                -1 => (sim.body_mocapid(o2), o1),
+                m => (m, o2),
+            };
+            if mocap == -1 {
+                return Err(EnvError::Model {
+                    path: p.xml.into(),
+                    reason: "a weld constraint joins no mocap body".into(),
+                });
+            }
+            welds.push((mocap as usize, body));
+        }
+        let actuators = sim.actuators();
+        let (nq, nv) = sim.dims();
+        let goal_task = Task::new(task.name(), task.goal_indices(), task.obs_dim())?;
+        let mut env = Self {
+            task,
+            goal_task,
+            p,
+            sim,
+            grip_site,
+            object_site,
+            object_qpos,
+            finger_qpos,
+            robot_joints,
+            welds,
+            actuators,
+            initial_time: 0.0,
+            initial_qpos: vec![0.0; nq],
+            initial_qvel: vec![0.0; nv],
+            initial_gripper_xpos: [0.0; 3],
+            height_offset: 0.0,
+            goal: [0.0; 3],
+            jacp: vec![0.0; 3 * nv],
+            jacr: vec![0.0; 3 * nv],
+            steps: 0,
+            physics: std::time::Duration::ZERO,
+            callback_physics: std::time::Duration::ZERO,
+        };
+        env.env_setup()?;
+        Ok(env)
+    }
+
+    fn env_setup(&mut self) -> Result<(), EnvError> {
+        for (name, value) in self.p.initial_qpos.clone() {
+            let j = self.sim.id(Obj::Joint, name)?;
+            let (t, q, _) = self.sim.joint(j);
+            let n = joint_qpos_len(t);
+            assert_eq!(n, value.len(), "initial qpos of {name}");
+            self.sim.qpos_mut()[q..q + n].copy_from_slice(&value);
+        }
+        // reset_mocap_welds
+        let neq = self.sim.equalities();
+        for (i, (t, _, _)) in neq.iter().enumerate() {
+            if *t == EQ_WELD {
+                self.sim.eq_data_mut(i)[..7].copy_from_slice(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+            }
+        }
+        self.sim.forward();
+        self.sim.forward();
+        let grip = self.site_xpos(self.grip_site);
+        let target = [
+            -0.498 + grip[0],
+            0.005 + grip[1],
+            -0.431 + self.p.gripper_extra_height + grip[2],
+        ];
+        let mocap = self.sim.id(Obj::Body, "robot0:mocap")?;
+        let m = self.sim.body_mocapid(mocap) as usize;
+        self.sim.mocap_pos_mut()[3 * m..3 * m + 3].copy_from_slice(&target);
+        self.sim.mocap_quat_mut()[4 * m..4 * m + 4].copy_from_slice(&[1.0, 0.0, 1.0, 0.0]);
+        for _ in 0..10 {
+            self.sim.step(N_SUBSTEPS);
+        }
+        self.initial_gripper_xpos = self.site_xpos(self.grip_site);
+        if let Some(o) = self.object_site {
+            self.height_offset = self.site_xpos(o)[2];
+        }
+        self.initial_time = self.sim.time();
+        self.initial_qpos = self.sim.qpos().to_vec();
+        self.initial_qvel = self.sim.qvel().to_vec();
+        Ok(())
+    }
+
+    fn site_xpos(&self, site: usize) -> [f64; 3] {
+        let s = &self.sim.site_xpos()[3 * site..3 * site + 3];
+        [s[0], s[1], s[2]]
+    }
+
+    /// The task.
+    pub fn fetch_task(&self) -> FetchTask {
+        self.task
+    }
+
+    /// `(nq, nv)` of the model.
+    pub fn dims(&self) -> (usize, usize) {
+        self.sim.dims()
+    }
+
+    /// Control period: 20 substeps of the model's time step (0.04 s).
+    pub fn dt(&self) -> f64 {
+        N_SUBSTEPS as f64 * self.sim.timestep()
+    }
+
+    /// The current goal.
+    pub fn goal(&self) -> [f64; 3] {
+        self.goal
+    }
+
+    /// New episode with gymnasium-robotics' sampling (object at least 0.1 m
+    /// from the gripper in the plane; goals on the table, or in the air half
+    /// of the time for PickAndPlace; Slide's far goals).
+    pub fn reset_f64(&mut self, rng: &mut ChaCha8Rng) -> FetchStep {
+        self.sim.reset_data();
+        self.sim.set_time(self.initial_time);
+        let q0 = self.initial_qpos.clone();
+        self.sim.qpos_mut().copy_from_slice(&q0);
+        let v0 = self.initial_qvel.clone();
+        self.sim.qvel_mut().copy_from_slice(&v0);
+        let g = self.initial_gripper_xpos;
+        if let Some(q) = self.object_qpos {
+            let mut xy = [g[0], g[1]];
+            while ((xy[0] - g[0]).powi(2) + (xy[1] - g[1]).powi(2)).sqrt() < 0.1 {
+                let r = self.p.obj_range;
+                xy = [
+                    g[0] + rng.random_range(-r..r),
+                    g[1] + rng.random_range(-r..r),
+                ];
+            }
+            self.sim.qpos_mut()[q..q + 2].copy_from_slice(&xy);
+        }
+        self.sim.forward();
+        let r = self.p.target_range;
+        let mut goal = [0.0; 3];
+        for (i, gi) in goal.iter_mut().enumerate() {
+            *gi = g[i] + rng.random_range(-r..r);
+        }
+        if self.p.has_object {
+            for (gi, off) in goal.iter_mut().zip(self.p.target_offset) {
+                *gi += off;
+            }
+            goal[2] = self.height_offset;
+            if self.p.target_in_the_air && rng.random_bool(0.5) {
+                goal[2] += rng.random_range(0.0..0.45);
+            }
+        }
+        self.goal = goal;
+        self.steps = 0;
+        self.observe(None)
+    }
+
+    /// The state to save (qpos, qvel, time, goal, mocap).
+    pub fn state(&self) -> FetchState {
+        FetchState {
+            qpos: self.sim.qpos().to_vec(),
+            qvel: self.sim.qvel().to_vec(),
+            time: self.sim.time(),
+            goal: self.goal.to_vec(),
+            mocap_pos: Some(self.sim.mocap_pos().to_vec()),
+            mocap_quat: Some(self.sim.mocap_quat().to_vec()),
+        }
+    }
+
+    /// Starts from a saved state, exactly as a reset that drew it would.
+    pub fn set_state(&mut self, s: &FetchState) -> Result<FetchStep, EnvError> {
+        let (nq, nv) = self.sim.dims();
+        let check = |field: &'static str, v: &[f64], n: usize| -> Result<(), EnvError> {
+            if v.len() != n {
+                return Err(EnvError::WrongLength {
+                    field,
+                    got: v.len(),
+                    expected: n,
+                });
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(EnvError::NonFinite { field });
+            }
+            Ok(())
+        };
+        check("qpos", &s.qpos, nq)?;
+        check("qvel", &s.qvel, nv)?;
+        check("goal", &s.goal, 3)?;
+        check("time", &[s.time], 1)?;
+        let nm = self.sim.mocap_pos().len();
+        if let Some(mp) = &s.mocap_pos {
+            check("mocap_pos", mp, nm)?;
+        }
+        if let Some(mq) = &s.mocap_quat {
+            check("mocap_quat", mq, nm / 3 * 4)?;
+        }
+        self.sim.reset_data();
+        self.sim.set_time(s.time);
+        self.sim.qpos_mut().copy_from_slice(&s.qpos);
+        self.sim.qvel_mut().copy_from_slice(&s.qvel);
+        if let Some(mp) = &s.mocap_pos {
+            self.sim.mocap_pos_mut().copy_from_slice(mp);
+        }
+        if let Some(mq) = &s.mocap_quat {
+            self.sim.mocap_quat_mut().copy_from_slice(mq);
+        }
+        self.goal = [s.goal[0], s.goal[1], s.goal[2]];
+        self.sim.forward();
+        self.steps = 0;
+        Ok(self.observe(None))
+    }
+
+    /// One control step with a 4-float action (dx, dy, dz, gripper).
+    pub fn step_f64(&mut self, action: &[f64]) -> Result<FetchStep, EnvError> {
+        if action.len() != 4 {
+            return Err(EnvError::WrongLength {
+                field: "action",
+                got: action.len(),
+                expected: 4,
+            });
+        }
+        if action.iter().any(|a| !a.is_finite()) {
+            return Err(EnvError::NonFinite { field: "action" });
+        }
+        let a: [f64; 4] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
+        let pos = [a[0] * 0.05, a[1] * 0.05, a[2] * 0.05];
+        let grip = if self.p.block_gripper { 0.0 } else { a[3] };
+        // ctrl_set_action: the gripper part of the action.
+        for (i, &(bias, joint)) in self.actuators.iter().enumerate().take(2) {
+            let value = if bias == 0 {
+                grip
+            } else {
+                let q = self.sim.joint(joint).1;
+                self.sim.qpos()[q] + grip
+            };
+            self.sim.ctrl_mut()[i] = value;
+        }
+        // mocap_set_action: re-seat each welded mocap on its body, then move it.
+        for k in 0..self.welds.len() {
+            let (m, body) = self.welds[k];
+            let mut xp = [0.0; 3];
+            let mut xq = [0.0; 4];
+            xp.copy_from_slice(&self.sim.xpos()[3 * body..3 * body + 3]);
+            xq.copy_from_slice(&self.sim.xquat()[4 * body..4 * body + 4]);
+            self.sim.mocap_pos_mut()[3 * m..3 * m + 3].copy_from_slice(&xp);
+            self.sim.mocap_quat_mut()[4 * m..4 * m + 4].copy_from_slice(&xq);
+        }
+        for p in self.sim.mocap_pos_mut().chunks_exact_mut(3) {
+            p.iter_mut().zip(pos).for_each(|(x, d)| *x += d);
+        }
+        for q in self.sim.mocap_quat_mut().chunks_exact_mut(4) {
+            q.iter_mut()
+                .zip([1.0, 0.0, 1.0, 0.0])
+                .for_each(|(x, d)| *x += d);
+        }
+        let warnings_before = self.sim.warnings();
+        let start = std::time::Instant::now();
+        self.sim.step(N_SUBSTEPS);
+        self.physics += start.elapsed();
+        if self.p.block_gripper {
+            for q in self.finger_qpos {
+                self.sim.qpos_mut()[q] = 0.0;
+            }
+            let start = std::time::Instant::now();
+            self.sim.forward();
+            self.callback_physics += start.elapsed();
+        }
+        self.steps += 1;
+        let unstable = if self.sim.warnings() > warnings_before {
+            Some(format!(
+                "MuJoCo raised {} warning(s) during the step (simulation unstable)",
+                self.sim.warnings() - warnings_before
+            ))
+        } else if self
+            .sim
+            .qpos()
+            .iter()
+            .chain(self.sim.qvel())
+            .any(|x| !x.is_finite())
+        {
+            Some("the simulation state became non-finite".into())
+        } else {
+            None
+        };
+        Ok(self.observe(unstable))
+    }
+
+    /// Seconds spent by `step_f64` so far inside the 20 `mj_step`s, and
+    /// inside the `mj_forward` of the blocked-gripper callback (both are
+    /// MuJoCo work every gymnasium-robotics step does too): the physics the
+    /// environment cannot avoid, for benchmarks.
+    pub fn physics_seconds(&self) -> (f64, f64) {
+        (
+            self.physics.as_secs_f64(),
+            self.callback_physics.as_secs_f64(),
+        )
+    }
+
+    fn observe(&mut self, unstable: Option<String>) -> FetchStep {
+        let dt = self.dt();
+        let grip_pos = self.site_xpos(self.grip_site);
+        let velp = |env: &mut Self, site: usize| -> ([f64; 3], [f64; 3]) {
+            env.sim.jac_site(site, &mut env.jacp, &mut env.jacr);
+            let qvel = env.sim.qvel();
+            let nv = qvel.len();
+            let mut p = [0.0; 3];
+            let mut r = [0.0; 3];
+            for i in 0..3 {
+                p[i] = (0..nv).map(|k| env.jacp[i * nv + k] * qvel[k]).sum();
+                r[i] = (0..nv).map(|k| env.jacr[i * nv + k] * qvel[k]).sum();
+            }
+            (p, r)
+        };
+        let (gp, _) = velp(self, self.grip_site);
+        let grip_velp = gp.map(|v| v * dt);
+        let n = self.robot_joints.len();
+        let qpos = self.sim.qpos();
+        let qvel = self.sim.qvel();
+        let gripper_state = [
+            qpos[self.robot_joints[n - 2].0],
+            qpos[self.robot_joints[n - 1].0],
+        ];
+        let gripper_vel = [
+            qvel[self.robot_joints[n - 2].1] * dt,
+            qvel[self.robot_joints[n - 1].1] * dt,
+        ];
+        let mut obs = Vec::with_capacity(self.task.obs_dim());
+        obs.extend_from_slice(&grip_pos);
+        let achieved = if let Some(o) = self.object_site {
+            let object_pos = self.site_xpos(o);
+            let mat = &self.sim.site_xmat()[9 * o..9 * o + 9];
+            let rot = mat2euler(mat);
+            let (op, or) = velp(self, o);
+            let object_velp: Vec<f64> =
+                op.iter().zip(&grip_velp).map(|(v, g)| v * dt - g).collect();
+            let object_velr: Vec<f64> = or.iter().map(|v| v * dt).collect();
+            obs.extend_from_slice(&object_pos);
+            obs.extend(object_pos.iter().zip(&grip_pos).map(|(o, g)| o - g));
+            obs.extend_from_slice(&gripper_state);
+            obs.extend_from_slice(&rot);
+            obs.extend(object_velp);
+            obs.extend(object_velr);
+            object_pos
+        } else {
+            obs.extend_from_slice(&gripper_state);
+            grip_pos
+        };
+        obs.extend_from_slice(&grip_velp);
+        obs.extend_from_slice(&gripper_vel);
+        let d = achieved
+            .iter()
+            .zip(&self.goal)
+            .map(|(a, g)| (a - g) * (a - g))
+            .sum::<f64>()
+            .sqrt();
+        FetchStep {
+            observation: obs,
+            achieved_goal: achieved.to_vec(),
+            desired_goal: self.goal.to_vec(),
+            reward: if d > DISTANCE_THRESHOLD { -1.0 } else { 0.0 },
+            is_success: d < DISTANCE_THRESHOLD,
+            qpos: self.sim.qpos().to_vec(),
+            unstable,
+        }
+    }
+}
+
+/// gymnasium-robotics' `rotations.mat2euler` for one row-major 3x3 matrix.
+fn mat2euler(m: &[f64]) -> [f64; 3] {
+    let at = |r: usize, c: usize| m[3 * r + c];
+    let cy = (at(2, 2) * at(2, 2) + at(1, 2) * at(1, 2)).sqrt();
+    let eps4 = f64::EPSILON * 4.0;
+    if cy > eps4 {
+        [
+            -(at(1, 2)).atan2(at(2, 2)),
+            -(-at(0, 2)).atan2(cy),
+            -(at(0, 1)).atan2(at(0, 0)),
+        ]
+    } else {
+        [0.0, -(-at(0, 2)).atan2(cy), -(-at(1, 0)).atan2(at(1, 1))]
+    }
+}
+
+impl GoalEnv for FetchEnv {
+    fn state_dim(&self) -> usize {
+        self.task.obs_dim()
+    }
+
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Continuous(4)
+    }
+
+    fn task(&self) -> &Task {
+        &self.goal_task
+    }
+
+    fn episode_len(&self) -> usize {
+        EPISODE_STEPS
+    }
+
+    fn reset(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        let s = self.reset_f64(rng);
+        (to_f32(&s.observation), to_f32(&s.desired_goal))
+    }
+
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        let Action::Continuous(a) = action else {
+            return Err(EnvError::WrongLength {
+                field: "action (Fetch takes 4 continuous values)",
+                got: 1,
+                expected: 4,
+            });
+        };
+        let a: Vec<f64> = a.iter().map(|&x| f64::from(x)).collect();
+        let s = self.step_f64(&a)?;
+        Ok(Step {
+            state: to_f32(&s.observation),
+            success: s.is_success,
+            unstable: s.unstable,
+        })
+    }
+
+    fn is_success(&self, state: &[f32], goal: &[f32]) -> bool {
+        let d: f32 = self
+            .goal_task
+            .indices
+            .iter()
+            .zip(goal)
+            .map(|(&i, g)| (state[i] - g).powi(2))
+            .sum();
+        f64::from(d.sqrt()) < DISTANCE_THRESHOLD
+    }
+}
+
+fn to_f32(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn env(task: FetchTask) -> FetchEnv {
+        FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
+    }
+
+    #[test]
+    fn unknown_env_names_list_the_valid_ones() {
+        let err = FetchTask::parse("fetch-juggle").unwrap_err().to_string();
+        assert!(
+            err.contains("fetch-juggle") && err.contains("fetch-pick-and-place"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_assets_name_where_they_were_looked_for_and_the_fix() {
+        let err = find_assets(Some(Path::new("/nonexistent/assets")))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("/nonexistent/assets") && err.contains("scripts/setup.sh"),
+            "{err}"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("fetch")).unwrap();
+        std::fs::write(
+            dir.path().join("fetch/push.xml"),
+            "<mujoco><worldbody></mujoco>",
+        )
+        .unwrap();
+        let err = FetchEnv::new(FetchTask::Push, dir.path())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("push.xml"), "{err}");
+    }
+
+    #[test]
+    fn bad_states_and_actions_are_refused_with_the_field_named() {
+        let mut e = env(FetchTask::Push);
+        let mut state = e.state();
+        state.qpos.pop();
+        let (nq, _) = e.dims();
+        let err = e.set_state(&state).unwrap_err().to_string();
+        assert_eq!(err, format!("`qpos` has length {}, expected {nq}", nq - 1));
+        let mut state = e.state();
+        state.goal = vec![1.0, f64::NAN, 0.4];
+        assert!(e
+            .set_state(&state)
+            .unwrap_err()
+            .to_string()
+            .contains("`goal` holds NaN"));
+        let err = e
+            .step_f64(&[0.0, f64::NAN, 0.0, 0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`action` holds NaN"), "{err}");
+        assert!(e
+            .step_f64(&[0.0; 3])
+            .unwrap_err()
+            .to_string()
+            .contains("expected 4"));
+    }
+
+    #[test]
+    fn an_unstable_step_is_reported_instead_of_returning_silently() {
+        let mut e = env(FetchTask::Push);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        e.reset_f64(&mut rng);
+        let mut state = e.state();
+        state.qvel.iter_mut().for_each(|v| *v = 1e30);
+        e.set_state(&state).unwrap();
+        let step = e.step_f64(&[0.0; 4]).unwrap();
+        let reason = step.unstable.expect("a 1e30 velocity must be reported");
+        assert!(
+            reason.contains("unstable") || reason.contains("non-finite"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn resets_follow_gymnasium_robotics_sampling_and_the_seed() {
+        let mut push = env(FetchTask::Push);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let g0 = push.initial_gripper_xpos;
+        for _ in 0..20 {
+            let s = push.reset_f64(&mut rng);
+            let obj = &s.achieved_goal;
+            let planar = ((obj[0] - g0[0]).powi(2) + (obj[1] - g0[1]).powi(2)).sqrt();
+            assert!(
+                planar >= 0.1 - 1e-9 && planar <= 0.15 * 2f64.sqrt() + 1e-9,
+                "object at {planar}"
+            );
+            assert!(
+                (s.desired_goal[2] - push.height_offset).abs() < 1e-12,
+                "push goals lie on the table"
+            );
+            assert_eq!(s.observation.len(), 25);
+            let after = push.step_f64(&[0.0, 0.0, 0.0, 1.0]).unwrap();
+            assert_eq!(
+                (after.observation[9], after.observation[10]),
+                (0.0, 0.0),
+                "blocked gripper"
+            );
+        }
+        let mut pick = env(FetchTask::PickAndPlace);
+        let airborne = (0..100)
+            .filter(|_| pick.reset_f64(&mut rng).desired_goal[2] > pick.height_offset + 1e-9)
+            .count();
+        assert!(
+            (30..=70).contains(&airborne),
+            "about half the goals in the air, got {airborne}/100"
+        );
+        let mut slide = env(FetchTask::Slide);
+        let far = slide.reset_f64(&mut rng).desired_goal[0] - slide.initial_gripper_xpos[0];
+        assert!(
+            (0.1..=0.7).contains(&far),
+            "slide goals are offset by +0.4 m in x: {far}"
+        );
+        let mut reach = env(FetchTask::Reach);
+        assert_eq!(reach.reset_f64(&mut rng).observation.len(), 10);
+        let (mut a, mut b) = (env(FetchTask::Push), env(FetchTask::Push));
+        let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(a.reset_f64(&mut ra), b.reset_f64(&mut rb));
+        assert_eq!(
+            a.step_f64(&[0.3, -0.2, 0.1, 1.0]).unwrap(),
+            b.step_f64(&[0.3, -0.2, 0.1, 1.0]).unwrap()
+        );
+    }
+}
