@@ -1,10 +1,10 @@
 //! The Rust Fetch environments against gymnasium-robotics' (the reference,
 //! run from `.deps/venv`, which `scripts/setup.sh` installs): for every task,
 //! 3 initial states from the Python env and 200-step action sequences that
-//! make contact, every step's observation, goals, reward, success and qpos
-//! must agree within 1e-9.
+//! make contact, every step's observation, goals, sparse and dense reward,
+//! success and qpos must agree within 1e-9.
 
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchStep, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchStep, FetchTask, RewardType};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -127,6 +127,9 @@ fn every_task_matches_gymnasium_robotics_step_for_step() {
             let actions = rec["actions"].as_array().unwrap();
             assert_eq!(actions.len(), 200);
             let mut successes = 0;
+            let mut dense = FetchEnv::new(task, &assets).unwrap();
+            dense.set_reward_type(RewardType::Dense);
+            dense.set_state(&state).unwrap();
             for (t, (a, expected)) in actions
                 .iter()
                 .zip(rec["steps"].as_array().unwrap())
@@ -134,6 +137,14 @@ fn every_task_matches_gymnasium_robotics_step_for_step() {
             {
                 let step = env.step_f64(&floats(a)).unwrap();
                 check_step(&what, t + 1, &step, expected);
+                let d = dense.step_f64(&floats(a)).unwrap();
+                let want = expected["dense_reward"].as_f64().unwrap();
+                compare(&what, t + 1, "dense reward", &[d.reward], &[want]);
+                assert!(
+                    want < 0.0,
+                    "{what}: step {}: a dense reward is minus a distance",
+                    t + 1
+                );
                 successes += usize::from(step.is_success);
                 checked += 1;
             }

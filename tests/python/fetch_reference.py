@@ -71,6 +71,9 @@ def scripted_actions(env, rng, steps):
         if t % 37 == 5:
             action[0] = 1.7  # out of range: exercises the clipping
         obs, reward, _, _, info = u.step(action)
+        u.reward_type = "dense"
+        dense = u.compute_reward(obs["achieved_goal"], u.goal, info)
+        u.reward_type = "sparse"
         actions.append([float(x) for x in action])
         outputs.append(
             {
@@ -78,6 +81,7 @@ def scripted_actions(env, rng, steps):
                 "achieved_goal": obs["achieved_goal"].tolist(),
                 "desired_goal": obs["desired_goal"].tolist(),
                 "reward": float(reward),
+                "dense_reward": float(dense),
                 "is_success": bool(info["is_success"]),
                 "qpos": u.data.qpos.tolist(),
             }

@@ -4,7 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask, RewardType};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -23,6 +23,16 @@ pub struct ReplayArgs {
     /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
+    /// Reward reported: `sparse` (0 within 0.05 m of the goal, else -1) or
+    /// `dense` (minus the distance).
+    #[arg(long, value_enum, default_value = "sparse")]
+    pub reward: RewardArg,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum RewardArg {
+    Sparse,
+    Dense,
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &PathBuf, what: &str) -> Result<T> {
@@ -49,6 +59,10 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     }
     let assets = find_assets(args.assets.as_deref())?;
     let mut env = FetchEnv::new(task, &assets)?;
+    env.set_reward_type(match args.reward {
+        RewardArg::Sparse => RewardType::Sparse,
+        RewardArg::Dense => RewardType::Dense,
+    });
     env.set_state(&state)
         .with_context(|| format!("state file {}", args.state.display()))?;
     let stdout = std::io::stdout();

@@ -192,6 +192,17 @@ pub fn find_assets(explicit: Option<&Path>) -> Result<PathBuf, EnvError> {
     })
 }
 
+/// gymnasium-robotics' reward types.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardType {
+    /// 0 when the achieved goal is within 0.05 m of the goal, else -1.
+    #[default]
+    Sparse,
+    /// Minus the distance between achieved and desired goal.
+    Dense,
+}
+
 /// The state a run can start from (as read from the Python env after reset).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -214,7 +225,7 @@ pub struct FetchStep {
     pub observation: Vec<f64>,
     pub achieved_goal: Vec<f64>,
     pub desired_goal: Vec<f64>,
-    /// Sparse reward: 0 within the threshold, else -1.
+    /// Reward of the environment's [`RewardType`] (sparse by default).
     pub reward: f64,
     pub is_success: bool,
     pub qpos: Vec<f64>,
@@ -249,6 +260,7 @@ pub struct FetchEnv {
     steps: usize,
     physics: std::time::Duration,
     callback_physics: std::time::Duration,
+    reward_type: RewardType,
 }
 
 fn joint_qpos_len(jtype: i32) -> usize {
@@ -346,6 +358,7 @@ impl FetchEnv {
             steps: 0,
             physics: std::time::Duration::ZERO,
             callback_physics: std::time::Duration::ZERO,
+            reward_type: RewardType::Sparse,
         };
         env.env_setup()?;
         Ok(env)
@@ -394,6 +407,11 @@ impl FetchEnv {
     fn site_xpos(&self, site: usize) -> [f64; 3] {
         let s = &self.sim.site_xpos()[3 * site..3 * site + 3];
         [s[0], s[1], s[2]]
+    }
+
+    /// Chooses sparse (the default) or dense rewards.
+    pub fn set_reward_type(&mut self, reward_type: RewardType) {
+        self.reward_type = reward_type;
     }
 
     /// The task.
@@ -660,7 +678,11 @@ impl FetchEnv {
             observation: obs,
             achieved_goal: achieved.to_vec(),
             desired_goal: self.goal.to_vec(),
-            reward: if d > DISTANCE_THRESHOLD { -1.0 } else { 0.0 },
+            reward: match self.reward_type {
+                RewardType::Sparse if d > DISTANCE_THRESHOLD => -1.0,
+                RewardType::Sparse => 0.0,
+                RewardType::Dense => -d,
+            },
             is_success: d < DISTANCE_THRESHOLD,
             qpos: self.sim.qpos().to_vec(),
             unstable,
