@@ -7,6 +7,7 @@ mod plot;
 mod replay;
 mod study;
 mod train;
+mod train_fetch;
 
 use clap::{Parser, Subcommand};
 

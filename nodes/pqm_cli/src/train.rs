@@ -15,8 +15,10 @@ use std::sync::Mutex;
 pub enum AlgoArg {
     /// Planning quasi-metric with an aimer (the paper's method).
     Pqm,
-    /// DQN + HER baseline.
+    /// DQN + HER baseline (bit-flip).
     Dqn,
+    /// DDPG + HER baseline (Fetch).
+    Ddpg,
 }
 
 impl From<AlgoArg> for Algo {
@@ -24,13 +26,15 @@ impl From<AlgoArg> for Algo {
         match a {
             AlgoArg::Pqm => Algo::Pqm,
             AlgoArg::Dqn => Algo::Dqn,
+            AlgoArg::Ddpg => Algo::Ddpg,
         }
     }
 }
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Environment to train on (valid: bitflip).
+    /// Environment: bitflip, fetch-reach, fetch-push, fetch-slide or
+    /// fetch-pick-and-place.
     #[arg(long, default_value = "bitflip")]
     pub env: String,
     /// Number of bits of the bit-flip environment (the paper uses 30).
@@ -40,10 +44,13 @@ pub struct TrainArgs {
     /// indices such as `0,1,5`.
     #[arg(long, default_value = "first")]
     pub task: String,
-    /// Learner: `pqm` (quasi-metric + aimer) or `dqn` (DQN+HER baseline).
+    /// Learner: `pqm` (quasi-metric + aimer), `dqn` (DQN+HER, bit-flip) or
+    /// `ddpg` (DDPG+HER, Fetch).
     #[arg(long, value_enum, default_value = "pqm")]
     pub algo: AlgoArg,
-    /// Epochs; each runs 16 episodes then 40 optimisation steps of batch 256.
+    /// Epochs. Bit-flip: 16 episodes then 40 optimisation steps of batch 256.
+    /// Fetch: 50 cycles of --episodes-per-cycle episodes, 40 optimisation
+    /// steps and a target-network update each.
     #[arg(long, default_value_t = 500)]
     pub epochs: usize,
     /// Seed of a single run.
@@ -64,9 +71,15 @@ pub struct TrainArgs {
     /// Epsilon of the epsilon-greedy exploration during training episodes.
     #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]
     pub epsilon: f64,
-    /// Greedy test episodes after each epoch (success rate, time to goal).
-    #[arg(long, default_value_t = 50)]
-    pub test_episodes: usize,
+    /// Greedy test episodes after each epoch (default: 50 on bit-flip, 10 on Fetch).
+    #[arg(long)]
+    pub test_episodes: Option<usize>,
+    /// Fetch: episodes per cycle, run side by side (one HER-baselines worker: 2).
+    #[arg(long, default_value_t = 2)]
+    pub episodes_per_cycle: usize,
+    /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
     /// Runs trained at once (default: one per core, at most one per seed).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -189,11 +202,15 @@ pub fn transfer_source(dir: &Path, seed: u64) -> PathBuf {
 
 pub fn run(args: TrainArgs) -> Result<()> {
     crate::set_compute_threads(1);
+    if let Ok(task) = pqm_envs::fetch::FetchTask::parse(&args.env) {
+        return crate::train_fetch::run(&args, task);
+    }
     if !EnvSpec::VALID.contains(&args.env.as_str()) {
         bail!(
-            "unknown environment `{}`: valid environments are {}",
+            "unknown environment `{}`: valid environments are {}, {}",
             args.env,
-            EnvSpec::VALID.join(", ")
+            EnvSpec::VALID.join(", "),
+            pqm_envs::fetch::FetchTask::NAMES.join(", ")
         );
     }
     let multi = args.seeds.is_some();
@@ -205,7 +222,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 TrainConfig::bitflip(args.bits, &args.task, args.algo.into(), seed, args.epochs);
             config.env.name = args.env.clone();
             config.epsilon = args.epsilon;
-            config.test_episodes = args.test_episodes;
+            config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
             config.transfer_from = args
                 .transfer_from
                 .as_deref()
@@ -262,7 +279,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 }
 
 impl TrainArgs {
-    fn algo_name(&self) -> &'static str {
+    pub fn algo_name(&self) -> &'static str {
         Algo::from(self.algo).name()
     }
 }

@@ -16,6 +16,8 @@ pub enum Algo {
     Pqm,
     /// DQN + HER (the bit-flip baseline).
     Dqn,
+    /// DDPG + HER (the Fetch baseline).
+    Ddpg,
 }
 
 impl Algo {
@@ -24,6 +26,7 @@ impl Algo {
         match self {
             Algo::Pqm => "pqm",
             Algo::Dqn => "dqn",
+            Algo::Ddpg => "ddpg",
         }
     }
 }

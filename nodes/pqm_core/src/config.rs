@@ -128,6 +128,11 @@ impl TrainConfig {
         let batch = match self.algo {
             Algo::Pqm => self.pqm.batch_size,
             Algo::Dqn => self.dqn.batch_size,
+            Algo::Ddpg => {
+                return Err(CoreError::Config(
+                    "`algo` = ddpg needs continuous actions (a Fetch environment); bit-flip takes pqm or dqn".into(),
+                ))
+            }
         };
         if batch == 0 {
             return bad("batch_size", "0".into(), ">= 1");

@@ -6,6 +6,7 @@
 pub mod agent;
 pub mod checkpoint;
 pub mod config;
+pub mod continuous;
 pub mod curve;
 pub mod discrete;
 pub mod eval;

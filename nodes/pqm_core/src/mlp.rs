@@ -95,6 +95,19 @@ impl Mlp {
             .collect()
     }
 
+    /// A copy of every parameter's values, in [`Mlp::vars`] order (tensors
+    /// share storage with the live weights; this does not).
+    pub fn snapshot(&self) -> Vec<Vec<f32>> {
+        self.vars()
+            .iter()
+            .map(|v| {
+                v.flatten_all()
+                    .and_then(|t| t.to_vec1())
+                    .expect("f32 parameters")
+            })
+            .collect()
+    }
+
     /// A new MLP with a copy of these weights (for target networks).
     pub fn deep_copy(&self) -> Result<Self> {
         let layers = self

@@ -44,6 +44,11 @@ impl AnyAgent {
                 rng,
                 device,
             )?)),
+            Algo::Ddpg => {
+                return Err(CoreError::Config(
+                    "DDPG needs continuous actions (Fetch)".into(),
+                ))
+            }
             Algo::Dqn => AnyAgent::Dqn(Box::new(Dqn::new(
                 env.state_dim(),
                 n_actions,

@@ -11,7 +11,7 @@ pub use pqm::{DiscretePqm, PqmConfig};
 use candle_core::{Device, Tensor};
 
 /// Concatenates rows of `a` (`da` wide) and `b` (`db` wide) side by side.
-pub(crate) fn cat_rows(a: &[f32], da: usize, b: &[f32], db: usize) -> Vec<f32> {
+pub fn cat_rows(a: &[f32], da: usize, b: &[f32], db: usize) -> Vec<f32> {
     let n = a.len() / da;
     debug_assert_eq!(b.len(), n * db);
     let mut out = Vec::with_capacity(n * (da + db));
@@ -23,7 +23,7 @@ pub(crate) fn cat_rows(a: &[f32], da: usize, b: &[f32], db: usize) -> Vec<f32> {
 }
 
 /// A `(rows, cols)` f32 tensor from a flat slice.
-pub(crate) fn matrix(data: &[f32], cols: usize, device: &Device) -> candle_core::Result<Tensor> {
+pub fn matrix(data: &[f32], cols: usize, device: &Device) -> candle_core::Result<Tensor> {
     Tensor::from_slice(data, (data.len() / cols, cols), device)
 }
 

@@ -444,7 +444,7 @@ mod tests {
             actions: vec![1.0],
             goal: vec![0.0],
         });
-        let metric_before = agent.metric.named_tensors("m");
+        let metric_before = agent.metric.snapshot();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut probe = rng.clone();
         let mut gb = GoalBatch::default();
@@ -462,12 +462,10 @@ mod tests {
             (f64::from(loss) - expected).abs() < 1e-3,
             "{loss} vs {expected}"
         );
-        for ((_, a), (_, b)) in metric_before.iter().zip(agent.metric.named_tensors("m")) {
-            let (a, b): (Vec<f32>, Vec<f32>) = (
-                a.flatten_all().unwrap().to_vec1().unwrap(),
-                b.flatten_all().unwrap().to_vec1().unwrap(),
-            );
-            assert_eq!(a, b, "the aimer step must not move the metric");
-        }
+        assert_eq!(
+            metric_before,
+            agent.metric.snapshot(),
+            "the aimer step must not move the metric"
+        );
     }
 }

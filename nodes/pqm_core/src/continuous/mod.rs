@@ -1,0 +1,57 @@
+//! Learners over continuous actions (the Fetch arm): the continuous PQM
+//! ([`pqm::ContinuousPqm`]) and DDPG + HER ([`ddpg::Ddpg`]), and the
+//! cycle-based training loop of the HER baselines ([`trainer`]).
+
+pub mod ddpg;
+pub mod pqm;
+pub mod trainer;
+
+pub use ddpg::{Ddpg, DdpgConfig};
+pub use pqm::{ContinuousPqm, ContinuousPqmConfig};
+pub use trainer::{ContinuousTrainConfig, ContinuousTrainer};
+
+use crate::agent::StepLosses;
+use crate::checkpoint::TensorMap;
+use crate::replay::{Episode, ReplayBuffer};
+use crate::Result;
+use candle_core::Tensor;
+use rand_chacha::ChaCha8Rng;
+
+/// Layer-size helper.
+pub(crate) struct Mlps;
+
+impl Mlps {
+    /// `[input, hidden..., output]`.
+    pub(crate) fn sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+        let mut s = vec![input];
+        s.extend_from_slice(hidden);
+        s.push(output);
+        s
+    }
+}
+
+/// A goal-conditioned learner over continuous actions in `[-1, 1]^n`.
+pub trait ContinuousAgent: Send {
+    /// Deterministic actions for rows of states and goals, flat (`n * action_dim`).
+    fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>>;
+    /// The aimer's target states `h(s, g)` (raw units, flat), for learners
+    /// that have an aimer.
+    fn aim(&self, _states: &[f32], _goals: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(None)
+    }
+    /// The estimated steps from each state to its target, for learners
+    /// with a quasi-metric.
+    fn estimate(&self, _states: &[f32], _targets: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(None)
+    }
+    /// Updates the input normalisers with a finished episode.
+    fn observe(&mut self, episode: &Episode);
+    /// One optimisation step (no target-network update).
+    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses>;
+    /// Polyak update of the target networks (after every cycle).
+    fn update_targets(&mut self) -> Result<()>;
+    /// Every network and normaliser, as named tensors.
+    fn weights(&self) -> Result<Vec<(String, Tensor)>>;
+    /// Restores what [`ContinuousAgent::weights`] saved; nothing changes on error.
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+}

@@ -1,0 +1,520 @@
+//! The planning quasi-metric for continuous actions (paper section 3.2):
+//! critic `f(s, s', a) >= 0` (softplus output), actor `a(s, s')` (tanh, with
+//! the squared pre-activation penalty), and an aimer `h(s, g)` whose output
+//! lives in the normalised state space.
+//!
+//! - metric loss (equation 3): `(f(s_t, s_{t+1}, a_t) - 1)^2 +
+//!   (f(s_t, s', a_t) - (1 + f~(s_{t+1}, s', a~(s_{t+1}, s'))))^2`, the
+//!   remaining distance 0 when `s' = s_{t+1}`;
+//! - actor loss: `f(s, s', a(s, s')) + action_l2 * mean(pre^2)`, critic frozen;
+//! - aimer loss: `f(s, h, a(s, h)) + lambda1 d(h, g) + lambda2 v(h)` with
+//!   critic and actor frozen; `d` the Euclidean distance over the task's
+//!   coordinates (metres); `v` the validity penalty (below).
+//!
+//! Validity `v(h)`, per sample: `sum_j relu(|h_j| - 3)^2` over the
+//! normalised coordinates (a target state stays within 3 standard
+//! deviations of the states seen), plus, for the 25-coordinate Fetch
+//! observation, the squared inconsistency of the relative position
+//! `obs[6..9]` with `obs[3..6] - obs[0..3]`, in units of 1 cm.
+
+use super::{ContinuousAgent, Mlps};
+use crate::agent::StepLosses;
+use crate::checkpoint::{load_normalizer, normalizer_tensors, TensorMap};
+use crate::discrete::matrix;
+use crate::mlp::Mlp;
+use crate::normalizer::Normalizer;
+use crate::optim::{Adam, AdamConfig};
+use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
+use crate::Result;
+use candle_core::{Device, Tensor};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Hyper-parameters of the continuous PQM.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContinuousPqmConfig {
+    /// Hidden layers of critic and actor (paper: 3 x 512).
+    pub hidden: Vec<usize>,
+    /// Hidden layers of the aimer (paper: 3 x 256).
+    pub aimer_hidden: Vec<usize>,
+    /// Weight of the goal distance (paper: 500).
+    pub lambda1: f32,
+    /// Weight of the validity penalty (paper: 50).
+    pub lambda2: f32,
+    /// Weight of the squared actor pre-activations (1.0).
+    pub action_l2: f32,
+    /// Polyak decay of the target networks (0.95).
+    pub polyak: f64,
+    /// Minibatch size (256).
+    pub batch_size: usize,
+    /// Adam settings (lr 1e-3).
+    pub adam: AdamConfig,
+}
+
+impl Default for ContinuousPqmConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![512, 512, 512],
+            aimer_hidden: vec![256, 256, 256],
+            lambda1: 500.0,
+            lambda2: 50.0,
+            action_l2: 1.0,
+            polyak: 0.95,
+            batch_size: 256,
+            adam: AdamConfig::default(),
+        }
+    }
+}
+
+/// Continuous PQM: critic, actor, their targets, one aimer.
+pub struct ContinuousPqm {
+    state_dim: usize,
+    action_dim: usize,
+    goal_indices: Vec<usize>,
+    device: Device,
+    config: ContinuousPqmConfig,
+    critic: Mlp,
+    actor: Mlp,
+    critic_target: Mlp,
+    actor_target: Mlp,
+    aimer: Mlp,
+    critic_opt: Adam,
+    actor_opt: Adam,
+    aimer_opt: Adam,
+    state_norm: Normalizer,
+    goal_norm: Normalizer,
+    metric_batch: MetricBatch,
+    goal_batch: GoalBatch,
+}
+
+/// `softplus(x) = relu(x) + ln(1 + exp(-|x|))`, stable and differentiable.
+fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
+    x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?
+}
+
+impl ContinuousPqm {
+    /// A fresh agent.
+    pub fn new(
+        state_dim: usize,
+        action_dim: usize,
+        goal_indices: Vec<usize>,
+        config: ContinuousPqmConfig,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<Self> {
+        let dg = goal_indices.len();
+        let critic = Mlp::new(
+            &Mlps::sizes(2 * state_dim + action_dim, &config.hidden, 1),
+            rng,
+            device,
+        )?;
+        let actor = Mlp::new(
+            &Mlps::sizes(2 * state_dim, &config.hidden, action_dim),
+            rng,
+            device,
+        )?;
+        let aimer = Mlp::new(
+            &Mlps::sizes(state_dim + dg, &config.aimer_hidden, state_dim),
+            rng,
+            device,
+        )?;
+        Ok(Self {
+            state_dim,
+            action_dim,
+            device: device.clone(),
+            critic_target: critic.deep_copy()?,
+            actor_target: actor.deep_copy()?,
+            critic_opt: Adam::new(critic.vars(), config.adam)?,
+            actor_opt: Adam::new(actor.vars(), config.adam)?,
+            aimer_opt: Adam::new(aimer.vars(), config.adam)?,
+            critic,
+            actor,
+            aimer,
+            state_norm: Normalizer::new(state_dim),
+            goal_norm: Normalizer::new(dg),
+            goal_indices,
+            config,
+            metric_batch: MetricBatch::default(),
+            goal_batch: GoalBatch::default(),
+        })
+    }
+
+    fn norm_states(&self, states: &[f32]) -> Result<Tensor> {
+        Ok(matrix(
+            &self.state_norm.normalize(states),
+            self.state_dim,
+            &self.device,
+        )?)
+    }
+
+    /// `f(s, s', a)` for normalised state tensors.
+    fn f(
+        net: &Mlp,
+        s: &Tensor,
+        t: &Tensor,
+        a: &Tensor,
+        frozen: bool,
+    ) -> candle_core::Result<Tensor> {
+        let x = Tensor::cat(&[s, t, a], 1)?;
+        let out = if frozen {
+            net.forward_frozen(&x)?
+        } else {
+            net.forward(&x)?
+        };
+        softplus(&out)
+    }
+
+    /// Actor pre-activations for normalised `(s, s')`.
+    fn pre(net: &Mlp, s: &Tensor, t: &Tensor, frozen: bool) -> candle_core::Result<Tensor> {
+        let x = Tensor::cat(&[s, t], 1)?;
+        if frozen {
+            net.forward_frozen(&x)
+        } else {
+            net.forward(&x)
+        }
+    }
+
+    /// The aimer's targets, normalised (`n x state_dim`).
+    fn aim_norm(&self, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
+        let g = matrix(
+            &self.goal_norm.normalize(goals),
+            self.goal_indices.len(),
+            &self.device,
+        )?;
+        Ok(self.aimer.forward(&Tensor::cat(&[s, &g], 1)?)?)
+    }
+
+    /// The aimer's target states in raw units, flat.
+    pub fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let s = self.norm_states(states)?;
+        let h = self.aim_norm(&s, goals)?;
+        let (mean, std) = self.stats()?;
+        Ok(h.broadcast_mul(&std)?
+            .broadcast_add(&mean)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// `f(s, s', a(s, s'))`: the estimated steps from each `s` to its `s'`.
+    pub fn estimate(&self, states: &[f32], targets: &[f32]) -> Result<Vec<f32>> {
+        let s = self.norm_states(states)?;
+        let t = self.norm_states(targets)?;
+        let a = Self::pre(&self.actor, &s, &t, true)?.tanh()?;
+        Ok(Self::f(&self.critic, &s, &t, &a, true)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    fn stats(&self) -> Result<(Tensor, Tensor)> {
+        let d = self.state_dim;
+        Ok((
+            Tensor::from_slice(self.state_norm.mean(), (1, d), &self.device)?,
+            Tensor::from_slice(self.state_norm.std(), (1, d), &self.device)?,
+        ))
+    }
+
+    fn metric_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<(f32, f32)> {
+        let b = self.config.batch_size;
+        buffer.sample_metric(b, rng, &mut self.metric_batch);
+        let mb = &self.metric_batch;
+        let s = self.norm_states(&mb.states)?;
+        let n = self.norm_states(&mb.next_states)?;
+        let t = self.norm_states(&mb.targets)?;
+        let a = matrix(&mb.actions, self.action_dim, &self.device)?;
+        let a_next = Self::pre(&self.actor_target, &n, &t, true)?.tanh()?;
+        let rest: Vec<f32> = Self::f(&self.critic_target, &n, &t, &a_next, true)?
+            .flatten_all()?
+            .to_vec1()?;
+        let y2: Vec<f32> = (0..b)
+            .map(|i| 1.0 + (1.0 - mb.target_is_next[i]) * rest[i])
+            .collect();
+        let mut y = vec![1.0f32; b];
+        y.extend(y2);
+        let y = Tensor::from_vec(y, (2 * b, 1), &self.device)?;
+        let ss = Tensor::cat(&[&s, &s], 0)?;
+        let tt = Tensor::cat(&[&n, &t], 0)?;
+        let aa = Tensor::cat(&[&a, &a], 0)?;
+        let f = Self::f(&self.critic, &ss, &tt, &aa, false)?;
+        let critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
+        self.critic_opt.backward_step(&critic_loss)?;
+        // Actor through the frozen critic.
+        let pre = Self::pre(&self.actor, &s, &t, false)?;
+        let f_pi = Self::f(&self.critic, &s, &t, &pre.tanh()?, true)?;
+        let actor_loss =
+            (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * f64::from(self.config.action_l2))?)?;
+        self.actor_opt.backward_step(&actor_loss)?;
+        Ok((critic_loss.to_scalar()?, actor_loss.to_scalar()?))
+    }
+
+    fn aimer_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
+        let b = self.config.batch_size;
+        let dg = self.goal_indices.len();
+        buffer.sample_goal(b, rng, &mut self.goal_batch);
+        let s = self.norm_states(&self.goal_batch.states)?;
+        let goals = self.goal_batch.goals.clone();
+        let h = self.aim_norm(&s, &goals)?;
+        let a = Self::pre(&self.actor, &s, &h, true)?.tanh()?;
+        let f = Self::f(&self.critic, &s, &h, &a, true)?;
+        let (mean, std) = self.stats()?;
+        let raw = h.broadcast_mul(&std)?.broadcast_add(&mean)?;
+        let idx = Tensor::from_vec(
+            self.goal_indices
+                .iter()
+                .map(|&i| i as u32)
+                .collect::<Vec<_>>(),
+            dg,
+            &self.device,
+        )?;
+        let g = matrix(&goals, dg, &self.device)?;
+        let dist = ((raw.index_select(&idx, 1)? - g)?.sqr()?.sum(1)? + 1e-8)?.sqrt()?;
+        let v = self.validity(&h, &raw)?;
+        let c = &self.config;
+        let loss = ((f.mean_all()? + (dist.mean_all()? * f64::from(c.lambda1))?)?
+            + (v.mean_all()? * f64::from(c.lambda2))?)?;
+        self.aimer_opt.backward_step(&loss)?;
+        Ok(loss.to_scalar()?)
+    }
+
+    /// The validity penalty per sample (see the module doc).
+    fn validity(&self, h_norm: &Tensor, raw: &Tensor) -> candle_core::Result<Tensor> {
+        let range = (h_norm.abs()? - 3.0)?.relu()?.sqr()?.sum(1)?;
+        if self.state_dim != 25 {
+            return Ok(range);
+        }
+        let grip = raw.narrow(1, 0, 3)?;
+        let obj = raw.narrow(1, 3, 3)?;
+        let rel = raw.narrow(1, 6, 3)?;
+        let incons = ((rel - (obj - grip)?)? * 100.0)?.sqr()?.sum(1)?;
+        range + incons
+    }
+}
+
+impl ContinuousAgent for ContinuousPqm {
+    fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(Some(ContinuousPqm::aim(self, states, goals)?))
+    }
+
+    fn estimate(&self, states: &[f32], targets: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(Some(ContinuousPqm::estimate(self, states, targets)?))
+    }
+
+    fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let s = self.norm_states(states)?;
+        let h = self.aim_norm(&s, goals)?;
+        Ok(Self::pre(&self.actor, &s, &h, true)?
+            .tanh()?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    fn observe(&mut self, episode: &Episode) {
+        self.state_norm.update(&episode.states);
+        let goals: Vec<f32> = episode
+            .states
+            .chunks_exact(self.state_dim)
+            .flat_map(|s| self.goal_indices.iter().map(move |&i| s[i]))
+            .chain(episode.goal.iter().copied())
+            .collect();
+        self.goal_norm.update(&goals);
+    }
+
+    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
+        let (value, _) = self.metric_step(buffer, rng)?;
+        let aimer = self.aimer_step(buffer, rng)?;
+        Ok(StepLosses { value, aimer })
+    }
+
+    fn update_targets(&mut self) -> Result<()> {
+        self.critic_target
+            .polyak_from(&self.critic, self.config.polyak)?;
+        self.actor_target
+            .polyak_from(&self.actor, self.config.polyak)?;
+        Ok(())
+    }
+
+    fn weights(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = self.critic.named_tensors("critic");
+        out.extend(self.actor.named_tensors("actor"));
+        out.extend(self.critic_target.named_tensors("critic_target"));
+        out.extend(self.actor_target.named_tensors("actor_target"));
+        out.extend(self.aimer.named_tensors("aimer"));
+        out.extend(normalizer_tensors(&self.state_norm, "state_norm")?);
+        out.extend(normalizer_tensors(&self.goal_norm, "goal_norm")?);
+        Ok(out)
+    }
+
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        let mut sn = self.state_norm.clone();
+        let mut gn = self.goal_norm.clone();
+        load_normalizer(map, "state_norm", &mut sn)?;
+        load_normalizer(map, "goal_norm", &mut gn)?;
+        let nets = [
+            (&self.critic, "critic"),
+            (&self.actor, "actor"),
+            (&self.critic_target, "critic_target"),
+            (&self.actor_target, "actor_target"),
+            (&self.aimer, "aimer"),
+        ];
+        for (net, name) in nets {
+            net.deep_copy()
+                .map_err(|e| e.to_string())?
+                .load_named(map, name)?;
+        }
+        for (net, name) in nets {
+            net.load_named(map, name)?;
+        }
+        self.state_norm = sn;
+        self.goal_norm = gn;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::replay::ReplayShape;
+    use rand::SeedableRng;
+
+    fn set(net: &Mlp, values: &[&[f32]]) {
+        for (v, d) in net.vars().iter().zip(values) {
+            v.set(&Tensor::from_slice(d, v.dims(), v.device()).unwrap())
+                .unwrap();
+        }
+    }
+
+    fn sp(x: f64) -> f64 {
+        (1.0 + x.exp()).ln()
+    }
+
+    /// 1-d states, 1-d actions, linear nets: hand-computed losses.
+    fn tiny(batch: usize) -> (ContinuousPqm, ReplayBuffer) {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let config = ContinuousPqmConfig {
+            hidden: vec![],
+            aimer_hidden: vec![],
+            batch_size: batch,
+            ..Default::default()
+        };
+        let agent = ContinuousPqm::new(1, 1, vec![0], config, &mut rng, &Device::Cpu).unwrap();
+        // critic f = softplus(s + 2 t + 0.5 a); actor pre = t - s; aimer h = 0.5 s + g.
+        for net in [&agent.critic, &agent.critic_target] {
+            set(net, &[&[1.0, 2.0, 0.5], &[0.0]]);
+        }
+        for net in [&agent.actor, &agent.actor_target] {
+            set(net, &[&[-1.0, 1.0], &[0.0]]);
+        }
+        set(&agent.aimer, &[&[0.5, 1.0], &[0.0]]);
+        let shape = ReplayShape {
+            state_dim: 1,
+            action_dim: 1,
+            goal_dim: 1,
+            episode_len: 2,
+        };
+        let mut buffer = ReplayBuffer::new(shape, 100, 4.0, vec![0]);
+        buffer.push(&Episode {
+            states: vec![0.0, 0.5, 1.0],
+            actions: vec![0.25, -0.5],
+            goal: vec![2.0],
+        });
+        (agent, buffer)
+    }
+
+    #[test]
+    fn critic_and_actor_losses_match_hand_computation() {
+        let (mut agent, buffer) = tiny(6);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut probe = rng.clone();
+        let mut mb = MetricBatch::default();
+        buffer.sample_metric(6, &mut probe, &mut mb);
+        let f = |s: f64, t: f64, a: f64| sp(s + 2.0 * t + 0.5 * a);
+        let (mut critic, mut actor) = (0.0, 0.0);
+        for i in 0..6 {
+            let (s, a, n, t) = (
+                mb.states[i] as f64,
+                mb.actions[i] as f64,
+                mb.next_states[i] as f64,
+                mb.targets[i] as f64,
+            );
+            let rest = if n == t { 0.0 } else { f(n, t, (t - n).tanh()) };
+            critic += ((f(s, n, a) - 1.0).powi(2) + (f(s, t, a) - 1.0 - rest).powi(2)) / 6.0;
+        }
+        // `estimate` is f(s, s', a(s, s')) with the actor's action.
+        let estimates = agent.estimate(&mb.states, &mb.targets).unwrap();
+        for ((&s, &t), &e) in mb.states.iter().zip(&mb.targets).zip(&estimates) {
+            let (s, t) = (f64::from(s), f64::from(t));
+            assert!((f64::from(e) - f(s, t, (t - s).tanh())).abs() < 1e-5);
+            actor += (t - s).powi(2) / 6.0;
+        }
+        let (c, a) = agent.metric_step(&buffer, &mut rng).unwrap();
+        assert!((f64::from(c) - critic).abs() < 1e-4, "{c} vs {critic}");
+        // The actor loss uses the critic after its Adam step (actor unchanged then):
+        // mean f_new(s, t, tanh(t - s)) + mean (t - s)^2.
+        let w: Vec<f32> = agent.critic.vars()[0]
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let b: Vec<f32> = agent.critic.vars()[1]
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let f_new = |s: f64, t: f64, a: f64| {
+            sp(f64::from(w[0]) * s + f64::from(w[1]) * t + f64::from(w[2]) * a + f64::from(b[0]))
+        };
+        for i in 0..6 {
+            let (s, t) = (mb.states[i] as f64, mb.targets[i] as f64);
+            actor += f_new(s, t, (t - s).tanh()) / 6.0;
+        }
+        assert!((f64::from(a) - actor).abs() < 1e-4, "{a} vs {actor}");
+    }
+
+    #[test]
+    fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
+        let (mut agent, buffer) = tiny(5);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut probe = rng.clone();
+        let mut gb = GoalBatch::default();
+        buffer.sample_goal(5, &mut probe, &mut gb);
+        let mut expected = 0.0;
+        for i in 0..5 {
+            let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
+            let h = 0.5 * s + g; // normalisers are the identity before any update
+            let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
+            let d = ((h - g).powi(2) + 1e-8).sqrt();
+            let v = (h.abs() - 3.0).max(0.0).powi(2);
+            expected += (f + 500.0 * d + 50.0 * v) / 5.0;
+        }
+        // h(s, g) = 0.5 s + g in raw units (identity normalisers); DDPG has no aimer.
+        let h = ContinuousAgent::aim(&agent, &[0.5], &[2.0])
+            .unwrap()
+            .expect("PQM has an aimer");
+        assert!((h[0] - 2.25).abs() < 1e-6, "{h:?}");
+        let frozen = (agent.critic.snapshot(), agent.actor.snapshot());
+        let aimer_before = agent.aimer.snapshot();
+        let loss = agent.aimer_step(&buffer, &mut rng).unwrap();
+        assert!(
+            (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
+            "{loss} vs {expected}"
+        );
+        assert_ne!(
+            aimer_before,
+            agent.aimer.snapshot(),
+            "the aimer step trains the aimer"
+        );
+        assert_eq!(
+            frozen,
+            (agent.critic.snapshot(), agent.actor.snapshot()),
+            "the aimer step must not move critic or actor"
+        );
+    }
+
+    #[test]
+    fn softplus_is_stable_and_non_negative() {
+        let x = Tensor::new(&[-200.0f32, -1.0, 0.0, 1.0, 200.0], &Device::Cpu).unwrap();
+        let y: Vec<f32> = softplus(&x).unwrap().to_vec1().unwrap();
+        assert!(y.iter().all(|v| v.is_finite() && *v >= 0.0), "{y:?}");
+        assert!((y[2] - 2f32.ln()).abs() < 1e-6 && (y[4] - 200.0).abs() < 1e-3);
+    }
+}
