@@ -96,7 +96,7 @@ fn sim(args: SimArgs) -> Result<()> {
     let raw_rate = args.steps as f64 / (step1 - step0);
     let mujoco_rate = args.steps as f64 / (step1 - step0 + callback1 - callback0);
     println!(
-        "bench=sim impl=rust env={} threads=1 steps={} env_steps_per_s={env_rate:.1} mj_step_x20_per_s={raw_rate:.1} env_vs_mj_step_x20={:.3} mj_step_x20_plus_callback_forward_per_s={mujoco_rate:.1} env_vs_all_mujoco_step_work={:.3}",
+        "bench=sim impl=rust env={} threads=1 steps={} env_steps_per_s={env_rate:.1} mj_step_x20_per_s={raw_rate:.1} env_vs_mj_step_x20={:.3} mj_step_x20_plus_callback_per_s={mujoco_rate:.1} env_vs_all_mujoco_step_work={:.3}",
         task.name(),
         args.steps,
         env_rate / raw_rate,

@@ -107,6 +107,31 @@ pub fn load_normalizer(map: &TensorMap, prefix: &str, norm: &mut Normalizer) -> 
         .map_err(|e| format!("`{prefix}`: {e}"))
 }
 
+/// The state and goal normalisers as named tensors (`state_norm.*`, `goal_norm.*`).
+pub fn input_normalizer_tensors(
+    state: &Normalizer,
+    goal: &Normalizer,
+) -> candle_core::Result<Vec<(String, Tensor)>> {
+    let mut out = normalizer_tensors(state, "state_norm")?;
+    out.extend(normalizer_tensors(goal, "goal_norm")?);
+    Ok(out)
+}
+
+/// Restores both normalisers saved by [`input_normalizer_tensors`]; on error
+/// neither changes.
+pub fn load_input_normalizers(
+    map: &TensorMap,
+    state: &mut Normalizer,
+    goal: &mut Normalizer,
+) -> Result<(), String> {
+    let (mut s, mut g) = (state.clone(), goal.clone());
+    load_normalizer(map, "state_norm", &mut s)?;
+    load_normalizer(map, "goal_norm", &mut g)?;
+    *state = s;
+    *goal = g;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -73,6 +73,29 @@ pub fn read_csv(path: &Path) -> Result<Vec<EpochRecord>, String> {
         .collect()
 }
 
+/// Median time to goal over test episodes: `reached[i]` is the first step
+/// at which episode `i` reached its goal; one that never did counts as
+/// `episode_len`.
+pub fn median_time_to_goal(
+    reached: impl IntoIterator<Item = Option<usize>>,
+    episode_len: usize,
+) -> f64 {
+    let mut times: Vec<f64> = reached
+        .into_iter()
+        .map(|r| r.unwrap_or(episode_len) as f64)
+        .collect();
+    if times.is_empty() {
+        return episode_len as f64;
+    }
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    if n % 2 == 1 {
+        times[n / 2]
+    } else {
+        (times[n / 2 - 1] + times[n / 2]) / 2.0
+    }
+}
+
 /// First epoch whose success rate reaches `threshold`.
 pub fn epochs_to_reach(records: &[EpochRecord], threshold: f64) -> Option<usize> {
     records
@@ -104,5 +127,10 @@ mod tests {
         assert_eq!(read_csv(&path).unwrap(), records);
         assert_eq!(epochs_to_reach(&records, 0.9), Some(2));
         assert_eq!(epochs_to_reach(&records, 0.95), None);
+        assert_eq!(median_time_to_goal([Some(3), None, Some(1)], 15), 3.0);
+        assert_eq!(
+            median_time_to_goal([Some(2), None, Some(4), Some(0)], 15),
+            3.0
+        );
     }
 }

@@ -183,6 +183,23 @@ impl Mlp {
     }
 }
 
+/// Loads several networks from one checkpoint: every one is checked before
+/// any is changed.
+pub fn load_all(
+    tensors: &HashMap<String, Tensor>,
+    nets: &[(&Mlp, &str)],
+) -> std::result::Result<(), String> {
+    for (net, prefix) in nets {
+        net.deep_copy()
+            .map_err(|e| e.to_string())?
+            .load_named(tensors, prefix)?;
+    }
+    for (net, prefix) in nets {
+        net.load_named(tensors, prefix)?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

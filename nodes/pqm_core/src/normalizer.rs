@@ -129,6 +129,25 @@ impl Normalizer {
     }
 }
 
+/// Updates the state normaliser with an episode's states and the goal
+/// normaliser with the goals they achieve (coordinates `goal_indices`) and
+/// the episode's own goal, as every learner here does.
+pub fn observe_episode(
+    state: &mut Normalizer,
+    goal: &mut Normalizer,
+    episode: &crate::replay::Episode,
+    goal_indices: &[usize],
+) {
+    state.update(&episode.states);
+    let goals: Vec<f32> = episode
+        .states
+        .chunks_exact(state.dim())
+        .flat_map(|s| goal_indices.iter().map(move |&i| s[i]))
+        .chain(episode.goal.iter().copied())
+        .collect();
+    goal.update(&goals);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

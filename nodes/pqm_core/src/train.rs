@@ -7,7 +7,7 @@
 use crate::agent::{Algo, DiscreteAgent};
 use crate::checkpoint::{load_tensors, save_tensors, write_atomic, CheckpointError};
 use crate::config::TrainConfig;
-use crate::curve::EpochRecord;
+use crate::curve::{median_time_to_goal, EpochRecord};
 use crate::discrete::{DiscretePqm, Dqn};
 use crate::replay::{Episode, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
@@ -284,13 +284,7 @@ impl Trainer {
         let t_len = self.envs[0].episode_len();
         let (reached, _) = self.rollouts(n, 0.0, true)?;
         let success = reached.iter().filter(|r| r.is_some()).count() as f64 / n as f64;
-        let mut times: Vec<f64> = reached.iter().map(|r| r.unwrap_or(t_len) as f64).collect();
-        times.sort_by(f64::total_cmp);
-        let median = if n % 2 == 1 {
-            times[n / 2]
-        } else {
-            (times[n / 2 - 1] + times[n / 2]) / 2.0
-        };
+        let median = median_time_to_goal(reached.iter().copied(), t_len);
         Ok((success, median))
     }
 

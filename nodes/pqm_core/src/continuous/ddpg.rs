@@ -8,10 +8,10 @@
 
 use super::{ContinuousAgent, Mlps};
 use crate::agent::{GoalTest, StepLosses};
-use crate::checkpoint::{load_normalizer, normalizer_tensors, TensorMap};
+use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
 use crate::discrete::{cat_rows, matrix};
-use crate::mlp::Mlp;
-use crate::normalizer::Normalizer;
+use crate::mlp::{load_all, Mlp};
+use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, ReplayBuffer};
 use crate::Result;
@@ -126,14 +126,12 @@ impl ContinuousAgent for Ddpg {
     }
 
     fn observe(&mut self, episode: &Episode) {
-        self.state_norm.update(&episode.states);
-        let goals: Vec<f32> = episode
-            .states
-            .chunks_exact(self.state_dim)
-            .flat_map(|s| self.goal_test.indices.iter().map(move |&i| s[i]))
-            .chain(episode.goal.iter().copied())
-            .collect();
-        self.goal_norm.update(&goals);
+        observe_episode(
+            &mut self.state_norm,
+            &mut self.goal_norm,
+            episode,
+            &self.goal_test.indices,
+        );
     }
 
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
@@ -194,32 +192,23 @@ impl ContinuousAgent for Ddpg {
         out.extend(self.critic.named_tensors("critic"));
         out.extend(self.actor_target.named_tensors("actor_target"));
         out.extend(self.critic_target.named_tensors("critic_target"));
-        out.extend(normalizer_tensors(&self.state_norm, "state_norm")?);
-        out.extend(normalizer_tensors(&self.goal_norm, "goal_norm")?);
+        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
 
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        let mut sn = self.state_norm.clone();
-        let mut gn = self.goal_norm.clone();
-        load_normalizer(map, "state_norm", &mut sn)?;
-        load_normalizer(map, "goal_norm", &mut gn)?;
-        let nets = [
-            (&self.actor, "actor"),
-            (&self.critic, "critic"),
-            (&self.actor_target, "actor_target"),
-            (&self.critic_target, "critic_target"),
-        ];
-        for (net, name) in nets {
-            net.deep_copy()
-                .map_err(|e| e.to_string())?
-                .load_named(map, name)?;
-        }
-        for (net, name) in nets {
-            net.load_named(map, name)?;
-        }
-        self.state_norm = sn;
-        self.goal_norm = gn;
+        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
+        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        load_all(
+            map,
+            &[
+                (&self.actor, "actor"),
+                (&self.critic, "critic"),
+                (&self.actor_target, "actor_target"),
+                (&self.critic_target, "critic_target"),
+            ],
+        )?;
+        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
 }

@@ -14,7 +14,7 @@
 use super::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, Ddpg, DdpgConfig};
 use crate::agent::{Algo, GoalTest};
 use crate::checkpoint::{save_tensors, write_atomic};
-use crate::curve::EpochRecord;
+use crate::curve::{median_time_to_goal, EpochRecord};
 use crate::replay::{Episode, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
 use candle_core::Device;
@@ -309,16 +309,7 @@ impl ContinuousTrainer {
         let t_len = self.envs[0].episode_len();
         let results = self.rollouts(n, true)?;
         let success = results.iter().filter(|r| r.1).count() as f64 / n as f64;
-        let mut times: Vec<f64> = results
-            .iter()
-            .map(|r| r.0.unwrap_or(t_len) as f64)
-            .collect();
-        times.sort_by(f64::total_cmp);
-        let median = if n % 2 == 1 {
-            times[n / 2]
-        } else {
-            (times[n / 2 - 1] + times[n / 2]) / 2.0
-        };
+        let median = median_time_to_goal(results.iter().map(|r| r.0), t_len);
         Ok((success, median))
     }
 

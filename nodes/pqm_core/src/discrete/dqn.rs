@@ -5,9 +5,9 @@
 
 use super::{action_index, arg_best, cat_rows, matrix};
 use crate::agent::{Algo, DiscreteAgent, GoalTest, StepLosses};
-use crate::checkpoint::{load_normalizer, normalizer_tensors, TensorMap};
-use crate::mlp::Mlp;
-use crate::normalizer::Normalizer;
+use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
+use crate::mlp::{load_all, Mlp};
+use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, ReplayBuffer};
 use crate::Result;
@@ -115,14 +115,12 @@ impl DiscreteAgent for Dqn {
     }
 
     fn observe(&mut self, episode: &Episode) {
-        self.state_norm.update(&episode.states);
-        let achieved: Vec<f32> = episode
-            .states
-            .chunks_exact(self.state_dim)
-            .flat_map(|s| self.goal_test.indices.iter().map(move |&i| s[i]))
-            .chain(episode.goal.iter().copied())
-            .collect();
-        self.goal_norm.update(&achieved);
+        observe_episode(
+            &mut self.state_norm,
+            &mut self.goal_norm,
+            episode,
+            &self.goal_test.indices,
+        );
     }
 
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
@@ -168,8 +166,7 @@ impl DiscreteAgent for Dqn {
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = self.q.named_tensors("q");
         out.extend(self.q_target.named_tensors("q_target"));
-        out.extend(normalizer_tensors(&self.state_norm, "state_norm")?);
-        out.extend(normalizer_tensors(&self.goal_norm, "goal_norm")?);
+        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
 
@@ -178,22 +175,10 @@ impl DiscreteAgent for Dqn {
     }
 
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        let mut state_norm = self.state_norm.clone();
-        let mut goal_norm = self.goal_norm.clone();
-        load_normalizer(map, "state_norm", &mut state_norm)?;
-        load_normalizer(map, "goal_norm", &mut goal_norm)?;
-        self.q
-            .deep_copy()
-            .map_err(|e| e.to_string())?
-            .load_named(map, "q")?;
-        self.q_target
-            .deep_copy()
-            .map_err(|e| e.to_string())?
-            .load_named(map, "q_target")?;
-        self.q.load_named(map, "q")?;
-        self.q_target.load_named(map, "q_target")?;
-        self.state_norm = state_norm;
-        self.goal_norm = goal_norm;
+        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
+        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        load_all(map, &[(&self.q, "q"), (&self.q_target, "q_target")])?;
+        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
 

@@ -11,9 +11,11 @@
 
 use super::{action_index, arg_best, cat_rows, matrix};
 use crate::agent::{Algo, DiscreteAgent, StepLosses};
-use crate::checkpoint::{load_normalizer, normalizer_tensors, TensorMap};
-use crate::mlp::Mlp;
-use crate::normalizer::Normalizer;
+use crate::checkpoint::{
+    input_normalizer_tensors, load_input_normalizers, load_normalizer, TensorMap,
+};
+use crate::mlp::{load_all, Mlp};
+use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
 use crate::Result;
@@ -266,14 +268,12 @@ impl DiscreteAgent for DiscretePqm {
     }
 
     fn observe(&mut self, episode: &Episode) {
-        self.state_norm.update(&episode.states);
-        let achieved: Vec<f32> = episode
-            .states
-            .chunks_exact(self.state_dim)
-            .flat_map(|s| self.goal_indices.iter().map(move |&i| s[i]))
-            .chain(episode.goal.iter().copied())
-            .collect();
-        self.goal_norm.update(&achieved);
+        observe_episode(
+            &mut self.state_norm,
+            &mut self.goal_norm,
+            episode,
+            &self.goal_indices,
+        );
     }
 
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
@@ -288,8 +288,7 @@ impl DiscreteAgent for DiscretePqm {
         let mut out = self.metric.named_tensors("metric");
         out.extend(self.metric_target.named_tensors("metric_target"));
         out.extend(self.aimer.named_tensors("aimer"));
-        out.extend(normalizer_tensors(&self.state_norm, "state_norm")?);
-        out.extend(normalizer_tensors(&self.goal_norm, "goal_norm")?);
+        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
 
@@ -300,20 +299,17 @@ impl DiscreteAgent for DiscretePqm {
     }
 
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        let mut state_norm = self.state_norm.clone();
-        let mut goal_norm = self.goal_norm.clone();
-        load_normalizer(map, "state_norm", &mut state_norm)?;
-        load_normalizer(map, "goal_norm", &mut goal_norm)?;
-        // Check every network before changing any.
-        let scratch = |m: &Mlp| m.deep_copy().map_err(|e| e.to_string());
-        scratch(&self.metric)?.load_named(map, "metric")?;
-        scratch(&self.metric_target)?.load_named(map, "metric_target")?;
-        scratch(&self.aimer)?.load_named(map, "aimer")?;
-        self.metric.load_named(map, "metric")?;
-        self.metric_target.load_named(map, "metric_target")?;
-        self.aimer.load_named(map, "aimer")?;
-        self.state_norm = state_norm;
-        self.goal_norm = goal_norm;
+        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
+        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        load_all(
+            map,
+            &[
+                (&self.metric, "metric"),
+                (&self.metric_target, "metric_target"),
+                (&self.aimer, "aimer"),
+            ],
+        )?;
+        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
 
@@ -325,12 +321,13 @@ impl DiscreteAgent for DiscretePqm {
     fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let mut state_norm = self.state_norm.clone();
         load_normalizer(map, "state_norm", &mut state_norm)?;
-        self.metric
-            .deep_copy()
-            .map_err(|e| e.to_string())?
-            .load_named(map, "metric")?;
-        self.metric.load_named(map, "metric")?;
-        self.metric_target.load_named(map, "metric_target")?;
+        load_all(
+            map,
+            &[
+                (&self.metric, "metric"),
+                (&self.metric_target, "metric_target"),
+            ],
+        )?;
         self.state_norm = state_norm;
         Ok(())
     }

@@ -8,7 +8,10 @@
 //! mocap is moved to the gripper body then by the delta, its quaternion
 //! incremented by (1, 0, 1, 0); gripper actuators get the gripper command
 //! (zero when the gripper is blocked); 20 `mj_step`s of 0.002 s; blocked
-//! fingers are put back to 0 and `mj_forward` runs; then the observation.
+//! fingers are put back to 0 and the kinematics recomputed (gymnasium-robotics
+//! runs a full `mj_forward` there; only its kinematics and com stages feed
+//! anything that follows, and the parity test shows identical trajectories);
+//! then the observation.
 
 mod sim;
 
@@ -582,8 +585,13 @@ impl FetchEnv {
             for q in self.finger_qpos {
                 self.sim.qpos_mut()[q] = 0.0;
             }
+            // gymnasium-robotics runs mj_forward here. Only its kinematics
+            // and com stages feed what follows (the observation, the mocap
+            // re-seating; the next mj_step recomputes everything else and
+            // its warm start is only written by mj_step), so they suffice:
+            // the parity test checks the trajectories stay identical.
             let start = std::time::Instant::now();
-            self.sim.forward();
+            self.sim.kinematics();
             self.callback_physics += start.elapsed();
         }
         self.steps += 1;
@@ -607,8 +615,7 @@ impl FetchEnv {
     }
 
     /// Seconds spent by `step_f64` so far inside the 20 `mj_step`s, and
-    /// inside the `mj_forward` of the blocked-gripper callback (both are
-    /// MuJoCo work every gymnasium-robotics step does too): the physics the
+    /// inside the blocked-gripper callback's kinematics: the physics the
     /// environment cannot avoid, for benchmarks.
     pub fn physics_seconds(&self) -> (f64, f64) {
         (

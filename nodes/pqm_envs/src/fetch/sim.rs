@@ -256,6 +256,17 @@ impl Sim {
         unsafe { mj::mj_forward(self.m, self.d) }
     }
 
+    /// `mj_kinematics` then `mj_comPos`: every position-dependent quantity
+    /// the observation and the next step read (body and site poses, the
+    /// quantities site Jacobians use), without the rest of `mj_forward`.
+    pub fn kinematics(&mut self) {
+        // SAFETY: valid model and data.
+        unsafe {
+            mj::mj_kinematics(self.m, self.d);
+            mj::mj_comPos(self.m, self.d);
+        }
+    }
+
     /// `n` calls of `mj_step`.
     pub fn step(&mut self, n: usize) {
         for _ in 0..n {
