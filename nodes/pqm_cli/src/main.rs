@@ -47,6 +47,14 @@ enum Command {
 }
 
 fn main() {
+    // Like other command-line tools, end quietly when stdout is a closed
+    // pipe (`pqm replay ... | head`) instead of panicking on the write.
+    // SAFETY: restoring the default disposition of SIGPIPE at start-up,
+    // before any thread exists.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
