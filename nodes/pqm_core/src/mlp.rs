@@ -183,6 +183,13 @@ impl Mlp {
     }
 }
 
+/// The named tensors of several networks (see [`Mlp::named_tensors`]).
+pub fn named_all(nets: &[(&Mlp, &str)]) -> Vec<(String, Tensor)> {
+    nets.iter()
+        .flat_map(|(net, prefix)| net.named_tensors(prefix))
+        .collect()
+}
+
 /// Loads several networks from one checkpoint: every one is checked before
 /// any is changed.
 pub fn load_all(

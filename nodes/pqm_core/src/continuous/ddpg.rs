@@ -10,7 +10,7 @@ use super::{ContinuousAgent, Mlps};
 use crate::agent::{GoalTest, StepLosses};
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
 use crate::discrete::{cat_rows, matrix};
-use crate::mlp::{load_all, Mlp};
+use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, ReplayBuffer};
@@ -119,6 +119,19 @@ impl Ddpg {
     }
 }
 
+impl Ddpg {
+    /// Every network with its checkpoint prefix: what `weights` saves and
+    /// `load_weights` restores.
+    fn nets(&self) -> [(&Mlp, &'static str); 4] {
+        [
+            (&self.actor, "actor"),
+            (&self.critic, "critic"),
+            (&self.actor_target, "actor_target"),
+            (&self.critic_target, "critic_target"),
+        ]
+    }
+}
+
 impl ContinuousAgent for Ddpg {
     fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
         let x = self.inputs(states, goals)?;
@@ -188,10 +201,7 @@ impl ContinuousAgent for Ddpg {
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = self.actor.named_tensors("actor");
-        out.extend(self.critic.named_tensors("critic"));
-        out.extend(self.actor_target.named_tensors("actor_target"));
-        out.extend(self.critic_target.named_tensors("critic_target"));
+        let mut out = named_all(&self.nets());
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
@@ -199,15 +209,7 @@ impl ContinuousAgent for Ddpg {
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(
-            map,
-            &[
-                (&self.actor, "actor"),
-                (&self.critic, "critic"),
-                (&self.actor_target, "actor_target"),
-                (&self.critic_target, "critic_target"),
-            ],
-        )?;
+        load_all(map, &self.nets())?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }

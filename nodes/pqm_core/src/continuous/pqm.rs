@@ -21,7 +21,7 @@ use super::{ContinuousAgent, Mlps};
 use crate::agent::StepLosses;
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
 use crate::discrete::matrix;
-use crate::mlp::{load_all, Mlp};
+use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
@@ -290,6 +290,20 @@ impl ContinuousPqm {
     }
 }
 
+impl ContinuousPqm {
+    /// Every network with its checkpoint prefix: what `weights` saves and
+    /// `load_weights` restores.
+    fn nets(&self) -> [(&Mlp, &'static str); 5] {
+        [
+            (&self.critic, "critic"),
+            (&self.actor, "actor"),
+            (&self.critic_target, "critic_target"),
+            (&self.actor_target, "actor_target"),
+            (&self.aimer, "aimer"),
+        ]
+    }
+}
+
 impl ContinuousAgent for ContinuousPqm {
     fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Option<Vec<f32>>> {
         Ok(Some(ContinuousPqm::aim(self, states, goals)?))
@@ -332,11 +346,7 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = self.critic.named_tensors("critic");
-        out.extend(self.actor.named_tensors("actor"));
-        out.extend(self.critic_target.named_tensors("critic_target"));
-        out.extend(self.actor_target.named_tensors("actor_target"));
-        out.extend(self.aimer.named_tensors("aimer"));
+        let mut out = named_all(&self.nets());
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
@@ -344,16 +354,7 @@ impl ContinuousAgent for ContinuousPqm {
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(
-            map,
-            &[
-                (&self.critic, "critic"),
-                (&self.actor, "actor"),
-                (&self.critic_target, "critic_target"),
-                (&self.actor_target, "actor_target"),
-                (&self.aimer, "aimer"),
-            ],
-        )?;
+        load_all(map, &self.nets())?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }

@@ -6,7 +6,7 @@
 use super::{action_index, arg_best, cat_rows, matrix};
 use crate::agent::{Algo, DiscreteAgent, GoalTest, StepLosses};
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
-use crate::mlp::{load_all, Mlp};
+use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, ReplayBuffer};
@@ -105,6 +105,14 @@ impl Dqn {
     }
 }
 
+impl Dqn {
+    /// Every network with its checkpoint prefix: what `weights` saves and
+    /// `load_weights` restores.
+    fn nets(&self) -> [(&Mlp, &'static str); 2] {
+        [(&self.q, "q"), (&self.q_target, "q_target")]
+    }
+}
+
 impl DiscreteAgent for Dqn {
     fn algo(&self) -> Algo {
         Algo::Dqn
@@ -164,8 +172,7 @@ impl DiscreteAgent for Dqn {
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = self.q.named_tensors("q");
-        out.extend(self.q_target.named_tensors("q_target"));
+        let mut out = named_all(&self.nets());
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
@@ -177,7 +184,7 @@ impl DiscreteAgent for Dqn {
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(map, &[(&self.q, "q"), (&self.q_target, "q_target")])?;
+        load_all(map, &self.nets())?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }

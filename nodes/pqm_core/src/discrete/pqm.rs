@@ -14,7 +14,7 @@ use crate::agent::{Algo, DiscreteAgent, StepLosses};
 use crate::checkpoint::{
     input_normalizer_tensors, load_input_normalizers, load_normalizer, TensorMap,
 };
-use crate::mlp::{load_all, Mlp};
+use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
@@ -257,6 +257,18 @@ pub(crate) fn sigmoid(x: &Tensor) -> candle_core::Result<Tensor> {
     (x.neg()?.exp()? + 1.0)?.recip()
 }
 
+impl DiscretePqm {
+    /// Every network with its checkpoint prefix: what `weights` saves and
+    /// `load_weights` restores.
+    fn nets(&self) -> [(&Mlp, &'static str); 3] {
+        [
+            (&self.metric, "metric"),
+            (&self.metric_target, "metric_target"),
+            (&self.aimer, "aimer"),
+        ]
+    }
+}
+
 impl DiscreteAgent for DiscretePqm {
     fn algo(&self) -> Algo {
         Algo::Pqm
@@ -285,9 +297,7 @@ impl DiscreteAgent for DiscretePqm {
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = self.metric.named_tensors("metric");
-        out.extend(self.metric_target.named_tensors("metric_target"));
-        out.extend(self.aimer.named_tensors("aimer"));
+        let mut out = named_all(&self.nets());
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
@@ -301,14 +311,7 @@ impl DiscreteAgent for DiscretePqm {
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(
-            map,
-            &[
-                (&self.metric, "metric"),
-                (&self.metric_target, "metric_target"),
-                (&self.aimer, "aimer"),
-            ],
-        )?;
+        load_all(map, &self.nets())?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
