@@ -1,6 +1,5 @@
-//! Short learning test on FetchReach (in one process, no DDS): DDPG+HER must
-//! pass a success threshold quickly. (The continuous PQM does not learn
-//! FetchReach yet: see docs/RESULTS.md, "Fetch".)
+//! Short learning tests on FetchReach (in one process, no DDS): DDPG+HER and
+//! the continuous PQM must pass a success threshold quickly; exact resume.
 
 use candle_core::Device;
 use pqm_core::continuous::trainer::EnvFactory;
@@ -43,6 +42,18 @@ fn ddpg_learns_fetch_reach() {
 }
 
 #[test]
+fn pqm_learns_fetch_reach() {
+    // PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256).
+    let mut c = small(Algo::Pqm, 1);
+    c.pqm.hidden = vec![128, 128, 128];
+    c.pqm.aimer_hidden = vec![128, 128];
+    c.cycles_per_epoch = 25;
+    c.epochs = 6;
+    let s = best_success(c);
+    assert!(s.iter().any(|&x| x >= 0.8), "PQM success per epoch {s:?}");
+}
+
+#[test]
 fn bad_configurations_are_refused_with_the_field_named() {
     let mut c = small(Algo::Ddpg, 1);
     c.random_eps = 2.0;
@@ -60,4 +71,108 @@ fn bad_configurations_are_refused_with_the_field_named() {
         .unwrap()
         .to_string();
     assert!(err.contains("dqn") && err.contains("ddpg"), "{err}");
+}
+
+/// All weights, optimiser moments and normalisers of a run, bit for bit.
+fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
+    let agent = t.agent();
+    let mut all: Vec<(String, Vec<u32>)> = agent
+        .weights()
+        .unwrap()
+        .into_iter()
+        .chain(agent.optimizer_state().unwrap())
+        .map(|(name, tensor)| {
+            let bits = tensor
+                .flatten_all()
+                .unwrap()
+                .to_dtype(candle_core::DType::F64)
+                .unwrap()
+                .to_vec1::<f64>()
+                .unwrap()
+                .iter()
+                .map(|v| (*v as f32).to_bits())
+                .collect();
+            (name, bits)
+        })
+        .collect();
+    all.sort();
+    all
+}
+
+/// N epochs in one go and N/2 + resume + N/2 take exactly the same steps.
+#[test]
+fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
+    for algo in [Algo::Pqm, Algo::Ddpg] {
+        let mut c = small(algo, 7);
+        c.cycles_per_epoch = 2;
+        c.opt_steps_per_cycle = 5;
+        c.test_episodes = 3;
+        c.epochs = 4;
+        let factory = reach_factory();
+        let mut whole = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+        for _ in 0..4 {
+            whole.run_epoch().unwrap();
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut first = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+        for _ in 0..2 {
+            first.run_epoch().unwrap();
+        }
+        first.save(dir.path()).unwrap();
+        drop(first);
+        let mut second =
+            ContinuousTrainer::resume(dir.path(), None, &factory, &Device::Cpu).unwrap();
+        assert_eq!(second.epoch(), 2);
+        for _ in 0..2 {
+            second.run_epoch().unwrap();
+        }
+        assert_eq!(second.steps(), whole.steps(), "{algo:?}: env/opt steps");
+        assert_eq!(
+            fingerprint(&second),
+            fingerprint(&whole),
+            "{algo:?}: weights"
+        );
+        let curve = |t: &ContinuousTrainer| -> Vec<(usize, f64, f64)> {
+            t.records()
+                .iter()
+                .map(|r| (r.epoch, r.success_rate, r.value_loss))
+                .collect()
+        };
+        assert_eq!(
+            curve(&second),
+            curve(&whole),
+            "{algo:?}: the curve continues"
+        );
+    }
+}
+
+/// A damaged resume file is refused with its path named, and nothing is
+/// started from it.
+#[test]
+fn a_corrupt_resume_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let factory = reach_factory();
+    let mut c = small(Algo::Ddpg, 1);
+    c.cycles_per_epoch = 1;
+    c.test_episodes = 1;
+    let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
+    t.run_epoch().unwrap();
+    t.save(dir.path()).unwrap();
+    let path = pqm_core::continuous::trainer::resume_path(dir.path());
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let err = ContinuousTrainer::resume(dir.path(), None, &factory, &Device::Cpu)
+        .err()
+        .expect("a truncated resume file must be refused")
+        .to_string();
+    assert!(
+        err.contains("resume.safetensors") && err.contains("corrupt"),
+        "{err}"
+    );
+    let missing = tempfile::tempdir().unwrap();
+    let err = ContinuousTrainer::resume(missing.path(), None, &factory, &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("does not exist"), "{err}");
 }

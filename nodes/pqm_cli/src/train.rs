@@ -48,11 +48,12 @@ pub struct TrainArgs {
     /// `ddpg` (DDPG+HER, Fetch).
     #[arg(long, value_enum, default_value = "pqm")]
     pub algo: AlgoArg,
-    /// Epochs. Bit-flip: 16 episodes then 40 optimisation steps of batch 256.
-    /// Fetch: 50 cycles of --episodes-per-cycle episodes, 40 optimisation
-    /// steps and a target-network update each.
-    #[arg(long, default_value_t = 500)]
-    pub epochs: usize,
+    /// Epochs (default: 500 on bit-flip, 50 on Fetch; with --resume, the
+    /// run's planned total). Bit-flip: 16 episodes then 40 optimisation
+    /// steps of batch 256. Fetch: 50 cycles of --episodes-per-cycle
+    /// episodes, 40 optimisation steps and a target-network update each.
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Seed of a single run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -61,8 +62,13 @@ pub struct TrainArgs {
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// Output folder: curve.csv, curve.png and model/ (the checkpoint).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "resume")]
+    pub out: Option<PathBuf>,
+    /// Fetch: continue the run in RUN_DIR from its last epoch (networks,
+    /// optimisers, normalisers, replay buffer, RNG state, curve), writing
+    /// into RUN_DIR; with --seeds, RUN_DIR/seed<K> for each seed.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["out", "transfer_from"])]
+    pub resume: Option<PathBuf>,
     /// Start from another PQM run's metric (transfer): a run folder written
     /// by `pqm train`; with --seeds, RUN_DIR/seed<K> is used when present.
     /// A fresh aimer is trained and the metric fine-tuned.
@@ -140,6 +146,24 @@ pub fn train_many(
     workers: usize,
     checkpoint_every: usize,
 ) -> Vec<Result<Vec<EpochRecord>>> {
+    in_parallel(
+        jobs,
+        workers,
+        |job| job.config.epochs as u64,
+        |job| job.label.clone(),
+        |job, bar| train_one(job, bar, checkpoint_every),
+    )
+}
+
+/// Runs `train` on every job, `workers` at a time, each with its own
+/// progress bar of `len(job)` epochs; results are in job order.
+pub fn in_parallel<J: Sync>(
+    jobs: &[J],
+    workers: usize,
+    len: impl Fn(&J) -> u64 + Sync,
+    label: impl Fn(&J) -> String + Sync,
+    train: impl Fn(&J, &ProgressBar) -> Result<Vec<EpochRecord>> + Sync,
+) -> Vec<Result<Vec<EpochRecord>>> {
     let group = progress_group();
     let style =
         ProgressStyle::with_template("{bar:30} {pos:>4}/{len} epochs {elapsed_precise} {msg}")
@@ -157,14 +181,13 @@ pub fn train_many(
                     i
                 };
                 let Some(job) = jobs.get(i) else { break };
-                let bar =
-                    group.add(ProgressBar::new(job.config.epochs as u64).with_style(style.clone()));
-                let result = train_one(job, &bar, checkpoint_every);
+                let bar = group.add(ProgressBar::new(len(job)).with_style(style.clone()));
+                let result = train(job, &bar);
                 bar.finish();
                 if let Ok(records) = &result {
                     if let Some(last) = records.last() {
                         tracing::info!(
-                            run = %job.label,
+                            run = %label(job),
                             success = last.success_rate,
                             time_to_goal = last.median_time_to_goal,
                             wall_s = format!("{:.1}", last.wall_s),
@@ -205,6 +228,14 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if let Ok(task) = pqm_envs::fetch::FetchTask::parse(&args.env) {
         return crate::train_fetch::run(&args, task);
     }
+    if args.resume.is_some() {
+        bail!("--resume is for Fetch runs; a bit-flip run is short enough to run again");
+    }
+    let out = args
+        .out
+        .clone()
+        .expect("clap requires --out without --resume");
+    let epochs = args.epochs.unwrap_or(500);
     if !EnvSpec::VALID.contains(&args.env.as_str()) {
         bail!(
             "unknown environment `{}`: valid environments are {}, {}",
@@ -219,7 +250,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         .iter()
         .map(|&seed| {
             let mut config =
-                TrainConfig::bitflip(args.bits, &args.task, args.algo.into(), seed, args.epochs);
+                TrainConfig::bitflip(args.bits, &args.task, args.algo.into(), seed, epochs);
             config.env.name = args.env.clone();
             config.epsilon = args.epsilon;
             config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
@@ -228,9 +259,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 .as_deref()
                 .map(|d| transfer_source(d, seed));
             let out = if multi {
-                args.out.join(format!("seed{seed}"))
+                out.join(format!("seed{seed}"))
             } else {
-                args.out.clone()
+                out.clone()
             };
             Job {
                 label: format!("{}-{}-seed{seed}", config.algo.name(), config.env.task),
@@ -267,13 +298,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     if multi {
         let label = format!("{} {}", args.algo_name(), args.task);
-        plot::write_mean_csv(&args.out.join("curve_mean.csv"), &curves)?;
+        plot::write_mean_csv(&out.join("curve_mean.csv"), &curves)?;
         plot::band_curves(
-            &args.out.join("curve.png"),
+            &out.join("curve.png"),
             &format!("bit-flip {} bits", args.bits),
             &[(label, curves)],
         )?;
-        println!("mean curve: {}", args.out.join("curve.png").display());
+        println!("mean curve: {}", out.join("curve.png").display());
     }
     Ok(())
 }

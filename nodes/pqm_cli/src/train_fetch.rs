@@ -1,92 +1,157 @@
-//! `pqm train --env fetch-*`: continuous PQM or DDPG+HER on a Fetch task.
+//! `pqm train --env fetch-*`: continuous PQM or DDPG+HER on a Fetch task,
+//! one run per seed side by side on the cores, each resumable.
 
 use crate::plot;
-use crate::train::TrainArgs;
-use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
-use pqm_core::continuous::trainer::EnvFactory;
+use crate::train::{default_workers, in_parallel, TrainArgs};
+use anyhow::{bail, Context, Result};
+use indicatif::ProgressBar;
+use pqm_core::continuous::trainer::{resume_path, EnvFactory};
 use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer};
-use pqm_core::curve::write_csv;
+use pqm_core::curve::{write_csv, EpochRecord};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
-use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Default epochs of a new Fetch run.
+const FETCH_EPOCHS: usize = 50;
+
+/// One Fetch run: a fresh configuration, or a folder to resume.
+struct FetchJob {
+    label: String,
+    out: PathBuf,
+    start: Start,
+    epochs: usize,
+}
+
+enum Start {
+    New(Box<ContinuousTrainConfig>),
+    Resume(Option<usize>),
+}
 
 pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
     if args.transfer_from.is_some() {
-        anyhow::bail!("--transfer-from is not supported on Fetch yet (bit-flip only)");
+        bail!("--transfer-from is not supported on Fetch yet (bit-flip only)");
     }
     let assets = find_assets(args.assets.as_deref())?;
     let factory: EnvFactory =
         Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
     let multi = args.seeds.is_some();
     let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
-    let mut curves = Vec::new();
-    for seed in seeds {
-        let mut config =
-            ContinuousTrainConfig::fetch(task.name(), args.algo.into(), seed, args.epochs);
-        config.episodes_per_cycle = args.episodes_per_cycle;
-        if let Some(n) = args.test_episodes {
-            config.test_episodes = n;
-        }
+    let root = args
+        .resume
+        .clone()
+        .or_else(|| args.out.clone())
+        .expect("clap requires --out or --resume");
+    let mut jobs = Vec::new();
+    for &seed in &seeds {
         let out = if multi {
-            args.out.join(format!("seed{seed}"))
+            root.join(format!("seed{seed}"))
         } else {
-            args.out.clone()
+            root.clone()
         };
-        std::fs::create_dir_all(&out)
-            .with_context(|| format!("cannot create {}", out.display()))?;
-        let label = format!("{}-{}-seed{seed}", config.algo.name(), task.name());
-        let mut trainer = ContinuousTrainer::new(config, &factory, &candle_core::Device::Cpu)?;
-        let bar = if std::io::stdout().is_terminal() {
-            ProgressBar::new(args.epochs as u64)
+        let label = format!("{}-{}-seed{seed}", args.algo_name(), task.name());
+        let job = if args.resume.is_some() {
+            let path = resume_path(&out);
+            if !path.exists() {
+                bail!(
+                    "--resume {}: {} does not exist (a run folder written by `pqm train --env fetch-*` holds it)",
+                    root.display(),
+                    path.display()
+                );
+            }
+            FetchJob {
+                label,
+                out,
+                start: Start::Resume(args.epochs),
+                epochs: args.epochs.unwrap_or(0),
+            }
         } else {
-            ProgressBar::hidden()
+            let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
+            let mut config =
+                ContinuousTrainConfig::fetch(task.name(), args.algo.into(), seed, epochs);
+            config.episodes_per_cycle = args.episodes_per_cycle;
+            if let Some(n) = args.test_episodes {
+                config.test_episodes = n;
+            }
+            config.validate()?;
+            FetchJob {
+                label,
+                out,
+                start: Start::New(Box::new(config)),
+                epochs,
+            }
         };
-        bar.set_style(
-            ProgressStyle::with_template("{bar:30} {pos:>4}/{len} epochs {elapsed_precise} {msg}")
-                .expect("template"),
-        );
-        let mut records = Vec::new();
-        for _ in 0..args.epochs {
-            let rec = trainer.run_epoch()?;
-            tracing::info!(
-                run = %label,
-                epoch = rec.epoch,
-                success = rec.success_rate,
-                time_to_goal = rec.median_time_to_goal,
-                wall_s = format!("{:.1}", rec.wall_s),
-                "epoch"
-            );
-            bar.set_message(format!("success {:.2}", rec.success_rate));
-            bar.inc(1);
-            records.push(rec);
-            // Curve and checkpoint after every epoch: a run cut short keeps its partial curve.
-            write_csv(&out.join("curve.csv"), &records)?;
-            trainer.save(&out)?;
-        }
-        bar.finish();
-        plot::single_curve(&out.join("curve.png"), &label, &records)?;
-        if let Some(last) = records.last() {
-            println!(
-                "{label}: final success_rate={:.3} median_time_to_goal={:.1} env_steps={} opt_steps={} wall_s={:.1} dropped_episodes={} -> {}",
-                last.success_rate,
-                last.median_time_to_goal,
-                last.env_steps,
-                last.opt_steps,
-                last.wall_s,
-                trainer.dropped_episodes(),
-                out.display()
-            );
-        }
-        curves.push(records);
+        jobs.push(job);
+    }
+    let workers = args.jobs.unwrap_or_else(|| default_workers(jobs.len()));
+    let results = in_parallel(
+        &jobs,
+        workers,
+        |job| job.epochs as u64,
+        |job| job.label.clone(),
+        |job, bar| train_one(job, &factory, bar),
+    );
+    let mut curves = Vec::new();
+    for (job, result) in jobs.iter().zip(results) {
+        curves.push(result.with_context(|| format!("run {} failed", job.label))?);
     }
     if multi {
-        plot::write_mean_csv(&args.out.join("curve_mean.csv"), &curves)?;
+        plot::write_mean_csv(&root.join("curve_mean.csv"), &curves)?;
         plot::band_curves(
-            &args.out.join("curve.png"),
+            &root.join("curve.png"),
             task.name(),
             &[(args.algo_name().to_string(), curves)],
         )?;
     }
     Ok(())
+}
+
+/// Trains (or continues) one run to its planned epochs; the curve and the
+/// checkpoint (with the resume state) are written after every epoch, so a
+/// run cut short keeps its partial curve and resumes from its last epoch.
+fn train_one(job: &FetchJob, factory: &EnvFactory, bar: &ProgressBar) -> Result<Vec<EpochRecord>> {
+    let device = candle_core::Device::Cpu;
+    let mut trainer = match &job.start {
+        Start::New(config) => ContinuousTrainer::new((**config).clone(), factory, &device)?,
+        Start::Resume(epochs) => ContinuousTrainer::resume(&job.out, *epochs, factory, &device)
+            .with_context(|| format!("cannot resume {}", job.out.display()))?,
+    };
+    std::fs::create_dir_all(&job.out)
+        .with_context(|| format!("cannot create {}", job.out.display()))?;
+    let planned = trainer.config().epochs;
+    bar.set_length(planned as u64);
+    bar.set_position(trainer.epoch() as u64);
+    if trainer.epoch() > 0 {
+        tracing::info!(run = %job.label, epoch = trainer.epoch(), planned, "resumed");
+    }
+    while trainer.epoch() < planned {
+        let rec = trainer.run_epoch()?;
+        tracing::info!(
+            run = %job.label,
+            epoch = rec.epoch,
+            success = rec.success_rate,
+            time_to_goal = rec.median_time_to_goal,
+            wall_s = format!("{:.1}", rec.wall_s),
+            "epoch"
+        );
+        bar.set_message(format!("{} success {:.2}", job.label, rec.success_rate));
+        bar.inc(1);
+        write_csv(&job.out.join("curve.csv"), trainer.records())?;
+        trainer.save(&job.out)?;
+    }
+    let records = trainer.records().to_vec();
+    plot::single_curve(&job.out.join("curve.png"), &job.label, &records)?;
+    if let Some(last) = records.last() {
+        let (env_steps, opt_steps) = trainer.steps();
+        println!(
+            "{}: final success_rate={:.3} median_time_to_goal={:.1} env_steps={env_steps} opt_steps={opt_steps} wall_s={:.1} dropped_episodes={} -> {}",
+            job.label,
+            last.success_rate,
+            last.median_time_to_goal,
+            last.wall_s,
+            trainer.dropped_episodes(),
+            job.out.display()
+        );
+    }
+    Ok(records)
 }

@@ -43,9 +43,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     fs::rename(&tmp, path).map_err(err)
 }
 
-/// Saves named tensors to a safetensors file, atomically.
+/// Writes named tensors as safetensors, atomically (temporary file, fsync,
+/// rename): a crash leaves the previous file or the new one, never half.
 pub fn save_tensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), CheckpointError> {
-    let map: HashMap<String, Tensor> = tensors.iter().cloned().collect();
+    save_tensors_with_metadata(path, tensors, HashMap::new())
+}
+
+/// [`save_tensors`] with string metadata in the safetensors header (the
+/// resume state keeps its counters and RNG state there, so one file is one
+/// consistent snapshot).
+pub fn save_tensors_with_metadata(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    metadata: HashMap<String, String>,
+) -> Result<(), CheckpointError> {
     let tmp = path.with_extension("safetensors.tmp");
     let werr = |reason: String| CheckpointError::Write {
         path: path.to_path_buf(),
@@ -54,24 +65,43 @@ pub fn save_tensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), Che
     if let Some(parent) = path.parent() {
         fs::create_dir_all(parent).map_err(|e| werr(e.to_string()))?;
     }
-    candle_core::safetensors::save(&map, &tmp).map_err(|e| werr(e.to_string()))?;
+    let data = tensors.iter().map(|(name, t)| (name.as_str(), t));
+    let metadata = (!metadata.is_empty()).then_some(metadata);
+    safetensors::serialize_to_file(data, metadata, &tmp).map_err(|e| werr(e.to_string()))?;
     fs::File::open(&tmp)
         .and_then(|f| f.sync_all())
         .map_err(|e| werr(e.to_string()))?;
     fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
 }
 
-/// Loads a safetensors file, with errors that name the file.
+/// Reads a safetensors file; a missing file and a corrupt one are told
+/// apart, and both name the path.
 pub fn load_tensors(path: &Path, device: &Device) -> Result<TensorMap, CheckpointError> {
+    Ok(load_tensors_with_metadata(path, device)?.0)
+}
+
+/// [`load_tensors`] that also returns the header's metadata (empty when
+/// there is none).
+pub fn load_tensors_with_metadata(
+    path: &Path,
+    device: &Device,
+) -> Result<(TensorMap, HashMap<String, String>), CheckpointError> {
     if !path.exists() {
         return Err(CheckpointError::Missing {
             path: path.to_path_buf(),
         });
     }
-    candle_core::safetensors::load(path, device).map_err(|e| CheckpointError::Corrupt {
+    let corrupt = |reason: String| CheckpointError::Corrupt {
         path: path.to_path_buf(),
-        reason: e.to_string(),
-    })
+        reason,
+    };
+    let bytes = fs::read(path).map_err(|e| corrupt(e.to_string()))?;
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
+    let metadata = header.metadata().clone().unwrap_or_default();
+    let map = candle_core::safetensors::load_buffer(&bytes, device)
+        .map_err(|e| corrupt(e.to_string()))?;
+    Ok((map, metadata))
 }
 
 /// A normaliser's statistics as named tensors (`{prefix}.sum`, ...).
@@ -130,6 +160,19 @@ pub fn load_input_normalizers(
     *state = s;
     *goal = g;
     Ok(())
+}
+
+/// Named tensors as the bytes of a safetensors file (to send weights over
+/// a topic).
+pub fn tensors_to_bytes(tensors: &[(String, Tensor)]) -> Result<Vec<u8>, String> {
+    let data = tensors.iter().map(|(name, t)| (name.as_str(), t));
+    safetensors::serialize(data, None).map_err(|e| e.to_string())
+}
+
+/// Parses the bytes of a safetensors file; the error says what is wrong.
+pub fn tensors_from_bytes(bytes: &[u8], device: &Device) -> Result<TensorMap, String> {
+    safetensors::SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
+    candle_core::safetensors::load_buffer(bytes, device).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

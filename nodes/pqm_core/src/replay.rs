@@ -185,6 +185,80 @@ impl ReplayBuffer {
         (e, t, future)
     }
 
+    /// The stored episodes and the ring cursor as named tensors
+    /// (`replay.states`, `replay.actions`, `replay.goals`, `replay.cursor`),
+    /// for exact resume.
+    pub fn named_tensors(&self) -> candle_core::Result<Vec<(String, candle_core::Tensor)>> {
+        use candle_core::{Device, Tensor};
+        let cpu = &Device::Cpu;
+        Ok(vec![
+            (
+                "replay.states".into(),
+                Tensor::new(self.states.as_slice(), cpu)?,
+            ),
+            (
+                "replay.actions".into(),
+                Tensor::new(self.actions.as_slice(), cpu)?,
+            ),
+            (
+                "replay.goals".into(),
+                Tensor::new(self.goals.as_slice(), cpu)?,
+            ),
+            (
+                "replay.cursor".into(),
+                Tensor::new(&[self.len as f64, self.next as f64], cpu)?,
+            ),
+        ])
+    }
+
+    /// Restores what [`ReplayBuffer::named_tensors`] saved; checks every
+    /// length against this buffer's shapes and changes nothing on error.
+    pub fn load_named(&mut self, map: &crate::checkpoint::TensorMap) -> Result<(), String> {
+        let get = |name: &str| -> Result<Vec<f32>, String> {
+            map.get(name)
+                .ok_or_else(|| format!("tensor `{name}` is missing"))?
+                .to_vec1::<f32>()
+                .map_err(|e| format!("tensor `{name}`: {e}"))
+        };
+        let cursor = map
+            .get("replay.cursor")
+            .ok_or("tensor `replay.cursor` is missing")?
+            .to_vec1::<f64>()
+            .map_err(|e| format!("tensor `replay.cursor`: {e}"))?;
+        let [len, next] = cursor[..] else {
+            return Err("tensor `replay.cursor` must hold [len, next]".into());
+        };
+        let (len, next) = (len as usize, next as usize);
+        let (states, actions, goals) = (
+            get("replay.states")?,
+            get("replay.actions")?,
+            get("replay.goals")?,
+        );
+        let ReplayShape {
+            state_dim,
+            action_dim,
+            goal_dim,
+            episode_len: t,
+        } = self.shape;
+        if len > self.max_episodes
+            || next >= self.max_episodes
+            || states.len() != len * (t + 1) * state_dim
+            || actions.len() != len * t * action_dim
+            || goals.len() != len * goal_dim
+        {
+            return Err(format!(
+                "replay holds {} states, {} actions, {} goals for {len} episodes (cursor {next}), which does not fit episodes of {t} steps, state {state_dim}, action {action_dim}, goal {goal_dim} and at most {} episodes",
+                states.len(),
+                actions.len(),
+                goals.len(),
+                self.max_episodes
+            ));
+        }
+        (self.states, self.actions, self.goals, self.len, self.next) =
+            (states, actions, goals, len, next);
+        Ok(())
+    }
+
     /// Samples `n` metric transitions.
     pub fn sample_metric(&self, n: usize, rng: &mut ChaCha8Rng, out: &mut MetricBatch) {
         let ds = self.shape.state_dim;
@@ -257,6 +331,46 @@ mod tests {
             });
         }
         b
+    }
+
+    #[test]
+    fn named_tensors_restore_the_same_samples() {
+        let mut b = buffer(3, 3, 6);
+        b.push(&Episode {
+            states: vec![7.0, 8.0, 9.0, 10.0],
+            actions: vec![0.0, 1.0, 2.0],
+            goal: vec![-9.0],
+        });
+        let map: crate::checkpoint::TensorMap = b.named_tensors().unwrap().into_iter().collect();
+        let mut back = ReplayBuffer::new(b.shape(), 6, 4.0, vec![0]);
+        back.load_named(&map).unwrap();
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
+        let (mut m1, mut m2) = (MetricBatch::default(), MetricBatch::default());
+        b.sample_metric(64, &mut r1, &mut m1);
+        back.sample_metric(64, &mut r2, &mut m2);
+        assert_eq!(m1, m2);
+        // The ring cursor came back too: the next push overwrites the same slot.
+        let ep = Episode {
+            states: vec![1.0; 4],
+            actions: vec![0.0; 3],
+            goal: vec![1.0],
+        };
+        b.push(&ep);
+        back.push(&ep);
+        assert_eq!(b.named_tensors().unwrap().len(), 4);
+        assert_eq!(b.states, back.states);
+        // A buffer of another shape refuses it and stays empty.
+        let other = ReplayShape {
+            state_dim: 2,
+            ..b.shape()
+        };
+        let mut wrong = ReplayBuffer::new(other, 6, 4.0, vec![0]);
+        let err = wrong.load_named(&map).unwrap_err();
+        assert!(
+            err.contains("does not fit") && err.contains("state 2"),
+            "{err}"
+        );
+        assert_eq!(wrong.episodes(), 0);
     }
 
     #[test]

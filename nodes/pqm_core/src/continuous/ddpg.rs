@@ -206,6 +206,17 @@ impl ContinuousAgent for Ddpg {
         Ok(out)
     }
 
+    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = self.critic_opt.named_tensors("critic_opt")?;
+        out.extend(self.actor_opt.named_tensors("actor_opt")?);
+        Ok(out)
+    }
+
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        self.critic_opt.load_named(map, "critic_opt")?;
+        self.actor_opt.load_named(map, "actor_opt")
+    }
+
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;

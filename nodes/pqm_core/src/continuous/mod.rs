@@ -54,4 +54,8 @@ pub trait ContinuousAgent: Send {
     fn weights(&self) -> Result<Vec<(String, Tensor)>>;
     /// Restores what [`ContinuousAgent::weights`] saved; nothing changes on error.
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+    /// Every optimiser's moments and step count, as named tensors (resume).
+    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>>;
+    /// Restores what [`ContinuousAgent::optimizer_state`] saved.
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
 }

@@ -44,6 +44,12 @@ pub struct ContinuousPqmConfig {
     pub lambda2: f32,
     /// Weight of the squared actor pre-activations (1.0).
     pub action_l2: f32,
+    /// Weight of the Bellman term on the aimer's own targets in the critic
+    /// loss: `(f(s_t, h, a_t) - (1 + f~(s_{t+1}, h, a~(s_{t+1}, h))))^2`
+    /// with `h = h(s_t, g)` (not in the paper; 0 turns it off). Without it
+    /// the critic is never trained on the states the aimer proposes, and the
+    /// aimer learns to pick targets the critic under-estimates.
+    pub aimer_target_weight: f32,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -60,6 +66,7 @@ impl Default for ContinuousPqmConfig {
             lambda1: 500.0,
             lambda2: 50.0,
             action_l2: 1.0,
+            aimer_target_weight: 1.0,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -236,7 +243,11 @@ impl ContinuousPqm {
         let tt = Tensor::cat(&[&n, &t], 0)?;
         let aa = Tensor::cat(&[&a, &a], 0)?;
         let f = Self::f(&self.critic, &ss, &tt, &aa, false)?;
-        let critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
+        let mut critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
+        let w = self.config.aimer_target_weight;
+        if w > 0.0 {
+            critic_loss = (critic_loss + (self.aimer_target_loss(buffer, rng)? * f64::from(w))?)?;
+        }
         self.critic_opt.backward_step(&critic_loss)?;
         // Actor through the frozen critic.
         let pre = Self::pre(&self.actor, &s, &t, false)?;
@@ -245,6 +256,27 @@ impl ContinuousPqm {
             (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * f64::from(self.config.action_l2))?)?;
         self.actor_opt.backward_step(&actor_loss)?;
         Ok((critic_loss.to_scalar()?, actor_loss.to_scalar()?))
+    }
+
+    /// The Bellman residual of the critic on the aimer's targets (see
+    /// [`ContinuousPqmConfig::aimer_target_weight`]); aimer frozen.
+    fn aimer_target_loss(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<Tensor> {
+        let b = self.config.batch_size;
+        buffer.sample_goal(b, rng, &mut self.goal_batch);
+        let gb = &self.goal_batch;
+        let s = self.norm_states(&gb.states)?;
+        let n = self.norm_states(&gb.next_states)?;
+        let a = matrix(&gb.actions, self.action_dim, &self.device)?;
+        let g = matrix(
+            &self.goal_norm.normalize(&gb.goals),
+            self.goal_indices.len(),
+            &self.device,
+        )?;
+        let h = self.aimer.forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
+        let a_next = Self::pre(&self.actor_target, &n, &h, true)?.tanh()?;
+        let y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
+        let f = Self::f(&self.critic, &s, &h, &a, false)?;
+        Ok((f - y)?.sqr()?.mean_all()?)
     }
 
     fn aimer_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
@@ -351,6 +383,19 @@ impl ContinuousAgent for ContinuousPqm {
         Ok(out)
     }
 
+    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = self.critic_opt.named_tensors("critic_opt")?;
+        out.extend(self.actor_opt.named_tensors("actor_opt")?);
+        out.extend(self.aimer_opt.named_tensors("aimer_opt")?);
+        Ok(out)
+    }
+
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        self.critic_opt.load_named(map, "critic_opt")?;
+        self.actor_opt.load_named(map, "actor_opt")?;
+        self.aimer_opt.load_named(map, "aimer_opt")
+    }
+
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
@@ -383,6 +428,7 @@ mod tests {
         let config = ContinuousPqmConfig {
             hidden: vec![],
             aimer_hidden: vec![],
+            aimer_target_weight: 0.0,
             batch_size: batch,
             ..Default::default()
         };
@@ -458,6 +504,48 @@ mod tests {
             actor += f_new(s, t, (t - s).tanh()) / 6.0;
         }
         assert!((f64::from(a) - actor).abs() < 1e-4, "{a} vs {actor}");
+    }
+
+    #[test]
+    fn critic_loss_includes_the_bellman_term_on_aimer_targets() {
+        let (mut agent, buffer) = tiny(6);
+        agent.config.aimer_target_weight = 0.5;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut probe = rng.clone();
+        let (mut mb, mut gb) = (MetricBatch::default(), GoalBatch::default());
+        buffer.sample_metric(6, &mut probe, &mut mb);
+        buffer.sample_goal(6, &mut probe, &mut gb);
+        let f = |s: f64, t: f64, a: f64| sp(s + 2.0 * t + 0.5 * a);
+        let mut expected = 0.0;
+        for i in 0..6 {
+            let (s, a, n, t) = (
+                mb.states[i] as f64,
+                mb.actions[i] as f64,
+                mb.next_states[i] as f64,
+                mb.targets[i] as f64,
+            );
+            let rest = if n == t { 0.0 } else { f(n, t, (t - n).tanh()) };
+            expected += ((f(s, n, a) - 1.0).powi(2) + (f(s, t, a) - 1.0 - rest).powi(2)) / 6.0;
+        }
+        for i in 0..6 {
+            let (s, a, n, g) = (
+                gb.states[i] as f64,
+                gb.actions[i] as f64,
+                gb.next_states[i] as f64,
+                gb.goals[i] as f64,
+            );
+            let h = 0.5 * s + g; // the aimer's target, never reached exactly
+            let y = 1.0 + f(n, h, (h - n).tanh());
+            expected += 0.5 * (f(s, h, a) - y).powi(2) / 6.0;
+        }
+        let aimer_before = agent.aimer.snapshot();
+        let (c, _) = agent.metric_step(&buffer, &mut rng).unwrap();
+        assert!((f64::from(c) - expected).abs() < 1e-4, "{c} vs {expected}");
+        assert_eq!(
+            aimer_before,
+            agent.aimer.snapshot(),
+            "the aimer is frozen here"
+        );
     }
 
     #[test]

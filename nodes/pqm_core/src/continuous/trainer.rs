@@ -13,7 +13,10 @@
 
 use super::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, Ddpg, DdpgConfig};
 use crate::agent::{Algo, GoalTest};
-use crate::checkpoint::{save_tensors, write_atomic};
+use crate::checkpoint::{
+    load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
+    CheckpointError,
+};
 use crate::curve::{median_time_to_goal, EpochRecord};
 use crate::replay::{Episode, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
@@ -129,7 +132,99 @@ pub struct ContinuousTrainer {
     env_steps: u64,
     opt_steps: u64,
     dropped_episodes: u64,
+    /// Wall time of the epochs run before a resume.
+    wall_before: f64,
     started: Instant,
+    records: Vec<EpochRecord>,
+}
+
+/// Counters and RNG streams of a run: the resume file's metadata (the
+/// tensors hold networks, optimisers and replay).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ResumeMeta {
+    format: u32,
+    config: ContinuousTrainConfig,
+    epoch: usize,
+    env_steps: u64,
+    opt_steps: u64,
+    dropped_episodes: u64,
+    wall_s: f64,
+    rng: ChaCha8Rng,
+    test_rng: ChaCha8Rng,
+    records: Vec<EpochRecord>,
+}
+
+/// Metadata key of the resume file.
+const RESUME_KEY: &str = "pqm.resume";
+/// Current resume-file format.
+const RESUME_FORMAT: u32 = 1;
+
+/// The resume file of a run folder: everything `--resume` needs.
+pub fn resume_path(run: &Path) -> std::path::PathBuf {
+    run.join("model").join("resume.safetensors")
+}
+
+/// The learner a configuration names, for states, actions and episodes of
+/// `shape` and a task constraining the state coordinates `indices`.
+pub fn build_agent(
+    config: &ContinuousTrainConfig,
+    shape: ReplayShape,
+    indices: &[usize],
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<Box<dyn ContinuousAgent>> {
+    let (d, action_dim) = (shape.state_dim, shape.action_dim);
+    Ok(match config.algo {
+        Algo::Pqm => Box::new(ContinuousPqm::new(
+            d,
+            action_dim,
+            indices.to_vec(),
+            config.pqm.clone(),
+            rng,
+            device,
+        )?),
+        Algo::Ddpg => Box::new(Ddpg::new(
+            d,
+            action_dim,
+            GoalTest {
+                indices: indices.to_vec(),
+                tolerance: config.goal_tolerance,
+                euclidean: true,
+            },
+            shape.episode_len,
+            config.ddpg.clone(),
+            rng,
+            device,
+        )?),
+        Algo::Dqn => {
+            return Err(CoreError::Config(
+                "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
+            ))
+        }
+    })
+}
+
+/// What exact resume needs of a learner and its replay: networks and
+/// normalisers, optimiser moments, stored episodes.
+pub fn resume_tensors(
+    agent: &dyn ContinuousAgent,
+    buffer: &ReplayBuffer,
+) -> Result<Vec<(String, candle_core::Tensor)>> {
+    let mut out = agent.weights()?;
+    out.extend(agent.optimizer_state()?);
+    out.extend(buffer.named_tensors()?);
+    Ok(out)
+}
+
+/// Restores what [`resume_tensors`] saved; the error says what did not fit.
+pub fn load_resume_tensors(
+    agent: &mut dyn ContinuousAgent,
+    buffer: &mut ReplayBuffer,
+    map: &crate::checkpoint::TensorMap,
+) -> std::result::Result<(), String> {
+    agent.load_weights(map)?;
+    agent.load_optimizer_state(map)?;
+    buffer.load_named(map)
 }
 
 impl ContinuousTrainer {
@@ -154,37 +249,13 @@ impl ContinuousTrainer {
         let indices = probe.task().indices.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let test_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7e57_7e57_7e57_7e57);
-        let goal_test = GoalTest {
-            indices: indices.clone(),
-            tolerance: config.goal_tolerance,
-            euclidean: true,
-        };
-        let agent: Box<dyn ContinuousAgent> = match config.algo {
-            Algo::Pqm => Box::new(ContinuousPqm::new(
-                d,
-                action_dim,
-                indices.clone(),
-                config.pqm.clone(),
-                &mut rng,
-                device,
-            )?),
-            Algo::Ddpg => Box::new(Ddpg::new(
-                d,
-                action_dim,
-                goal_test,
-                t_len,
-                config.ddpg.clone(),
-                &mut rng,
-                device,
-            )?),
-            Algo::Dqn => unreachable!("refused by validate"),
-        };
         let shape = ReplayShape {
             state_dim: d,
             action_dim,
             goal_dim: indices.len(),
             episode_len: t_len,
         };
+        let agent = build_agent(&config, shape, &indices, &mut rng, device)?;
         let buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices);
         Ok(Self {
             config,
@@ -198,8 +269,80 @@ impl ContinuousTrainer {
             env_steps: 0,
             opt_steps: 0,
             dropped_episodes: 0,
+            wall_before: 0.0,
             started: Instant::now(),
+            records: Vec::new(),
         })
+    }
+
+    /// Continues the run saved in `run` by [`ContinuousTrainer::save`]:
+    /// networks, optimiser moments, normalisers, replay buffer, both RNG
+    /// streams, counters and the curve so far, so that the resumed run takes
+    /// exactly the steps the uninterrupted one would have. `epochs`, when
+    /// given, replaces the planned number of epochs.
+    pub fn resume(
+        run: &Path,
+        epochs: Option<usize>,
+        make_env: &EnvFactory,
+        device: &Device,
+    ) -> Result<Self> {
+        let path = resume_path(run);
+        let (map, metadata) = load_tensors_with_metadata(&path, device)?;
+        let corrupt = |reason: String| {
+            CoreError::from(CheckpointError::Corrupt {
+                path: path.clone(),
+                reason,
+            })
+        };
+        let meta: ResumeMeta = serde_json::from_str(
+            metadata
+                .get(RESUME_KEY)
+                .ok_or_else(|| corrupt(format!("no `{RESUME_KEY}` metadata")))?,
+        )
+        .map_err(|e| corrupt(format!("`{RESUME_KEY}` metadata: {e}")))?;
+        if meta.format != RESUME_FORMAT {
+            return Err(corrupt(format!(
+                "format {} (this build reads {RESUME_FORMAT})",
+                meta.format
+            )));
+        }
+        let mut config = meta.config.clone();
+        if let Some(n) = epochs {
+            config.epochs = n;
+        }
+        let mut trainer = Self::new(config, make_env, device)?;
+        let mismatch = |reason: String| {
+            CoreError::from(CheckpointError::Mismatch {
+                path: path.clone(),
+                reason,
+            })
+        };
+        load_resume_tensors(trainer.agent.as_mut(), &mut trainer.buffer, &map).map_err(mismatch)?;
+        trainer.rng = meta.rng;
+        trainer.test_rng = meta.test_rng;
+        trainer.epoch = meta.epoch;
+        trainer.env_steps = meta.env_steps;
+        trainer.opt_steps = meta.opt_steps;
+        trainer.dropped_episodes = meta.dropped_episodes;
+        trainer.wall_before = meta.wall_s;
+        trainer.records = meta.records;
+        Ok(trainer)
+    }
+
+    /// Epochs completed.
+    pub fn epoch(&self) -> usize {
+        self.epoch
+    }
+
+    /// The curve so far, one record per completed epoch (a resumed run's
+    /// includes the epochs before the resume).
+    pub fn records(&self) -> &[EpochRecord] {
+        &self.records
+    }
+
+    /// Environment and optimisation steps taken so far.
+    pub fn steps(&self) -> (u64, u64) {
+        (self.env_steps, self.opt_steps)
     }
 
     /// The run's configuration.
@@ -341,7 +484,7 @@ impl ContinuousTrainer {
         let (success_rate, median_time_to_goal) = self.evaluate()?;
         self.epoch += 1;
         let k = k.max(1) as f64;
-        Ok(EpochRecord {
+        let record = EpochRecord {
             epoch: self.epoch,
             env_steps: self.env_steps,
             opt_steps: self.opt_steps,
@@ -349,14 +492,45 @@ impl ContinuousTrainer {
             median_time_to_goal,
             value_loss: value / k,
             aimer_loss: aimer / k,
-            wall_s: self.started.elapsed().as_secs_f64(),
-        })
+            wall_s: self.wall_s(),
+        };
+        self.records.push(record);
+        Ok(record)
     }
 
-    /// Writes `run/model/weights.safetensors` and `run/model/config.yaml`.
+    /// Wall time of the run, including the epochs before a resume.
+    fn wall_s(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Writes `run/model/`: `weights.safetensors` (networks and
+    /// normalisers: what serving and transfer read), `config.yaml`, and
+    /// `resume.safetensors` (one atomic file: networks, optimiser moments,
+    /// replay buffer, and in its metadata the counters, RNG streams and the
+    /// curve so far).
     pub fn save(&self, run: &Path) -> Result<()> {
         let dir = run.join("model");
-        save_tensors(&dir.join("weights.safetensors"), &self.agent.weights()?)?;
+        let weights = self.agent.weights()?;
+        let resume = resume_tensors(self.agent.as_ref(), &self.buffer)?;
+        let meta = ResumeMeta {
+            format: RESUME_FORMAT,
+            config: self.config.clone(),
+            epoch: self.epoch,
+            env_steps: self.env_steps,
+            opt_steps: self.opt_steps,
+            dropped_episodes: self.dropped_episodes,
+            wall_s: self.wall_s(),
+            rng: self.rng.clone(),
+            test_rng: self.test_rng.clone(),
+            records: self.records.clone(),
+        };
+        let json = serde_json::to_string(&meta).map_err(|e| CoreError::Config(e.to_string()))?;
+        save_tensors_with_metadata(
+            &resume_path(run),
+            &resume,
+            [(RESUME_KEY.to_string(), json)].into(),
+        )?;
+        save_tensors(&dir.join("weights.safetensors"), &weights)?;
         let yaml =
             serde_norway::to_string(&self.config).map_err(|e| CoreError::Config(e.to_string()))?;
         let text = format!(

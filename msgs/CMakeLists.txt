@@ -1,0 +1,20 @@
+cmake_minimum_required(VERSION 3.8)
+project(pqm_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Goal.msg"
+  "msg/State.msg"
+  "msg/Target.msg"
+  "msg/Action.msg"
+  "msg/TransitionBatch.msg"
+  "msg/WeightsChunk.msg"
+  DEPENDENCIES builtin_interfaces std_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

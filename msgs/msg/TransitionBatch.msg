@@ -1,0 +1,15 @@
+# One finished episode, from a simulator to the trainer on /pqm/transitions.
+std_msgs/Header header
+# Publisher identity; `seq` counts this simulator's batches from 0 without
+# gaps, so the trainer can count what it missed.
+string sim_id
+uint64 seq
+uint64 episode
+# Environment name (fetch-reach, fetch-push, ...) and sizes.
+string env
+uint32 state_dim
+uint32 action_dim
+# (T + 1) * state_dim states, T * action_dim actions, the episode's goal.
+float32[] states
+float32[] actions
+float32[] goal

@@ -1,0 +1,375 @@
+//! The messages of the pqm node suite as serde types, serialised as CDR by
+//! ros2-client exactly as a ROS 2 node built from `msg/*.msg` would.
+//!
+//! - [`msg`]: this package's interfaces (`pqm_msgs/msg/*.msg` beside this
+//!   crate, buildable with colcon);
+//! - [`builtin_interfaces`], [`std_msgs`], [`rosgraph_msgs`],
+//!   [`sensor_msgs`], [`diagnostic_msgs`]: the standard messages the suite
+//!   publishes, with their upstream field layout.
+//!
+//! Every type is declared through [`message!`], which also records its
+//! fields and their ROS types ([`Message::fields`]); a test parses the
+//! `.msg` files and compares them with these lists, so the Rust types and
+//! the interface files cannot drift apart.
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+/// The ROS interface type of a Rust field type (`float32`, `string`,
+/// `std_msgs/Header`, `float32[]`, ...).
+pub trait RosType {
+    /// The type as written in a `.msg` file.
+    fn ros_type() -> String;
+}
+
+macro_rules! primitive {
+    ($($t:ty => $name:literal),* $(,)?) => {
+        $(impl RosType for $t {
+            fn ros_type() -> String {
+                $name.to_string()
+            }
+        })*
+    };
+}
+
+primitive!(
+    bool => "bool", u8 => "uint8", i8 => "int8", u16 => "uint16", i16 => "int16",
+    u32 => "uint32", i32 => "int32", u64 => "uint64", i64 => "int64",
+    f32 => "float32", f64 => "float64", String => "string",
+);
+
+impl<T: RosType> RosType for Vec<T> {
+    fn ros_type() -> String {
+        format!("{}[]", T::ros_type())
+    }
+}
+
+/// A ROS 2 message type.
+pub trait Message: Serialize + DeserializeOwned + Clone + Default + Send + 'static {
+    /// ROS package (`pqm_msgs`, `std_msgs`, ...).
+    const PACKAGE: &'static str;
+    /// Type name within the package (`Goal`, `Header`, ...).
+    const NAME: &'static str;
+    /// Fields in wire order: `(name, ROS type)`.
+    fn fields() -> Vec<(&'static str, String)>;
+    /// `package/Name`, as `ros2 topic echo` and launch files write it.
+    fn full_name() -> String {
+        format!("{}/{}", Self::PACKAGE, Self::NAME)
+    }
+    /// The DDS type name ROS 2 puts on the wire: `package::msg::dds_::Name_`.
+    fn dds_type_name() -> String {
+        format!("{}::msg::dds_::{}_", Self::PACKAGE, Self::NAME)
+    }
+}
+
+/// Declares a message struct and its [`Message`] schema from one list of
+/// fields, so the two cannot differ.
+#[macro_export]
+macro_rules! message {
+    ($(#[$meta:meta])* $package:literal / $name:ident {
+        $($(#[$fmeta:meta])* $field:ident : $ty:ty),* $(,)?
+    }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+        pub struct $name {
+            $($(#[$fmeta])* pub $field: $ty,)*
+        }
+
+        impl $crate::Message for $name {
+            const PACKAGE: &'static str = $package;
+            const NAME: &'static str = stringify!($name);
+            fn fields() -> Vec<(&'static str, String)> {
+                vec![$((stringify!($field), <$ty as $crate::RosType>::ros_type())),*]
+            }
+        }
+
+        impl $crate::RosType for $name {
+            fn ros_type() -> String {
+                format!("{}/{}", $package, stringify!($name))
+            }
+        }
+    };
+}
+
+pub mod builtin_interfaces {
+    //! `builtin_interfaces`: time stamps.
+    crate::message!(
+        /// A point in time: seconds and nanoseconds since the epoch (or since
+        /// the simulation's start, on `/clock`).
+        "builtin_interfaces" / Time { sec: i32, nanosec: u32 }
+    );
+
+    impl Time {
+        /// From nanoseconds.
+        pub fn from_nanos(nanos: u64) -> Self {
+            Self {
+                sec: (nanos / 1_000_000_000) as i32,
+                nanosec: (nanos % 1_000_000_000) as u32,
+            }
+        }
+
+        /// In nanoseconds (negative seconds read as 0).
+        pub fn as_nanos(&self) -> u64 {
+            u64::try_from(self.sec).unwrap_or(0) * 1_000_000_000 + u64::from(self.nanosec)
+        }
+
+        /// The system clock now.
+        pub fn now() -> Self {
+            let d = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap_or_default();
+            Self::from_nanos(d.as_nanos() as u64)
+        }
+    }
+}
+
+pub mod std_msgs {
+    //! `std_msgs/Header`.
+    use crate::builtin_interfaces::Time;
+    crate::message!(
+        /// Stamp and frame of a message.
+        "std_msgs" / Header { stamp: Time, frame_id: String }
+    );
+
+    impl Header {
+        /// A header stamped `stamp` in `frame_id`.
+        pub fn new(stamp: Time, frame_id: &str) -> Self {
+            Self {
+                stamp,
+                frame_id: frame_id.to_string(),
+            }
+        }
+    }
+}
+
+pub mod rosgraph_msgs {
+    //! `rosgraph_msgs/Clock` (`/clock`, for `use_sim_time`).
+    use crate::builtin_interfaces::Time;
+    crate::message!(
+        /// Simulation time.
+        "rosgraph_msgs" / Clock { clock: Time }
+    );
+}
+
+pub mod sensor_msgs {
+    //! `sensor_msgs/JointState` (`/joint_states`).
+    use crate::std_msgs::Header;
+    crate::message!(
+        /// Positions, velocities and efforts of named joints.
+        "sensor_msgs" / JointState {
+            header: Header,
+            name: Vec<String>,
+            position: Vec<f64>,
+            velocity: Vec<f64>,
+            effort: Vec<f64>,
+        }
+    );
+}
+
+pub mod diagnostic_msgs {
+    //! `diagnostic_msgs/DiagnosticArray` (`/diagnostics`).
+    use crate::std_msgs::Header;
+    crate::message!(
+        /// A named value.
+        "diagnostic_msgs" / KeyValue { key: String, value: String }
+    );
+    crate::message!(
+        /// The health of one component (`level`: 0 OK, 1 WARN, 2 ERROR, 3 STALE).
+        "diagnostic_msgs" / DiagnosticStatus {
+            level: u8,
+            name: String,
+            message: String,
+            hardware_id: String,
+            values: Vec<KeyValue>,
+        }
+    );
+    crate::message!(
+        /// Statuses published together.
+        "diagnostic_msgs" / DiagnosticArray { header: Header, status: Vec<DiagnosticStatus> }
+    );
+
+    /// `DiagnosticStatus` levels.
+    pub mod level {
+        pub const OK: u8 = 0;
+        pub const WARN: u8 = 1;
+        pub const ERROR: u8 = 2;
+        pub const STALE: u8 = 3;
+    }
+}
+
+pub mod msg {
+    //! `pqm_msgs/msg`: the suite's own interfaces (see `msgs/msg/*.msg`).
+    use crate::builtin_interfaces::Time;
+    use crate::std_msgs::Header;
+
+    crate::message!(
+        /// A goal for one task (`/pqm/goal`).
+        "pqm_msgs" / Goal { stamp: Time, task: String, values: Vec<f64> }
+    );
+    crate::message!(
+        /// The simulator's state after a step (`/pqm/state`).
+        "pqm_msgs" / State {
+            header: Header,
+            episode: u64,
+            step: u32,
+            observation: Vec<f32>,
+            achieved_goal: Vec<f32>,
+            desired_goal: Vec<f32>,
+        }
+    );
+    crate::message!(
+        /// An aimer's target state for a goal (`/pqm/target`).
+        "pqm_msgs" / Target {
+            header: Header,
+            task: String,
+            goal: Vec<f32>,
+            episode: u64,
+            step: u32,
+            target_state: Vec<f32>,
+            steps_to_go: f32,
+        }
+    );
+    crate::message!(
+        /// The actor's command for a state (`/pqm/action`).
+        "pqm_msgs" / Action {
+            header: Header,
+            episode: u64,
+            step: u32,
+            action: Vec<f32>,
+            steps_to_go: f32,
+            weights_version: u64,
+        }
+    );
+    crate::message!(
+        /// One finished episode for the trainer (`/pqm/transitions`).
+        "pqm_msgs" / TransitionBatch {
+            header: Header,
+            sim_id: String,
+            seq: u64,
+            episode: u64,
+            env: String,
+            state_dim: u32,
+            action_dim: u32,
+            states: Vec<f32>,
+            actions: Vec<f32>,
+            goal: Vec<f32>,
+        }
+    );
+    crate::message!(
+        /// A slice of a weights file (`/pqm/weights`).
+        "pqm_msgs" / WeightsChunk {
+            header: Header,
+            version: u64,
+            part: String,
+            index: u32,
+            count: u32,
+            total_bytes: u64,
+            hash: u64,
+            data: Vec<u8>,
+        }
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::msg::*;
+    use super::*;
+
+    /// Fields of a `.msg` file: `(name, type)`, comments and constants dropped.
+    fn parse_msg(text: &str) -> Vec<(String, String)> {
+        text.lines()
+            .map(|l| l.split('#').next().unwrap_or("").trim())
+            .filter(|l| !l.is_empty() && !l.contains('='))
+            .map(|l| {
+                let mut parts = l.split_whitespace();
+                let ty = parts.next().expect("type").to_string();
+                let name = parts.next().expect("field name").to_string();
+                (name, ty)
+            })
+            .collect()
+    }
+
+    fn check<M: Message>() {
+        let path = format!("{}/msg/{}.msg", env!("CARGO_MANIFEST_DIR"), M::NAME);
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let from_file = parse_msg(&text);
+        let from_rust: Vec<(String, String)> = M::fields()
+            .into_iter()
+            .map(|(n, t)| (n.to_string(), t))
+            .collect();
+        assert_eq!(
+            from_rust,
+            from_file,
+            "{} differs from {path}",
+            M::full_name()
+        );
+    }
+
+    #[test]
+    fn rust_types_match_their_msg_files() {
+        check::<Goal>();
+        check::<State>();
+        check::<Target>();
+        check::<Action>();
+        check::<TransitionBatch>();
+        check::<WeightsChunk>();
+    }
+
+    #[test]
+    fn every_msg_file_has_a_rust_type_and_is_in_cmakelists() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/msg");
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        let mut ours = [
+            Goal::NAME,
+            State::NAME,
+            Target::NAME,
+            Action::NAME,
+            TransitionBatch::NAME,
+            WeightsChunk::NAME,
+        ]
+        .map(|n| format!("{n}.msg"))
+        .to_vec();
+        ours.sort();
+        assert_eq!(names, ours);
+        let cmake = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/CMakeLists.txt"))
+            .unwrap();
+        for n in &ours {
+            assert!(
+                cmake.contains(&format!("\"msg/{n}\"")),
+                "{n} missing from CMakeLists.txt"
+            );
+        }
+    }
+
+    #[test]
+    fn the_parser_sees_a_changed_field() {
+        // The comparison above is only as good as the parser: a renamed or
+        // retyped field must show up.
+        let f = parse_msg("# c\nfloat32 x  # trailing\nint32 N=3\nstring[] names\n");
+        assert_eq!(
+            f,
+            vec![
+                ("x".to_string(), "float32".to_string()),
+                ("names".to_string(), "string[]".to_string())
+            ]
+        );
+        assert_ne!(Goal::fields()[2], ("values", "float32[]".to_string()));
+    }
+
+    #[test]
+    fn wire_names_follow_ros2() {
+        assert_eq!(Goal::dds_type_name(), "pqm_msgs::msg::dds_::Goal_");
+        assert_eq!(
+            diagnostic_msgs::DiagnosticArray::full_name(),
+            "diagnostic_msgs/DiagnosticArray"
+        );
+        assert_eq!(
+            State::fields()[0],
+            ("header", "std_msgs/Header".to_string())
+        );
+    }
+}

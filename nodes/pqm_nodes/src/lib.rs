@@ -1,0 +1,9 @@
+//! The pqm ROS 2 node suite on ros2-client (pure-Rust DDS, no ROS install):
+//! a shared node runner ([`node`]: `--ros-args`, parameters, logging,
+//! diagnostics, shutdown), the topic table ([`topics`]), and the nodes'
+//! logic, each a thin adapter between topics and `pqm_core` / `pqm_envs`.
+
+pub mod node;
+pub mod params;
+pub mod ros_args;
+pub mod topics;

@@ -1,0 +1,427 @@
+//! The shared runner of every node: `--ros-args`, `ROS_DOMAIN_ID`,
+//! declared parameters (served to `ros2 param`), `tracing` logs to stderr
+//! and `/rosout`, health on `/diagnostics`, clean shutdown on SIGINT and
+//! SIGTERM. A node's own code only creates its topics and runs its loop.
+
+use crate::params::{ParamSources, ParamSpec, Params};
+use crate::ros_args::{domain_id_from_env, resolve_topic, RosArgs};
+use crate::topics::{self, TopicSpec};
+use anyhow::{anyhow, bail, Context as _, Result};
+use pqm_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use pqm_msgs::std_msgs::Header;
+use pqm_msgs::Message;
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    Subscription,
+};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Duration;
+
+/// What a node is: its default name, a one-line description and its
+/// parameters.
+#[derive(Debug, Clone)]
+pub struct NodeSpec {
+    pub name: &'static str,
+    pub about: &'static str,
+    pub params: Vec<ParamSpec>,
+    /// Topics it uses, for `--help`.
+    pub topics: Vec<&'static TopicSpec>,
+}
+
+impl NodeSpec {
+    /// `--help`: usage, parameters with type, default, range and meaning.
+    pub fn help(&self) -> String {
+        let mut s = format!(
+            "{}: {}\n\nUsage: {} [--ros-args [--params-file FILE] [-p NAME:=VALUE]... [-r __ns:=/NS] [-r __node:=NAME] [-r FROM:=TO]... [--log-level LEVEL]]\n\nEnvironment: ROS_DOMAIN_ID (0..=232, default 0).\n\nParameters:\n",
+            self.name, self.about, self.name
+        );
+        for p in &self.params {
+            s += &format!(
+                "  {} ({}, default {}{}): {}\n      allowed: {}\n",
+                p.name,
+                p.type_name(),
+                crate::params::show(&p.default),
+                if p.read_only { ", read-only" } else { "" },
+                p.description,
+                p.allowed()
+            );
+        }
+        s += "\nTopics:\n";
+        for t in &self.topics {
+            s += &format!("  {} [{}]: {}\n", t.name, t.type_name, t.about);
+        }
+        s
+    }
+}
+
+/// Named counters and the current health, published on `/diagnostics`.
+#[derive(Debug, Default)]
+pub struct Health {
+    inner: Mutex<HealthState>,
+}
+
+#[derive(Debug, Default)]
+struct HealthState {
+    level: u8,
+    message: String,
+    counters: BTreeMap<String, u64>,
+    values: BTreeMap<String, String>,
+}
+
+impl Health {
+    /// Adds `n` to a counter (created at 0).
+    pub fn count(&self, name: &str, n: u64) {
+        let mut s = self.inner.lock().expect("health");
+        *s.counters.entry(name.to_string()).or_default() += n;
+    }
+
+    /// A counter's value.
+    pub fn counter(&self, name: &str) -> u64 {
+        let s = self.inner.lock().expect("health");
+        s.counters.get(name).copied().unwrap_or(0)
+    }
+
+    /// Sets a reported value.
+    pub fn set(&self, name: &str, value: impl ToString) {
+        let mut s = self.inner.lock().expect("health");
+        s.values.insert(name.to_string(), value.to_string());
+    }
+
+    /// Sets level (`diagnostic_msgs::level`) and message.
+    pub fn status(&self, level: u8, message: &str) {
+        let mut s = self.inner.lock().expect("health");
+        s.level = level;
+        s.message = message.to_string();
+    }
+
+    fn snapshot(&self, name: &str) -> DiagnosticStatus {
+        let s = self.inner.lock().expect("health");
+        let mut values: Vec<KeyValue> = s
+            .counters
+            .iter()
+            .map(|(k, v)| KeyValue {
+                key: k.clone(),
+                value: v.to_string(),
+            })
+            .collect();
+        values.extend(s.values.iter().map(|(k, v)| KeyValue {
+            key: k.clone(),
+            value: v.clone(),
+        }));
+        DiagnosticStatus {
+            level: s.level,
+            name: name.to_string(),
+            message: if s.message.is_empty() {
+                "ok".into()
+            } else {
+                s.message.clone()
+            },
+            hardware_id: String::new(),
+            values,
+        }
+    }
+}
+
+/// A started node.
+pub struct RosNode {
+    pub params: Params,
+    pub health: Arc<Health>,
+    node: Node,
+    _context: Context,
+    namespace: String,
+    name: String,
+    remaps: Vec<(String, String)>,
+    shutdown: Arc<AtomicBool>,
+    domain_id: u16,
+}
+
+/// The `/rosout` writer, set once the node exists (logs before that go to
+/// stderr only).
+static ROSOUT: OnceLock<(Mutex<Publisher<ros2_client::Log>>, String)> = OnceLock::new();
+
+/// Forwards this suite's `tracing` events (targets `pqm*`) to `/rosout`.
+struct RosoutLayer;
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
+    fn on_event(
+        &self,
+        event: &tracing::Event<'_>,
+        _ctx: tracing_subscriber::layer::Context<'_, S>,
+    ) {
+        let meta = event.metadata();
+        if !meta.target().starts_with("pqm") {
+            return;
+        }
+        let Some((writer, name)) = ROSOUT.get() else {
+            return;
+        };
+        let mut text = String::new();
+        event.record(&mut FieldText(&mut text));
+        let level = match *meta.level() {
+            tracing::Level::ERROR => ros2_client::Log::ERROR,
+            tracing::Level::WARN => ros2_client::Log::WARN,
+            tracing::Level::INFO => ros2_client::Log::INFO,
+            _ => ros2_client::Log::DEBUG,
+        };
+        let log = ros2_client::Log {
+            stamp: ros2_client::builtin_interfaces::Time::now(),
+            level,
+            name: name.clone(),
+            msg: text,
+            file: meta.file().unwrap_or("").to_string(),
+            function: meta.target().to_string(),
+            line: meta.line().unwrap_or(0),
+        };
+        if let Ok(w) = writer.try_lock() {
+            let _ = w.publish(log);
+        }
+    }
+}
+
+/// Renders an event's fields as `message key=value ...`.
+struct FieldText<'a>(&'a mut String);
+
+impl tracing::field::Visit for FieldText<'_> {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if !self.0.is_empty() {
+            self.0.push(' ');
+        }
+        if field.name() == "message" {
+            self.0.push_str(&format!("{value:?}"));
+        } else {
+            self.0.push_str(&format!("{}={value:?}", field.name()));
+        }
+    }
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            if !self.0.is_empty() {
+                self.0.push(' ');
+            }
+            self.0.push_str(value);
+        } else {
+            self.record_debug(field, &value);
+        }
+    }
+}
+
+fn init_logging(level: Option<&str>) {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::EnvFilter;
+    let filter = match level {
+        Some(l) => EnvFilter::new(format!("pqm={l},pqm_nodes={l},warn")),
+        None => EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| EnvFilter::new("pqm=info,pqm_nodes=info,warn")),
+    };
+    let _ = tracing_subscriber::registry()
+        .with(filter)
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_target(false),
+        )
+        .with(RosoutLayer)
+        .try_init();
+}
+
+/// `/ns/name` as a ros2-client `Name`.
+fn to_name(resolved: &str) -> Result<Name> {
+    let (ns, base) = resolved.rsplit_once('/').unwrap_or(("", resolved));
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow!("topic name `{resolved}`: {e:?}"))
+}
+
+fn type_name<M: Message>() -> MessageTypeName {
+    MessageTypeName::new(M::PACKAGE, M::NAME)
+}
+
+impl RosNode {
+    /// Starts a node from the process's command line; `--help` prints the
+    /// node's parameters and topics and exits.
+    pub fn from_env(spec: &NodeSpec) -> Result<Self> {
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        if args.iter().any(|a| a == "--help" || a == "-h") {
+            print!("{}", spec.help());
+            std::process::exit(0);
+        }
+        Self::start(spec, &args)
+    }
+
+    /// Starts a node: parses `args`, resolves parameters, joins the DDS
+    /// domain, declares and serves parameters, and starts the spinner,
+    /// the diagnostics publisher and the signal handlers.
+    pub fn start(spec: &NodeSpec, args: &[String]) -> Result<Self> {
+        let ros = RosArgs::parse(args).map_err(|e| anyhow!("{}: {e}", spec.name))?;
+        init_logging(ros.log_level.as_deref());
+        if let Some(extra) = ros.rest.first() {
+            bail!(
+                "{}: unexpected argument `{extra}` (node options go after --ros-args; see --help)",
+                spec.name
+            );
+        }
+        let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
+        let name = ros.node_name.clone().unwrap_or_else(|| spec.name.into());
+        let fqn = format!("{}/{name}", namespace.trim_end_matches('/'));
+        let (params, warnings) = Params::resolve(
+            &spec.params,
+            &fqn,
+            &ParamSources {
+                files: &ros.params_files,
+                overrides: &ros.overrides,
+            },
+        )
+        .map_err(|e| anyhow!("{fqn}: {e}"))?;
+        for w in warnings {
+            tracing::warn!(target: "pqm", "{w}");
+        }
+        let domain_id = domain_id_from_env().map_err(|e| anyhow!(e))?;
+        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
+            .map_err(|e| anyhow!("cannot join DDS domain {domain_id}: {e:?}"))?;
+        let mut options = NodeOptions::new()
+            .enable_rosout(true)
+            .start_parameter_services(true);
+        for (k, v) in params.values() {
+            options = options.declare_parameter(k, v.clone());
+        }
+        let specs = spec.params.clone();
+        options = options.parameter_validator(Box::new(move |name, value| {
+            let Some(s) = specs.iter().find(|s| s.name == name) else {
+                return Err(format!("no parameter `{name}`"));
+            };
+            if s.read_only {
+                return Err(format!("parameter `{name}` is read-only"));
+            }
+            s.check(value)
+        }));
+        let node_name =
+            NodeName::new(&namespace, &name).map_err(|e| anyhow!("node name {fqn}: {e:?}"))?;
+        let mut node = context
+            .new_node(node_name, options)
+            .map_err(|e| anyhow!("cannot create node {fqn}: {e:?}"))?;
+        let spinner = node
+            .spinner()
+            .map_err(|e| anyhow!("cannot start the spinner of {fqn}: {e:?}"))?;
+        std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                let _ = smol::block_on(spinner.spin());
+            })
+            .context("spinner thread")?;
+        let rosout_qos = topics::latched(1000);
+        let rosout = node
+            .create_publisher::<ros2_client::Log>(&context.get_rosout_topic(), Some(rosout_qos))
+            .map_err(|e| anyhow!("cannot create the /rosout writer: {e:?}"))?;
+        let _ = ROSOUT.set((
+            Mutex::new(rosout),
+            fqn.trim_start_matches('/').replace('/', "."),
+        ));
+        let shutdown = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
+        }
+        let mut this = Self {
+            params,
+            health: Arc::new(Health::default()),
+            node,
+            _context: context,
+            namespace,
+            name,
+            remaps: ros.remaps,
+            shutdown,
+            domain_id,
+        };
+        this.start_diagnostics()?;
+        for s in this.params.specs() {
+            tracing::debug!(target: "pqm", parameter = s.name, value = %crate::params::show(this.params.get(s.name)), source = this.params.source(s.name), "parameter");
+        }
+        tracing::info!(target: "pqm", node = %this.fqn(), domain_id, "started");
+        Ok(this)
+    }
+
+    /// `/ns/name`.
+    pub fn fqn(&self) -> String {
+        format!("{}/{}", self.namespace.trim_end_matches('/'), self.name)
+    }
+
+    /// The DDS domain.
+    pub fn domain_id(&self) -> u16 {
+        self.domain_id
+    }
+
+    /// The topic name after namespace and remapping.
+    pub fn resolve(&self, topic: &str) -> String {
+        resolve_topic(topic, &self.namespace, &self.name, &self.remaps)
+    }
+
+    /// A writer on `topic` with the topic's writer QoS.
+    pub fn publisher<M: Message>(&mut self, topic: &TopicSpec) -> Result<Publisher<M>> {
+        debug_assert_eq!(M::full_name(), topic.type_name);
+        let resolved = self.resolve(topic.name);
+        let t = self
+            .node
+            .create_topic(&to_name(&resolved)?, type_name::<M>(), &topic.writer)
+            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        self.node
+            .create_publisher(&t, Some(topic.writer.clone()))
+            .map_err(|e| anyhow!("writer on {resolved}: {e:?}"))
+    }
+
+    /// A reader on `topic` with the topic's reader QoS.
+    pub fn subscription<M: Message>(&mut self, topic: &TopicSpec) -> Result<Subscription<M>> {
+        debug_assert_eq!(M::full_name(), topic.type_name);
+        let resolved = self.resolve(topic.name);
+        let t = self
+            .node
+            .create_topic(&to_name(&resolved)?, type_name::<M>(), &topic.reader)
+            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        self.node
+            .create_subscription(&t, Some(topic.reader.clone()))
+            .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
+    }
+
+    /// False once SIGINT or SIGTERM arrived.
+    pub fn running(&self) -> bool {
+        !self.shutdown.load(Ordering::Relaxed)
+    }
+
+    /// The shutdown flag (set by SIGINT/SIGTERM), for loops on other threads.
+    pub fn shutdown_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.shutdown)
+    }
+
+    /// A current parameter value (it may have been changed by `ros2 param
+    /// set` when the parameter is dynamic).
+    pub fn live_param(&self, name: &str) -> ros2_client::ParameterValue {
+        self.node
+            .get_parameter(name)
+            .unwrap_or_else(|| self.params.get(name).clone())
+    }
+
+    fn start_diagnostics(&mut self) -> Result<()> {
+        let writer = self.publisher::<DiagnosticArray>(&topics::DIAGNOSTICS)?;
+        let health = Arc::clone(&self.health);
+        let stop = Arc::clone(&self.shutdown);
+        let name = self.fqn().trim_start_matches('/').replace('/', ".");
+        std::thread::Builder::new()
+            .name("diagnostics".into())
+            .spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    let msg = DiagnosticArray {
+                        header: Header::new(pqm_msgs::builtin_interfaces::Time::now(), ""),
+                        status: vec![health.snapshot(&name)],
+                    };
+                    let _ = writer.publish(msg);
+                    for _ in 0..10 {
+                        if stop.load(Ordering::Relaxed) {
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(100));
+                    }
+                }
+            })
+            .context("diagnostics thread")?;
+        Ok(())
+    }
+}
