@@ -35,6 +35,11 @@ lib="$site/libmujoco.so.3.17.0"
 mkdir -p "$deps/mujoco"
 ln -sfn "$(realpath "$lib")" "$deps/mujoco/libmujoco.so.3.17.0"
 ln -sfn libmujoco.so.3.17.0 "$deps/mujoco/libmujoco.so"
+# Eclipse Cyclone DDS, the foreign ROS 2 middleware of the interop tests.
+if ! "$py" -c 'import cyclonedds' 2>/dev/null; then
+    echo "setup: installing cyclonedds 11.0.1 (ROS 2 interop peer) into $venv"
+    "$venv/bin/pip" install -q --disable-pip-version-check "cyclonedds==11.0.1"
+fi
 assets=$("$py" -c 'import os, gymnasium_robotics; print(os.path.join(os.path.dirname(gymnasium_robotics.__file__), "envs", "assets"))')
 [ -f "$assets/fetch/push.xml" ] || { echo "setup: Fetch assets not found in $assets" >&2; exit 1; }
 ln -sfn "$(realpath "$assets")" "$deps/assets"

@@ -9,3 +9,6 @@ float32[] observation
 float32[] achieved_goal
 # The episode's goal currently pursued (empty when none).
 float32[] desired_goal
+# True in training episodes: the policy explores. False in test episodes
+# and when serving: the policy acts greedily.
+bool explore

@@ -215,6 +215,7 @@ pub mod msg {
             observation: Vec<f32>,
             achieved_goal: Vec<f32>,
             desired_goal: Vec<f32>,
+            explore: bool,
         }
     );
     crate::message!(

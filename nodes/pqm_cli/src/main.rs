@@ -5,6 +5,7 @@ mod accuracy;
 mod bench;
 mod plot;
 mod replay;
+mod ros;
 mod study;
 mod train;
 mod train_fetch;
@@ -44,6 +45,11 @@ enum Command {
     /// tasks, PQM with the metric transferred from `last` to `first`, three
     /// seeds; prints a summary and its wall time.
     Study(study::StudyArgs),
+    /// Publish a goal on pqm/goal (like `ros2 topic pub`) and print the
+    /// aimer's target; with --follow, the arm's progress to the goal.
+    Goal(ros::GoalArgs),
+    /// Print a suite topic's messages as JSON lines (like `ros2 topic echo`).
+    Echo(ros::EchoArgs),
 }
 
 fn main() {
@@ -70,6 +76,8 @@ fn main() {
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Goal(args) => ros::goal(args),
+        Command::Echo(args) => ros::echo(args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

@@ -3,7 +3,12 @@
 //! diagnostics, shutdown), the topic table ([`topics`]), and the nodes'
 //! logic, each a thin adapter between topics and `pqm_core` / `pqm_envs`.
 
+pub mod aimer_node;
+pub mod model;
 pub mod node;
 pub mod params;
+pub mod policy_node;
 pub mod ros_args;
+pub mod sim_node;
 pub mod topics;
+pub mod trainer_node;

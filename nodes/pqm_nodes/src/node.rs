@@ -206,20 +206,25 @@ impl tracing::field::Visit for FieldText<'_> {
     }
 }
 
+/// The DDS libraries stay quiet (RustDDS logs errors for every entity
+/// dropped at shutdown); ros2-client reports errors.
+const QUIET: &str = "ros2_client=error,rustdds=off,warn";
+
 fn init_logging(level: Option<&str>) {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
     use tracing_subscriber::EnvFilter;
     let filter = match level {
-        Some(l) => EnvFilter::new(format!("pqm={l},pqm_nodes={l},warn")),
+        Some(l) => EnvFilter::new(format!("pqm={l},pqm_nodes={l},{QUIET}")),
         None => EnvFilter::try_from_default_env()
-            .unwrap_or_else(|_| EnvFilter::new("pqm=info,pqm_nodes=info,warn")),
+            .unwrap_or_else(|_| EnvFilter::new(format!("pqm=info,pqm_nodes=info,{QUIET}"))),
     };
     let _ = tracing_subscriber::registry()
         .with(filter)
         .with(
             tracing_subscriber::fmt::layer()
                 .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
                 .with_target(false),
         )
         .with(RosoutLayer)
@@ -286,11 +291,14 @@ impl RosNode {
             options = options.declare_parameter(k, v.clone());
         }
         let specs = spec.params.clone();
+        // Declaring runs the validator too: read-only applies once started.
+        let started = Arc::new(AtomicBool::new(false));
+        let started_v = Arc::clone(&started);
         options = options.parameter_validator(Box::new(move |name, value| {
             let Some(s) = specs.iter().find(|s| s.name == name) else {
                 return Err(format!("no parameter `{name}`"));
             };
-            if s.read_only {
+            if s.read_only && started_v.load(Ordering::Relaxed) {
                 return Err(format!("parameter `{name}` is read-only"));
             }
             s.check(value)
@@ -300,6 +308,7 @@ impl RosNode {
         let mut node = context
             .new_node(node_name, options)
             .map_err(|e| anyhow!("cannot create node {fqn}: {e:?}"))?;
+        started.store(true, Ordering::Relaxed);
         let spinner = node
             .spinner()
             .map_err(|e| anyhow!("cannot start the spinner of {fqn}: {e:?}"))?;
@@ -423,5 +432,53 @@ impl RosNode {
             })
             .context("diagnostics thread")?;
         Ok(())
+    }
+}
+
+/// Waits up to `timeout` for the next sample of `sub`: `None` on timeout,
+/// `Some(Err)` for a sample that could not be decoded (the caller counts
+/// and drops it).
+pub fn take_timeout<M: 'static + serde::de::DeserializeOwned>(
+    sub: &Subscription<M>,
+    timeout: Duration,
+) -> Option<ros2_client::ReadResult<(M, ros2_client::MessageInfo)>> {
+    // A sample already waiting costs no executor round trip.
+    match sub.take() {
+        Ok(Some(x)) => return Some(Ok(x)),
+        Err(e) => return Some(Err(e)),
+        Ok(None) => {}
+    }
+    smol::block_on(smol::future::or(
+        async { Some(sub.async_take().await) },
+        async {
+            smol::Timer::after(timeout).await;
+            None
+        },
+    ))
+}
+
+/// A node executable's `main`: starts the node (a bad argument or
+/// parameter stops here with exit code 2 and a message naming it), runs
+/// it (a failure: exit code 1), and exits 0 after a clean shutdown.
+pub fn main(spec: &NodeSpec, run: fn(RosNode) -> Result<()>) -> std::process::ExitCode {
+    // One compute thread per node: the suite shares the machine's cores.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let node = match RosNode::from_env(spec) {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("{}: error: {e:#}", spec.name);
+            return std::process::ExitCode::from(2);
+        }
+    };
+    let name = node.fqn();
+    match run(node) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!(target: "pqm", "{name} failed: {e:#}");
+            eprintln!("{name}: error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
     }
 }

@@ -213,6 +213,36 @@ impl ContinuousPqm {
             .to_vec1()?)
     }
 
+    /// The actor's actions `a(s, s')` toward given target states (raw units).
+    pub fn act_toward(&self, states: &[f32], targets: &[f32]) -> Result<Vec<f32>> {
+        let s = self.norm_states(states)?;
+        let t = self.norm_states(targets)?;
+        Ok(Self::pre(&self.actor, &s, &t, true)?
+            .tanh()?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// `f(s, s', a)` for given actions.
+    pub fn estimate_action(
+        &self,
+        states: &[f32],
+        targets: &[f32],
+        actions: &[f32],
+    ) -> Result<Vec<f32>> {
+        let s = self.norm_states(states)?;
+        let t = self.norm_states(targets)?;
+        let a = matrix(actions, self.action_dim, &self.device)?;
+        Ok(Self::f(&self.critic, &s, &t, &a, true)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// State, action and goal sizes.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.state_dim, self.action_dim, self.goal_indices.len())
+    }
+
     fn stats(&self) -> Result<(Tensor, Tensor)> {
         let d = self.state_dim;
         Ok((

@@ -479,6 +479,22 @@ impl FetchEnv {
         self.observe(None)
     }
 
+    /// Name, position and velocity of every hinge and slide joint (arm,
+    /// torso, head, fingers): what `/joint_states` carries.
+    pub fn joint_states(&self) -> Vec<(String, f64, f64)> {
+        let (qpos, qvel) = (self.sim.qpos(), self.sim.qvel());
+        self.sim
+            .joint_names()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(j, name)| {
+                let (kind, qa, va) = self.sim.joint(j);
+                // mjJNT_SLIDE = 2, mjJNT_HINGE = 3.
+                (kind == 2 || kind == 3).then(|| (name, qpos[qa], qvel[va]))
+            })
+            .collect()
+    }
+
     /// The state to save (qpos, qvel, time, goal, mocap).
     pub fn state(&self) -> FetchState {
         FetchState {

@@ -1,0 +1,100 @@
+#!/usr/bin/env bash
+# Starts the whole pqm suite (fetch_sim + pqm_node + one aimer per task +
+# trainer_node) on one machine; Ctrl-C stops every node.
+set -euo pipefail
+usage() {
+  cat <<'HELP'
+Usage: launch_scripts/suite.sh [options]
+
+Starts fetch_sim, pqm_node, one aimer_node per task and (unless --serve)
+trainer_node, each with the params files, and writes each node's log to the
+run folder. Ctrl-C (or SIGTERM) stops every node; the script exits non-zero
+if a node dies during start-up.
+
+Options:
+  --task fetch-reach|fetch-push   the simulated task (default fetch-reach)
+  --serve                  serve a trained checkpoint in real time, no trainer
+                           (default checkpoint: checkpoints/<task>-pqm)
+  --weights DIR            the checkpoint run folder to serve
+  --domain-id N            DDS domain (default: $ROS_DOMAIN_ID, else 0)
+  --params FILE            an extra params file, applied after the defaults
+  --run DIR                run folder for logs (default runs/suite-<time>)
+  --realtime               train with the 25 Hz real-time clock instead of lockstep
+  -h, --help               this text
+HELP
+}
+root="$(cd "$(dirname "$0")/.." && pwd)"
+task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --task) task="$2"; shift 2 ;;
+    --serve) serve=1; shift ;;
+    --weights) weights="$2"; shift 2 ;;
+    --domain-id) domain="$2"; shift 2 ;;
+    --params) extra="$2"; shift 2 ;;
+    --run) run="$2"; shift 2 ;;
+    --realtime) clock=realtime; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "suite.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+case "$task" in fetch-reach|fetch-push|fetch-slide|fetch-pick-and-place) ;; *) echo "suite.sh: --task $task: expected fetch-reach, fetch-push, fetch-slide or fetch-pick-and-place" >&2; exit 2 ;; esac
+short="${task#fetch-}"; short="${short//-/_}"
+bin="${PQM_BIN_DIR:-$root/target/release}"
+for b in fetch_sim pqm_node aimer_node trainer_node; do
+  [ -x "$bin/$b" ] || { echo "suite.sh: $bin/$b is missing: run ./scripts/setup.sh (or set PQM_BIN_DIR)" >&2; exit 2; }
+done
+run="${run:-$root/runs/suite-$(date +%Y%m%d-%H%M%S)}"
+mkdir -p "$run"
+export ROS_DOMAIN_ID="$domain"
+common=(--params-file "$root/params/suite.yaml")
+[ -n "$extra" ] && common+=(--params-file "$extra")
+if [ "$serve" = 1 ]; then
+  weights="${weights:-$root/checkpoints/${task}-pqm}"
+  [ -f "$weights/model/weights.safetensors" ] || { echo "suite.sh: no checkpoint at $weights (expected model/weights.safetensors)" >&2; exit 2; }
+  set_common=(-p "env:=$task" -p "weights:=$weights")
+  sim_args=(-p mode:=serve -p clock_mode:=realtime)
+  pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02)
+else
+  set_common=(-p "env:=$task")
+  sim_args=(-p mode:=training -p "clock_mode:=$clock")
+  pqm_args=()
+fi
+pids=()
+names=()
+start() { # name binary args...
+  local name="$1" b="$2"; shift 2
+  "$bin/$b" --ros-args "${common[@]}" "$@" >"$run/$name.log" 2>&1 &
+  pids+=($!); names+=("$name")
+}
+stop_all() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+}
+trap 'stop_all; echo "suite stopped; logs in $run"; exit 0' INT TERM
+if [ "$serve" = 0 ]; then
+  start trainer trainer_node -r __node:=trainer_node "${set_common[@]}" -p "checkpoint_dir:=$run/trainer"
+fi
+start pqm pqm_node -r __node:=pqm_node "${set_common[@]}" "${pqm_args[@]}"
+start "aimer_$short" aimer_node -r "__node:=aimer_$short" "${set_common[@]}" -p "task:=$short"
+sleep 1
+start sim fetch_sim -r __node:=fetch_sim -p "env:=$task" "${sim_args[@]}"
+sleep 2
+for i in "${!pids[@]}"; do
+  if ! kill -0 "${pids[$i]}" 2>/dev/null; then
+    echo "suite.sh: ${names[$i]} died at start-up:" >&2
+    tail -n 20 "$run/${names[$i]}.log" >&2
+    stop_all
+    exit 1
+  fi
+done
+echo "suite running on domain $domain (${names[*]}); logs in $run; Ctrl-C stops it"
+while :; do
+  for i in "${!pids[@]}"; do
+    if ! kill -0 "${pids[$i]}" 2>/dev/null; then
+      echo "suite.sh: ${names[$i]} exited; stopping the suite (log: $run/${names[$i]}.log)" >&2
+      stop_all; exit 1
+    fi
+  done
+  sleep 1
+done

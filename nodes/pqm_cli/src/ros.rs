@@ -1,0 +1,201 @@
+//! `pqm goal` and `pqm echo`: stand-ins for `ros2 topic pub` and `ros2
+//! topic echo` on the suite's topics where ROS 2 is not installed.
+
+use anyhow::{anyhow, bail, Result};
+use clap::Args;
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::msg::{Goal, State, Target};
+use pqm_msgs::Message;
+use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::topics::{self, TopicSpec};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Args)]
+pub struct GoalArgs {
+    /// Task: reach, push, slide or pick_and_place.
+    pub task: String,
+    /// Target values of the task's goal coordinates (Fetch: x y z in metres).
+    #[arg(allow_negative_numbers = true, num_args = 1..)]
+    pub values: Vec<f64>,
+    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Follow the arm: print the distance of the achieved goal to this goal
+    /// on every state until it is within 0.05 m (or --timeout).
+    #[arg(long)]
+    pub follow: bool,
+    /// Seconds to wait for the aimer's answer (and, with --follow, for the goal).
+    #[arg(long, default_value_t = 30.0)]
+    pub timeout: f64,
+    /// Namespace of the suite (as `-r __ns:=` of its nodes).
+    #[arg(long, default_value = "/")]
+    pub namespace: String,
+}
+
+#[derive(Debug, Args)]
+pub struct EchoArgs {
+    /// Topic: pqm/goal, pqm/state, pqm/target, pqm/action, pqm/transitions,
+    /// pqm/weights, /clock, joint_states, /diagnostics.
+    pub topic: String,
+    /// Stop after this many messages (default: until Ctrl-C).
+    #[arg(long)]
+    pub count: Option<usize>,
+    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Give up after this many seconds without a message.
+    #[arg(long)]
+    pub timeout: Option<f64>,
+    /// Namespace of the suite.
+    #[arg(long, default_value = "/")]
+    pub namespace: String,
+}
+
+fn client(name: &'static str, domain_id: Option<u16>, namespace: &str) -> Result<RosNode> {
+    if let Some(d) = domain_id {
+        std::env::set_var("ROS_DOMAIN_ID", d.to_string());
+    }
+    let spec = NodeSpec {
+        name,
+        about: "pqm command-line client",
+        params: vec![],
+        topics: vec![],
+    };
+    let args: Vec<String> = ["--ros-args", "-r", &format!("__ns:={namespace}")]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    RosNode::start(&spec, &args)
+}
+
+pub fn goal(args: GoalArgs) -> Result<()> {
+    let mut node = client("pqm_goal", args.domain_id, &args.namespace)?;
+    let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
+    let target_sub = node.subscription::<Target>(&topics::TARGET)?;
+    let state_sub = node.subscription::<State>(&topics::STATE)?;
+    let goal = Goal {
+        stamp: Time::now(),
+        task: args.task.clone(),
+        values: args.values.clone(),
+    };
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    // Discovery takes a moment: republish until the aimer answers.
+    let mut answered = None;
+    while answered.is_none() && Instant::now() < deadline && node.running() {
+        goal_pub
+            .publish(goal.clone())
+            .map_err(|e| anyhow!("cannot publish the goal: {e:?}"))?;
+        let until = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < until {
+            if let Some(Ok((t, _))) = take_timeout(&target_sub, Duration::from_millis(50)) {
+                let same = t.task == goal.task
+                    && t.goal.len() == goal.values.len()
+                    && t.goal
+                        .iter()
+                        .zip(&goal.values)
+                        .all(|(a, b)| (f64::from(*a) - b).abs() < 1e-5);
+                if same {
+                    answered = Some(t);
+                    break;
+                }
+            }
+        }
+    }
+    let Some(t) = answered else {
+        bail!(
+            "no aimer answered the goal within {:.0} s (is an aimer_node with task `{}` running on domain {}?)",
+            args.timeout,
+            args.task,
+            node.domain_id()
+        );
+    };
+    println!(
+        "target for {} {:?}: {:?} (estimated steps to go {:.1})",
+        t.task, t.goal, t.target_state, t.steps_to_go
+    );
+    if !args.follow {
+        return Ok(());
+    }
+    let start = Instant::now();
+    while Instant::now() < deadline && node.running() {
+        let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) else {
+            continue;
+        };
+        if s.desired_goal != t.goal {
+            continue;
+        }
+        let dist = s
+            .achieved_goal
+            .iter()
+            .zip(&s.desired_goal)
+            .map(|(a, g)| (a - g).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        println!(
+            "t={:5.2}s episode {} step {:3}: distance to goal {:.3} m",
+            start.elapsed().as_secs_f64(),
+            s.episode,
+            s.step,
+            dist
+        );
+        if dist < 0.05 {
+            println!("goal reached in {} steps", s.step);
+            return Ok(());
+        }
+    }
+    bail!("goal not reached within {:.0} s", args.timeout)
+}
+
+fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
+    let sub = node.subscription::<M>(topic)?;
+    let mut n = 0usize;
+    let mut last = Instant::now();
+    while node.running() && args.count.is_none_or(|c| n < c) {
+        match take_timeout(&sub, Duration::from_millis(200)) {
+            Some(Ok((m, _))) => {
+                println!("{}", serde_json::to_string(&m)?);
+                n += 1;
+                last = Instant::now();
+            }
+            Some(Err(e)) => eprintln!("undecodable sample: {e:?}"),
+            None => {
+                if let Some(t) = args.timeout {
+                    if last.elapsed().as_secs_f64() > t {
+                        bail!("no message on {} for {t} s", node.resolve(topic.name));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+pub fn echo(args: EchoArgs) -> Result<()> {
+    let topic = topics::find(&args.topic).ok_or_else(|| {
+        anyhow!(
+            "unknown topic `{}`: known topics are {}",
+            args.topic,
+            topics::ALL
+                .iter()
+                .map(|t| t.name)
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    })?;
+    let mut node = client("pqm_echo", args.domain_id, &args.namespace)?;
+    use pqm_msgs::{diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs};
+    match topic.type_name {
+        "pqm_msgs/Goal" => echo_as::<msg::Goal>(&mut node, topic, &args),
+        "pqm_msgs/State" => echo_as::<msg::State>(&mut node, topic, &args),
+        "pqm_msgs/Target" => echo_as::<msg::Target>(&mut node, topic, &args),
+        "pqm_msgs/Action" => echo_as::<msg::Action>(&mut node, topic, &args),
+        "pqm_msgs/TransitionBatch" => echo_as::<msg::TransitionBatch>(&mut node, topic, &args),
+        "pqm_msgs/WeightsChunk" => echo_as::<msg::WeightsChunk>(&mut node, topic, &args),
+        "rosgraph_msgs/Clock" => echo_as::<rosgraph_msgs::Clock>(&mut node, topic, &args),
+        "sensor_msgs/JointState" => echo_as::<sensor_msgs::JointState>(&mut node, topic, &args),
+        "diagnostic_msgs/DiagnosticArray" => {
+            echo_as::<diagnostic_msgs::DiagnosticArray>(&mut node, topic, &args)
+        }
+        other => bail!("no decoder for {other}"),
+    }
+}

@@ -1,0 +1,293 @@
+//! The networks the policy nodes serve, and how weights travel: a
+//! safetensors file cut into `WeightsChunk`s, reassembled, checked (size,
+//! FNV-1a hash, tensor names and shapes) and swapped in whole, or refused
+//! with the previous weights kept.
+
+use crate::params::{ParamSpec, Params, Range};
+use anyhow::{anyhow, Context, Result};
+use candle_core::Device;
+use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
+use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
+use pqm_envs::fetch::FetchTask;
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::msg::WeightsChunk;
+use pqm_msgs::std_msgs::Header;
+use rand::SeedableRng;
+use ros2_client::ParameterValue as V;
+use std::path::Path;
+
+/// Bytes per `WeightsChunk` (under RustDDS's comfortable sample size).
+pub const CHUNK_BYTES: usize = 60_000;
+
+/// Parameters shared by every node that holds the networks.
+pub fn model_params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new("env", V::String("fetch-reach".into()), Range::OneOf(&FetchTask::NAMES), "Fetch task the networks are for (sets the state size)"),
+        ParamSpec::new("weights", V::String(String::new()), Range::Any, "run folder written by `pqm train` or trainer_node (its model/weights.safetensors and model/config.yaml); empty: fresh networks, updated from pqm/weights"),
+        ParamSpec::new("hidden", V::IntegerArray(vec![512, 512, 512]), Range::Int(1, 8192), "critic and actor hidden layers (fresh networks)"),
+        ParamSpec::new("aimer_hidden", V::IntegerArray(vec![256, 256, 256]), Range::Int(1, 8192), "aimer hidden layers (fresh networks)"),
+        ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of fresh networks and exploration"),
+    ]
+}
+
+/// The network configuration a node's parameters describe.
+pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
+    let sizes = |name: &str| match p.get(name) {
+        V::IntegerArray(v) => v.iter().map(|&x| x as usize).collect(),
+        _ => unreachable!("declared as integer[]"),
+    };
+    ContinuousPqmConfig {
+        hidden: sizes("hidden"),
+        aimer_hidden: sizes("aimer_hidden"),
+        ..ContinuousPqmConfig::default()
+    }
+}
+
+/// A served continuous PQM and the version of its weights.
+pub struct Model {
+    pub agent: ContinuousPqm,
+    pub version: u64,
+}
+
+impl Model {
+    /// From the node's parameters: the `weights` run folder, or fresh networks.
+    pub fn from_params(p: &Params) -> Result<Self> {
+        let task = FetchTask::parse(p.str("env")).map_err(|e| anyhow!("{e}"))?;
+        let weights = p.str("weights");
+        if weights.is_empty() {
+            return Self::fresh(task, pqm_config(p), p.i64("seed") as u64);
+        }
+        Self::load(Path::new(weights), task)
+    }
+
+    /// Fresh networks for `task`.
+    pub fn fresh(task: FetchTask, config: ContinuousPqmConfig, seed: u64) -> Result<Self> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let agent = ContinuousPqm::new(
+            task.obs_dim(),
+            4,
+            task.goal_indices(),
+            config,
+            &mut rng,
+            &Device::Cpu,
+        )?;
+        Ok(Self { agent, version: 0 })
+    }
+
+    /// A run folder's networks (`model/config.yaml` gives their sizes).
+    pub fn load(run: &Path, task: FetchTask) -> Result<Self> {
+        let cfg_path = run.join("model").join("config.yaml");
+        let text = std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("weights: cannot read {}", cfg_path.display()))?;
+        let config: pqm_core::continuous::ContinuousTrainConfig = serde_norway::from_str(&text)
+            .with_context(|| {
+                format!(
+                    "weights: {} is not a Fetch run configuration",
+                    cfg_path.display()
+                )
+            })?;
+        if config.env != task.name() {
+            anyhow::bail!(
+                "weights: {} was trained on {}, this node runs {}",
+                run.display(),
+                config.env,
+                task.name()
+            );
+        }
+        let mut model = Self::fresh(task, config.pqm.clone(), config.seed)?;
+        let map = load_tensors(&run.join("model").join("weights.safetensors"), &Device::Cpu)?;
+        model
+            .agent
+            .load_weights(&map)
+            .map_err(|e| anyhow!("weights: {}: {e}", run.display()))?;
+        model.version = 1;
+        Ok(model)
+    }
+
+    /// Swaps in a weights file received as bytes, if it is newer and fits;
+    /// otherwise the current weights stay and the error says why.
+    pub fn apply(&mut self, version: u64, bytes: &[u8]) -> Result<(), String> {
+        if version <= self.version {
+            return Err(format!(
+                "weights version {version} is not newer than the one in use ({})",
+                self.version
+            ));
+        }
+        let map = tensors_from_bytes(bytes, &Device::Cpu)
+            .map_err(|e| format!("weights version {version} is corrupt: {e}"))?;
+        self.agent
+            .load_weights(&map)
+            .map_err(|e| format!("weights version {version} does not fit: {e}"))?;
+        self.version = version;
+        Ok(())
+    }
+}
+
+/// FNV-1a, 64 bits: the integrity check of a reassembled weights file.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// Cuts a weights file into chunks for `pqm/weights`.
+pub fn to_chunks(version: u64, part: &str, bytes: &[u8]) -> Vec<WeightsChunk> {
+    let count = bytes.len().div_ceil(CHUNK_BYTES).max(1) as u32;
+    let hash = fnv1a(bytes);
+    (0..count)
+        .map(|i| {
+            let lo = i as usize * CHUNK_BYTES;
+            let hi = (lo + CHUNK_BYTES).min(bytes.len());
+            WeightsChunk {
+                header: Header::new(Time::now(), ""),
+                version,
+                part: part.to_string(),
+                index: i,
+                count,
+                total_bytes: bytes.len() as u64,
+                hash,
+                data: bytes[lo..hi].to_vec(),
+            }
+        })
+        .collect()
+}
+
+/// The agent's networks as one weights file.
+pub fn weights_bytes(agent: &dyn ContinuousAgent) -> Result<Vec<u8>> {
+    tensors_to_bytes(&agent.weights()?).map_err(|e| anyhow!("cannot serialise weights: {e}"))
+}
+
+/// Reassembles chunks of one version at a time; a newer version's first
+/// chunk discards an incomplete older one.
+#[derive(Debug, Default)]
+pub struct Assembler {
+    version: u64,
+    count: u32,
+    total: u64,
+    hash: u64,
+    chunks: Vec<Option<Vec<u8>>>,
+}
+
+impl Assembler {
+    /// Adds a chunk; returns the whole file once every chunk of its version
+    /// arrived and the size and hash check out. Errors name what is wrong
+    /// (the chunk is dropped).
+    pub fn push(&mut self, c: WeightsChunk) -> Result<Option<(u64, Vec<u8>)>, String> {
+        if c.count == 0 || c.index >= c.count || c.count > 100_000 {
+            return Err(format!(
+                "weights chunk {}/{} of version {} is malformed",
+                c.index, c.count, c.version
+            ));
+        }
+        if c.version != self.version || c.count != self.count || c.hash != self.hash {
+            if c.version < self.version {
+                return Err(format!(
+                    "weights chunk of version {} is older than version {} being assembled",
+                    c.version, self.version
+                ));
+            }
+            *self = Self {
+                version: c.version,
+                count: c.count,
+                total: c.total_bytes,
+                hash: c.hash,
+                chunks: vec![None; c.count as usize],
+            };
+        }
+        self.chunks[c.index as usize] = Some(c.data);
+        if self.chunks.iter().any(Option::is_none) {
+            return Ok(None);
+        }
+        let bytes: Vec<u8> = self
+            .chunks
+            .iter_mut()
+            .flat_map(|c| c.take().unwrap_or_default())
+            .collect();
+        let version = self.version;
+        self.chunks = vec![None; self.count as usize];
+        if bytes.len() as u64 != self.total || fnv1a(&bytes) != self.hash {
+            return Err(format!(
+                "weights version {version}: reassembled {} bytes with hash {:016x}, expected {} bytes with hash {:016x}",
+                bytes.len(),
+                fnv1a(&bytes),
+                self.total,
+                self.hash
+            ));
+        }
+        Ok(Some((version, bytes)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny(seed: u64) -> Model {
+        let config = ContinuousPqmConfig {
+            hidden: vec![8],
+            aimer_hidden: vec![8],
+            ..Default::default()
+        };
+        Model::fresh(FetchTask::Reach, config, seed).unwrap()
+    }
+
+    #[test]
+    fn weights_travel_in_chunks_and_swap_whole() {
+        let source = tiny(1);
+        let mut served = tiny(2);
+        let bytes = weights_bytes(&source.agent).unwrap();
+        let mut chunks = to_chunks(3, "metric", &bytes);
+        chunks.reverse(); // arrival order does not matter
+        let mut asm = Assembler::default();
+        let mut done = None;
+        for c in chunks {
+            if let Some(x) = asm.push(c).unwrap() {
+                done = Some(x);
+            }
+        }
+        let (version, file) = done.expect("complete");
+        served.apply(version, &file).unwrap();
+        let s = [0.1f32; 10];
+        assert_eq!(
+            served.agent.act_toward(&s, &s).unwrap(),
+            source.agent.act_toward(&s, &s).unwrap()
+        );
+        assert_eq!(served.version, 3);
+        // Older or equal versions are refused.
+        let err = served.apply(2, &file).unwrap_err();
+        assert!(err.contains("not newer"), "{err}");
+    }
+
+    #[test]
+    fn corrupt_and_mismatched_weights_are_refused_and_the_old_ones_kept() {
+        let mut served = tiny(2);
+        let s = [0.1f32; 10];
+        let before = served.agent.act_toward(&s, &s).unwrap();
+        let err = served.apply(5, b"not a safetensors file").unwrap_err();
+        assert!(err.contains("corrupt"), "{err}");
+        let big = Model::fresh(
+            FetchTask::Reach,
+            ContinuousPqmConfig {
+                hidden: vec![16],
+                aimer_hidden: vec![8],
+                ..Default::default()
+            },
+            1,
+        )
+        .unwrap();
+        let err = served
+            .apply(6, &weights_bytes(&big.agent).unwrap())
+            .unwrap_err();
+        assert!(err.contains("does not fit"), "{err}");
+        assert_eq!(served.agent.act_toward(&s, &s).unwrap(), before);
+        assert_eq!(served.version, 0);
+        // A chunk with flipped bytes fails the hash.
+        let bytes = weights_bytes(&tiny(1).agent).unwrap();
+        let mut chunks = to_chunks(7, "metric", &bytes);
+        chunks[0].data[10] ^= 0xff;
+        let mut asm = Assembler::default();
+        let results: Vec<_> = chunks.into_iter().map(|c| asm.push(c)).collect();
+        let err = results.last().unwrap().clone().unwrap_err();
+        assert!(err.contains("hash"), "{err}");
+    }
+}

@@ -1,0 +1,200 @@
+//! `pqm_node` (quasi-metric + actor): for each state on `pqm/state` and the
+//! aimer's target for it on `pqm/target`, publishes the action `a(s, s')`
+//! and the estimated steps `f(s, s', a)` on `pqm/action`. Explores (random
+//! action with probability `random_eps`, else gaussian noise `noise_eps`)
+//! only on states marked `explore` (training episodes). New weights from
+//! `pqm/weights` are swapped in between two control steps, whole or not
+//! at all.
+
+use crate::model::{model_params, Assembler, Model};
+use crate::node::{take_timeout, Health, NodeSpec, RosNode};
+use crate::params::{ParamSpec, Range};
+use crate::topics;
+use anyhow::Result;
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::msg::{Action, State, Target, WeightsChunk};
+use pqm_msgs::std_msgs::Header;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use ros2_client::{ParameterValue as V, Subscription};
+use std::time::{Duration, Instant};
+
+/// The node's declaration.
+pub fn spec() -> NodeSpec {
+    let mut params = model_params();
+    params.extend([
+        ParamSpec::new("random_eps", V::Double(0.3), Range::Double(0.0, 1.0), "training: probability of a uniform random action").dynamic(),
+        ParamSpec::new("noise_eps", V::Double(0.2), Range::Double(0.0, 1.0), "training: std of the gaussian action noise").dynamic(),
+        ParamSpec::new("target_wait_s", V::Double(0.5), Range::Double(0.0, 60.0), "how long a state waits for the aimer's target of the same step"),
+        ParamSpec::new("max_target_lag_steps", V::Integer(0), Range::Int(0, 1000), "after target_wait_s, accept a target this many steps older than the state (real time: a few; lockstep: 0)"),
+    ]);
+    NodeSpec {
+        name: "pqm_node",
+        about: "quasi-metric and actor: state + the aimer's target -> action a(s, s') and estimated steps f",
+        params,
+        topics: vec![&topics::STATE, &topics::TARGET, &topics::ACTION, &topics::WEIGHTS, &topics::DIAGNOSTICS],
+    }
+}
+
+/// Drains weight chunks and swaps in complete, valid, newer files.
+pub fn apply_weights(
+    sub: &Subscription<WeightsChunk>,
+    asm: &mut Assembler,
+    model: &mut Model,
+    health: &Health,
+) {
+    loop {
+        let chunk = match sub.take() {
+            Ok(Some((c, _))) => c,
+            Ok(None) => return,
+            Err(e) => {
+                health.count("weights_undecodable", 1);
+                tracing::warn!(target: "pqm", "undecodable weights chunk: {e:?}");
+                continue;
+            }
+        };
+        match asm.push(chunk) {
+            Ok(None) => {}
+            Ok(Some((version, bytes))) => match model.apply(version, &bytes) {
+                Ok(()) => {
+                    health.count("weights_swapped", 1);
+                    health.set("weights_version", version);
+                    tracing::info!(target: "pqm", version, "weights swapped");
+                }
+                Err(e) => {
+                    health.count("weights_refused", 1);
+                    tracing::warn!(target: "pqm", "{e}; keeping version {}", model.version);
+                }
+            },
+            Err(e) => {
+                health.count("weights_refused", 1);
+                tracing::warn!(target: "pqm", "{e}");
+            }
+        }
+    }
+}
+
+/// A state's observation, checked against the model's size.
+pub fn check_state(s: &State, dim: usize) -> Result<(), String> {
+    if s.observation.len() != dim {
+        return Err(format!(
+            "state of episode {} step {}: observation has {} values, expected {dim}",
+            s.episode,
+            s.step,
+            s.observation.len()
+        ));
+    }
+    if s.observation.iter().any(|x| !x.is_finite()) {
+        return Err(format!(
+            "state of episode {} step {}: observation is not finite",
+            s.episode, s.step
+        ));
+    }
+    Ok(())
+}
+
+/// Runs the node until SIGINT/SIGTERM.
+pub fn run(mut node: RosNode) -> Result<()> {
+    let p = node.params.clone();
+    let mut model = Model::from_params(&p)?;
+    let (d, da, _) = model.agent.dims();
+    let state_sub = node.subscription::<State>(&topics::STATE)?;
+    let target_sub = node.subscription::<Target>(&topics::TARGET)?;
+    let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
+    let action_pub = node.publisher::<Action>(&topics::ACTION)?;
+    let health = node.health.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(p.i64("seed") as u64 ^ 0xac70);
+    let wait = Duration::from_secs_f64(p.f64("target_wait_s"));
+    let max_lag = p.i64("max_target_lag_steps") as u32;
+    let mut asm = Assembler::default();
+    let mut pending: Option<(State, Instant)> = None;
+    let mut target: Option<Target> = None;
+    tracing::info!(target: "pqm", weights_version = model.version, state_dim = d, "serving actions");
+    while node.running() {
+        apply_weights(&weights_sub, &mut asm, &mut model, &health);
+        while let Ok(Some((t, _))) = target_sub.take() {
+            target = Some(t);
+        }
+        if pending.is_none() {
+            match take_timeout(&state_sub, Duration::from_millis(100)) {
+                Some(Ok((s, _))) => pending = Some((s, Instant::now())),
+                Some(Err(e)) => {
+                    health.count("states_undecodable", 1);
+                    tracing::warn!(target: "pqm", "undecodable state: {e:?}");
+                }
+                None => continue,
+            }
+        }
+        // Only the newest state matters.
+        while let Ok(Some((s, _))) = state_sub.take() {
+            health.count("states_skipped", u64::from(pending.is_some()));
+            pending = Some((s, Instant::now()));
+        }
+        let Some((state, since)) = pending.as_ref() else {
+            continue;
+        };
+        if let Err(e) = check_state(state, d) {
+            health.count("states_rejected", 1);
+            tracing::warn!(target: "pqm", "{e}");
+            pending = None;
+            continue;
+        }
+        let fits = |t: &Target, lag: u32| {
+            t.episode == state.episode
+                && t.step <= state.step
+                && state.step - t.step <= lag
+                && t.target_state.len() == d
+                && (state.desired_goal.is_empty() || t.goal == state.desired_goal)
+        };
+        let chosen = match &target {
+            Some(t) if fits(t, 0) => Some(t.clone()),
+            Some(t) if since.elapsed() >= wait && fits(t, max_lag) => Some(t.clone()),
+            _ => None,
+        };
+        let Some(t) = chosen else {
+            if since.elapsed() >= wait {
+                health.count("states_without_target", 1);
+                pending = None;
+            } else if let Some(Ok((t, _))) = take_timeout(&target_sub, Duration::from_millis(20)) {
+                target = Some(t);
+            }
+            continue;
+        };
+        let (state, _) = pending.take().expect("pending state");
+        let mut a = model
+            .agent
+            .act_toward(&state.observation, &t.target_state)?;
+        if state.explore {
+            let (re, ne) = (live_f64(&node, "random_eps"), live_f64(&node, "noise_eps"));
+            if rng.random_bool(re) {
+                a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+            } else if ne > 0.0 {
+                let noise = rand_distr::Normal::new(0.0f32, ne as f32).expect("finite std");
+                a.iter_mut()
+                    .for_each(|x| *x = (*x + rng.sample(noise)).clamp(-1.0, 1.0));
+            }
+        }
+        debug_assert_eq!(a.len(), da);
+        let steps = model
+            .agent
+            .estimate_action(&state.observation, &t.target_state, &a)?[0];
+        let _ = action_pub.publish(Action {
+            header: Header::new(Time::now(), "world"),
+            episode: state.episode,
+            step: state.step,
+            action: a,
+            steps_to_go: steps,
+            weights_version: model.version,
+        });
+        health.count("actions", 1);
+    }
+    tracing::info!(target: "pqm", "stopping");
+    Ok(())
+}
+
+fn live_f64(node: &RosNode, name: &str) -> f64 {
+    match node.live_param(name) {
+        V::Double(v) => v,
+        _ => node.params.f64(name),
+    }
+}

@@ -1,0 +1,404 @@
+//! `trainer_node`: consumes finished episodes on `pqm/transitions` from any
+//! number of simulators (on this machine or others: DDS is the
+//! distribution layer), checks and stores them in the HER replay buffer,
+//! trains the metric, actor and aimer online (`opt_steps_per_episode`
+//! optimisation steps per episode received, target networks updated every
+//! `episodes_per_cycle` episodes, as the offline trainer's cycle), publishes
+//! the weights on `pqm/weights` every `publish_period_s`, and checkpoints
+//! atomically every `checkpoint_period_s` (networks, optimisers, replay,
+//! RNG, per-simulator sequence numbers), resuming from it on restart.
+//!
+//! Transitions with the wrong sizes, non-finite values, duplicate or
+//! out-of-order sequence numbers are dropped and counted, never trained
+//! on; gaps in a simulator's sequence numbers are counted as lost.
+
+use crate::model::{model_params, pqm_config, to_chunks, weights_bytes};
+use crate::node::{take_timeout, Health, NodeSpec, RosNode};
+use crate::params::{ParamSpec, Range};
+use crate::topics;
+use anyhow::{anyhow, Result};
+use candle_core::Device;
+use pqm_core::checkpoint::{
+    load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
+};
+use pqm_core::continuous::trainer::{build_agent, load_resume_tensors, resume_tensors};
+use pqm_core::continuous::{ContinuousAgent, ContinuousTrainConfig};
+use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::Algo;
+use pqm_envs::fetch::FetchTask;
+use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use ros2_client::ParameterValue as V;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The node's declaration.
+pub fn spec() -> NodeSpec {
+    let mut params = model_params();
+    params.retain(|p| p.name != "weights");
+    params.extend([
+        ParamSpec::new("checkpoint_dir", V::String("runs/trainer".into()), Range::Any, "run folder: model/weights.safetensors (served), model/config.yaml, model/resume.safetensors"),
+        ParamSpec::new("resume", V::Boolean(true), Range::Any, "continue from checkpoint_dir's resume file when there is one"),
+        ParamSpec::new("opt_steps_per_episode", V::Integer(20), Range::Int(0, 10_000), "optimisation steps per episode received (HER baselines: 40 per 2-episode cycle)"),
+        ParamSpec::new("episodes_per_cycle", V::Integer(2), Range::Int(1, 10_000), "episodes between target-network updates"),
+        ParamSpec::new("batch_size", V::Integer(256), Range::Int(1, 65_536), "minibatch size"),
+        ParamSpec::new("buffer_size", V::Integer(1_000_000), Range::Int(1_000, 100_000_000), "replay capacity in transitions"),
+        ParamSpec::new("publish_period_s", V::Double(2.0), Range::Double(0.05, 3600.0), "seconds between weight publications (when they changed)"),
+        ParamSpec::new("checkpoint_period_s", V::Double(30.0), Range::Double(0.1, 86_400.0), "seconds between checkpoints"),
+        ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
+    ]);
+    NodeSpec {
+        name: "trainer_node",
+        about: "online trainer: transitions from any number of simulators -> HER replay -> metric, actor and aimer updates -> weights",
+        params,
+        topics: vec![&topics::TRANSITIONS, &topics::WEIGHTS, &topics::DIAGNOSTICS],
+    }
+}
+
+/// Per-simulator sequence accounting.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SeqBook {
+    /// Next expected sequence number per simulator.
+    pub next: BTreeMap<String, u64>,
+    pub received: u64,
+    pub lost: u64,
+    pub duplicates: u64,
+}
+
+impl SeqBook {
+    /// Whether to accept a batch `seq` from `sim`; counts gaps and repeats.
+    pub fn accept(&mut self, sim: &str, seq: u64) -> bool {
+        let next = self.next.entry(sim.to_string()).or_insert(0);
+        if seq < *next {
+            self.duplicates += 1;
+            return false;
+        }
+        self.lost += seq - *next;
+        *next = seq + 1;
+        self.received += 1;
+        true
+    }
+}
+
+/// Checks a batch against the replay's shapes.
+pub fn check_batch(b: &TransitionBatch, env: &str, shape: ReplayShape) -> Result<(), String> {
+    let ReplayShape {
+        state_dim: d,
+        action_dim: da,
+        goal_dim: dg,
+        episode_len: t,
+    } = shape;
+    if b.env != env {
+        return Err(format!(
+            "batch from {} is for {}, this trainer trains {env}",
+            b.sim_id, b.env
+        ));
+    }
+    if b.state_dim as usize != d
+        || b.action_dim as usize != da
+        || b.states.len() != (t + 1) * d
+        || b.actions.len() != t * da
+        || b.goal.len() != dg
+    {
+        return Err(format!(
+            "batch {} from {}: {} states / {} actions / {} goal values (dims {}x{}), expected {} / {} / {dg} for {t} steps",
+            b.seq,
+            b.sim_id,
+            b.states.len(),
+            b.actions.len(),
+            b.goal.len(),
+            b.state_dim,
+            b.action_dim,
+            (t + 1) * d,
+            t * da
+        ));
+    }
+    let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    if !finite(&b.states) || !finite(&b.actions) || !finite(&b.goal) {
+        return Err(format!(
+            "batch {} from {}: non-finite values",
+            b.seq, b.sim_id
+        ));
+    }
+    if b.actions.iter().any(|a| a.abs() > 1.0) {
+        return Err(format!(
+            "batch {} from {}: actions outside [-1, 1]",
+            b.seq, b.sim_id
+        ));
+    }
+    Ok(())
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Meta {
+    format: u32,
+    config: ContinuousTrainConfig,
+    episodes: u64,
+    opt_steps: u64,
+    version: u64,
+    seq: SeqBook,
+    rng: ChaCha8Rng,
+}
+
+const META_KEY: &str = "pqm.trainer_node";
+
+struct Trainer {
+    config: ContinuousTrainConfig,
+    agent: Box<dyn ContinuousAgent>,
+    buffer: ReplayBuffer,
+    rng: ChaCha8Rng,
+    episodes: u64,
+    opt_steps: u64,
+    version: u64,
+    seq: SeqBook,
+    dir: PathBuf,
+}
+
+impl Trainer {
+    fn save(&self) -> Result<()> {
+        let model = self.dir.join("model");
+        let meta = Meta {
+            format: 1,
+            config: self.config.clone(),
+            episodes: self.episodes,
+            opt_steps: self.opt_steps,
+            version: self.version,
+            seq: self.seq.clone(),
+            rng: self.rng.clone(),
+        };
+        let json = serde_json::to_string(&meta)?;
+        save_tensors_with_metadata(
+            &model.join("resume.safetensors"),
+            &resume_tensors(self.agent.as_ref(), &self.buffer)?,
+            [(META_KEY.to_string(), json)].into(),
+        )?;
+        save_tensors(&model.join("weights.safetensors"), &self.agent.weights()?)?;
+        let yaml = serde_norway::to_string(&self.config)?;
+        write_atomic(
+            &model.join("config.yaml"),
+            format!(
+                "# trainer_node checkpoint: episodes {}, optimisation steps {}, weights version {}\n{yaml}",
+                self.episodes, self.opt_steps, self.version
+            )
+            .as_bytes(),
+        )?;
+        Ok(())
+    }
+
+    /// Restores a checkpoint; `Ok(false)` when there is none.
+    fn load(&mut self, path: &Path) -> Result<bool> {
+        if !path.exists() {
+            return Ok(false);
+        }
+        let (map, meta) = load_tensors_with_metadata(path, &Device::Cpu)?;
+        let meta: Meta = serde_json::from_str(
+            meta.get(META_KEY)
+                .ok_or_else(|| anyhow!("{}: not a trainer_node checkpoint", path.display()))?,
+        )?;
+        if meta.config.pqm != self.config.pqm || meta.config.env != self.config.env {
+            anyhow::bail!(
+                "{}: checkpoint is for {} with {:?}, parameters say {} with {:?}",
+                path.display(),
+                meta.config.env,
+                meta.config.pqm.hidden,
+                self.config.env,
+                self.config.pqm.hidden
+            );
+        }
+        load_resume_tensors(self.agent.as_mut(), &mut self.buffer, &map)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        self.episodes = meta.episodes;
+        self.opt_steps = meta.opt_steps;
+        self.version = meta.version;
+        self.seq = meta.seq;
+        self.rng = meta.rng;
+        Ok(true)
+    }
+}
+
+fn report(health: &Health, t: &Trainer) {
+    health.set("episodes_trained_on", t.episodes);
+    health.set("opt_steps", t.opt_steps);
+    health.set("weights_version", t.version);
+    health.set("transitions_received", t.seq.received);
+    health.set("transitions_lost", t.seq.lost);
+    health.set("transitions_duplicate", t.seq.duplicates);
+    health.set("replay_episodes", t.buffer.episodes());
+}
+
+/// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
+pub fn run(mut node: RosNode) -> Result<()> {
+    let p = node.params.clone();
+    let env = p.str("env").to_string();
+    let task = FetchTask::parse(&env).map_err(|e| anyhow!("{e}"))?;
+    let seed = p.i64("seed") as u64;
+    let mut config = ContinuousTrainConfig::fetch(&env, Algo::Pqm, seed, 0);
+    config.pqm = pqm_config(&p);
+    config.pqm.batch_size = p.i64("batch_size") as usize;
+    config.buffer_size = p.i64("buffer_size") as usize;
+    let shape = ReplayShape {
+        state_dim: task.obs_dim(),
+        action_dim: 4,
+        goal_dim: task.goal_indices().len(),
+        episode_len: p.i64("episode_len") as usize,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let agent = build_agent(&config, shape, &task.goal_indices(), &mut rng, &Device::Cpu)?;
+    let buffer = ReplayBuffer::new(
+        shape,
+        config.buffer_size,
+        config.replay_k,
+        task.goal_indices(),
+    );
+    let dir = PathBuf::from(p.str("checkpoint_dir"));
+    let mut t = Trainer {
+        config,
+        agent,
+        buffer,
+        rng,
+        episodes: 0,
+        opt_steps: 0,
+        version: 0,
+        seq: SeqBook::default(),
+        dir: dir.clone(),
+    };
+    let resume = dir.join("model").join("resume.safetensors");
+    if p.bool("resume") && t.load(&resume)? {
+        tracing::info!(target: "pqm", path = %resume.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, "resumed");
+    }
+    let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
+    let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
+    let health = node.health.clone();
+    let per_episode = p.i64("opt_steps_per_episode") as u64;
+    let per_cycle = p.i64("episodes_per_cycle") as u64;
+    let publish_every = Duration::from_secs_f64(p.f64("publish_period_s"));
+    let checkpoint_every = Duration::from_secs_f64(p.f64("checkpoint_period_s"));
+    let (mut last_publish, mut last_checkpoint) = (Instant::now(), Instant::now());
+    let mut owed = 0u64;
+    let mut published_at = u64::MAX;
+    tracing::info!(target: "pqm", %env, dir = %dir.display(), "training");
+    while node.running() {
+        // Take everything that arrived, then train a slice, then repeat.
+        let wait = if owed > 0 {
+            Duration::ZERO
+        } else {
+            Duration::from_millis(50)
+        };
+        let mut first = take_timeout(&trans_sub, wait);
+        while let Some(r) = first.take().or_else(|| trans_sub.take().transpose()) {
+            match r {
+                Ok((b, _)) => match check_batch(&b, &env, shape) {
+                    Err(e) => {
+                        health.count("transitions_rejected", 1);
+                        tracing::warn!(target: "pqm", "transitions dropped: {e}");
+                    }
+                    Ok(()) if !t.seq.accept(&b.sim_id, b.seq) => {
+                        tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
+                    }
+                    Ok(()) => {
+                        let ep = Episode {
+                            states: b.states,
+                            actions: b.actions,
+                            goal: b.goal,
+                        };
+                        t.buffer.push(&ep);
+                        t.agent.observe(&ep);
+                        t.episodes += 1;
+                        owed += per_episode;
+                        if t.episodes.is_multiple_of(per_cycle) {
+                            t.agent.update_targets()?;
+                        }
+                    }
+                },
+                Err(e) => {
+                    health.count("transitions_undecodable", 1);
+                    tracing::warn!(target: "pqm", "undecodable transitions: {e:?}");
+                }
+            }
+        }
+        // A slice of training, so new transitions are taken up promptly.
+        let slice = owed.min(10);
+        for _ in 0..slice {
+            t.agent.train_step(&t.buffer, &mut t.rng)?;
+            t.opt_steps += 1;
+        }
+        owed -= slice;
+        if t.opt_steps != published_at && last_publish.elapsed() >= publish_every && t.episodes > 0
+        {
+            t.version += 1;
+            let bytes = weights_bytes(t.agent.as_ref())?;
+            for c in to_chunks(t.version, "pqm", &bytes) {
+                weights_pub
+                    .publish(c)
+                    .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+            }
+            published_at = t.opt_steps;
+            last_publish = Instant::now();
+            tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
+        }
+        if last_checkpoint.elapsed() >= checkpoint_every && t.episodes > 0 {
+            t.save()?;
+            last_checkpoint = Instant::now();
+        }
+        report(&health, &t);
+    }
+    if t.episodes > 0 {
+        t.save()?;
+    }
+    tracing::info!(target: "pqm", episodes = t.episodes, opt_steps = t.opt_steps, received = t.seq.received, lost = t.seq.lost, duplicates = t.seq.duplicates, "stopping");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_numbers_count_gaps_and_refuse_repeats() {
+        let mut b = SeqBook::default();
+        assert!(b.accept("a", 0) && b.accept("a", 1) && b.accept("b", 0));
+        assert!(b.accept("a", 4)); // 2 and 3 lost
+        assert!(!b.accept("a", 3)); // late: dropped, not trained on
+        assert!(!b.accept("a", 4)); // duplicate
+        assert_eq!((b.received, b.lost, b.duplicates), (4, 2, 2));
+    }
+
+    #[test]
+    fn malformed_batches_are_named() {
+        let shape = ReplayShape {
+            state_dim: 2,
+            action_dim: 1,
+            goal_dim: 1,
+            episode_len: 2,
+        };
+        let good = TransitionBatch {
+            sim_id: "s".into(),
+            env: "fetch-reach".into(),
+            state_dim: 2,
+            action_dim: 1,
+            states: vec![0.0; 6],
+            actions: vec![0.5, -0.5],
+            goal: vec![1.0],
+            ..Default::default()
+        };
+        assert!(check_batch(&good, "fetch-reach", shape).is_ok());
+        let mut b = good.clone();
+        b.states.pop();
+        assert!(check_batch(&b, "fetch-reach", shape)
+            .unwrap_err()
+            .contains("5 states"));
+        let mut b = good.clone();
+        b.actions[0] = f32::NAN;
+        assert!(check_batch(&b, "fetch-reach", shape)
+            .unwrap_err()
+            .contains("non-finite"));
+        let mut b = good.clone();
+        b.env = "fetch-push".into();
+        assert!(check_batch(&b, "fetch-reach", shape)
+            .unwrap_err()
+            .contains("fetch-push"));
+    }
+}

@@ -1,0 +1,13 @@
+# aimer_node: one per task; start several with -r __node:=aimer_<task> -p task:=<task>.
+aimer_node:
+  ros__parameters:
+    env: fetch-reach          # string, a Fetch task name: sets the state size
+    task: reach               # string, reach | push | slide | pick_and_place: the goals it answers
+    weights: ""               # string: run folder ("" = fresh, updated from pqm/weights)
+    hidden: [512, 512, 512]   # integer[]: critic/actor hidden layers (fresh networks)
+    aimer_hidden: [256, 256, 256]  # integer[]: aimer hidden layers (fresh networks)
+    seed: 1                   # integer, 0..
+    workspace_min: [1.0, 0.3, 0.35]  # double[3]: lowest reachable goal (m)
+    workspace_max: [1.7, 1.2, 1.0]   # double[3]: highest reachable goal (m)
+    out_of_workspace: reject  # string, reject | clamp (with a warning)
+    max_goal_values: 64       # integer, 1..1000000: longer goals are refused first

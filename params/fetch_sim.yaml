@@ -1,0 +1,18 @@
+# fetch_sim: the MuJoCo Fetch simulation (`fetch_sim --help` lists every
+# parameter with its type, default and allowed range).
+fetch_sim:
+  ros__parameters:
+    env: fetch-reach          # string, fetch-reach | fetch-push | fetch-slide | fetch-pick-and-place
+    mode: training            # string, training (own goals, resets, transitions) | serve (goals from pqm/goal)
+    clock_mode: lockstep      # string, lockstep (wait for each step's action) | realtime (rate_hz, latest action)
+    rate_hz: 25.0             # double, 1..1000: real-time step rate (Fetch control period 0.04 s)
+    action_timeout_s: 0.5     # double, 0.001..60: hold a zero action after this long without one
+    episode_len: 50           # integer, 1..100000: steps per episode (training) or per goal (serve)
+    test_every: 10            # integer, 0..: every n-th training episode is a greedy test episode (0: never)
+    max_episodes: 0           # integer, 0..: stop after this many episodes (0: until SIGINT)
+    seed: 1                   # integer, 0..: seed of resets and goals
+    policy: external          # string, external (pqm/action) | random | zero (no policy node)
+    reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
+    sim_id: ""                # string: identity on transitions (default: node name and pid)
+    stats_file: ""            # string: CSV of finished episodes ("" = none)
+    assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)

@@ -1,0 +1,12 @@
+# pqm_node: quasi-metric and actor.
+pqm_node:
+  ros__parameters:
+    env: fetch-reach          # string, a Fetch task name: sets the state size
+    weights: ""               # string: run folder of `pqm train` / trainer_node ("" = fresh, updated from pqm/weights)
+    hidden: [512, 512, 512]   # integer[], 1..8192 each: critic/actor hidden layers (fresh networks)
+    aimer_hidden: [256, 256, 256]  # integer[], 1..8192 each: aimer hidden layers (fresh networks)
+    seed: 1                   # integer, 0..: seed of fresh networks and exploration
+    random_eps: 0.3           # double, 0..1, dynamic: probability of a random action on training states
+    noise_eps: 0.2            # double, 0..1, dynamic: std of the action noise on training states
+    target_wait_s: 0.5        # double, 0..60: how long a state waits for its step's target
+    max_target_lag_steps: 0   # integer, 0..1000: then accept a target this many steps old (real time: a few)

@@ -1,0 +1,16 @@
+# trainer_node: online HER training from pqm/transitions.
+trainer_node:
+  ros__parameters:
+    env: fetch-reach          # string, a Fetch task name
+    hidden: [512, 512, 512]   # integer[]: critic/actor hidden layers
+    aimer_hidden: [256, 256, 256]  # integer[]: aimer hidden layers
+    seed: 1                   # integer, 0..
+    checkpoint_dir: runs/trainer   # string: run folder (model/weights.safetensors, config.yaml, resume.safetensors)
+    resume: true              # bool: continue from checkpoint_dir when it holds a resume file
+    opt_steps_per_episode: 20 # integer, 0..10000: optimisation steps per episode received
+    episodes_per_cycle: 2     # integer, 1..10000: episodes between target-network updates
+    batch_size: 256           # integer, 1..65536
+    buffer_size: 1000000      # integer, 1000..1e8: replay capacity in transitions
+    publish_period_s: 2.0     # double, 0.05..3600: seconds between weight publications
+    checkpoint_period_s: 30.0 # double, 0.1..86400: seconds between checkpoints
+    episode_len: 50           # integer: steps per episode of the feeding simulators

@@ -1,0 +1,333 @@
+//! The node suite end to end, through the topics only: each test starts the
+//! node executables as separate processes on its own DDS domain (so tests
+//! running side by side never hear each other) and stops them with SIGINT.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// A running node; SIGINT on drop, then SIGKILL if it lingers.
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    fn start(bin: &str, domain: u16, dir: &Path, label: &str, ros_args: &[&str]) -> Proc {
+        let log = dir.join(format!("{label}.log"));
+        let file = std::fs::File::create(&log).unwrap();
+        let mut args = vec!["--ros-args".to_string()];
+        args.extend(ros_args.iter().map(|s| s.to_string()));
+        let child = Command::new(bin)
+            .args(&args)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .stdout(file.try_clone().unwrap())
+            .stderr(file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {bin}: {e}"));
+        Proc {
+            name: label.into(),
+            child,
+            log,
+        }
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Waits for the process to exit by itself.
+    fn wait(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
+        let t = Instant::now();
+        while t.elapsed() < limit {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    /// SIGINT, then wait for a clean exit.
+    fn stop(&mut self) -> Option<std::process::ExitStatus> {
+        if let Ok(Some(s)) = self.child.try_wait() {
+            return Some(s);
+        }
+        unsafe_sigint(self.child.id());
+        let s = self.wait(Duration::from_secs(10));
+        if s.is_none() {
+            let _ = self.child.kill();
+            eprintln!("{} had to be killed", self.name);
+        }
+        s
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn unsafe_sigint(pid: u32) {
+    let _ = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+}
+
+const SIM: &str = env!("CARGO_BIN_EXE_fetch_sim");
+const PQM: &str = env!("CARGO_BIN_EXE_pqm_node");
+const AIMER: &str = env!("CARGO_BIN_EXE_aimer_node");
+const TRAINER: &str = env!("CARGO_BIN_EXE_trainer_node");
+
+/// Success rate of the last `n` test episodes in a sim's stats file.
+fn test_success(stats: &Path, n: usize) -> (usize, f64) {
+    let text = std::fs::read_to_string(stats).unwrap_or_default();
+    let tests: Vec<bool> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.get(1) == Some(&"1")).then(|| f.get(2) == Some(&"1"))
+        })
+        .collect();
+    let last = &tests[tests.len().saturating_sub(n)..];
+    let rate = last.iter().filter(|&&s| s).count() as f64 / last.len().max(1) as f64;
+    (tests.len(), rate)
+}
+
+/// Success rate of the first `n` test episodes.
+fn test_success_first(stats: &Path, n: usize) -> (usize, f64) {
+    let text = std::fs::read_to_string(stats).unwrap_or_default();
+    let tests: Vec<bool> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.get(1) == Some(&"1")).then(|| f.get(2) == Some(&"1"))
+        })
+        .take(n)
+        .collect();
+    let rate = tests.iter().filter(|&&s| s).count() as f64 / tests.len().max(1) as f64;
+    (tests.len(), rate)
+}
+
+/// Small networks so that the suite learns within a CI budget.
+const SMALL: [&str; 6] = [
+    "-p",
+    "hidden:=[128, 128, 128]",
+    "-p",
+    "aimer_hidden:=[128, 128]",
+    "-p",
+    "env:=fetch-reach",
+];
+
+#[test]
+fn the_suite_learns_fetch_reach_online_from_scratch() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 61;
+    let ckpt = d.join("trainer");
+    let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
+    let mut trainer_args = SMALL.to_vec();
+    trainer_args.extend(["-p", &ckpt_arg, "-p", "publish_period_s:=1.0"]);
+    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
+    let _pqm = Proc::start(PQM, domain, d, "pqm", &SMALL);
+    let mut aimer_args = SMALL.to_vec();
+    aimer_args.extend(["-p", "task:=reach"]);
+    let _aimer = Proc::start(AIMER, domain, d, "aimer", &aimer_args);
+    std::thread::sleep(Duration::from_secs(2));
+    let stats = d.join("episodes.csv");
+    let stats_arg = format!("stats_file:={}", stats.display());
+    let mut sim = Proc::start(
+        SIM,
+        domain,
+        d,
+        "sim",
+        &[
+            "-p",
+            "env:=fetch-reach",
+            "-p",
+            "clock_mode:=lockstep",
+            "-p",
+            "mode:=training",
+            "-p",
+            "test_every:=5",
+            "-p",
+            &stats_arg,
+        ],
+    );
+    // Bounded: at most 800 episodes (160 of them greedy tests) or 20 minutes.
+    let started = Instant::now();
+    let limit = Duration::from_secs(1200);
+    let (mut tests, mut rate) = (0, 0.0);
+    while started.elapsed() < limit {
+        std::thread::sleep(Duration::from_secs(5));
+        (tests, rate) = test_success(&stats, 10);
+        if tests >= 10 && rate >= 0.9 || tests >= 160 {
+            break;
+        }
+        assert!(
+            sim.child.try_wait().unwrap().is_none(),
+            "fetch_sim died:\n{}",
+            sim.log()
+        );
+    }
+    sim.stop();
+    assert_eq!(
+        trainer.stop().map(|s| s.success()),
+        Some(true),
+        "{}",
+        trainer.log()
+    );
+    assert!(
+        tests >= 10 && rate >= 0.9,
+        "success over the last 10 test episodes {rate} after {tests} test episodes ({:.0} s)\nsim:\n{}\ntrainer:\n{}",
+        started.elapsed().as_secs_f64(),
+        sim.log().lines().rev().take(20).collect::<Vec<_>>().join("\n"),
+        trainer.log()
+    );
+    let (_, first) = test_success_first(&stats, 10);
+    eprintln!(
+        "learned: success {first} over the first 10 test episodes, {rate} over the last 10 of {tests}, in {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    // It learned: the untrained policy did not already succeed.
+    assert!(
+        first < 0.5,
+        "the first test episodes already succeeded: {first}"
+    );
+    // The trainer checkpointed on shutdown, in the format pqm_node serves.
+    assert!(ckpt.join("model/weights.safetensors").exists());
+    assert!(ckpt.join("model/resume.safetensors").exists());
+}
+
+#[test]
+fn two_simulators_feed_one_trainer_without_losing_a_transition() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 62;
+    let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
+    let mut trainer = Proc::start(
+        TRAINER,
+        domain,
+        d,
+        "trainer",
+        &[
+            "-p",
+            "hidden:=[32]",
+            "-p",
+            "aimer_hidden:=[32]",
+            "-p",
+            &ckpt,
+            "-p",
+            "opt_steps_per_episode:=1",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let mut sims: Vec<Proc> = [("a", "lockstep"), ("b", "realtime")]
+        .iter()
+        .map(|(id, clock)| {
+            Proc::start(
+                SIM,
+                domain,
+                d,
+                &format!("sim_{id}"),
+                &[
+                    "-r",
+                    &format!("__node:=sim_{id}"),
+                    "-p",
+                    "policy:=random",
+                    "-p",
+                    &format!("clock_mode:={clock}"),
+                    "-p",
+                    "rate_hz:=500.0",
+                    "-p",
+                    "max_episodes:=40",
+                    "-p",
+                    "test_every:=0",
+                    "-p",
+                    &format!("sim_id:={id}"),
+                ],
+            )
+        })
+        .collect();
+    for s in &mut sims {
+        let status = s.wait(Duration::from_secs(300));
+        assert_eq!(status.map(|s| s.success()), Some(true), "{}", s.log());
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(trainer.stop().map(|s| s.success()), Some(true));
+    let log = trainer.log();
+    assert!(
+        log.contains("received=80") && log.contains("lost=0") && log.contains("duplicates=0"),
+        "{log}"
+    );
+}
+
+#[test]
+fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let params = d.join("p.yaml");
+    std::fs::write(
+        &params,
+        "/**:\n  ros__parameters:\n    seed: 5\nfetch_sim:\n  ros__parameters:\n    episode_len: 7\n    max_episodes: 1\n    policy: zero\n    colour: blue\n",
+    )
+    .unwrap();
+    let p = params.display().to_string();
+    let mut sim = Proc::start(
+        SIM,
+        63,
+        d,
+        "sim",
+        &[
+            "--params-file",
+            &p,
+            "-p",
+            "max_episodes:=2",
+            "--log-level",
+            "debug",
+        ],
+    );
+    let status = sim.wait(Duration::from_secs(60));
+    let log = sim.log();
+    assert_eq!(status.map(|s| s.success()), Some(true), "{log}");
+    assert!(log.contains("unknown parameter `colour`"), "{log}");
+    // Each value with where it came from: file, `-p`, `/**` section.
+    assert!(
+        log.contains("parameter=\"episode_len\" value=7 source=\"") && log.contains("p.yaml\""),
+        "{log}"
+    );
+    assert!(
+        log.contains("parameter=\"max_episodes\" value=2 source=\"-p\""),
+        "{log}"
+    );
+    assert!(log.contains("parameter=\"seed\" value=5 source="), "{log}");
+    assert_eq!(log.matches("episode finished").count(), 2, "{log}");
+    assert!(log.contains("steps=7"), "{log}");
+    // A bad value: start-up refused with the parameter and the allowed range.
+    let mut bad = Proc::start(SIM, 63, d, "bad", &["-p", "rate_hz:=-5.0"]);
+    let status = bad.wait(Duration::from_secs(30)).expect("exits");
+    let log = bad.log();
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains("`rate_hz`") && log.contains("1..=1000"),
+        "{log}"
+    );
+    let mut missing = Proc::start(
+        SIM,
+        63,
+        d,
+        "missing",
+        &["--params-file", "/nonexistent.yaml"],
+    );
+    let status = missing.wait(Duration::from_secs(30)).expect("exits");
+    assert_eq!(status.code(), Some(2));
+    assert!(
+        missing.log().contains("/nonexistent.yaml"),
+        "{}",
+        missing.log()
+    );
+}
