@@ -331,3 +331,101 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
         missing.log()
     );
 }
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// Eclipse Cyclone DDS (PyPI `cyclonedds`, the DDS under rmw_cyclonedds) as
+/// the user: it publishes a goal on `rt/pqm/goal` as `pqm_msgs::msg::dds_::Goal_`,
+/// the aimer answers with a target for exactly that goal, the arm (serving
+/// the repository's trained checkpoint, real time) reaches it, and the same
+/// peer decodes `/pqm/state`, `/pqm/target`, `/pqm/action` and `/clock`.
+#[test]
+fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    assert!(
+        Path::new(&python).exists(),
+        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
+    );
+    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 64;
+    let _pqm = Proc::start(
+        PQM,
+        domain,
+        d,
+        "pqm",
+        &[
+            "-p",
+            &weights,
+            "-p",
+            "max_target_lag_steps:=5",
+            "-p",
+            "target_wait_s:=0.02",
+        ],
+    );
+    let _aimer = Proc::start(
+        AIMER,
+        domain,
+        d,
+        "aimer",
+        &["-p", &weights, "-p", "task:=reach"],
+    );
+    let _sim = Proc::start(
+        SIM,
+        domain,
+        d,
+        "sim",
+        &[
+            "-p",
+            "mode:=serve",
+            "-p",
+            "clock_mode:=realtime",
+            "-p",
+            "episode_len:=100",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let out = Command::new(&python)
+        .args([
+            &format!("{ROOT}/tests/python/cyclone_peer.py"),
+            &domain.to_string(),
+            "reach",
+            "1.30",
+            "0.80",
+            "0.55",
+            "--timeout",
+            "60",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cyclone peer: {stdout}\n{}\nsim:\n{}\naimer:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        _sim.log(),
+        _aimer.log()
+    );
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let goal: Vec<f64> = summary["target"]["goal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (g, want) in goal.iter().zip([1.30, 0.80, 0.55]) {
+        assert!(
+            (g - want).abs() < 1e-5,
+            "target answers another goal: {goal:?}"
+        );
+    }
+    assert_eq!(
+        summary["target"]["target_state"].as_array().unwrap().len(),
+        10
+    );
+    assert!(
+        summary["min_distance"].as_f64().unwrap() < 0.05,
+        "{summary}"
+    );
+}

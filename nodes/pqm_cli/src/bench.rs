@@ -16,6 +16,11 @@ pub enum BenchCommand {
     /// environments side by side (one per thread); last line `steps_per_s=<n>`
     /// (one environment, one thread).
     Sim(SimArgs),
+    /// The node suite on loopback: lockstep steps per second through
+    /// fetch_sim -> aimer_node -> pqm_node against the same loop in one
+    /// process, state-to-action and goal-to-target latencies; last line
+    /// `steps_per_s=<n>` (through the nodes).
+    Suite(crate::bench_suite::SuiteArgs),
 }
 
 #[derive(Debug, Args)]
@@ -60,6 +65,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::TrainStep(args) => train_step(args),
         BenchCommand::Sim(args) => sim(args),
+        BenchCommand::Suite(args) => crate::bench_suite::run(args),
     }
 }
 

@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod bench;
+mod bench_suite;
 mod plot;
 mod replay;
 mod ros;
@@ -28,7 +29,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train an agent (PQM or a baseline) and write its curve and checkpoint.
-    Train(train::TrainArgs),
+    Train(Box<train::TrainArgs>),
     /// Compare the learned metric min_a f(s, s', a) with the true distance
     /// (paper figure 4): writes a CSV and a PNG.
     MetricAccuracy(accuracy::AccuracyArgs),
@@ -66,12 +67,15 @@ fn main() {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                // RustDDS logs every entity dropped at exit: keep DDS quiet.
+                .unwrap_or_else(|_| {
+                    tracing_subscriber::EnvFilter::new("info,ros2_client=error,rustdds=off")
+                }),
         )
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Train(args) => train::run(args),
+        Command::Train(args) => train::run(*args),
         Command::MetricAccuracy(args) => accuracy::run(args),
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),

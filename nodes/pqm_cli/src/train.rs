@@ -83,6 +83,13 @@ pub struct TrainArgs {
     /// Fetch: episodes per cycle, run side by side (one HER-baselines worker: 2).
     #[arg(long, default_value_t = 2)]
     pub episodes_per_cycle: usize,
+    /// Fetch: hidden layers of critic and actor (PQM) or of both DDPG
+    /// networks (default: the paper's 512,512,512 for PQM, 256,256,256 for DDPG).
+    #[arg(long, value_delimiter = ',')]
+    pub hidden: Option<Vec<usize>>,
+    /// Fetch PQM: hidden layers of the aimer (default 256,256,256).
+    #[arg(long, value_delimiter = ',')]
+    pub aimer_hidden: Option<Vec<usize>>,
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,

@@ -32,6 +32,11 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
     if args.transfer_from.is_some() {
         bail!("--transfer-from is not supported on Fetch yet (bit-flip only)");
     }
+    if args.resume.is_some() && (args.hidden.is_some() || args.aimer_hidden.is_some()) {
+        bail!(
+            "--hidden/--aimer-hidden cannot change with --resume: the run keeps its network sizes"
+        );
+    }
     let assets = find_assets(args.assets.as_deref())?;
     let factory: EnvFactory =
         Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
@@ -72,6 +77,13 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.episodes_per_cycle = args.episodes_per_cycle;
             if let Some(n) = args.test_episodes {
                 config.test_episodes = n;
+            }
+            if let Some(h) = &args.hidden {
+                config.pqm.hidden = h.clone();
+                config.ddpg.hidden = h.clone();
+            }
+            if let Some(h) = &args.aimer_hidden {
+                config.pqm.aimer_hidden = h.clone();
             }
             config.validate()?;
             FetchJob {

@@ -4,7 +4,7 @@
 //! the estimated steps `f(s, h, a(s, h))` on `pqm/target`.
 
 use crate::model::{model_params, Assembler, Model};
-use crate::node::{take_timeout, Health, NodeSpec, RosNode};
+use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::policy_node::{apply_weights, check_state};
 use crate::topics;
@@ -142,21 +142,32 @@ fn take_goals(
                 continue;
             }
         };
-        match policy.judge(&g) {
-            GoalVerdict::OtherTask => health.count("goals_other_task", 1),
-            GoalVerdict::Accept(v) => {
-                health.count("goals_accepted", 1);
-                latest = Some(v);
-            }
-            GoalVerdict::Clamped(v, why) => {
-                health.count("goals_clamped", 1);
-                tracing::warn!(target: "pqm", "{why}: clamped to {v:?}");
-                latest = Some(v);
-            }
-            GoalVerdict::Reject(why) => {
-                health.count("goals_rejected", 1);
-                tracing::warn!(target: "pqm", "goal rejected: {why}");
-            }
+        if let Some(v) = judge_one(&g, policy, health) {
+            latest = Some(v);
+        }
+    }
+}
+
+/// Judges one goal, counting and logging what happened; the goal to use.
+fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<Vec<f32>> {
+    match policy.judge(g) {
+        GoalVerdict::OtherTask => {
+            health.count("goals_other_task", 1);
+            None
+        }
+        GoalVerdict::Accept(v) => {
+            health.count("goals_accepted", 1);
+            Some(v)
+        }
+        GoalVerdict::Clamped(v, why) => {
+            health.count("goals_clamped", 1);
+            tracing::warn!(target: "pqm", "{why}: clamped to {v:?}");
+            Some(v)
+        }
+        GoalVerdict::Reject(why) => {
+            health.count("goals_rejected", 1);
+            tracing::warn!(target: "pqm", "goal rejected: {why}");
+            None
         }
     }
 }
@@ -193,11 +204,26 @@ pub fn run(mut node: RosNode) -> Result<()> {
             }
             goal = Some(g);
         }
-        match take_timeout(
-            &state_sub,
-            Duration::from_millis(if fresh { 0 } else { 50 }),
-        ) {
-            Some(Ok((s, _))) => {
+        // Wake for whichever comes first: a goal or a state.
+        let wait = Duration::from_millis(if fresh { 0 } else { 50 });
+        let first_state = match take_either(&state_sub, &goal_sub, wait) {
+            Some(Either::First(s)) => Some(s),
+            Some(Either::Second(Ok(g))) => {
+                if let Some(v) = judge_one(&g, &policy, &health) {
+                    fresh |= goal.as_ref() != Some(&v);
+                    goal = Some(v);
+                }
+                None
+            }
+            Some(Either::Second(Err(e))) => {
+                health.count("goals_undecodable", 1);
+                tracing::warn!(target: "pqm", "undecodable goal: {e:?}");
+                None
+            }
+            None => None,
+        };
+        match first_state {
+            Some(Ok(s)) => {
                 let mut newest = s;
                 while let Ok(Some((s, _))) = state_sub.take() {
                     newest = s;

@@ -127,6 +127,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut count = 0u64;
     let mut seq = 0u64;
     let mut user_goal: Option<Vec<f32>> = None;
+    // State-to-action latency of every externally driven step, and steps run.
+    let mut latencies: Vec<Duration> = Vec::new();
+    let mut steps_run = 0u64;
+    let loop_started = Instant::now();
     tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), %sim_id, "simulating");
 
     let publish_state = |env: &FetchEnv, ep: &Episode| {
@@ -210,6 +214,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             });
         }
         publish_state(&env, &ep);
+        let mut published_at = Instant::now();
         let mut last_action: Option<(Vec<f32>, Instant)> = None;
         let mut next_tick = Instant::now() + period;
         while ep.step < episode_len {
@@ -240,8 +245,13 @@ pub fn run(mut node: RosNode) -> Result<()> {
             let action = match policy.as_str() {
                 "random" => (0..da).map(|_| rng.random_range(-1.0f32..1.0)).collect(),
                 "zero" => vec![0.0; da],
-                _ if lockstep => wait_action(&action_sub, &ep, timeout, &health, &shutdown)
-                    .unwrap_or_else(|| vec![0.0; da]),
+                _ if lockstep => match wait_action(&action_sub, &ep, timeout, &health, &shutdown) {
+                    Some(a) => {
+                        latencies.push(published_at.elapsed());
+                        a
+                    }
+                    None => vec![0.0; da],
+                },
                 _ => {
                     // Real time: the latest action of this episode.
                     while let Ok(Some((a, _))) = action_sub.take() {
@@ -275,7 +285,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
             ep.state = step.state.clone();
             ep.states.extend_from_slice(&step.state);
             ep.actions.extend_from_slice(&action);
+            steps_run += 1;
             publish_state(&env, &ep);
+            published_at = Instant::now();
             if !lockstep {
                 let now = Instant::now();
                 if next_tick > now {
@@ -307,7 +319,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
             health.set("transitions_published", seq);
         }
     }
-    tracing::info!(target: "pqm", episodes = count, transitions_published = seq, "stopping");
+    let wall = loop_started.elapsed().as_secs_f64();
+    if !latencies.is_empty() {
+        latencies.sort();
+        let q = |p: f64| {
+            latencies[((latencies.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e6
+        };
+        tracing::info!(target: "pqm", steps = steps_run, steps_per_s = format!("{:.1}", steps_run as f64 / wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
+    }
+    tracing::info!(target: "pqm", episodes = count, transitions_published = seq, steps = steps_run, wall_s = format!("{wall:.1}"), "stopping");
     // Give reliable writers a moment to deliver the last samples.
     std::thread::sleep(Duration::from_millis(300));
     Ok(())

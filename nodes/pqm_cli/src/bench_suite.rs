@@ -1,0 +1,208 @@
+//! `pqm bench suite`: the node suite's latencies on loopback against the
+//! same control loop in one process.
+//!
+//! - in process: FetchReach step + aimer `h(s, g)` + actor `a(s, h)` per
+//!   step, the networks of `--weights`: steps per second;
+//! - nodes: `fetch_sim` (lockstep) + `aimer_node` + `pqm_node` as separate
+//!   processes on a private DDS domain: steps per second and the
+//!   state-to-action latency the simulator measures (publish of state k to
+//!   receipt of action k, through the aimer and the pqm node), p50/p99/max;
+//! - goal to first target: a client publishes a state, then goals, to an
+//!   `aimer_node` and times each answer.
+//!
+//! Last line: `steps_per_s=<nodes lockstep rate>`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::Args;
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::{Action, GoalEnv};
+use pqm_msgs::msg::{Goal, State, Target};
+use pqm_nodes::model::Model;
+use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::topics;
+use rand::SeedableRng;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Args)]
+pub struct SuiteArgs {
+    /// Run folder whose networks drive the arm (FetchReach).
+    #[arg(long, default_value = "checkpoints/fetch-reach-pqm")]
+    pub weights: PathBuf,
+    /// Episodes of 50 steps through the nodes.
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Goals sent for the goal-to-target latency.
+    #[arg(long, default_value_t = 200)]
+    pub goals: usize,
+    /// DDS domain used by the benchmark's nodes.
+    #[arg(long, default_value_t = 97)]
+    pub domain_id: u16,
+}
+
+fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    (q(0.5), q(0.99), q(1.0))
+}
+
+fn field(log: &str, key: &str) -> Option<f64> {
+    let line = log
+        .lines()
+        .rev()
+        .find(|l| l.contains("state-to-action summary"))?;
+    let rest = &line[line.find(&format!("{key}="))? + key.len() + 1..];
+    rest.trim_start_matches('"')
+        .split(['"', ' '])
+        .next()?
+        .parse()
+        .ok()
+}
+
+pub fn run(args: SuiteArgs) -> Result<()> {
+    let task = FetchTask::Reach;
+    let model = Model::load(&args.weights, task)?;
+    let assets = find_assets(None)?;
+    // In process.
+    let mut env = FetchEnv::new(task, &assets)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let steps = args.episodes * 50;
+    let t0 = Instant::now();
+    for _ in 0..args.episodes {
+        let (mut s, g) = env.reset(&mut rng);
+        for _ in 0..50 {
+            let h = model.agent.aim(&s, &g)?;
+            let a = model.agent.act_toward(&s, &h)?;
+            s = env.step(&Action::Continuous(a))?.state;
+        }
+    }
+    let in_process = steps as f64 / t0.elapsed().as_secs_f64();
+    println!("in-process loop (step + aim + act): {in_process:.0} steps/s");
+
+    // Through the nodes.
+    let bin = std::env::current_exe()?
+        .parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| anyhow!("no binary folder"))?;
+    let dir = tempfile::tempdir()?;
+    let weights = format!("weights:={}", args.weights.display());
+    let spawn = |name: &str, extra: &[&str]| -> Result<std::process::Child> {
+        let log = std::fs::File::create(dir.path().join(format!("{name}.log")))?;
+        let mut cmd = Command::new(bin.join(name));
+        cmd.arg("--ros-args")
+            .args(extra)
+            .env("ROS_DOMAIN_ID", args.domain_id.to_string())
+            .stdout(Stdio::null())
+            .stderr(log);
+        cmd.spawn().with_context(|| {
+            format!(
+                "cannot start {} (build it: cargo build --release -p pqm_nodes)",
+                bin.join(name).display()
+            )
+        })
+    };
+    let mut helpers = [
+        spawn("pqm_node", &["-p", &weights])?,
+        spawn("aimer_node", &["-p", &weights, "-p", "task:=reach"])?,
+    ];
+    std::thread::sleep(Duration::from_secs(2));
+    let episodes = format!("max_episodes:={}", args.episodes + 1);
+    let mut sim = spawn(
+        "fetch_sim",
+        &[
+            "-p",
+            "clock_mode:=lockstep",
+            "-p",
+            "mode:=training",
+            "-p",
+            "test_every:=1",
+            "-p",
+            &episodes,
+        ],
+    )?;
+    let status = sim.wait()?;
+    let log = std::fs::read_to_string(dir.path().join("fetch_sim.log"))?;
+    if !status.success() {
+        bail!("fetch_sim failed:\n{log}");
+    }
+    let (Some(rate), Some(p50), Some(p99), Some(max)) = (
+        field(&log, "steps_per_s"),
+        field(&log, "latency_p50_us"),
+        field(&log, "latency_p99_us"),
+        field(&log, "latency_max_us"),
+    ) else {
+        bail!("no state-to-action summary in the simulator's log:\n{log}");
+    };
+    println!(
+        "nodes, lockstep (sim -> aimer -> pqm -> sim): {rate:.0} steps/s = {:.2} x in-process",
+        rate / in_process
+    );
+    println!("state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
+    for h in &mut helpers[..1] {
+        let _ = Command::new("kill")
+            .args(["-TERM", &h.id().to_string()])
+            .status();
+        let _ = h.wait();
+    }
+
+    // Goal to first target, against the running aimer.
+    std::env::set_var("ROS_DOMAIN_ID", args.domain_id.to_string());
+    let spec = NodeSpec {
+        name: "pqm_bench",
+        about: "benchmark client",
+        params: vec![],
+        topics: vec![],
+    };
+    let mut client = RosNode::start(&spec, &[])?;
+    let state_pub = client.publisher::<State>(&topics::STATE)?;
+    let goal_pub = client.publisher::<Goal>(&topics::GOAL)?;
+    let target_sub = client.subscription::<Target>(&topics::TARGET)?;
+    let (s, _) = env.reset(&mut rng);
+    let state = State {
+        episode: 1,
+        observation: s,
+        ..Default::default()
+    };
+    let mut lat = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    // The first answer also waits for discovery: not timed.
+    let mut i = 0usize;
+    while lat.len() < args.goals && Instant::now() < deadline {
+        i += 1;
+        let _ = state_pub.publish(state.clone());
+        let values = vec![1.2 + 0.001 * (i % 200) as f64, 0.75, 0.5];
+        let sent = Instant::now();
+        let _ = goal_pub.publish(Goal {
+            task: "reach".into(),
+            values: values.clone(),
+            ..Default::default()
+        });
+        while sent.elapsed() < Duration::from_millis(500) {
+            if let Some(Ok((t, _))) = take_timeout(&target_sub, Duration::from_millis(100)) {
+                if (f64::from(t.goal[0]) - values[0]).abs() < 1e-6 {
+                    if i > 3 {
+                        lat.push(sent.elapsed().as_secs_f64() * 1e6);
+                    }
+                    break;
+                }
+            }
+        }
+    }
+    for h in &mut helpers[1..] {
+        let _ = Command::new("kill")
+            .args(["-TERM", &h.id().to_string()])
+            .status();
+        let _ = h.wait();
+    }
+    if lat.is_empty() {
+        bail!("the aimer never answered a goal");
+    }
+    let (g50, g99, gmax) = quantiles(lat.clone());
+    println!(
+        "goal to first target ({} goals): p50 {g50:.0} us, p99 {g99:.0} us, max {gmax:.0} us",
+        lat.len()
+    );
+    println!("steps_per_s={rate:.1}");
+    Ok(())
+}
