@@ -330,3 +330,47 @@ fn replay_reproduces_the_python_reference_and_rejects_bad_files() {
     ]);
     assert!(err.contains("actions"), "{err}");
 }
+
+/// Figure 7 on the repository's FetchReach checkpoint: the estimate at the
+/// start of successful greedy episodes against the steps they took.
+#[test]
+fn fetch_metric_accuracy_compares_estimates_with_steps_taken() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../checkpoints/fetch-reach-pqm"
+    );
+    let prefix = dir.path().join("acc");
+    let out = ok(&[
+        "metric-accuracy",
+        "--run",
+        run,
+        "--samples",
+        "40",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert!(out.contains("steps_taken"), "{out}");
+    let csv = std::fs::read_to_string(prefix.with_extension("csv")).unwrap();
+    let rows: Vec<(usize, usize, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+            )
+        })
+        .collect();
+    assert!(rows.len() >= 3, "{csv}");
+    assert!(
+        rows.iter().map(|r| r.1).sum::<usize>() >= 30,
+        "most episodes succeed: {csv}"
+    );
+    // Longer episodes were estimated longer: the metric orders them.
+    let (first, last) = (rows.first().unwrap(), rows.last().unwrap());
+    assert!(first.0 < last.0 && first.2 < last.2, "{csv}");
+    assert!(is_png(&prefix.with_extension("png")));
+}

@@ -26,9 +26,13 @@ pub struct AccuracyArgs {
     /// Which state pairs to draw.
     #[arg(long, value_enum, default_value = "in-task")]
     pub pairs: PairsArg,
-    /// Number of state pairs.
-    #[arg(long, default_value_t = 10_000)]
-    pub samples: usize,
+    /// Number of state pairs (bit-flip, default 10000), or of greedy test
+    /// episodes (Fetch, default 200).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
     /// Seed of the pair sampler.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -77,16 +81,67 @@ pub fn table(
     Ok((manifest.config.env.task, rows))
 }
 
+/// The Fetch environment of a continuous-control run, if it is one.
+fn fetch_env_of(run: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(run.join("model").join("config.yaml")).ok()?;
+    let c: pqm_core::continuous::ContinuousTrainConfig = serde_norway::from_str(&text).ok()?;
+    Some(c.env)
+}
+
+/// Figure 7 for a Fetch PQM run.
+fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+    let task = FetchTask::parse(env_name)?;
+    let model = pqm_nodes::model::Model::load(&args.run, task)
+        .with_context(|| format!("cannot load run {}", args.run.display()))?;
+    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    let episodes = args.samples.unwrap_or(200);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let (rows, failed) =
+        pqm_core::eval::episode_metric_accuracy(&model.agent, &mut env, episodes, &mut rng)?;
+    if rows.is_empty() {
+        bail!(
+            "no test episode of {} reached its goal ({failed} failed): nothing to compare",
+            args.run.display()
+        );
+    }
+    let prefix = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.run.join("metric_accuracy_episodes"));
+    let (csv, png) = (prefix.with_extension("csv"), prefix.with_extension("png"));
+    write_csv(&csv, &rows)?;
+    plot::accuracy(
+        &png,
+        &format!("metric accuracy, {env_name}: estimate at the start vs steps taken"),
+        &[("successful test episodes".to_string(), rows.clone())],
+    )?;
+    println!(
+        "steps_taken count mean_estimate std_estimate   ({failed} of {episodes} episodes failed)"
+    );
+    for r in &rows {
+        println!(
+            "{:>11} {:>5} {:>13.3} {:>12.3}",
+            r.true_distance, r.count, r.mean, r.std
+        );
+    }
+    println!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}
+
 pub fn run(args: AccuracyArgs) -> Result<()> {
     crate::set_compute_threads(1);
-    if args.samples == 0 {
+    if args.samples == Some(0) {
         bail!("--samples must be at least 1");
+    }
+    if let Some(env) = fetch_env_of(&args.run) {
+        return fetch(&args, &env);
     }
     let (pairs, name) = match args.pairs {
         PairsArg::InTask => (Pairs::InTask, "in-task"),
         PairsArg::Random => (Pairs::Random, "random"),
     };
-    let (task, rows) = table(&args.run, pairs, args.samples, args.seed)?;
+    let (task, rows) = table(&args.run, pairs, args.samples.unwrap_or(10_000), args.seed)?;
     let prefix = args.out.unwrap_or_else(|| {
         args.run
             .join(format!("metric_accuracy_{}", name.replace('-', "_")))

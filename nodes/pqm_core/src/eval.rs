@@ -4,6 +4,11 @@
 //! - `in-task` pairs differ only on the task's bits (as the aimer's targets
 //!   do): `s` uniform, then `k ~ U{1..|task|}` task bits flipped;
 //! - `random` pairs are two independent uniform states.
+//!
+//! On continuous tasks (figure 7), [`episode_metric_accuracy`]: the estimate
+//! `f(s, s', a(s, s'))` at the start of greedy episodes, `s'` the aimer's
+//! target, against the number of steps the episode actually took to reach
+//! its goal (successful episodes only).
 
 use crate::discrete::DiscretePqm;
 use crate::Result;
@@ -101,6 +106,49 @@ pub fn metric_accuracy(
         estimates.extend(agent.estimate(s, t)?);
     }
     Ok(summarize(&estimates, &dist))
+}
+
+/// Figure 7: greedy episodes of `agent` in `env`; for each that reaches
+/// its goal, the estimated steps at its first state against the steps it
+/// took. Returns the table and the number of episodes that failed.
+pub fn episode_metric_accuracy(
+    agent: &crate::continuous::ContinuousPqm,
+    env: &mut dyn pqm_envs::GoalEnv,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<DistanceRow>, usize)> {
+    use crate::continuous::ContinuousAgent;
+    let (mut estimates, mut taken, mut failed) = (Vec::new(), Vec::new(), 0usize);
+    for _ in 0..episodes {
+        let (s0, g) = env.reset(rng);
+        if env.is_success(&s0, &g) {
+            continue; // already there: nothing to estimate
+        }
+        let h = agent.aim(&s0, &g)?;
+        let estimate = agent.estimate(&s0, &h)?[0];
+        let mut s = s0;
+        let mut reached = None;
+        for t in 0..env.episode_len() {
+            let a = ContinuousAgent::act(agent, &s, &g)?;
+            let step = env.step(&pqm_envs::Action::Continuous(a))?;
+            if step.unstable.is_some() {
+                break;
+            }
+            s = step.state;
+            if step.success {
+                reached = Some(t + 1);
+                break;
+            }
+        }
+        match reached {
+            Some(t) => {
+                estimates.push(estimate);
+                taken.push(t);
+            }
+            None => failed += 1,
+        }
+    }
+    Ok((summarize(&estimates, &taken), failed))
 }
 
 #[cfg(test)]
