@@ -68,16 +68,23 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let mut env = FetchEnv::new(task, &assets)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let steps = args.episodes * 50;
+    let mut inference = Vec::with_capacity(steps);
     let t0 = Instant::now();
     for _ in 0..args.episodes {
         let (mut s, g) = env.reset(&mut rng);
         for _ in 0..50 {
+            let t = Instant::now();
             let h = model.agent.aim(&s, &g)?;
             let a = model.agent.act_toward(&s, &h)?;
+            inference.push(t.elapsed().as_secs_f64() * 1e6);
             s = env.step(&Action::Continuous(a))?.state;
         }
     }
     let in_process = steps as f64 / t0.elapsed().as_secs_f64();
+    let (i50, i99, imax) = quantiles(inference);
+    println!(
+        "single-sample aimer + actor inference: p50 {i50:.0} us, p99 {i99:.0} us, max {imax:.0} us"
+    );
     println!("in-process loop (step + aim + act): {in_process:.0} steps/s");
 
     // Through the nodes.

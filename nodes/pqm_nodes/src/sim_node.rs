@@ -131,6 +131,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut latencies: Vec<Duration> = Vec::new();
     let mut steps_run = 0u64;
     let loop_started = Instant::now();
+    // The rate is measured from the end of the first episode on, so that
+    // DDS discovery (the first action may wait for it) is not counted.
+    let mut mark: Option<(Instant, u64)> = None;
     tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), %sim_id, "simulating");
 
     let publish_state = |env: &FetchEnv, ep: &Episode| {
@@ -299,6 +302,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             }
         }
         finish(&mut ep, &env, &indices, &mut stats, &health)?;
+        mark.get_or_insert((Instant::now(), steps_run));
         if training && !ep.test {
             let msg = TransitionBatch {
                 header: Header::new(Time::now(), "world"),
@@ -320,12 +324,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
         }
     }
     let wall = loop_started.elapsed().as_secs_f64();
+    let (rate_steps, rate_wall) = match mark {
+        Some((at, steps)) if steps_run > steps => (steps_run - steps, at.elapsed().as_secs_f64()),
+        _ => (steps_run, wall),
+    };
     if !latencies.is_empty() {
         latencies.sort();
         let q = |p: f64| {
             latencies[((latencies.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e6
         };
-        tracing::info!(target: "pqm", steps = steps_run, steps_per_s = format!("{:.1}", steps_run as f64 / wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
+        tracing::info!(target: "pqm", steps = steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
     }
     tracing::info!(target: "pqm", episodes = count, transitions_published = seq, steps = steps_run, wall_s = format!("{wall:.1}"), "stopping");
     // Give reliable writers a moment to deliver the last samples.
