@@ -15,4 +15,5 @@ fetch_sim:
     reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
     sim_id: ""                # string: identity on transitions (default: node name and pid)
     stats_file: ""            # string: CSV of finished episodes ("" = none)
+    fault_every: 0            # integer, 0..: fault injection for drills: every n-th episode's 10th step made unstable (0: off)
     assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)

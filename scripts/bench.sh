@@ -3,6 +3,8 @@
 # quote: the machine is shared and noisy). Usage: scripts/bench.sh [all|train-step|sim]
 #  - train-step: candle (pqm) vs PyTorch CPU on the bit-flip update; installs
 #    PyTorch into .venv-bench on first use (several GB; the test command never does);
+#  - train-step-fetch: the same on FetchPush, continuous PQM (paper sizes) and
+#    DDPG+HER (3 x 256), against benches/torch_fetch.py;
 #  - sim: the Rust Fetch env vs gymnasium-robotics' env.step, the physics-only
 #    limit, and 1/2/4 environments side by side.
 set -euo pipefail
@@ -13,11 +15,15 @@ rounds="${ROUNDS:-3}"
 best() { python3 -c "import sys; print(max(float(x) for x in sys.argv[1:]))" "$@"; }
 ratio() { python3 -c "import sys; print(f'{float(sys.argv[1]) / float(sys.argv[2]):.2f}')" "$1" "$2"; }
 
-if [ "$which" = all ] || [ "$which" = train-step ]; then
+torch_venv() {
     if ! .venv-bench/bin/python -c 'import torch, numpy' 2>/dev/null; then
         python3 -m venv .venv-bench
         .venv-bench/bin/pip install -q torch numpy
     fi
+}
+
+if [ "$which" = all ] || [ "$which" = train-step ]; then
+    torch_venv
     steps="${STEPS:-2000}"
     for algo in pqm dqn; do
         for threads in 1 2; do
@@ -29,6 +35,22 @@ if [ "$which" = all ] || [ "$which" = train-step ]; then
             done
             br=$(best "${r[@]}"); bt=$(best "${t[@]}")
             echo "train-step bitflip algo=$algo threads=$threads candle_steps_per_s=$br pytorch_steps_per_s=$bt ratio=$(ratio "$br" "$bt")"
+        done
+    done
+fi
+
+if [ "$which" = all ] || [ "$which" = train-step-fetch ]; then
+    torch_venv
+    steps="${FETCH_STEPS:-200}"
+    for algo in pqm ddpg; do
+        for threads in 1 2; do
+            r=(); t=()
+            for _ in $(seq "$rounds"); do
+                r+=("$(./target/release/pqm bench train-step --env fetch-push --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)")
+                t+=("$(.venv-bench/bin/python benches/torch_fetch.py --algo "$algo" --threads "$threads" --steps "$steps" | tail -1 | cut -d= -f2)")
+            done
+            br=$(best "${r[@]}"); bt=$(best "${t[@]}")
+            echo "train-step fetch-push algo=$algo threads=$threads candle_steps_per_s=$br pytorch_steps_per_s=$bt ratio=$(ratio "$br" "$bt")"
         done
     done
 fi

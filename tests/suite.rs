@@ -2,84 +2,13 @@
 //! node executables as separate processes on its own DDS domain (so tests
 //! running side by side never hear each other) and stops them with SIGINT.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+#[path = "common/mod.rs"]
+mod common;
+
+use common::*;
+use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-/// A running node; SIGINT on drop, then SIGKILL if it lingers.
-struct Proc {
-    name: String,
-    child: Child,
-    log: PathBuf,
-}
-
-impl Proc {
-    fn start(bin: &str, domain: u16, dir: &Path, label: &str, ros_args: &[&str]) -> Proc {
-        let log = dir.join(format!("{label}.log"));
-        let file = std::fs::File::create(&log).unwrap();
-        let mut args = vec!["--ros-args".to_string()];
-        args.extend(ros_args.iter().map(|s| s.to_string()));
-        let child = Command::new(bin)
-            .args(&args)
-            .env("ROS_DOMAIN_ID", domain.to_string())
-            .stdout(file.try_clone().unwrap())
-            .stderr(file)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {bin}: {e}"));
-        Proc {
-            name: label.into(),
-            child,
-            log,
-        }
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// Waits for the process to exit by itself.
-    fn wait(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
-        let t = Instant::now();
-        while t.elapsed() < limit {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        None
-    }
-
-    /// SIGINT, then wait for a clean exit.
-    fn stop(&mut self) -> Option<std::process::ExitStatus> {
-        if let Ok(Some(s)) = self.child.try_wait() {
-            return Some(s);
-        }
-        unsafe_sigint(self.child.id());
-        let s = self.wait(Duration::from_secs(10));
-        if s.is_none() {
-            let _ = self.child.kill();
-            eprintln!("{} had to be killed", self.name);
-        }
-        s
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
-fn unsafe_sigint(pid: u32) {
-    let _ = Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status();
-}
-
-const SIM: &str = env!("CARGO_BIN_EXE_fetch_sim");
-const PQM: &str = env!("CARGO_BIN_EXE_pqm_node");
-const AIMER: &str = env!("CARGO_BIN_EXE_aimer_node");
-const TRAINER: &str = env!("CARGO_BIN_EXE_trainer_node");
 
 /// Success rate of the last `n` test episodes in a sim's stats file.
 fn test_success(stats: &Path, n: usize) -> (usize, f64) {
@@ -331,8 +260,6 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
         missing.log()
     );
 }
-
-const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
 /// Eclipse Cyclone DDS (PyPI `cyclonedds`, the DDS under rmw_cyclonedds) as
 /// the user: it publishes a goal on `rt/pqm/goal` as `pqm_msgs::msg::dds_::Goal_`,

@@ -41,7 +41,9 @@ pub struct SimArgs {
 
 #[derive(Debug, Args)]
 pub struct TrainStepArgs {
-    /// Environment (valid: bitflip).
+    /// Environment: bitflip (discrete PQM or DQN), or a Fetch task
+    /// (fetch-reach, fetch-push, fetch-slide, fetch-pick-and-place; PQM
+    /// with the paper's sizes or DDPG+HER with the HER baselines' sizes).
     #[arg(long, default_value = "bitflip")]
     pub env: String,
     /// Learner whose update is timed.
@@ -56,9 +58,13 @@ pub struct TrainStepArgs {
     /// Timed optimisation steps (after 100 warm-up steps).
     #[arg(long, default_value_t = 2000)]
     pub steps: usize,
-    /// Episodes of random actions put in the buffer first.
-    #[arg(long, default_value_t = 2000)]
-    pub episodes: usize,
+    /// Episodes of random actions put in the buffer first (default: 2000
+    /// on bit-flip, 200 on Fetch).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long)]
+    pub assets: Option<std::path::PathBuf>,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -138,20 +144,17 @@ fn sim(args: SimArgs) -> Result<()> {
 }
 
 fn train_step(args: TrainStepArgs) -> Result<()> {
-    if args.env != "bitflip" {
-        bail!(
-            "unknown environment `{}` for this benchmark: valid environments are bitflip",
-            args.env
-        );
-    }
     if args.threads == 0 {
         bail!("--threads must be at least 1");
     }
     crate::set_compute_threads(args.threads);
+    if args.env != "bitflip" {
+        return train_step_fetch(args);
+    }
     let config = TrainConfig::bitflip(args.bits, "first", args.algo.into(), 1, 0);
     let batch = config.pqm.batch_size;
     let mut trainer = Trainer::new(config, &candle_core::Device::Cpu)?;
-    trainer.collect(args.episodes)?;
+    trainer.collect(args.episodes.unwrap_or(2000))?;
     for _ in 0..100 {
         trainer.train_step()?;
     }
@@ -169,5 +172,87 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
         args.steps
     );
     println!("steps_per_s={rate:.1}");
+    Ok(())
+}
+
+/// One full continuous update on Fetch: for PQM the critic (both Bellman
+/// terms and the term on the aimer's targets), the actor through the
+/// frozen critic, the aimer through both frozen, then polyak of the target
+/// networks; for DDPG critic, actor, polyak. Polyak runs after every step
+/// here (training runs it once per cycle), so the figure is a lower bound
+/// on the training loop's rate. The buffer holds random-action episodes of
+/// the real environment, so HER relabels real achieved goals.
+fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
+    use pqm_core::continuous::trainer::build_agent;
+    use pqm_core::continuous::ContinuousTrainConfig;
+    use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, EPISODE_STEPS};
+    use pqm_envs::GoalEnv;
+    use rand::{Rng, SeedableRng};
+    let Ok(task) = FetchTask::parse(&args.env) else {
+        bail!(
+            "unknown environment `{}` for this benchmark: valid environments are bitflip, {}",
+            args.env,
+            FetchTask::NAMES.join(", ")
+        );
+    };
+    let algo: pqm_core::Algo = args.algo.into();
+    if !matches!(algo, pqm_core::Algo::Pqm | pqm_core::Algo::Ddpg) {
+        bail!(
+            "--algo {} is for bit-flip; on Fetch use pqm or ddpg",
+            algo.name()
+        );
+    }
+    let config = ContinuousTrainConfig::fetch(&args.env, algo, 1, 0);
+    let batch = config.pqm.batch_size;
+    let indices = task.goal_indices();
+    let shape = ReplayShape {
+        state_dim: task.obs_dim(),
+        action_dim: 4,
+        goal_dim: indices.len(),
+        episode_len: EPISODE_STEPS,
+    };
+    let device = candle_core::Device::Cpu;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut agent = build_agent(&config, shape, &indices, &mut rng, &device)?;
+    let mut buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices);
+    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    for _ in 0..args.episodes.unwrap_or(200) {
+        let (s0, goal) = env.reset(&mut rng);
+        let mut ep = Episode {
+            states: s0,
+            actions: Vec::new(),
+            goal,
+        };
+        for _ in 0..EPISODE_STEPS {
+            let a: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let step = env.step(&pqm_envs::Action::Continuous(a.clone()))?;
+            ep.states.extend_from_slice(&step.state);
+            ep.actions.extend(a);
+        }
+        buffer.push(&ep);
+        agent.observe(&ep);
+    }
+    let mut step = || -> Result<()> {
+        agent.train_step(&buffer, &mut rng)?;
+        agent.update_targets()?;
+        Ok(())
+    };
+    for _ in 0..20 {
+        step()?;
+    }
+    let start = Instant::now();
+    for _ in 0..args.steps {
+        step()?;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "bench=train-step impl=candle env={} algo={} threads={} batch={batch} steps={} seconds={secs:.3}",
+        args.env,
+        algo.name(),
+        args.threads,
+        args.steps
+    );
+    println!("steps_per_s={:.1}", args.steps as f64 / secs);
     Ok(())
 }

@@ -21,12 +21,16 @@ pub struct GoalArgs {
     #[arg(long)]
     pub domain_id: Option<u16>,
     /// Follow the arm: print the distance of the achieved goal to this goal
-    /// on every state until it is within 0.05 m (or --timeout).
+    /// on every state of the episode that pursues it, until it is within
+    /// 0.05 m (exit 0) or the episode ends or --timeout passes (exit 1).
     #[arg(long)]
     pub follow: bool,
     /// Seconds to wait for the aimer's answer (and, with --follow, for the goal).
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
+    /// With --follow: print every n-th step's distance.
+    #[arg(long, default_value_t = 1)]
+    pub every: u32,
     /// Namespace of the suite (as `-r __ns:=` of its nodes).
     #[arg(long, default_value = "/")]
     pub namespace: String,
@@ -52,9 +56,6 @@ pub struct EchoArgs {
 }
 
 fn client(name: &'static str, domain_id: Option<u16>, namespace: &str) -> Result<RosNode> {
-    if let Some(d) = domain_id {
-        std::env::set_var("ROS_DOMAIN_ID", d.to_string());
-    }
     let spec = NodeSpec {
         name,
         about: "pqm command-line client",
@@ -65,7 +66,7 @@ fn client(name: &'static str, domain_id: Option<u16>, namespace: &str) -> Result
         .iter()
         .map(|s| s.to_string())
         .collect();
-    RosNode::start(&spec, &args)
+    RosNode::start_on_domain(&spec, &args, domain_id)
 }
 
 pub fn goal(args: GoalArgs) -> Result<()> {
@@ -116,14 +117,27 @@ pub fn goal(args: GoalArgs) -> Result<()> {
     if !args.follow {
         return Ok(());
     }
+    // Follow the episode that pursues the goal, until the goal is reached
+    // or the episode ends (its states stop, or a new episode begins).
     let start = Instant::now();
+    let mut episode = None;
+    let (mut last, mut closest) = (None::<(u32, f32)>, f32::INFINITY);
+    let mut quiet_since = Instant::now();
     while Instant::now() < deadline && node.running() {
         let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) else {
+            if last.is_some() && quiet_since.elapsed() > Duration::from_secs(1) {
+                break;
+            }
             continue;
         };
-        if s.desired_goal != t.goal {
+        if s.desired_goal != t.goal || episode.is_some_and(|e| e != s.episode) {
+            if last.is_some() {
+                break;
+            }
             continue;
         }
+        episode = Some(s.episode);
+        quiet_since = Instant::now();
         let dist = s
             .achieved_goal
             .iter()
@@ -131,20 +145,35 @@ pub fn goal(args: GoalArgs) -> Result<()> {
             .map(|(a, g)| (a - g).powi(2))
             .sum::<f32>()
             .sqrt();
-        println!(
-            "t={:5.2}s episode {} step {:3}: distance to goal {:.3} m",
-            start.elapsed().as_secs_f64(),
-            s.episode,
-            s.step,
-            dist
-        );
-        if dist < 0.05 {
+        closest = closest.min(dist);
+        last = Some((s.step, dist));
+        if s.step % args.every.max(1) == 0 || dist < GOAL_TOLERANCE {
+            println!(
+                "t={:5.2}s episode {} step {:3}: distance to goal {:.3} m",
+                start.elapsed().as_secs_f64(),
+                s.episode,
+                s.step,
+                dist
+            );
+        }
+        if dist < GOAL_TOLERANCE {
             println!("goal reached in {} steps", s.step);
             return Ok(());
         }
     }
-    bail!("goal not reached within {:.0} s", args.timeout)
+    match last {
+        Some((step, dist)) => bail!(
+            "goal not reached: the episode ended at step {step} at {dist:.3} m from the goal (closest {closest:.3} m, tolerance {GOAL_TOLERANCE} m)"
+        ),
+        None => bail!(
+            "no state pursued the goal within {:.0} s (is fetch_sim running in serve mode on this task?)",
+            args.timeout
+        ),
+    }
 }
+
+/// Distance at which a Fetch goal counts as reached (the environments' 0.05 m).
+const GOAL_TOLERANCE: f32 = 0.05;
 
 fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
     let sub = node.subscription::<M>(topic)?;

@@ -15,6 +15,9 @@ use pqm_msgs::std_msgs::Header;
 use ros2_client::ParameterValue as V;
 use std::time::Duration;
 
+/// The tasks goals may name (the Fetch tasks, as `task_of_env` names them).
+pub const TASKS: [&str; 4] = ["reach", "push", "slide", "pick_and_place"];
+
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
     let mut params = model_params();
@@ -22,7 +25,7 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new(
             "task",
             V::String("reach".into()),
-            Range::OneOf(&["reach", "push", "slide", "pick_and_place"]),
+            Range::OneOf(&TASKS),
             "the task whose goals this aimer answers",
         ),
         ParamSpec::new(
@@ -80,6 +83,8 @@ pub struct GoalPolicy {
 pub enum GoalVerdict {
     /// Another task's goal: not ours to answer.
     OtherTask,
+    /// A task no aimer can serve (the reason names it).
+    UnknownTask(String),
     Accept(Vec<f32>),
     /// Accepted after clamping into the workspace (the warning says how).
     Clamped(Vec<f32>, String),
@@ -90,7 +95,14 @@ impl GoalPolicy {
     /// Checks a goal: task, size, finiteness, workspace.
     pub fn judge(&self, g: &Goal) -> GoalVerdict {
         if g.task != self.task {
-            return GoalVerdict::OtherTask;
+            if TASKS.contains(&g.task.as_str()) {
+                return GoalVerdict::OtherTask;
+            }
+            return GoalVerdict::UnknownTask(format!(
+                "goal rejected: unknown task `{}` (tasks: {})",
+                g.task.escape_debug(),
+                TASKS.join(", ")
+            ));
         }
         let n = g.values.len();
         if n > self.max_values || n != self.dim {
@@ -137,8 +149,7 @@ fn take_goals(
             Ok(Some((g, _))) => g,
             Ok(None) => return latest,
             Err(e) => {
-                health.count("goals_undecodable", 1);
-                tracing::warn!(target: "pqm", "undecodable goal: {e:?}");
+                health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
                 continue;
             }
         };
@@ -155,18 +166,20 @@ fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<Vec<f32>>
             health.count("goals_other_task", 1);
             None
         }
+        GoalVerdict::UnknownTask(why) => {
+            health.warn("goals_unknown_task", why);
+            None
+        }
         GoalVerdict::Accept(v) => {
             health.count("goals_accepted", 1);
             Some(v)
         }
         GoalVerdict::Clamped(v, why) => {
-            health.count("goals_clamped", 1);
-            tracing::warn!(target: "pqm", "{why}: clamped to {v:?}");
+            health.warn("goals_clamped", format_args!("{why}: clamped to {v:?}"));
             Some(v)
         }
         GoalVerdict::Reject(why) => {
-            health.count("goals_rejected", 1);
-            tracing::warn!(target: "pqm", "goal rejected: {why}");
+            health.warn("goals_rejected", format_args!("goal rejected: {why}"));
             None
         }
     }
@@ -216,8 +229,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 None
             }
             Some(Either::Second(Err(e))) => {
-                health.count("goals_undecodable", 1);
-                tracing::warn!(target: "pqm", "undecodable goal: {e:?}");
+                health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
                 None
             }
             None => None,
@@ -234,14 +246,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         fresh = true;
                     }
                     Err(e) => {
-                        health.count("states_rejected", 1);
-                        tracing::warn!(target: "pqm", "{e}");
+                        health.warn("states_rejected", format_args!("{e}"));
                     }
                 }
             }
             Some(Err(e)) => {
-                health.count("states_undecodable", 1);
-                tracing::warn!(target: "pqm", "undecodable state: {e:?}");
+                health.warn(
+                    "states_undecodable",
+                    format_args!("undecodable state: {e:?}"),
+                );
             }
             None => {}
         }
@@ -300,6 +313,10 @@ mod tests {
             p.judge(&goal("reach", vec![1.3, 0.7, 0.5])),
             GoalVerdict::OtherTask
         );
+        match p.judge(&goal("teleport", vec![1.3, 0.7, 0.5])) {
+            GoalVerdict::UnknownTask(why) => assert!(why.contains("`teleport`"), "{why}"),
+            other => panic!("expected an unknown task, got {other:?}"),
+        }
         assert_eq!(
             p.judge(&goal("push", vec![1.3, 0.75, 0.42])),
             GoalVerdict::Accept(vec![1.3, 0.75, 0.42])

@@ -115,6 +115,18 @@ impl Model {
         }
         let map = tensors_from_bytes(bytes, &Device::Cpu)
             .map_err(|e| format!("weights version {version} is corrupt: {e}"))?;
+        for (name, t) in &map {
+            let finite = t
+                .to_dtype(candle_core::DType::F64)
+                .and_then(|t| t.flatten_all())
+                .and_then(|t| t.to_vec1::<f64>())
+                .map(|v| v.iter().all(|x| x.is_finite()));
+            if !matches!(finite, Ok(true)) {
+                return Err(format!(
+                    "weights version {version}: tensor `{name}` holds non-finite values"
+                ));
+            }
+        }
         self.agent
             .load_weights(&map)
             .map_err(|e| format!("weights version {version} does not fit: {e}"))?;

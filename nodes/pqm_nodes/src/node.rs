@@ -68,13 +68,48 @@ struct HealthState {
     message: String,
     counters: BTreeMap<String, u64>,
     values: BTreeMap<String, String>,
+    /// Per counter: tokens left, when last refilled, lines not logged.
+    log_budget: BTreeMap<String, (f64, std::time::Instant, u64)>,
 }
+
+/// Warning lines per counter: a burst, then a steady rate per second.
+const LOG_BURST: f64 = 20.0;
+const LOG_RATE: f64 = 2.0;
 
 impl Health {
     /// Adds `n` to a counter (created at 0).
     pub fn count(&self, name: &str, n: u64) {
         let mut s = self.inner.lock().expect("health");
         *s.counters.entry(name.to_string()).or_default() += n;
+    }
+
+    /// Counts one event (a refused input, a fault) under `counter` and logs
+    /// `why` as a warning: every line up to a burst of 20, then 2 per second per
+    /// counter, so that a flood of bad input cannot flood the logs; the
+    /// next line logged says how many were left out.
+    pub fn warn(&self, counter: &str, why: impl std::fmt::Display) {
+        let now = std::time::Instant::now();
+        let mut s = self.inner.lock().expect("health");
+        *s.counters.entry(counter.to_string()).or_default() += 1;
+        let budget = s
+            .log_budget
+            .entry(counter.to_string())
+            .or_insert((LOG_BURST, now, 0));
+        budget.0 =
+            (budget.0 + now.duration_since(budget.1).as_secs_f64() * LOG_RATE).min(LOG_BURST);
+        budget.1 = now;
+        if budget.0 < 1.0 {
+            budget.2 += 1;
+            return;
+        }
+        budget.0 -= 1.0;
+        let left_out = std::mem::take(&mut budget.2);
+        drop(s);
+        if left_out > 0 {
+            tracing::warn!(target: "pqm", counter, "{why} ({left_out} more like it not logged)");
+        } else {
+            tracing::warn!(target: "pqm", counter, "{why}");
+        }
     }
 
     /// A counter's value.
@@ -258,6 +293,13 @@ impl RosNode {
     /// domain, declares and serves parameters, and starts the spinner,
     /// the diagnostics publisher and the signal handlers.
     pub fn start(spec: &NodeSpec, args: &[String]) -> Result<Self> {
+        Self::start_on_domain(spec, args, None)
+    }
+
+    /// [`RosNode::start`] on a given DDS domain (`None`: `ROS_DOMAIN_ID`,
+    /// else 0), for clients and tests that join several domains in one
+    /// process.
+    pub fn start_on_domain(spec: &NodeSpec, args: &[String], domain: Option<u16>) -> Result<Self> {
         let ros = RosArgs::parse(args).map_err(|e| anyhow!("{}: {e}", spec.name))?;
         init_logging(ros.log_level.as_deref());
         if let Some(extra) = ros.rest.first() {
@@ -281,7 +323,10 @@ impl RosNode {
         for w in warnings {
             tracing::warn!(target: "pqm", "{w}");
         }
-        let domain_id = domain_id_from_env().map_err(|e| anyhow!(e))?;
+        let domain_id = match domain {
+            Some(d) => d,
+            None => domain_id_from_env().map_err(|e| anyhow!(e))?,
+        };
         let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
             .map_err(|e| anyhow!("cannot join DDS domain {domain_id}: {e:?}"))?;
         let mut options = NodeOptions::new()
@@ -388,6 +433,12 @@ impl RosNode {
         self.node
             .create_subscription(&t, Some(topic.reader.clone()))
             .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
+    }
+
+    /// Readers matched by `publisher` so far. Discovery is asynchronous,
+    /// and a volatile reader misses what was published before it matched.
+    pub fn matched_readers<M: Message>(&self, publisher: &Publisher<M>) -> usize {
+        publisher.get_subscription_count(&self.node)
     }
 
     /// False once SIGINT or SIGTERM arrived.

@@ -48,8 +48,10 @@ pub fn apply_weights(
             Ok(Some((c, _))) => c,
             Ok(None) => return,
             Err(e) => {
-                health.count("weights_undecodable", 1);
-                tracing::warn!(target: "pqm", "undecodable weights chunk: {e:?}");
+                health.warn(
+                    "weights_undecodable",
+                    format_args!("undecodable weights chunk: {e:?}"),
+                );
                 continue;
             }
         };
@@ -62,13 +64,14 @@ pub fn apply_weights(
                     tracing::info!(target: "pqm", version, "weights swapped");
                 }
                 Err(e) => {
-                    health.count("weights_refused", 1);
-                    tracing::warn!(target: "pqm", "{e}; keeping version {}", model.version);
+                    health.warn(
+                        "weights_refused",
+                        format_args!("{e}; keeping version {}", model.version),
+                    );
                 }
             },
             Err(e) => {
-                health.count("weights_refused", 1);
-                tracing::warn!(target: "pqm", "{e}");
+                health.warn("weights_refused", format_args!("{e}"));
             }
         }
     }
@@ -119,8 +122,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
             match take_timeout(&state_sub, Duration::from_millis(100)) {
                 Some(Ok((s, _))) => pending = Some((s, Instant::now())),
                 Some(Err(e)) => {
-                    health.count("states_undecodable", 1);
-                    tracing::warn!(target: "pqm", "undecodable state: {e:?}");
+                    health.warn(
+                        "states_undecodable",
+                        format_args!("undecodable state: {e:?}"),
+                    );
                 }
                 None => continue,
             }
@@ -134,8 +139,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             continue;
         };
         if let Err(e) = check_state(state, d) {
-            health.count("states_rejected", 1);
-            tracing::warn!(target: "pqm", "{e}");
+            health.warn("states_rejected", format_args!("{e}"));
             pending = None;
             continue;
         }

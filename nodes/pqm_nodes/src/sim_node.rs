@@ -56,6 +56,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("reset_on_goal", V::Boolean(true), Range::Any, "serve: a new goal starts from a fresh scene"),
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
             ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
+            ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
         ],
         topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::DIAGNOSTICS],
@@ -92,6 +93,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let timeout = Duration::from_secs_f64(p.f64("action_timeout_s"));
     let period = Duration::from_secs_f64(1.0 / p.f64("rate_hz"));
     let policy = p.str("policy").to_string();
+    let fault_every = p.i64("fault_every") as u64;
     let sim_id = if p.str("sim_id").is_empty() {
         format!("{}#{}", node.fqn(), std::process::id())
     } else {
@@ -134,6 +136,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     // The rate is measured from the end of the first episode on, so that
     // DDS discovery (the first action may wait for it) is not counted.
     let mut mark: Option<(Instant, u64)> = None;
+    // Whether the last step held still for want of an action.
+    let mut holding = false;
     tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), %sim_id, "simulating");
 
     let publish_state = |env: &FetchEnv, ep: &Episode| {
@@ -175,14 +179,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         match valid_goal(&g, indices.len()) {
                             Ok(v) => break v,
                             Err(e) => {
-                                health.count("goals_rejected", 1);
-                                tracing::warn!(target: "pqm", "goal rejected: {e}");
+                                health.warn("goals_rejected", format_args!("goal rejected: {e}"));
                             }
                         }
                     }
                     Some(Err(e)) => {
-                        health.count("goals_undecodable", 1);
-                        tracing::warn!(target: "pqm", "undecodable goal: {e:?}");
+                        health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
                     }
                     _ => {}
                 }
@@ -239,8 +241,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         }
                         Ok(_) => {}
                         Err(e) => {
-                            health.count("goals_rejected", 1);
-                            tracing::warn!(target: "pqm", "goal rejected: {e}");
+                            health.warn("goals_rejected", format_args!("goal rejected: {e}"));
                         }
                     }
                 }
@@ -251,9 +252,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 _ if lockstep => match wait_action(&action_sub, &ep, timeout, &health, &shutdown) {
                     Some(a) => {
                         latencies.push(published_at.elapsed());
+                        controlled(&health, &mut holding);
                         a
                     }
-                    None => vec![0.0; da],
+                    None => {
+                        holding = true;
+                        health.status(level::WARN, "holding: no action from pqm_node");
+                        vec![0.0; da]
+                    }
                 },
                 _ => {
                     // Real time: the latest action of this episode.
@@ -263,11 +269,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         }
                     }
                     match &last_action {
-                        Some((a, at)) if at.elapsed() <= timeout => a.clone(),
+                        Some((a, at)) if at.elapsed() <= timeout => {
+                            controlled(&health, &mut holding);
+                            a.clone()
+                        }
                         _ => {
                             health.count("held_zero_steps", 1);
-                            if health.counter("held_zero_steps") % 25 == 1 {
-                                tracing::warn!(target: "pqm", "no action for {:.2} s: holding still", timeout.as_secs_f64());
+                            if !holding {
+                                holding = true;
+                                tracing::warn!(target: "pqm", "no action for {:.2} s: holding still (zero action)", timeout.as_secs_f64());
                             }
                             health.status(level::WARN, "holding: no action from pqm_node");
                             vec![0.0; da]
@@ -275,6 +285,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     }
                 }
             };
+            if fault_every > 0
+                && count.is_multiple_of(fault_every)
+                && ep.step == 10.min(episode_len - 1)
+            {
+                let mut blown = env.state();
+                blown.qvel.iter_mut().for_each(|v| *v = 1e30);
+                env.set_state(&blown).map_err(|e| anyhow!("{e}"))?;
+            }
             let step = env
                 .step(&EnvAction::Continuous(action.clone()))
                 .map_err(|e| anyhow!("{e}"))?;
@@ -341,6 +359,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
     Ok(())
 }
 
+/// Counts a step driven by a policy action; after holding still, says
+/// that control is back.
+fn controlled(health: &crate::node::Health, holding: &mut bool) {
+    health.count("controlled_steps", 1);
+    if std::mem::take(holding) {
+        tracing::info!(target: "pqm", "actions again: control resumed");
+        health.status(level::OK, "ok");
+    }
+}
+
 /// A goal's values, checked: the task's number of coordinates, all finite.
 pub fn valid_goal(g: &Goal, dim: usize) -> Result<Vec<f32>, String> {
     if g.values.len() != dim {
@@ -366,8 +394,13 @@ fn check_action(a: &Action, ep: &Episode, health: &crate::node::Health) -> Optio
         return None;
     }
     if a.action.len() != 4 || a.action.iter().any(|x| !x.is_finite()) {
-        health.count("actions_rejected", 1);
-        tracing::warn!(target: "pqm", "action rejected: expected 4 finite values, got {:?}", a.action);
+        health.warn(
+            "actions_rejected",
+            format_args!(
+                "action rejected: expected 4 finite values, got {:?}",
+                a.action
+            ),
+        );
         return None;
     }
     Some(a.action.iter().map(|x| x.clamp(-1.0, 1.0)).collect())
@@ -400,8 +433,10 @@ fn wait_action(
             }
             Some(Ok(_)) => health.count("actions_stale", 1),
             Some(Err(e)) => {
-                health.count("actions_undecodable", 1);
-                tracing::warn!(target: "pqm", "undecodable action: {e:?}");
+                health.warn(
+                    "actions_undecodable",
+                    format_args!("undecodable action: {e:?}"),
+                );
             }
             None => {}
         }
@@ -434,7 +469,6 @@ fn finish(
             1,
         );
     }
-    health.status(level::OK, "ok");
     tracing::info!(target: "pqm", episode = ep.id, test = ep.test, success = ep.reached, distance = format!("{dist:.3}"), steps = ep.step, "episode finished");
     if let Some(f) = stats {
         writeln!(

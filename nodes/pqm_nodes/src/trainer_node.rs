@@ -144,6 +144,10 @@ struct Meta {
 }
 
 const META_KEY: &str = "pqm.trainer_node";
+/// The checkpoint resumed from, and the one before it (the fallback when
+/// the last is unreadable).
+const RESUME: &str = "resume.safetensors";
+const RESUME_PREVIOUS: &str = "resume.previous.safetensors";
 
 struct Trainer {
     config: ContinuousTrainConfig,
@@ -170,8 +174,19 @@ impl Trainer {
             rng: self.rng.clone(),
         };
         let json = serde_json::to_string(&meta)?;
+        // The last checkpoint becomes the previous one: linked (or copied)
+        // under a temporary name, then renamed, so that at every instant
+        // the last checkpoint is on disk whole.
+        let (current, previous) = (model.join(RESUME), model.join(RESUME_PREVIOUS));
+        if current.exists() {
+            let tmp = model.join(format!("{RESUME_PREVIOUS}.tmp"));
+            let _ = std::fs::remove_file(&tmp);
+            std::fs::hard_link(&current, &tmp)
+                .or_else(|_| std::fs::copy(&current, &tmp).map(|_| ()))?;
+            std::fs::rename(&tmp, &previous)?;
+        }
         save_tensors_with_metadata(
-            &model.join("resume.safetensors"),
+            &current,
             &resume_tensors(self.agent.as_ref(), &self.buffer)?,
             [(META_KEY.to_string(), json)].into(),
         )?;
@@ -188,7 +203,35 @@ impl Trainer {
         Ok(())
     }
 
-    /// Restores a checkpoint; `Ok(false)` when there is none.
+    /// Restores the last checkpoint of `dir`, or the one before it when the
+    /// last is refused (truncated, corrupt, another network); `Ok(None)`
+    /// when there is none; the error names both files when neither loads.
+    fn resume(&mut self, dir: &Path) -> Result<Option<PathBuf>> {
+        let model = dir.join("model");
+        let mut refused = Vec::new();
+        for path in [model.join(RESUME), model.join(RESUME_PREVIOUS)] {
+            match self.load(&path) {
+                Ok(true) => return Ok(Some(path)),
+                Ok(false) => {}
+                Err(e) => {
+                    tracing::error!(target: "pqm", path = %path.display(), "checkpoint refused: {e:#}");
+                    refused.push(format!("{e:#}"));
+                }
+            }
+        }
+        if refused.is_empty() {
+            Ok(None)
+        } else {
+            anyhow::bail!(
+                "no usable checkpoint in {}: {}",
+                model.display(),
+                refused.join("; ")
+            )
+        }
+    }
+
+    /// Restores a checkpoint; `Ok(false)` when there is none. Nothing is
+    /// changed unless the whole file checks out.
     fn load(&mut self, path: &Path) -> Result<bool> {
         if !path.exists() {
             return Ok(false);
@@ -265,9 +308,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
         seq: SeqBook::default(),
         dir: dir.clone(),
     };
-    let resume = dir.join("model").join("resume.safetensors");
-    if p.bool("resume") && t.load(&resume)? {
-        tracing::info!(target: "pqm", path = %resume.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, "resumed");
+    if p.bool("resume") {
+        if let Some(path) = t.resume(&dir)? {
+            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = t.buffer.episodes(), "resumed");
+        }
     }
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
     let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
@@ -292,8 +336,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
             match r {
                 Ok((b, _)) => match check_batch(&b, &env, shape) {
                     Err(e) => {
-                        health.count("transitions_rejected", 1);
-                        tracing::warn!(target: "pqm", "transitions dropped: {e}");
+                        health.warn(
+                            "transitions_rejected",
+                            format_args!("transitions dropped: {e}"),
+                        );
                     }
                     Ok(()) if !t.seq.accept(&b.sim_id, b.seq) => {
                         tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
@@ -314,8 +360,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     }
                 },
                 Err(e) => {
-                    health.count("transitions_undecodable", 1);
-                    tracing::warn!(target: "pqm", "undecodable transitions: {e:?}");
+                    health.warn(
+                        "transitions_undecodable",
+                        format_args!("undecodable transitions: {e:?}"),
+                    );
                 }
             }
         }

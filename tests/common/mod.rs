@@ -1,0 +1,192 @@
+//! What the end-to-end tests of the node suite share: node processes,
+//! an in-process DDS peer, and `/diagnostics` readings.
+#![allow(dead_code)]
+
+use pqm_msgs::diagnostic_msgs::DiagnosticArray;
+use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::topics;
+use ros2_client::Subscription;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+pub const SIM: &str = env!("CARGO_BIN_EXE_fetch_sim");
+pub const PQM: &str = env!("CARGO_BIN_EXE_pqm_node");
+pub const AIMER: &str = env!("CARGO_BIN_EXE_aimer_node");
+pub const TRAINER: &str = env!("CARGO_BIN_EXE_trainer_node");
+pub const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// A running node; SIGINT on drop, then SIGKILL if it lingers.
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    /// Starts `bin --ros-args ROS_ARGS` on `domain`, its output in
+    /// `dir/label.log` (appended to, so a restarted node keeps one log).
+    pub fn start(bin: &str, domain: u16, dir: &Path, label: &str, ros_args: &[&str]) -> Proc {
+        let log = dir.join(format!("{label}.log"));
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .unwrap();
+        let mut args = vec!["--ros-args".to_string()];
+        args.extend(ros_args.iter().map(|s| s.to_string()));
+        let child = Command::new(bin)
+            .args(&args)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .stdout(file.try_clone().unwrap())
+            .stderr(file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {bin}: {e}"));
+        Proc {
+            name: label.into(),
+            child,
+            log,
+        }
+    }
+
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// The last `n` lines of the log.
+    pub fn tail(&self, n: usize) -> String {
+        let log = self.log();
+        let lines: Vec<&str> = log.lines().collect();
+        lines[lines.len().saturating_sub(n)..].join("\n")
+    }
+
+    /// Whether the process still runs.
+    pub fn alive(&mut self) -> bool {
+        self.child.try_wait().unwrap().is_none()
+    }
+
+    /// Waits for the process to exit by itself.
+    pub fn wait(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
+        let t = Instant::now();
+        while t.elapsed() < limit {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    /// SIGINT, then wait for a clean exit.
+    pub fn stop(&mut self) -> Option<std::process::ExitStatus> {
+        if let Ok(Some(s)) = self.child.try_wait() {
+            return Some(s);
+        }
+        signal(self.child.id(), "-INT");
+        let s = self.wait(Duration::from_secs(10));
+        if s.is_none() {
+            let _ = self.child.kill();
+            eprintln!("{} had to be killed", self.name);
+        }
+        s
+    }
+
+    /// `kill -9`: no chance to clean up or checkpoint.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn signal(pid: u32, sig: &str) {
+    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
+}
+
+/// An in-process DDS peer on `domain` (the test's own publisher and reader).
+pub fn peer(domain: u16) -> RosNode {
+    let spec = NodeSpec {
+        name: "test_peer",
+        about: "test peer",
+        params: vec![],
+        topics: vec![],
+    };
+    RosNode::start_on_domain(&spec, &["--ros-args".to_string()], Some(domain)).unwrap()
+}
+
+/// The latest `/diagnostics` values of every node heard from.
+#[derive(Default)]
+pub struct Diagnostics {
+    pub nodes: BTreeMap<String, (u8, String, BTreeMap<String, String>)>,
+}
+
+impl Diagnostics {
+    /// Takes what arrived on `sub`.
+    pub fn update(&mut self, sub: &Subscription<DiagnosticArray>) {
+        while let Some(Ok((a, _))) = take_timeout(sub, Duration::ZERO) {
+            for s in a.status {
+                let values = s.values.into_iter().map(|kv| (kv.key, kv.value)).collect();
+                self.nodes.insert(s.name, (s.level, s.message, values));
+            }
+        }
+    }
+
+    /// A counter or value of `node` (0 when not reported).
+    pub fn get(&self, node: &str, key: &str) -> u64 {
+        self.nodes
+            .get(node)
+            .and_then(|(_, _, v)| v.get(key))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
+    }
+
+    /// The level and message of `node`.
+    pub fn level(&self, node: &str) -> Option<(u8, String)> {
+        self.nodes.get(node).map(|(l, m, _)| (*l, m.clone()))
+    }
+
+    /// Waits until `ready` holds (true) or `limit` passed (false).
+    pub fn wait_for(
+        &mut self,
+        sub: &Subscription<DiagnosticArray>,
+        limit: Duration,
+        ready: impl Fn(&Diagnostics) -> bool,
+    ) -> bool {
+        let t = Instant::now();
+        loop {
+            self.update(sub);
+            if ready(self) {
+                return true;
+            }
+            if t.elapsed() >= limit {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+/// A `/diagnostics` reader for `peer`.
+pub fn diagnostics(peer: &mut RosNode) -> Subscription<DiagnosticArray> {
+    peer.subscription::<DiagnosticArray>(&topics::DIAGNOSTICS)
+        .unwrap()
+}
+
+/// Waits (up to 20 s) until a reader matched `publisher`: a volatile
+/// reader misses what was published before it matched.
+pub fn await_reader<M: pqm_msgs::Message>(peer: &RosNode, publisher: &ros2_client::Publisher<M>) {
+    let t = Instant::now();
+    while peer.matched_readers(publisher) == 0 {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "no reader matched within 20 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
