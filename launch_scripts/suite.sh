@@ -20,11 +20,17 @@ Options:
   --params FILE            an extra params file, applied after the defaults
   --run DIR                run folder for logs (default runs/suite-<time>)
   --realtime               train with the 25 Hz real-time clock instead of lockstep
+  --also-task TASK         training, multi-task: one more task with the same
+                           state layout (fetch-push, fetch-slide and
+                           fetch-pick-and-place share one); its fetch_sim,
+                           pqm_node and aimer_node run in namespace /<task>,
+                           their transitions and weights go to the one
+                           trainer, which trains an aimer per task (repeatable)
   -h, --help               this text
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep
+task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
@@ -34,11 +40,17 @@ while [ $# -gt 0 ]; do
     --params) extra="$2"; shift 2 ;;
     --run) run="$2"; shift 2 ;;
     --realtime) clock=realtime; shift ;;
+    --also-task) also+=("$2"); shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "suite.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
-case "$task" in fetch-reach|fetch-push|fetch-slide|fetch-pick-and-place) ;; *) echo "suite.sh: --task $task: expected fetch-reach, fetch-push, fetch-slide or fetch-pick-and-place" >&2; exit 2 ;; esac
+for t in "$task" "${also[@]}"; do
+  case "$t" in fetch-reach|fetch-push|fetch-slide|fetch-pick-and-place) ;; *) echo "suite.sh: task $t: expected fetch-reach, fetch-push, fetch-slide or fetch-pick-and-place" >&2; exit 2 ;; esac
+done
+if [ "${#also[@]}" -gt 0 ] && [ "$serve" = 1 ]; then
+  echo "suite.sh: --also-task is for training (serve one task per suite)" >&2; exit 2
+fi
 short="${task#fetch-}"; short="${short//-/_}"
 bin="${PQM_BIN_DIR:-$root/target/release}"
 for b in fetch_sim pqm_node aimer_node trainer_node; do
@@ -73,12 +85,25 @@ stop_all() {
 }
 trap 'stop_all; echo "suite stopped; logs in $run"; exit 0' INT TERM
 if [ "$serve" = 0 ]; then
-  start trainer trainer_node -r __node:=trainer_node "${set_common[@]}" -p "checkpoint_dir:=$run/trainer"
+  tasks=""
+  for t in "${also[@]}"; do s="${t#fetch-}"; tasks="${tasks:+$tasks, }${s//-/_}"; done
+  start trainer trainer_node -r __node:=trainer_node "${set_common[@]}" -p "checkpoint_dir:=$run/trainer" -p "tasks:=[$tasks]"
 fi
 start pqm pqm_node -r __node:=pqm_node "${set_common[@]}" "${pqm_args[@]}"
 start "aimer_$short" aimer_node -r "__node:=aimer_$short" "${set_common[@]}" -p "task:=$short"
+# Further tasks: their own namespace, transitions and weights shared.
+for t in "${also[@]}"; do
+  s="${t#fetch-}"; s="${s//-/_}"
+  ns=(-r "__ns:=/$s" -r pqm/transitions:=/pqm/transitions -r pqm/weights:=/pqm/weights)
+  start "pqm_$s" pqm_node "${ns[@]}" -r __node:=pqm_node -p "env:=$t"
+  start "aimer_$s" aimer_node "${ns[@]}" -r "__node:=aimer_$s" -p "env:=$t" -p "task:=$s"
+done
 sleep 1
 start sim fetch_sim -r __node:=fetch_sim -p "env:=$task" "${sim_args[@]}"
+for t in "${also[@]}"; do
+  s="${t#fetch-}"; s="${s//-/_}"
+  start "sim_$s" fetch_sim -r "__ns:=/$s" -r pqm/transitions:=/pqm/transitions -r pqm/weights:=/pqm/weights -r __node:=fetch_sim -p "env:=$t" "${sim_args[@]}" -p "sim_id:=$s"
+done
 sleep 2
 for i in "${!pids[@]}"; do
   if ! kill -0 "${pids[$i]}" 2>/dev/null; then

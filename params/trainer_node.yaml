@@ -14,3 +14,4 @@ trainer_node:
     publish_period_s: 2.0     # double, 0.05..3600: seconds between weight publications
     checkpoint_period_s: 30.0 # double, 0.1..86400: seconds between checkpoints
     episode_len: 50           # integer: steps per episode of the feeding simulators
+    tasks: []                 # string[], each of reach | push | slide | pick_and_place: further tasks with their own aimer and replay (their sims: env fetch-<task>, the same state layout as env)

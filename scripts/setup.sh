@@ -46,7 +46,7 @@ ln -sfn "$(realpath "$assets")" "$deps/assets"
 
 profile="${PQM_PROFILE:-release}"
 if [ "$profile" = release ]; then
-    cargo build --release --locked -p pqm_cli
+    cargo build --release --locked -p pqm_cli -p pqm_nodes
 else
-    cargo build --locked -p pqm_cli
+    cargo build --locked -p pqm_cli -p pqm_nodes
 fi

@@ -355,4 +355,244 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
         summary["min_distance"].as_f64().unwrap() < 0.05,
         "{summary}"
     );
+    // The nodes' log lines on /rosout and their health on /diagnostics,
+    // as rqt_console and rqt_runtime_monitor would read them.
+    for key in ["rosout_names", "diagnostics_names"] {
+        let names: Vec<&str> = summary[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|v| v.as_str())
+            .collect();
+        for node in ["aimer_node", "pqm_node", "fetch_sim"] {
+            assert!(names.contains(&node), "{key}: {names:?}");
+        }
+    }
+}
+
+/// The parameter services, called as `ros2 param get/set` would: values
+/// read back, a dynamic parameter changed, an out-of-range value and a
+/// read-only parameter refused with the reason.
+#[test]
+fn parameters_are_served_and_read_only_or_bad_values_are_refused() {
+    use ros2_client::rcl_interfaces::{
+        GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse,
+    };
+    use ros2_client::{Name, Parameter, ParameterValue, ServiceMapping, ServiceTypeName};
+    let dir = tempfile::tempdir().unwrap();
+    let domain = 72;
+    let _pqm = Proc::start(
+        PQM,
+        domain,
+        dir.path(),
+        "pqm",
+        &[
+            "-p",
+            "hidden:=[32]",
+            "-p",
+            "aimer_hidden:=[32]",
+            "-p",
+            "random_eps:=0.3",
+        ],
+    );
+    let mut peer = peer(domain);
+    let qos = pqm_nodes::topics::reliable(1);
+    let node = peer.ros2();
+    let get = node
+        .create_client::<GetParametersRequest, GetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new("/pqm_node", "get_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "GetParameters"),
+            qos.clone(),
+            qos.clone(),
+        )
+        .unwrap();
+    let set = node
+        .create_client::<SetParametersRequest, SetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new("/pqm_node", "set_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "SetParameters"),
+            qos.clone(),
+            qos,
+        )
+        .unwrap();
+    let node = &*peer.ros2();
+    fn call<T>(f: impl std::future::Future<Output = T>) -> T {
+        smol::block_on(smol::future::or(f, async {
+            smol::Timer::after(Duration::from_secs(20)).await;
+            panic!("no answer from the parameter service within 20 s")
+        }))
+    }
+    let read = |names: &[&str]| -> Vec<ParameterValue> {
+        let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+        call(async {
+            get.wait_for_service(node).await;
+            let id = get
+                .async_send_request(GetParametersRequest { names })
+                .await
+                .unwrap();
+            get.async_receive_response(id).await.unwrap()
+        })
+        .values
+        .into_iter()
+        .map(ParameterValue::from)
+        .collect()
+    };
+    let write = |name: &str, value: ParameterValue| -> (bool, String) {
+        let parameter = vec![Parameter {
+            name: name.to_string(),
+            value,
+        }
+        .into()];
+        let r = call(async {
+            set.wait_for_service(node).await;
+            let id = set
+                .async_send_request(SetParametersRequest { parameter })
+                .await
+                .unwrap();
+            set.async_receive_response(id).await.unwrap()
+        });
+        (r.results[0].successful, r.results[0].reason.clone())
+    };
+    assert_eq!(
+        read(&["random_eps", "hidden"]),
+        [
+            ParameterValue::Double(0.3),
+            ParameterValue::IntegerArray(vec![32])
+        ]
+    );
+    let (ok, why) = write("random_eps", ParameterValue::Double(0.1));
+    assert!(ok, "{why}");
+    assert_eq!(read(&["random_eps"]), [ParameterValue::Double(0.1)]);
+    let (ok, why) = write("random_eps", ParameterValue::Double(5.0));
+    assert!(!ok && why.contains("random_eps"), "{why}");
+    let (ok, why) = write("hidden", ParameterValue::IntegerArray(vec![64]));
+    assert!(!ok && why.contains("read-only"), "{why}");
+    assert_eq!(read(&["random_eps"]), [ParameterValue::Double(0.1)]);
+}
+
+/// Multi-task: one trainer, a push and a pick-and-place simulator; the
+/// trainer keeps a replay and an aimer per task on one critic and actor,
+/// publishes weights naming each aimer, and every aimer_node takes its own
+/// task's (an aimer of a task not trained refuses them).
+#[test]
+fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
+    use pqm_envs::fetch::FetchTask;
+    use pqm_nodes::model::Model;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 71;
+    let ckpt = d.join("trainer");
+    let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
+    let tiny = ["-p", "hidden:=[32]", "-p", "aimer_hidden:=[32]"];
+    let mut trainer_args = tiny.to_vec();
+    trainer_args.extend([
+        "-p",
+        "env:=fetch-push",
+        "-p",
+        "tasks:=[pick_and_place]",
+        "-p",
+        &ckpt_arg,
+        "-p",
+        "opt_steps_per_episode:=2",
+        "-p",
+        "publish_period_s:=0.5",
+    ]);
+    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
+    let aimers: Vec<Proc> = [
+        ("push", "fetch-push"),
+        ("pick_and_place", "fetch-pick-and-place"),
+        ("slide", "fetch-slide"),
+    ]
+    .iter()
+    .map(|(task, env)| {
+        let mut args = tiny.to_vec();
+        let (t, e, n) = (
+            format!("task:={task}"),
+            format!("env:={env}"),
+            format!("__node:=aimer_{task}"),
+        );
+        args.extend(["-p", &t, "-p", &e, "-r", &n]);
+        Proc::start(AIMER, domain, d, &format!("aimer_{task}"), &args)
+    })
+    .collect();
+    std::thread::sleep(Duration::from_secs(2));
+    let mut sims: Vec<Proc> = ["fetch-push", "fetch-pick-and-place"]
+        .iter()
+        .map(|env| {
+            Proc::start(
+                SIM,
+                domain,
+                d,
+                &format!("sim_{env}"),
+                &[
+                    "-r",
+                    &format!("__node:=sim_{}", env.replace('-', "_")),
+                    "-p",
+                    &format!("env:={env}"),
+                    "-p",
+                    "policy:=random",
+                    "-p",
+                    "clock_mode:=realtime",
+                    "-p",
+                    "rate_hz:=500.0",
+                    "-p",
+                    "max_episodes:=15",
+                    "-p",
+                    "test_every:=0",
+                ],
+            )
+        })
+        .collect();
+    for s in &mut sims {
+        let status = s.wait(Duration::from_secs(300));
+        assert_eq!(status.map(|s| s.success()), Some(true), "{}", s.log());
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(trainer.stop().map(|s| s.success()), Some(true));
+    let log = trainer.log();
+    assert!(
+        log.contains("received=30") && log.contains("lost=0"),
+        "{log}"
+    );
+    for a in &aimers {
+        let alog = a.log();
+        if a.name == "aimer_slide" {
+            assert!(
+                alog.contains("hold aimers for") && alog.contains("not for `slide`"),
+                "{alog}"
+            );
+            assert!(!alog.contains("weights swapped"), "{alog}");
+        } else {
+            assert!(alog.contains("weights swapped"), "{}: {alog}", a.name);
+        }
+    }
+    // The checkpoint: one aimer per task, each trained on its own episodes.
+    let map = pqm_core::checkpoint::load_tensors(
+        &ckpt.join("model/weights.safetensors"),
+        &candle_core::Device::Cpu,
+    )
+    .unwrap();
+    let w = |name: &str| -> Vec<f32> { map[name].flatten_all().unwrap().to_vec1().unwrap() };
+    assert_ne!(w("aimer@push.0.weight"), w("aimer@pick_and_place.0.weight"));
+    let pnp = Model::load(&ckpt, FetchTask::PickAndPlace, Some("pick_and_place")).unwrap();
+    let served: pqm_core::checkpoint::TensorMap =
+        pqm_core::continuous::ContinuousAgent::weights(&pnp.agent)
+            .unwrap()
+            .into_iter()
+            .collect();
+    let get = |m: &pqm_core::checkpoint::TensorMap, k: &str| -> Vec<f32> {
+        m[k].flatten_all().unwrap().to_vec1().unwrap()
+    };
+    assert_eq!(
+        get(&served, "aimer.0.weight"),
+        w("aimer@pick_and_place.0.weight")
+    );
+    let err = Model::load(&ckpt, FetchTask::Slide, Some("slide"))
+        .err()
+        .unwrap();
+    assert!(
+        format!("{err:#}").contains("fetch-push, fetch-pick-and-place"),
+        "{err:#}"
+    );
 }

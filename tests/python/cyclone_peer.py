@@ -2,7 +2,8 @@
 under rmw_cyclonedds) publishes a goal on rt/pqm/goal with the type name
 pqm_msgs::msg::dds_::Goal_ exactly as a ROS 2 node would, waits for the
 aimer's target for it, and follows /pqm/state until the arm reaches the
-goal; it also decodes /pqm/action and /clock. Prints one JSON summary line
+goal; it also decodes /pqm/action, /clock, /rosout (the nodes' log lines,
+as rqt_console reads them) and /diagnostics. Prints one JSON summary line
 and exits 0 when every check passed.
 
 Usage: cyclone_peer.py DOMAIN_ID TASK X Y Z [--timeout S]
@@ -25,7 +26,7 @@ os.environ.setdefault(
 from cyclonedds.core import Qos, Policy  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import float32, float64, int32, sequence, uint32, uint64  # noqa: E402
+from cyclonedds.idl.types import float32, float64, int32, sequence, uint8, uint32, uint64  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -87,6 +88,38 @@ class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
     clock: Time
 
 
+@dataclass
+class Log(IdlStruct, typename="rcl_interfaces::msg::dds_::Log_"):
+    stamp: Time
+    level: uint8
+    name: str
+    msg: str
+    file: str
+    function: str
+    line: uint32
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header
+    status: sequence[DiagnosticStatus]
+
+
 def main():
     args = sys.argv[1:]
     timeout = 60.0
@@ -110,12 +143,19 @@ def main():
             ("state", "rt/pqm/state", State, reliable),
             ("action", "rt/pqm/action", Action, reliable),
             ("clock", "rt/clock", Clock, Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))),
+            ("rosout", "rt/rosout", Log, Qos(
+                Policy.Reliability.Reliable(1_000_000_000),
+                Policy.Durability.TransientLocal,
+                Policy.History.KeepLast(1000),
+            )),
+            ("diagnostics", "rt/diagnostics", DiagnosticArray, reliable),
         ]
     }
     now = time.time()
     goal = Goal(Time(int(now), int((now % 1) * 1e9)), task, values)
     deadline = time.time() + timeout
-    result = {"target": None, "reached_step": None, "actions": 0, "clocks": 0, "states": 0, "min_distance": None}
+    result = {"target": None, "reached_step": None, "actions": 0, "clocks": 0, "states": 0, "min_distance": None,
+              "rosout_names": [], "rosout_lines": 0, "diagnostics_names": []}
     last_pub = 0.0
     while time.time() < deadline:
         if result["target"] is None and time.time() - last_pub > 0.5:
@@ -126,6 +166,14 @@ def main():
                 result["target"] = {"goal": list(t.goal), "target_state": list(t.target_state), "steps_to_go": t.steps_to_go}
         result["actions"] += len(readers["action"].take(N=256))
         result["clocks"] += len(readers["clock"].take(N=256))
+        for line in readers["rosout"].take(N=256):
+            result["rosout_lines"] += 1
+            if line.name not in result["rosout_names"]:
+                result["rosout_names"].append(line.name)
+        for a in readers["diagnostics"].take(N=64):
+            for st in a.status:
+                if st.name not in result["diagnostics_names"]:
+                    result["diagnostics_names"].append(st.name)
         for s in readers["state"].take(N=256):
             result["states"] += 1
             if result["target"] is None or any(abs(a - b) > 1e-5 for a, b in zip(s.desired_goal, values)):
@@ -134,10 +182,12 @@ def main():
             result["min_distance"] = d if result["min_distance"] is None else min(d, result["min_distance"])
             if d < 0.05 and result["reached_step"] is None:
                 result["reached_step"] = s.step
-        if result["reached_step"] is not None and result["actions"] > 0 and result["clocks"] > 0:
+        heard = len(result["rosout_names"]) >= 3 and len(result["diagnostics_names"]) >= 3
+        if result["reached_step"] is not None and result["actions"] > 0 and result["clocks"] > 0 and heard:
             break
         time.sleep(0.01)
-    ok = result["target"] is not None and result["reached_step"] is not None and result["actions"] > 0 and result["clocks"] > 0
+    ok = (result["target"] is not None and result["reached_step"] is not None and result["actions"] > 0
+          and result["clocks"] > 0 and len(result["rosout_names"]) >= 3 and len(result["diagnostics_names"]) >= 3)
     result["ok"] = ok
     print(json.dumps(result))
     sys.exit(0 if ok else 1)

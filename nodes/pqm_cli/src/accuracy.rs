@@ -92,8 +92,12 @@ fn fetch_env_of(run: &Path) -> Option<String> {
 fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
     let task = FetchTask::parse(env_name)?;
-    let model = pqm_nodes::model::Model::load(&args.run, task)
-        .with_context(|| format!("cannot load run {}", args.run.display()))?;
+    let model = pqm_nodes::model::Model::load(
+        &args.run,
+        task,
+        Some(&pqm_nodes::sim_node::task_of_env(env_name)),
+    )
+    .with_context(|| format!("cannot load run {}", args.run.display()))?;
     let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
     let episodes = args.samples.unwrap_or(200);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);

@@ -62,7 +62,7 @@ fn field(log: &str, key: &str) -> Option<f64> {
 
 pub fn run(args: SuiteArgs) -> Result<()> {
     let task = FetchTask::Reach;
-    let model = Model::load(&args.weights, task)?;
+    let model = Model::load(&args.weights, task, Some("reach"))?;
     let assets = find_assets(None)?;
     // In process.
     let mut env = FetchEnv::new(task, &assets)?;

@@ -148,8 +148,13 @@ pub fn goal(args: GoalArgs) -> Result<()> {
         closest = closest.min(dist);
         last = Some((s.step, dist));
         if s.step % args.every.max(1) == 0 || dist < GOAL_TOLERANCE {
+            // Fetch observations start with the gripper's position.
+            let gripper = match s.observation.get(..3) {
+                Some(p) => format!(", gripper at ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]),
+                None => String::new(),
+            };
             println!(
-                "t={:5.2}s episode {} step {:3}: distance to goal {:.3} m",
+                "t={:5.2}s episode {} step {:3}: distance to goal {:.3} m{gripper}",
                 start.elapsed().as_secs_f64(),
                 s.episode,
                 s.step,

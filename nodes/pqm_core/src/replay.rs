@@ -186,54 +186,60 @@ impl ReplayBuffer {
     }
 
     /// The stored episodes and the ring cursor as named tensors
-    /// (`replay.states`, `replay.actions`, `replay.goals`, `replay.cursor`),
-    /// for exact resume.
-    pub fn named_tensors(&self) -> candle_core::Result<Vec<(String, candle_core::Tensor)>> {
+    /// (`PREFIX.states`, `PREFIX.actions`, `PREFIX.goals`, `PREFIX.cursor`;
+    /// the prefix is `replay`, or one per task's buffer), for exact resume.
+    pub fn named_tensors(
+        &self,
+        prefix: &str,
+    ) -> candle_core::Result<Vec<(String, candle_core::Tensor)>> {
         use candle_core::{Device, Tensor};
         let cpu = &Device::Cpu;
         Ok(vec![
             (
-                "replay.states".into(),
+                format!("{prefix}.states"),
                 Tensor::new(self.states.as_slice(), cpu)?,
             ),
             (
-                "replay.actions".into(),
+                format!("{prefix}.actions"),
                 Tensor::new(self.actions.as_slice(), cpu)?,
             ),
             (
-                "replay.goals".into(),
+                format!("{prefix}.goals"),
                 Tensor::new(self.goals.as_slice(), cpu)?,
             ),
             (
-                "replay.cursor".into(),
+                format!("{prefix}.cursor"),
                 Tensor::new(&[self.len as f64, self.next as f64], cpu)?,
             ),
         ])
     }
 
-    /// Restores what [`ReplayBuffer::named_tensors`] saved; checks every
-    /// length against this buffer's shapes and changes nothing on error.
-    pub fn load_named(&mut self, map: &crate::checkpoint::TensorMap) -> Result<(), String> {
+    /// Restores what [`ReplayBuffer::named_tensors`] saved under `prefix`;
+    /// checks every length against this buffer's shapes and changes nothing
+    /// on error.
+    pub fn load_named(
+        &mut self,
+        map: &crate::checkpoint::TensorMap,
+        prefix: &str,
+    ) -> Result<(), String> {
         let get = |name: &str| -> Result<Vec<f32>, String> {
-            map.get(name)
+            let name = format!("{prefix}.{name}");
+            map.get(&name)
                 .ok_or_else(|| format!("tensor `{name}` is missing"))?
                 .to_vec1::<f32>()
                 .map_err(|e| format!("tensor `{name}`: {e}"))
         };
+        let cursor_name = format!("{prefix}.cursor");
         let cursor = map
-            .get("replay.cursor")
-            .ok_or("tensor `replay.cursor` is missing")?
+            .get(&cursor_name)
+            .ok_or_else(|| format!("tensor `{cursor_name}` is missing"))?
             .to_vec1::<f64>()
-            .map_err(|e| format!("tensor `replay.cursor`: {e}"))?;
+            .map_err(|e| format!("tensor `{cursor_name}`: {e}"))?;
         let [len, next] = cursor[..] else {
-            return Err("tensor `replay.cursor` must hold [len, next]".into());
+            return Err(format!("tensor `{cursor_name}` must hold [len, next]"));
         };
         let (len, next) = (len as usize, next as usize);
-        let (states, actions, goals) = (
-            get("replay.states")?,
-            get("replay.actions")?,
-            get("replay.goals")?,
-        );
+        let (states, actions, goals) = (get("states")?, get("actions")?, get("goals")?);
         let ReplayShape {
             state_dim,
             action_dim,
@@ -341,9 +347,10 @@ mod tests {
             actions: vec![0.0, 1.0, 2.0],
             goal: vec![-9.0],
         });
-        let map: crate::checkpoint::TensorMap = b.named_tensors().unwrap().into_iter().collect();
+        let map: crate::checkpoint::TensorMap =
+            b.named_tensors("replay").unwrap().into_iter().collect();
         let mut back = ReplayBuffer::new(b.shape(), 6, 4.0, vec![0]);
-        back.load_named(&map).unwrap();
+        back.load_named(&map, "replay").unwrap();
         let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
         let (mut m1, mut m2) = (MetricBatch::default(), MetricBatch::default());
         b.sample_metric(64, &mut r1, &mut m1);
@@ -357,7 +364,7 @@ mod tests {
         };
         b.push(&ep);
         back.push(&ep);
-        assert_eq!(b.named_tensors().unwrap().len(), 4);
+        assert_eq!(b.named_tensors("replay").unwrap().len(), 4);
         assert_eq!(b.states, back.states);
         // A buffer of another shape refuses it and stays empty.
         let other = ReplayShape {
@@ -365,7 +372,7 @@ mod tests {
             ..b.shape()
         };
         let mut wrong = ReplayBuffer::new(other, 6, 4.0, vec![0]);
-        let err = wrong.load_named(&map).unwrap_err();
+        let err = wrong.load_named(&map, "replay").unwrap_err();
         assert!(
             err.contains("does not fit") && err.contains("state 2"),
             "{err}"

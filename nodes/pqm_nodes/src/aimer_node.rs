@@ -188,7 +188,7 @@ fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<Vec<f32>>
 /// Runs the node until SIGINT/SIGTERM.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
-    let mut model = Model::from_params(&p)?;
+    let mut model = Model::from_params(&p, Some(p.str("task")))?;
     let (d, _, dg) = model.agent.dims();
     let policy = GoalPolicy {
         task: p.str("task").to_string(),

@@ -4,9 +4,11 @@
 //! with the previous weights kept.
 
 use crate::params::{ParamSpec, Params, Range};
+use crate::trainer_node::env_of_task;
 use anyhow::{anyhow, Context, Result};
 use candle_core::Device;
 use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
+use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
 use pqm_envs::fetch::FetchTask;
 use pqm_msgs::builtin_interfaces::Time;
@@ -47,17 +49,24 @@ pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
 pub struct Model {
     pub agent: ContinuousPqm,
     pub version: u64,
+    /// An aimer_node's task: of weights with an aimer per task, its own is
+    /// the one loaded (see [`aimer_for`]).
+    pub aimer_task: Option<String>,
 }
 
 impl Model {
-    /// From the node's parameters: the `weights` run folder, or fresh networks.
-    pub fn from_params(p: &Params) -> Result<Self> {
+    /// From the node's parameters: the `weights` run folder, or fresh
+    /// networks; `aimer_task` for an aimer_node.
+    pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
         let task = FetchTask::parse(p.str("env")).map_err(|e| anyhow!("{e}"))?;
         let weights = p.str("weights");
-        if weights.is_empty() {
-            return Self::fresh(task, pqm_config(p), p.i64("seed") as u64);
-        }
-        Self::load(Path::new(weights), task)
+        let mut model = if weights.is_empty() {
+            Self::fresh(task, pqm_config(p), p.i64("seed") as u64)?
+        } else {
+            Self::load(Path::new(weights), task, aimer_task)?
+        };
+        model.aimer_task = aimer_task.map(str::to_string);
+        Ok(model)
     }
 
     /// Fresh networks for `task`.
@@ -71,11 +80,16 @@ impl Model {
             &mut rng,
             &Device::Cpu,
         )?;
-        Ok(Self { agent, version: 0 })
+        Ok(Self {
+            agent,
+            version: 0,
+            aimer_task: None,
+        })
     }
 
-    /// A run folder's networks (`model/config.yaml` gives their sizes).
-    pub fn load(run: &Path, task: FetchTask) -> Result<Self> {
+    /// A run folder's networks (`model/config.yaml` gives their sizes), with
+    /// `aimer_task`'s aimer when the run trained one per task.
+    pub fn load(run: &Path, task: FetchTask, aimer_task: Option<&str>) -> Result<Self> {
         let cfg_path = run.join("model").join("config.yaml");
         let text = std::fs::read_to_string(&cfg_path)
             .with_context(|| format!("weights: cannot read {}", cfg_path.display()))?;
@@ -86,16 +100,23 @@ impl Model {
                     cfg_path.display()
                 )
             })?;
-        if config.env != task.name() {
+        let trained: Vec<String> = std::iter::once(config.env.clone())
+            .chain(config.extra_tasks.iter().map(|t| env_of_task(t)))
+            .collect();
+        if !trained.iter().any(|e| e == task.name()) {
             anyhow::bail!(
                 "weights: {} was trained on {}, this node runs {}",
                 run.display(),
-                config.env,
+                trained.join(", "),
                 task.name()
             );
         }
         let mut model = Self::fresh(task, config.pqm.clone(), config.seed)?;
-        let map = load_tensors(&run.join("model").join("weights.safetensors"), &Device::Cpu)?;
+        let path = run.join("model").join("weights.safetensors");
+        let mut map = load_tensors(&path, &Device::Cpu)?;
+        if let Some(t) = aimer_task {
+            map = aimer_for(&map, t).map_err(|e| anyhow!("weights: {}: {e}", path.display()))?;
+        }
         model
             .agent
             .load_weights(&map)
@@ -113,8 +134,11 @@ impl Model {
                 self.version
             ));
         }
-        let map = tensors_from_bytes(bytes, &Device::Cpu)
+        let mut map = tensors_from_bytes(bytes, &Device::Cpu)
             .map_err(|e| format!("weights version {version} is corrupt: {e}"))?;
+        if let Some(t) = &self.aimer_task {
+            map = aimer_for(&map, t).map_err(|e| format!("weights version {version}: {e}"))?;
+        }
         for (name, t) in &map {
             let finite = t
                 .to_dtype(candle_core::DType::F64)

@@ -435,6 +435,12 @@ impl RosNode {
             .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
     }
 
+    /// The ros2-client node underneath, for what the runner does not wrap
+    /// (service clients, such as a parameter client in the tests).
+    pub fn ros2(&mut self) -> &mut Node {
+        &mut self.node
+    }
+
     /// Readers matched by `publisher` so far. Discovery is asynchronous,
     /// and a volatile reader misses what was published before it matched.
     pub fn matched_readers<M: Message>(&self, publisher: &Publisher<M>) -> usize {

@@ -8,6 +8,13 @@
 //! atomically every `checkpoint_period_s` (networks, optimisers, replay,
 //! RNG, per-simulator sequence numbers), resuming from it on restart.
 //!
+//! Multi-task: `tasks` names further tasks (their simulators' `env`
+//! shares the state layout of `env`); each task has its own replay buffer
+//! and aimer, while critic and actor learn from every task's episodes
+//! (optimisation steps go round the tasks that have data). The published
+//! weights name each aimer (`aimer@<task>`), and every aimer_node takes
+//! its own task's.
+//!
 //! Transitions with the wrong sizes, non-finite values, duplicate or
 //! out-of-order sequence numbers are dropped and counted, never trained
 //! on; gaps in a simulator's sequence numbers are counted as lost.
@@ -21,8 +28,7 @@ use candle_core::Device;
 use pqm_core::checkpoint::{
     load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
 };
-use pqm_core::continuous::trainer::{build_agent, load_resume_tensors, resume_tensors};
-use pqm_core::continuous::{ContinuousAgent, ContinuousTrainConfig};
+use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
@@ -49,6 +55,7 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("publish_period_s", V::Double(2.0), Range::Double(0.05, 3600.0), "seconds between weight publications (when they changed)"),
         ParamSpec::new("checkpoint_period_s", V::Double(30.0), Range::Double(0.1, 86_400.0), "seconds between checkpoints"),
         ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
+        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::aimer_node::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
     ]);
     NodeSpec {
         name: "trainer_node",
@@ -149,10 +156,33 @@ const META_KEY: &str = "pqm.trainer_node";
 const RESUME: &str = "resume.safetensors";
 const RESUME_PREVIOUS: &str = "resume.previous.safetensors";
 
+/// One task's episodes.
+struct TaskReplay {
+    /// The simulators' `env` (`fetch-push`).
+    env: String,
+    buffer: ReplayBuffer,
+}
+
+/// Checkpoint prefix of task `k`'s replay.
+fn replay_prefix(k: usize, env: &str) -> String {
+    if k == 0 {
+        "replay".into()
+    } else {
+        format!("replay@{env}")
+    }
+}
+
+/// The Fetch environment whose goals a task names (`pick_and_place` ->
+/// `fetch-pick-and-place`).
+pub fn env_of_task(task: &str) -> String {
+    format!("fetch-{}", task.replace('_', "-"))
+}
+
 struct Trainer {
     config: ContinuousTrainConfig,
-    agent: Box<dyn ContinuousAgent>,
-    buffer: ReplayBuffer,
+    agent: ContinuousPqm,
+    /// The env's own task first, then `tasks`.
+    tasks: Vec<TaskReplay>,
     rng: ChaCha8Rng,
     episodes: u64,
     opt_steps: u64,
@@ -185,11 +215,12 @@ impl Trainer {
                 .or_else(|_| std::fs::copy(&current, &tmp).map(|_| ()))?;
             std::fs::rename(&tmp, &previous)?;
         }
-        save_tensors_with_metadata(
-            &current,
-            &resume_tensors(self.agent.as_ref(), &self.buffer)?,
-            [(META_KEY.to_string(), json)].into(),
-        )?;
+        let mut tensors = self.agent.weights()?;
+        tensors.extend(self.agent.optimizer_state()?);
+        for (k, t) in self.tasks.iter().enumerate() {
+            tensors.extend(t.buffer.named_tensors(&replay_prefix(k, &t.env))?);
+        }
+        save_tensors_with_metadata(&current, &tensors, [(META_KEY.to_string(), json)].into())?;
         save_tensors(&model.join("weights.safetensors"), &self.agent.weights()?)?;
         let yaml = serde_norway::to_string(&self.config)?;
         write_atomic(
@@ -241,18 +272,34 @@ impl Trainer {
             meta.get(META_KEY)
                 .ok_or_else(|| anyhow!("{}: not a trainer_node checkpoint", path.display()))?,
         )?;
-        if meta.config.pqm != self.config.pqm || meta.config.env != self.config.env {
+        if meta.config.pqm != self.config.pqm
+            || meta.config.env != self.config.env
+            || meta.config.extra_tasks != self.config.extra_tasks
+        {
             anyhow::bail!(
-                "{}: checkpoint is for {} with {:?}, parameters say {} with {:?}",
+                "{}: checkpoint is for {} (further tasks {:?}) with {:?}, parameters say {} (tasks {:?}) with {:?}",
                 path.display(),
                 meta.config.env,
+                meta.config.extra_tasks,
                 meta.config.pqm.hidden,
                 self.config.env,
+                self.config.extra_tasks,
                 self.config.pqm.hidden
             );
         }
-        load_resume_tensors(self.agent.as_mut(), &mut self.buffer, &map)
+        // Everything is checked into copies first: nothing changes on error.
+        let mut buffers: Vec<ReplayBuffer> = self.tasks.iter().map(|t| t.buffer.clone()).collect();
+        for (k, b) in buffers.iter_mut().enumerate() {
+            b.load_named(&map, &replay_prefix(k, &self.tasks[k].env))
+                .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        }
+        self.agent
+            .load_weights(&map)
+            .and_then(|()| self.agent.load_optimizer_state(&map))
             .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        for (t, b) in self.tasks.iter_mut().zip(buffers) {
+            t.buffer = b;
+        }
         self.episodes = meta.episodes;
         self.opt_steps = meta.opt_steps;
         self.version = meta.version;
@@ -269,7 +316,15 @@ fn report(health: &Health, t: &Trainer) {
     health.set("transitions_received", t.seq.received);
     health.set("transitions_lost", t.seq.lost);
     health.set("transitions_duplicate", t.seq.duplicates);
-    health.set("replay_episodes", t.buffer.episodes());
+    health.set(
+        "replay_episodes",
+        t.tasks.iter().map(|r| r.buffer.episodes()).sum::<usize>(),
+    );
+    if t.tasks.len() > 1 {
+        for r in &t.tasks {
+            health.set(&format!("replay_episodes@{}", r.env), r.buffer.episodes());
+        }
+    }
 }
 
 /// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
@@ -288,19 +343,50 @@ pub fn run(mut node: RosNode) -> Result<()> {
         goal_dim: task.goal_indices().len(),
         episode_len: p.i64("episode_len") as usize,
     };
+    config.extra_tasks = p.strs("tasks").to_vec();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let agent = build_agent(&config, shape, &task.goal_indices(), &mut rng, &Device::Cpu)?;
-    let buffer = ReplayBuffer::new(
-        shape,
-        config.buffer_size,
-        config.replay_k,
+    let mut agent = ContinuousPqm::new(
+        shape.state_dim,
+        shape.action_dim,
         task.goal_indices(),
-    );
+        config.pqm.clone(),
+        &mut rng,
+        &Device::Cpu,
+    )?;
+    // Named aimers: an aimer_node of another task refuses these weights.
+    agent.name_task(&crate::sim_node::task_of_env(&env));
+    let replay = |env: &str| TaskReplay {
+        env: env.to_string(),
+        buffer: ReplayBuffer::new(
+            shape,
+            config.buffer_size,
+            config.replay_k,
+            task.goal_indices(),
+        ),
+    };
+    let mut tasks = vec![replay(&env)];
+    for extra in &config.extra_tasks {
+        let other = FetchTask::parse(&env_of_task(extra)).map_err(|e| anyhow!("{e}"))?;
+        if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
+            anyhow::bail!(
+                "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
+                other.obs_dim(),
+                other.goal_indices(),
+                task.obs_dim(),
+                task.goal_indices()
+            );
+        }
+        if tasks.iter().any(|t| t.env == other.name()) {
+            anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
+        }
+        agent.add_aimer(extra, &mut rng)?;
+        tasks.push(replay(other.name()));
+    }
     let dir = PathBuf::from(p.str("checkpoint_dir"));
     let mut t = Trainer {
         config,
         agent,
-        buffer,
+        tasks,
         rng,
         episodes: 0,
         opt_steps: 0,
@@ -310,7 +396,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     };
     if p.bool("resume") {
         if let Some(path) = t.resume(&dir)? {
-            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = t.buffer.episodes(), "resumed");
+            let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
+            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, "resumed");
         }
     }
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
@@ -323,7 +410,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let (mut last_publish, mut last_checkpoint) = (Instant::now(), Instant::now());
     let mut owed = 0u64;
     let mut published_at = u64::MAX;
-    tracing::info!(target: "pqm", %env, dir = %dir.display(), "training");
+    let envs: Vec<String> = t.tasks.iter().map(|r| r.env.clone()).collect();
+    tracing::info!(target: "pqm", envs = ?envs, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
         let wait = if owed > 0 {
@@ -334,23 +422,36 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let mut first = take_timeout(&trans_sub, wait);
         while let Some(r) = first.take().or_else(|| trans_sub.take().transpose()) {
             match r {
-                Ok((b, _)) => match check_batch(&b, &env, shape) {
+                Ok((b, _)) => match envs
+                    .iter()
+                    .position(|e| *e == b.env)
+                    .ok_or_else(|| {
+                        format!(
+                            "batch {} from {} is for {}, this trainer trains {}",
+                            b.seq,
+                            b.sim_id,
+                            b.env,
+                            envs.join(", ")
+                        )
+                    })
+                    .and_then(|k| check_batch(&b, &envs[k], shape).map(|()| k))
+                {
                     Err(e) => {
                         health.warn(
                             "transitions_rejected",
                             format_args!("transitions dropped: {e}"),
                         );
                     }
-                    Ok(()) if !t.seq.accept(&b.sim_id, b.seq) => {
+                    Ok(_) if !t.seq.accept(&b.sim_id, b.seq) => {
                         tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
                     }
-                    Ok(()) => {
+                    Ok(k) => {
                         let ep = Episode {
                             states: b.states,
                             actions: b.actions,
                             goal: b.goal,
                         };
-                        t.buffer.push(&ep);
+                        t.tasks[k].buffer.push(&ep);
                         t.agent.observe(&ep);
                         t.episodes += 1;
                         owed += per_episode;
@@ -370,14 +471,21 @@ pub fn run(mut node: RosNode) -> Result<()> {
         // A slice of training, so new transitions are taken up promptly.
         let slice = owed.min(10);
         for _ in 0..slice {
-            t.agent.train_step(&t.buffer, &mut t.rng)?;
+            // Round the tasks that have episodes.
+            let ready: Vec<usize> = (0..t.tasks.len())
+                .filter(|&k| t.tasks[k].buffer.episodes() > 0)
+                .collect();
+            let Some(&k) = ready.get(t.opt_steps as usize % ready.len().max(1)) else {
+                break;
+            };
+            t.agent.train_task_step(k, &t.tasks[k].buffer, &mut t.rng)?;
             t.opt_steps += 1;
         }
         owed -= slice;
         if t.opt_steps != published_at && last_publish.elapsed() >= publish_every && t.episodes > 0
         {
             t.version += 1;
-            let bytes = weights_bytes(t.agent.as_ref())?;
+            let bytes = weights_bytes(&t.agent)?;
             for c in to_chunks(t.version, "pqm", &bytes) {
                 weights_pub
                     .publish(c)

@@ -74,7 +74,51 @@ impl Default for ContinuousPqmConfig {
     }
 }
 
-/// Continuous PQM: critic, actor, their targets, one aimer.
+/// An aimer for one more task, trained on that task's replay against the
+/// shared critic and actor (multi-task: transfer keeps `f` and `a`).
+struct TaskAimer {
+    task: String,
+    net: Mlp,
+    opt: Adam,
+}
+
+/// Checkpoint prefix of a named task's aimer (`aimer@push`); the first
+/// aimer is also saved as plain `aimer`.
+pub fn aimer_prefix(task: &str) -> String {
+    format!("aimer@{task}")
+}
+
+/// The weights a node serving `task` loads: the file's `aimer@<task>`
+/// tensors as its `aimer`. A file without task-named aimers (one task) is
+/// returned as it is; a file with aimers for other tasks only is refused.
+pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, String> {
+    let named: std::collections::BTreeSet<&str> = map
+        .keys()
+        .filter_map(|k| k.strip_prefix("aimer@"))
+        .filter_map(|k| k.split('.').next())
+        .collect();
+    if named.is_empty() {
+        return Ok(map.clone());
+    }
+    if !named.contains(task) {
+        return Err(format!(
+            "the weights hold aimers for {} but not for `{task}`",
+            named.into_iter().collect::<Vec<_>>().join(", ")
+        ));
+    }
+    let own = format!("{}.", aimer_prefix(task));
+    Ok(map
+        .iter()
+        .filter(|(k, _)| !k.starts_with("aimer.") && !k.starts_with("aimer@"))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .chain(map.iter().filter_map(|(k, v)| {
+            k.strip_prefix(&own)
+                .map(|rest| (format!("aimer.{rest}"), v.clone()))
+        }))
+        .collect())
+}
+
+/// Continuous PQM: critic, actor, their targets, one aimer per task.
 pub struct ContinuousPqm {
     state_dim: usize,
     action_dim: usize,
@@ -89,6 +133,10 @@ pub struct ContinuousPqm {
     critic_opt: Adam,
     actor_opt: Adam,
     aimer_opt: Adam,
+    /// The first aimer's task, when named (multi-task).
+    task: Option<String>,
+    /// Aimers of further tasks, after the first.
+    extra: Vec<TaskAimer>,
     state_norm: Normalizer,
     goal_norm: Normalizer,
     metric_batch: MetricBatch,
@@ -142,9 +190,81 @@ impl ContinuousPqm {
             goal_norm: Normalizer::new(dg),
             goal_indices,
             config,
+            task: None,
+            extra: Vec::new(),
             metric_batch: MetricBatch::default(),
             goal_batch: GoalBatch::default(),
         })
+    }
+
+    /// Names the first aimer's task (it is then also saved as `aimer@<task>`).
+    pub fn name_task(&mut self, task: &str) {
+        self.task = Some(task.to_string());
+    }
+
+    /// Adds a fresh aimer for another task with the same goal coordinates,
+    /// sharing critic, actor and normalisers; it is trained by
+    /// [`ContinuousPqm::train_task_step`] with its index.
+    pub fn add_aimer(&mut self, task: &str, rng: &mut ChaCha8Rng) -> Result<usize> {
+        if self.aimer_tasks().iter().any(|t| t == task) {
+            return Err(crate::CoreError::Config(format!(
+                "task `{task}` has an aimer already"
+            )));
+        }
+        let net = Mlp::new(
+            &Mlps::sizes(
+                self.state_dim + self.goal_indices.len(),
+                &self.config.aimer_hidden,
+                self.state_dim,
+            ),
+            rng,
+            &self.device,
+        )?;
+        let opt = Adam::new(net.vars(), self.config.adam)?;
+        self.extra.push(TaskAimer {
+            task: task.to_string(),
+            net,
+            opt,
+        });
+        Ok(self.extra.len())
+    }
+
+    /// The named tasks, first aimer first (empty for an unnamed single task).
+    pub fn aimer_tasks(&self) -> Vec<String> {
+        self.task
+            .iter()
+            .cloned()
+            .chain(self.extra.iter().map(|a| a.task.clone()))
+            .collect()
+    }
+
+    /// Aimer `k` (0: the first).
+    fn aimer_net(&self, k: usize) -> &Mlp {
+        if k == 0 {
+            &self.aimer
+        } else {
+            &self.extra[k - 1].net
+        }
+    }
+
+    /// One optimisation step on task `k`'s replay: critic and actor (with
+    /// the Bellman term on aimer `k`'s targets), then aimer `k`; the other
+    /// aimers are untouched.
+    pub fn train_task_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        if k > self.extra.len() {
+            return Err(crate::CoreError::Config(format!(
+                "no aimer {k}: this agent has {}",
+                self.extra.len() + 1
+            )));
+        }
+        let (value, _) = self.metric_step(k, buffer, rng)?;
+        let aimer = self.aimer_step(k, buffer, rng)?;
+        Ok(StepLosses { value, aimer })
     }
 
     fn norm_states(&self, states: &[f32]) -> Result<Tensor> {
@@ -184,12 +304,17 @@ impl ContinuousPqm {
 
     /// The aimer's targets, normalised (`n x state_dim`).
     fn aim_norm(&self, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
+        self.aim_norm_with(0, s, goals)
+    }
+
+    /// Aimer `k`'s targets, normalised.
+    fn aim_norm_with(&self, k: usize, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
         let g = matrix(
             &self.goal_norm.normalize(goals),
             self.goal_indices.len(),
             &self.device,
         )?;
-        Ok(self.aimer.forward(&Tensor::cat(&[s, &g], 1)?)?)
+        Ok(self.aimer_net(k).forward(&Tensor::cat(&[s, &g], 1)?)?)
     }
 
     /// The aimer's target states in raw units, flat.
@@ -251,7 +376,12 @@ impl ContinuousPqm {
         ))
     }
 
-    fn metric_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<(f32, f32)> {
+    fn metric_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(f32, f32)> {
         let b = self.config.batch_size;
         buffer.sample_metric(b, rng, &mut self.metric_batch);
         let mb = &self.metric_batch;
@@ -276,7 +406,8 @@ impl ContinuousPqm {
         let mut critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
         let w = self.config.aimer_target_weight;
         if w > 0.0 {
-            critic_loss = (critic_loss + (self.aimer_target_loss(buffer, rng)? * f64::from(w))?)?;
+            critic_loss =
+                (critic_loss + (self.aimer_target_loss(k, buffer, rng)? * f64::from(w))?)?;
         }
         self.critic_opt.backward_step(&critic_loss)?;
         // Actor through the frozen critic.
@@ -290,7 +421,12 @@ impl ContinuousPqm {
 
     /// The Bellman residual of the critic on the aimer's targets (see
     /// [`ContinuousPqmConfig::aimer_target_weight`]); aimer frozen.
-    fn aimer_target_loss(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<Tensor> {
+    fn aimer_target_loss(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Tensor> {
         let b = self.config.batch_size;
         buffer.sample_goal(b, rng, &mut self.goal_batch);
         let gb = &self.goal_batch;
@@ -302,20 +438,22 @@ impl ContinuousPqm {
             self.goal_indices.len(),
             &self.device,
         )?;
-        let h = self.aimer.forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
+        let h = self
+            .aimer_net(k)
+            .forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
         let a_next = Self::pre(&self.actor_target, &n, &h, true)?.tanh()?;
         let y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
         let f = Self::f(&self.critic, &s, &h, &a, false)?;
         Ok((f - y)?.sqr()?.mean_all()?)
     }
 
-    fn aimer_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
+    fn aimer_step(&mut self, k: usize, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
         let b = self.config.batch_size;
         let dg = self.goal_indices.len();
         buffer.sample_goal(b, rng, &mut self.goal_batch);
         let s = self.norm_states(&self.goal_batch.states)?;
         let goals = self.goal_batch.goals.clone();
-        let h = self.aim_norm(&s, &goals)?;
+        let h = self.aim_norm_with(k, &s, &goals)?;
         let a = Self::pre(&self.actor, &s, &h, true)?.tanh()?;
         let f = Self::f(&self.critic, &s, &h, &a, true)?;
         let (mean, std) = self.stats()?;
@@ -334,7 +472,11 @@ impl ContinuousPqm {
         let c = &self.config;
         let loss = ((f.mean_all()? + (dist.mean_all()? * f64::from(c.lambda1))?)?
             + (v.mean_all()? * f64::from(c.lambda2))?)?;
-        self.aimer_opt.backward_step(&loss)?;
+        if k == 0 {
+            self.aimer_opt.backward_step(&loss)?;
+        } else {
+            self.extra[k - 1].opt.backward_step(&loss)?;
+        }
         Ok(loss.to_scalar()?)
     }
 
@@ -355,15 +497,22 @@ impl ContinuousPqm {
 impl ContinuousPqm {
     /// Every network with its checkpoint prefix: what `weights` saves and
     /// `load_weights` restores.
-    fn nets(&self) -> [(&Mlp, &'static str); 5] {
-        [
-            (&self.critic, "critic"),
-            (&self.actor, "actor"),
-            (&self.critic_target, "critic_target"),
-            (&self.actor_target, "actor_target"),
-            (&self.aimer, "aimer"),
-        ]
+    fn nets(&self) -> Vec<(&Mlp, String)> {
+        let mut nets = vec![
+            (&self.critic, "critic".to_string()),
+            (&self.actor, "actor".to_string()),
+            (&self.critic_target, "critic_target".to_string()),
+            (&self.actor_target, "actor_target".to_string()),
+            (&self.aimer, "aimer".to_string()),
+        ];
+        nets.extend(self.extra.iter().map(|a| (&a.net, aimer_prefix(&a.task))));
+        nets
     }
+}
+
+/// `(&Mlp, &str)` pairs for [`named_all`] and [`load_all`].
+fn borrowed<'a>(nets: &'a [(&'a Mlp, String)]) -> Vec<(&'a Mlp, &'a str)> {
+    nets.iter().map(|(n, p)| (*n, p.as_str())).collect()
 }
 
 impl ContinuousAgent for ContinuousPqm {
@@ -394,9 +543,7 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
-        let (value, _) = self.metric_step(buffer, rng)?;
-        let aimer = self.aimer_step(buffer, rng)?;
-        Ok(StepLosses { value, aimer })
+        self.train_task_step(0, buffer, rng)
     }
 
     fn update_targets(&mut self) -> Result<()> {
@@ -408,7 +555,10 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = named_all(&self.nets());
+        let mut out = named_all(&borrowed(&self.nets()));
+        if let Some(task) = &self.task {
+            out.extend(self.aimer.named_tensors(&aimer_prefix(task)));
+        }
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
@@ -417,19 +567,26 @@ impl ContinuousAgent for ContinuousPqm {
         let mut out = self.critic_opt.named_tensors("critic_opt")?;
         out.extend(self.actor_opt.named_tensors("actor_opt")?);
         out.extend(self.aimer_opt.named_tensors("aimer_opt")?);
+        for a in &self.extra {
+            out.extend(a.opt.named_tensors(&format!("aimer_opt@{}", a.task))?);
+        }
         Ok(out)
     }
 
     fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         self.critic_opt.load_named(map, "critic_opt")?;
         self.actor_opt.load_named(map, "actor_opt")?;
-        self.aimer_opt.load_named(map, "aimer_opt")
+        self.aimer_opt.load_named(map, "aimer_opt")?;
+        for a in &mut self.extra {
+            a.opt.load_named(map, &format!("aimer_opt@{}", a.task))?;
+        }
+        Ok(())
     }
 
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(map, &self.nets())?;
+        load_all(map, &borrowed(&self.nets()))?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
@@ -512,7 +669,7 @@ mod tests {
             assert!((f64::from(e) - f(s, t, (t - s).tanh())).abs() < 1e-5);
             actor += (t - s).powi(2) / 6.0;
         }
-        let (c, a) = agent.metric_step(&buffer, &mut rng).unwrap();
+        let (c, a) = agent.metric_step(0, &buffer, &mut rng).unwrap();
         assert!((f64::from(c) - critic).abs() < 1e-4, "{c} vs {critic}");
         // The actor loss uses the critic after its Adam step (actor unchanged then):
         // mean f_new(s, t, tanh(t - s)) + mean (t - s)^2.
@@ -569,7 +726,7 @@ mod tests {
             expected += 0.5 * (f(s, h, a) - y).powi(2) / 6.0;
         }
         let aimer_before = agent.aimer.snapshot();
-        let (c, _) = agent.metric_step(&buffer, &mut rng).unwrap();
+        let (c, _) = agent.metric_step(0, &buffer, &mut rng).unwrap();
         assert!((f64::from(c) - expected).abs() < 1e-4, "{c} vs {expected}");
         assert_eq!(
             aimer_before,
@@ -601,7 +758,7 @@ mod tests {
         assert!((h[0] - 2.25).abs() < 1e-6, "{h:?}");
         let frozen = (agent.critic.snapshot(), agent.actor.snapshot());
         let aimer_before = agent.aimer.snapshot();
-        let loss = agent.aimer_step(&buffer, &mut rng).unwrap();
+        let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
         assert!(
             (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
             "{loss} vs {expected}"
@@ -616,6 +773,53 @@ mod tests {
             (agent.critic.snapshot(), agent.actor.snapshot()),
             "the aimer step must not move critic or actor"
         );
+    }
+
+    #[test]
+    fn each_task_trains_its_own_aimer_and_weights_name_them() {
+        let (mut agent, buffer) = tiny(6);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        agent.name_task("push");
+        assert_eq!(agent.add_aimer("pick_and_place", &mut rng).unwrap(), 1);
+        assert!(agent.add_aimer("push", &mut rng).is_err());
+        assert_eq!(agent.aimer_tasks(), ["push", "pick_and_place"]);
+        let (first, second) = (agent.aimer.snapshot(), agent.extra[0].net.snapshot());
+        agent.train_task_step(1, &buffer, &mut rng).unwrap();
+        assert_eq!(first, agent.aimer.snapshot(), "task 1's step moved aimer 0");
+        assert_ne!(second, agent.extra[0].net.snapshot());
+        agent.train_task_step(0, &buffer, &mut rng).unwrap();
+        assert_ne!(first, agent.aimer.snapshot());
+        assert!(agent.train_task_step(2, &buffer, &mut rng).is_err());
+        // The weights name both aimers; a node of either task loads its own.
+        let map: TensorMap = agent.weights().unwrap().into_iter().collect();
+        assert!(
+            map.contains_key("aimer@push.0.weight")
+                && map.contains_key("aimer@pick_and_place.0.weight")
+        );
+        let pnp = aimer_for(&map, "pick_and_place").unwrap();
+        let mut served = tiny(6).0;
+        served.load_weights(&pnp).unwrap();
+        assert_eq!(served.aimer.snapshot(), agent.extra[0].net.snapshot());
+        served
+            .load_weights(&aimer_for(&map, "push").unwrap())
+            .unwrap();
+        assert_eq!(served.aimer.snapshot(), agent.aimer.snapshot());
+        let err = aimer_for(&map, "slide").unwrap_err();
+        assert!(
+            err.contains("push, pick_and_place") || err.contains("pick_and_place, push"),
+            "{err}"
+        );
+        // A one-task file is taken as it is.
+        let single: TensorMap = served.weights().unwrap().into_iter().collect();
+        assert_eq!(aimer_for(&single, "slide").unwrap().len(), single.len());
+        // Resume: networks and optimisers of every aimer round-trip.
+        let mut again = tiny(6).0;
+        again.name_task("push");
+        again.add_aimer("pick_and_place", &mut rng).unwrap();
+        again.load_weights(&map).unwrap();
+        let opt: TensorMap = agent.optimizer_state().unwrap().into_iter().collect();
+        again.load_optimizer_state(&opt).unwrap();
+        assert_eq!(again.extra[0].net.snapshot(), agent.extra[0].net.snapshot());
     }
 
     #[test]

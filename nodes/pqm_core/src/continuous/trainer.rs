@@ -59,6 +59,12 @@ pub struct ContinuousTrainConfig {
     pub pqm: ContinuousPqmConfig,
     #[serde(default)]
     pub ddpg: DdpgConfig,
+    /// PQM: further tasks (`pick_and_place`, ...), each with its own aimer
+    /// on the shared critic and actor, trained on its own simulators'
+    /// episodes (the online trainer's `tasks`); their environments share
+    /// `env`'s state layout and goal coordinates.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_tasks: Vec<String>,
 }
 
 impl ContinuousTrainConfig {
@@ -80,6 +86,7 @@ impl ContinuousTrainConfig {
             goal_tolerance: 0.05,
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
+            extra_tasks: Vec::new(),
         }
     }
 
@@ -212,7 +219,7 @@ pub fn resume_tensors(
 ) -> Result<Vec<(String, candle_core::Tensor)>> {
     let mut out = agent.weights()?;
     out.extend(agent.optimizer_state()?);
-    out.extend(buffer.named_tensors()?);
+    out.extend(buffer.named_tensors("replay")?);
     Ok(out)
 }
 
@@ -224,7 +231,7 @@ pub fn load_resume_tensors(
 ) -> std::result::Result<(), String> {
     agent.load_weights(map)?;
     agent.load_optimizer_state(map)?;
-    buffer.load_named(map)
+    buffer.load_named(map, "replay")
 }
 
 impl ContinuousTrainer {
