@@ -1,4 +1,4 @@
-# pqm continuous-control run: epoch 14, env steps 280000, optimisation steps 28000, dropped episodes 0
+# pqm continuous-control run: epoch 35, env steps 700000, optimisation steps 70000, dropped episodes 0
 env: fetch-push
 algo: pqm
 seed: 1

@@ -7,9 +7,103 @@
 //! (no separate add), and its backward computes only what is needed:
 //! `dX` only when the input is tracked (not for a network's raw inputs),
 //! `dW` and `db` only when the weights are tracked (not for frozen
-//! networks, such as the metric inside the aimer loss), `db` as a GEMM.
+//! networks, such as the metric inside the aimer loss), `db` as a column
+//! sum.
+//!
+//! Threads: every GEMM here splits the rows of its output into one block
+//! per thread (rayon), each a single-threaded gemm call. For the paper's
+//! shapes (256-512 rows, 54-512 columns) this scales better over 2 cores
+//! than gemm's own parallel split (docs/BENCHMARKS.md).
 
-use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor};
+
+/// A row-major or strided f32 matrix operand: pointer, row stride, column
+/// stride (in elements).
+#[derive(Clone, Copy)]
+struct Operand {
+    ptr: *const f32,
+    rs: isize,
+    cs: isize,
+}
+
+/// `dst (m x n) = [dst +] lhs (m x k) * rhs (k x n)`, dst row-major with
+/// row stride `n`, its rows split into one block per compute thread.
+///
+/// # Safety
+/// `dst` holds `m * n` f32s; `lhs` and `rhs` address `m x k` and `k x n`
+/// valid f32s with their strides.
+unsafe fn gemm_rows(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    accumulate: bool,
+    lhs: Operand,
+    rhs: Operand,
+) {
+    debug_assert_eq!(dst.len(), m * n);
+    struct Job {
+        lhs: Operand,
+        rhs: Operand,
+    }
+    // SAFETY: the operands are only read, by blocks of disjoint output rows.
+    unsafe impl Send for Job {}
+    unsafe impl Sync for Job {}
+    let job = Job { lhs, rhs };
+    let threads = candle_core::utils::get_num_threads().max(1);
+    // Below ~1 MFLOP a block is not worth a thread.
+    let blocks = if m * n * k < 1 << 20 {
+        1
+    } else {
+        threads.min(m.max(1))
+    };
+    let rows = m.div_ceil(blocks.max(1)).max(1);
+    let run = |i: usize, chunk: &mut [f32]| {
+        let r = chunk.len() / n.max(1);
+        let job = &job;
+        // SAFETY: rows i*rows .. i*rows + r of lhs exist (caller's contract).
+        unsafe {
+            gemm::gemm(
+                r,
+                n,
+                k,
+                chunk.as_mut_ptr(),
+                1,
+                n as isize,
+                accumulate,
+                job.lhs.ptr.offset((i * rows) as isize * job.lhs.rs),
+                job.lhs.cs,
+                job.lhs.rs,
+                job.rhs.ptr,
+                job.rhs.cs,
+                job.rhs.rs,
+                1.0f32,
+                1.0f32,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+    };
+    if blocks <= 1 || n == 0 {
+        run(0, dst);
+    } else {
+        use rayon::prelude::*;
+        dst.par_chunks_mut(rows * n)
+            .enumerate()
+            .for_each(|(i, chunk)| run(i, chunk));
+    }
+}
+
+/// A contiguous f32 tensor's values (a read guard on its storage).
+fn with_f32<T>(t: &Tensor, what: &str, f: impl FnOnce(&[f32]) -> Result<T>) -> Result<T> {
+    let (storage, layout) = t.storage_and_layout();
+    let Storage::Cpu(cpu) = &*storage else {
+        candle_core::bail!("fused linear: {what} must be on the CPU");
+    };
+    f(contiguous(cpu, layout, what)?)
+}
 
 /// `relu?(x W + b)` with `x: (n, in)`, `W: (in, out)`, `b: (out)`.
 pub struct FusedLinear {
@@ -57,35 +151,25 @@ impl CustomOp3 for FusedLinear {
         for _ in 0..n {
             out.extend_from_slice(b);
         }
-        let threads = candle_core::utils::get_num_threads();
-        let parallelism = if threads > 1 {
-            gemm::Parallelism::Rayon(threads)
-        } else {
-            gemm::Parallelism::None
-        };
         // SAFETY: the slices hold n*k, k*m and n*m contiguous row-major f32s,
         // as checked above; strides are given in elements.
         unsafe {
-            gemm::gemm(
+            gemm_rows(
                 n,
                 m,
                 k,
-                out.as_mut_ptr(),
-                1,
-                m as isize,
+                &mut out,
                 true,
-                x.as_ptr(),
-                1,
-                k as isize,
-                w.as_ptr(),
-                1,
-                m as isize,
-                1.0f32,
-                1.0f32,
-                false,
-                false,
-                false,
-                parallelism,
+                Operand {
+                    ptr: x.as_ptr(),
+                    rs: k as isize,
+                    cs: 1,
+                },
+                Operand {
+                    ptr: w.as_ptr(),
+                    rs: m as isize,
+                    cs: 1,
+                },
             );
         }
         if self.relu {
@@ -102,22 +186,87 @@ impl CustomOp3 for FusedLinear {
         res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let dz = if self.relu {
-            grad.mul(&res.gt(0f32)?.to_dtype(DType::F32)?)?
-        } else {
-            grad.clone()
-        };
+        let (n, k) = x.dims2()?;
+        let m = w.dim(1)?;
+        let (grad, res) = (grad.contiguous()?, res.contiguous()?);
+        // dz = grad, masked by the ReLU.
+        let dz: Vec<f32> = with_f32(&grad, "gradient", |g| {
+            if !self.relu {
+                return Ok(g.to_vec());
+            }
+            with_f32(&res, "output", |r| {
+                Ok(g.iter()
+                    .zip(r)
+                    .map(|(&g, &r)| if r > 0.0 { g } else { 0.0 })
+                    .collect())
+            })
+        })?;
+        let dev = x.device();
         let dx = if x.track_op() {
-            Some(dz.matmul(&w.t()?)?)
+            // dx (n x k) = dz (n x m) * w^T (m x k)
+            let mut out = vec![0f32; n * k];
+            with_f32(&w.contiguous()?, "weight", |w| {
+                // SAFETY: dz is n x m row-major, w is k x m row-major (so
+                // w^T has row stride 1, column stride m); out holds n*k.
+                unsafe {
+                    gemm_rows(
+                        n,
+                        k,
+                        m,
+                        &mut out,
+                        false,
+                        Operand {
+                            ptr: dz.as_ptr(),
+                            rs: m as isize,
+                            cs: 1,
+                        },
+                        Operand {
+                            ptr: w.as_ptr(),
+                            rs: 1,
+                            cs: m as isize,
+                        },
+                    );
+                }
+                Ok(())
+            })?;
+            Some(Tensor::from_vec(out, (n, k), dev)?)
         } else {
             None
         };
         let (dw, db) = if w.track_op() {
-            let n = dz.dim(0)?;
-            let ones = Tensor::ones((1, n), DType::F32, dz.device())?;
+            // dw (k x m) = x^T (k x n) * dz (n x m); db = column sums of dz.
+            let mut out = vec![0f32; k * m];
+            with_f32(&x.contiguous()?, "input", |x| {
+                // SAFETY: x is n x k row-major (x^T: row stride 1, column
+                // stride k); dz is n x m row-major; out holds k*m.
+                unsafe {
+                    gemm_rows(
+                        k,
+                        m,
+                        n,
+                        &mut out,
+                        false,
+                        Operand {
+                            ptr: x.as_ptr(),
+                            rs: 1,
+                            cs: k as isize,
+                        },
+                        Operand {
+                            ptr: dz.as_ptr(),
+                            rs: m as isize,
+                            cs: 1,
+                        },
+                    );
+                }
+                Ok(())
+            })?;
+            let mut db = vec![0f32; m];
+            for row in dz.chunks_exact(m.max(1)) {
+                db.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+            }
             (
-                Some(x.t()?.matmul(&dz)?),
-                Some(ones.matmul(&dz)?.flatten_all()?),
+                Some(Tensor::from_vec(out, (k, m), dev)?),
+                Some(Tensor::from_vec(db, m, dev)?),
             )
         } else {
             (None, None)
@@ -139,6 +288,28 @@ mod tests {
         let w = Var::new(&[[0.1f32, -0.4], [0.7, 0.2], [-0.3, 0.9]], &dev).unwrap();
         let b = Var::new(&[0.05f32, -0.1], &dev).unwrap();
         let target = Tensor::new(&[[1.0f32, 0.0], [0.0, 2.0]], &dev).unwrap();
+        compare(&x, &w, &b, &target, 1e-6);
+    }
+
+    /// Shapes large enough that the GEMMs split their rows over threads.
+    #[test]
+    fn matches_unfused_ops_when_split_over_threads() {
+        let dev = Device::Cpu;
+        let (n, k, m) = (301, 70, 129);
+        let vals = |len: usize, seed: f32| -> Vec<f32> {
+            (0..len)
+                .map(|i| (i as f32 * 0.37 + seed).sin() * 0.5)
+                .collect()
+        };
+        let x = Var::from_vec(vals(n * k, 0.1), (n, k), &dev).unwrap();
+        let w = Var::from_vec(vals(k * m, 0.7), (k, m), &dev).unwrap();
+        let b = Var::from_vec(vals(m, 1.3), m, &dev).unwrap();
+        let target = Tensor::from_vec(vals(n * m, 2.1), (n, m), &dev).unwrap();
+        assert!(n * m * k >= 1 << 20);
+        compare(&x, &w, &b, &target, 1e-3);
+    }
+
+    fn compare(x: &Var, w: &Var, b: &Var, target: &Tensor, tol: f32) {
         for relu in [false, true] {
             let fused = x
                 .as_tensor()
@@ -154,17 +325,26 @@ mod tests {
                 plain = plain.relu().unwrap();
             }
             let v = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            assert_eq!(v(&fused), v(&plain));
-            let loss = |y: Tensor| (y - &target).unwrap().sqr().unwrap().sum_all().unwrap();
+            for (p, q) in v(&fused).iter().zip(&v(&plain)) {
+                assert!(
+                    (p - q).abs() <= tol * q.abs().max(1.0),
+                    "relu={relu}: {p} vs {q}"
+                );
+            }
+            let loss = |y: Tensor| (y - target).unwrap().sqr().unwrap().sum_all().unwrap();
             let gf = loss(fused).backward().unwrap();
             let gp = loss(plain).backward().unwrap();
-            for var in [&x, &w, &b] {
+            for var in [x, w, b] {
                 let (a, c) = (
                     v(gf.get(var.as_tensor()).unwrap()),
                     v(gp.get(var.as_tensor()).unwrap()),
                 );
+                assert_eq!(a.len(), c.len());
                 for (p, q) in a.iter().zip(&c) {
-                    assert!((p - q).abs() < 1e-6, "relu={relu}: {a:?} vs {c:?}");
+                    assert!(
+                        (p - q).abs() <= tol * q.abs().max(1.0),
+                        "relu={relu}: {p} vs {q}"
+                    );
                 }
             }
         }
