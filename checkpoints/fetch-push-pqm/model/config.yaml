@@ -1,4 +1,4 @@
-# pqm continuous-control run: epoch 35, env steps 700000, optimisation steps 70000, dropped episodes 0
+# pqm continuous-control run: epoch 58, env steps 1160000, optimisation steps 116000, dropped episodes 0
 env: fetch-push
 algo: pqm
 seed: 1
