@@ -47,17 +47,9 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 65;
-    let tiny = [
-        "-p",
-        "env:=fetch-push",
-        "-p",
-        "task:=push",
-        "-p",
-        "hidden:=[32]",
-        "-p",
-        "aimer_hidden:=[32]",
-    ];
-    let mut aimer = Proc::start(AIMER, domain, d, "aimer", &tiny);
+    let mut args = TINY.to_vec();
+    args.extend(["-p", "env:=fetch-push", "-p", "task:=push"]);
+    let mut aimer = Proc::start(AIMER, domain, d, "aimer", &args);
     let mut peer = peer(domain);
     let goal_pub = peer.publisher::<Goal>(&topics::GOAL).unwrap();
     let big_pub = peer.publisher::<Goal>(&topics::GOAL).unwrap();
@@ -410,19 +402,10 @@ fn bad_transitions_are_dropped_and_counted_never_trained_on() {
     let d = dir.path();
     let domain = 67;
     let t = 5;
-    let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
-    let mut trainer = Proc::start(
-        TRAINER,
+    let mut trainer = tiny_trainer(
         domain,
         d,
-        "trainer",
         &[
-            "-p",
-            "hidden:=[32]",
-            "-p",
-            "aimer_hidden:=[32]",
-            "-p",
-            &ckpt,
             "-p",
             &format!("episode_len:={t}"),
             "-p",
@@ -722,23 +705,7 @@ fn unstable_episodes_are_dropped_before_the_trainer_sees_them() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 70;
-    let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
-    let mut trainer = Proc::start(
-        TRAINER,
-        domain,
-        d,
-        "trainer",
-        &[
-            "-p",
-            "hidden:=[32]",
-            "-p",
-            "aimer_hidden:=[32]",
-            "-p",
-            &ckpt,
-            "-p",
-            "opt_steps_per_episode:=1",
-        ],
-    );
+    let mut trainer = tiny_trainer(domain, d, &["-p", "opt_steps_per_episode:=1"]);
     std::thread::sleep(Duration::from_secs(2));
     let mut sim = Proc::start(
         SIM,
@@ -815,14 +782,10 @@ fn nodes_open_no_port_beyond_dds() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 73u16;
-    let tiny = ["-p", "hidden:=[32]", "-p", "aimer_hidden:=[32]"];
-    let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
-    let mut trainer_args = tiny.to_vec();
-    trainer_args.extend(["-p", ckpt.as_str()]);
     let mut nodes = vec![
-        Proc::start(AIMER, domain, d, "aimer", &tiny),
-        Proc::start(PQM, domain, d, "pqm", &tiny),
-        Proc::start(TRAINER, domain, d, "trainer", &trainer_args),
+        Proc::start(AIMER, domain, d, "aimer", &TINY),
+        Proc::start(PQM, domain, d, "pqm", &TINY),
+        tiny_trainer(domain, d, &[]),
         Proc::start(SIM, domain, d, "sim", &["-p", "policy:=zero"]),
     ];
     std::thread::sleep(Duration::from_secs(3));

@@ -137,23 +137,7 @@ fn two_simulators_feed_one_trainer_without_losing_a_transition() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 62;
-    let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
-    let mut trainer = Proc::start(
-        TRAINER,
-        domain,
-        d,
-        "trainer",
-        &[
-            "-p",
-            "hidden:=[32]",
-            "-p",
-            "aimer_hidden:=[32]",
-            "-p",
-            &ckpt,
-            "-p",
-            "opt_steps_per_episode:=1",
-        ],
-    );
+    let mut trainer = tiny_trainer(domain, d, &["-p", "opt_steps_per_episode:=1"]);
     std::thread::sleep(Duration::from_secs(2));
     let mut sims: Vec<Proc> = [("a", "lockstep"), ("b", "realtime")]
         .iter()
@@ -484,8 +468,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     let domain = 71;
     let ckpt = d.join("trainer");
     let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
-    let tiny = ["-p", "hidden:=[32]", "-p", "aimer_hidden:=[32]"];
-    let mut trainer_args = tiny.to_vec();
+    let mut trainer_args = TINY.to_vec();
     trainer_args.extend([
         "-p",
         "env:=fetch-push",
@@ -506,7 +489,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     ]
     .iter()
     .map(|(task, env)| {
-        let mut args = tiny.to_vec();
+        let mut args = TINY.to_vec();
         let (t, e, n) = (
             format!("task:={task}"),
             format!("env:={env}"),

@@ -190,3 +190,16 @@ pub fn await_reader<M: pqm_msgs::Message>(peer: &RosNode, publisher: &ros2_clien
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+/// Small networks, so that node tests start and train fast.
+pub const TINY: [&str; 4] = ["-p", "hidden:=[32]", "-p", "aimer_hidden:=[32]"];
+
+/// `trainer_node` with [`TINY`] networks and its checkpoints in
+/// `dir/trainer`, then `extra` ROS arguments.
+pub fn tiny_trainer(domain: u16, dir: &Path, extra: &[&str]) -> Proc {
+    let ckpt = format!("checkpoint_dir:={}", dir.join("trainer").display());
+    let mut args = TINY.to_vec();
+    args.extend(["-p", ckpt.as_str()]);
+    args.extend(extra);
+    Proc::start(TRAINER, domain, dir, "trainer", &args)
+}
