@@ -28,6 +28,7 @@ use candle_core::Device;
 use pqm_core::checkpoint::{
     load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
 };
+use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::Algo;
@@ -215,11 +216,13 @@ impl Trainer {
                 .or_else(|_| std::fs::copy(&current, &tmp).map(|_| ()))?;
             std::fs::rename(&tmp, &previous)?;
         }
-        let mut tensors = self.agent.weights()?;
-        tensors.extend(self.agent.optimizer_state()?);
-        for (k, t) in self.tasks.iter().enumerate() {
-            tensors.extend(t.buffer.named_tensors(&replay_prefix(k, &t.env))?);
-        }
+        let prefixes = self.replay_prefixes();
+        let buffers: Vec<(&str, &ReplayBuffer)> = prefixes
+            .iter()
+            .map(String::as_str)
+            .zip(self.tasks.iter().map(|t| &t.buffer))
+            .collect();
+        let tensors = resume_tensors(&self.agent, &buffers)?;
         save_tensors_with_metadata(&current, &tensors, [(META_KEY.to_string(), json)].into())?;
         save_tensors(&model.join("weights.safetensors"), &self.agent.weights()?)?;
         let yaml = serde_norway::to_string(&self.config)?;
@@ -232,6 +235,15 @@ impl Trainer {
             .as_bytes(),
         )?;
         Ok(())
+    }
+
+    /// Checkpoint prefix of each task's replay, in task order.
+    fn replay_prefixes(&self) -> Vec<String> {
+        self.tasks
+            .iter()
+            .enumerate()
+            .map(|(k, t)| replay_prefix(k, &t.env))
+            .collect()
     }
 
     /// Restores the last checkpoint of `dir`, or the one before it when the
@@ -287,19 +299,14 @@ impl Trainer {
                 self.config.pqm.hidden
             );
         }
-        // Everything is checked into copies first: nothing changes on error.
-        let mut buffers: Vec<ReplayBuffer> = self.tasks.iter().map(|t| t.buffer.clone()).collect();
-        for (k, b) in buffers.iter_mut().enumerate() {
-            b.load_named(&map, &replay_prefix(k, &self.tasks[k].env))
-                .map_err(|e| anyhow!("{}: {e}", path.display()))?;
-        }
-        self.agent
-            .load_weights(&map)
-            .and_then(|()| self.agent.load_optimizer_state(&map))
+        let prefixes = self.replay_prefixes();
+        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = prefixes
+            .iter()
+            .map(String::as_str)
+            .zip(self.tasks.iter_mut().map(|t| &mut t.buffer))
+            .collect();
+        load_resume_tensors(&mut self.agent, &mut buffers, &map)
             .map_err(|e| anyhow!("{}: {e}", path.display()))?;
-        for (t, b) in self.tasks.iter_mut().zip(buffers) {
-            t.buffer = b;
-        }
         self.episodes = meta.episodes;
         self.opt_steps = meta.opt_steps;
         self.version = meta.version;

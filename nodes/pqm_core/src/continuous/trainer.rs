@@ -211,27 +211,41 @@ pub fn build_agent(
     })
 }
 
-/// What exact resume needs of a learner and its replay: networks and
-/// normalisers, optimiser moments, stored episodes.
+/// What exact resume needs of a learner and its replay buffers: networks
+/// and normalisers, optimiser moments, and each buffer's stored episodes
+/// under its prefix (`replay`; the online trainer has one per task).
 pub fn resume_tensors(
     agent: &dyn ContinuousAgent,
-    buffer: &ReplayBuffer,
+    buffers: &[(&str, &ReplayBuffer)],
 ) -> Result<Vec<(String, candle_core::Tensor)>> {
     let mut out = agent.weights()?;
     out.extend(agent.optimizer_state()?);
-    out.extend(buffer.named_tensors("replay")?);
+    for (prefix, buffer) in buffers {
+        out.extend(buffer.named_tensors(prefix)?);
+    }
     Ok(out)
 }
 
-/// Restores what [`resume_tensors`] saved; the error says what did not fit.
+/// Restores what [`resume_tensors`] saved; the error says what did not
+/// fit. The buffers are checked into copies first, so a checkpoint whose
+/// replay does not fit leaves them unchanged.
 pub fn load_resume_tensors(
     agent: &mut dyn ContinuousAgent,
-    buffer: &mut ReplayBuffer,
+    buffers: &mut [(&str, &mut ReplayBuffer)],
     map: &crate::checkpoint::TensorMap,
 ) -> std::result::Result<(), String> {
+    let mut loaded = Vec::with_capacity(buffers.len());
+    for (prefix, buffer) in buffers.iter() {
+        let mut copy = (**buffer).clone();
+        copy.load_named(map, prefix)?;
+        loaded.push(copy);
+    }
     agent.load_weights(map)?;
     agent.load_optimizer_state(map)?;
-    buffer.load_named(map, "replay")
+    for ((_, buffer), copy) in buffers.iter_mut().zip(loaded) {
+        **buffer = copy;
+    }
+    Ok(())
 }
 
 impl ContinuousTrainer {
@@ -324,7 +338,12 @@ impl ContinuousTrainer {
                 reason,
             })
         };
-        load_resume_tensors(trainer.agent.as_mut(), &mut trainer.buffer, &map).map_err(mismatch)?;
+        load_resume_tensors(
+            trainer.agent.as_mut(),
+            &mut [("replay", &mut trainer.buffer)],
+            &map,
+        )
+        .map_err(mismatch)?;
         trainer.rng = meta.rng;
         trainer.test_rng = meta.test_rng;
         trainer.epoch = meta.epoch;
@@ -518,7 +537,7 @@ impl ContinuousTrainer {
     pub fn save(&self, run: &Path) -> Result<()> {
         let dir = run.join("model");
         let weights = self.agent.weights()?;
-        let resume = resume_tensors(self.agent.as_ref(), &self.buffer)?;
+        let resume = resume_tensors(self.agent.as_ref(), &[("replay", &self.buffer)])?;
         let meta = ResumeMeta {
             format: RESUME_FORMAT,
             config: self.config.clone(),
