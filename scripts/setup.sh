@@ -20,6 +20,17 @@ need() {
 }
 need cargo "install the Rust toolchain (https://rustup.rs), then rerun"
 need python3 "install Python 3 (used by the benchmark references)"
+# DDS Security (the nodes' default `security` feature) links OpenSSL, and
+# scripts/make_keystore.sh uses its command line.
+if ! pkg-config --exists openssl 2>/dev/null || ! command -v openssl >/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "setup: installing OpenSSL (libssl-dev, openssl, pkg-config) for DDS Security"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -q libssl-dev openssl pkg-config >/dev/null
+    else
+        echo "setup: OpenSSL's headers and command are needed for DDS Security (Debian: apt-get install libssl-dev openssl pkg-config), or build with --no-default-features on pqm_nodes" >&2
+        exit 1
+    fi
+fi
 
 deps=.deps
 venv="$deps/venv"

@@ -512,6 +512,10 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
         "rate_hz:=500.0",
         "-p",
         "test_every:=0",
+        // An explicit id, so the restarted sim is the same stream name and
+        // the trainer must tell its new sequence from repeats.
+        "-p",
+        "sim_id:=sim_a",
     ];
     let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
     let mut peer = peer(domain);
@@ -604,6 +608,11 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
         diag.get("trainer_node", "transitions_received"),
         diag.get("trainer_node", "transitions_lost"),
         diag.get("trainer_node", "transitions_duplicate"),
+    );
+    assert_eq!(
+        diag.get("trainer_node", "sim_restarts"),
+        1,
+        "the restarted sim_a was not seen as a new stream"
     );
     assert_eq!(trainer.stop().map(|s| s.success()), Some(true));
     eprintln!(

@@ -28,6 +28,18 @@ impl Proc {
     /// Starts `bin --ros-args ROS_ARGS` on `domain`, its output in
     /// `dir/label.log` (appended to, so a restarted node keeps one log).
     pub fn start(bin: &str, domain: u16, dir: &Path, label: &str, ros_args: &[&str]) -> Proc {
+        Self::start_env(bin, domain, dir, label, ros_args, &[])
+    }
+
+    /// [`Proc::start`] with more environment variables.
+    pub fn start_env(
+        bin: &str,
+        domain: u16,
+        dir: &Path,
+        label: &str,
+        ros_args: &[&str],
+        env: &[(&str, &str)],
+    ) -> Proc {
         let log = dir.join(format!("{label}.log"));
         let file = std::fs::OpenOptions::new()
             .create(true)
@@ -39,6 +51,7 @@ impl Proc {
         let child = Command::new(bin)
             .args(&args)
             .env("ROS_DOMAIN_ID", domain.to_string())
+            .envs(env.iter().copied())
             .stdout(file.try_clone().unwrap())
             .stderr(file)
             .spawn()

@@ -34,6 +34,10 @@ pub struct GoalArgs {
     /// Namespace of the suite (as `-r __ns:=` of its nodes).
     #[arg(long, default_value = "/")]
     pub namespace: String,
+    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default
+    /// /pqm_goal under the namespace; docs/SECURITY.md).
+    #[arg(long)]
+    pub enclave: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -53,24 +57,41 @@ pub struct EchoArgs {
     /// Namespace of the suite.
     #[arg(long, default_value = "/")]
     pub namespace: String,
+    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default
+    /// /pqm_echo under the namespace; docs/SECURITY.md).
+    #[arg(long)]
+    pub enclave: Option<String>,
 }
 
-fn client(name: &'static str, domain_id: Option<u16>, namespace: &str) -> Result<RosNode> {
+fn client(
+    name: &'static str,
+    domain_id: Option<u16>,
+    namespace: &str,
+    enclave: Option<&str>,
+) -> Result<RosNode> {
     let spec = NodeSpec {
         name,
         about: "pqm command-line client",
         params: vec![],
         topics: vec![],
     };
-    let args: Vec<String> = ["--ros-args", "-r", &format!("__ns:={namespace}")]
+    let mut args: Vec<String> = ["--ros-args", "-r", &format!("__ns:={namespace}")]
         .iter()
         .map(|s| s.to_string())
         .collect();
+    if let Some(e) = enclave {
+        args.extend(["--enclave".to_string(), e.to_string()]);
+    }
     RosNode::start_on_domain(&spec, &args, domain_id)
 }
 
 pub fn goal(args: GoalArgs) -> Result<()> {
-    let mut node = client("pqm_goal", args.domain_id, &args.namespace)?;
+    let mut node = client(
+        "pqm_goal",
+        args.domain_id,
+        &args.namespace,
+        args.enclave.as_deref(),
+    )?;
     let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
@@ -216,7 +237,12 @@ pub fn echo(args: EchoArgs) -> Result<()> {
                 .join(", ")
         )
     })?;
-    let mut node = client("pqm_echo", args.domain_id, &args.namespace)?;
+    let mut node = client(
+        "pqm_echo",
+        args.domain_id,
+        &args.namespace,
+        args.enclave.as_deref(),
+    )?;
     use pqm_msgs::{diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs};
     match topic.type_name {
         "pqm_msgs/Goal" => echo_as::<msg::Goal>(&mut node, topic, &args),

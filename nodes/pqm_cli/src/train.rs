@@ -90,6 +90,13 @@ pub struct TrainArgs {
     /// Fetch PQM: hidden layers of the aimer (default 256,256,256).
     #[arg(long, value_delimiter = ',')]
     pub aimer_hidden: Option<Vec<usize>>,
+    /// Fetch PQM: a YAML file of the PQM's hyper-parameters (the `pqm:`
+    /// section of a run's config.yaml: lambda1, lambda2, max_steps,
+    /// other_targets, aimer_target_weight, ...); fields it leaves out keep
+    /// their defaults, unknown ones are refused. --hidden/--aimer-hidden
+    /// still apply on top.
+    #[arg(long, value_name = "FILE")]
+    pub pqm_config: Option<PathBuf>,
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,

@@ -6,7 +6,7 @@ use crate::train::{default_workers, in_parallel, TrainArgs};
 use anyhow::{bail, Context, Result};
 use indicatif::ProgressBar;
 use pqm_core::continuous::trainer::{resume_path, EnvFactory};
-use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer};
+use pqm_core::continuous::{ContinuousPqmConfig, ContinuousTrainConfig, ContinuousTrainer};
 use pqm_core::curve::{write_csv, EpochRecord};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
@@ -32,11 +32,18 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
     if args.transfer_from.is_some() {
         bail!("--transfer-from is not supported on Fetch yet (bit-flip only)");
     }
-    if args.resume.is_some() && (args.hidden.is_some() || args.aimer_hidden.is_some()) {
+    if args.resume.is_some()
+        && (args.hidden.is_some() || args.aimer_hidden.is_some() || args.pqm_config.is_some())
+    {
         bail!(
-            "--hidden/--aimer-hidden cannot change with --resume: the run keeps its network sizes"
+            "--hidden/--aimer-hidden/--pqm-config cannot change with --resume: the run keeps its configuration"
         );
     }
+    let pqm_config = args
+        .pqm_config
+        .as_deref()
+        .map(read_pqm_config)
+        .transpose()?;
     let assets = find_assets(args.assets.as_deref())?;
     let factory: EnvFactory =
         Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
@@ -75,6 +82,9 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             let mut config =
                 ContinuousTrainConfig::fetch(task.name(), args.algo.into(), seed, epochs);
             config.episodes_per_cycle = args.episodes_per_cycle;
+            if let Some(pqm) = &pqm_config {
+                config.pqm = pqm.clone();
+            }
             if let Some(n) = args.test_episodes {
                 config.test_episodes = n;
             }
@@ -116,6 +126,14 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// Reads a `--pqm-config` file: the PQM's hyper-parameters in YAML.
+fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--pqm-config {}: cannot read it", path.display()))?;
+    serde_norway::from_str(&text)
+        .with_context(|| format!("--pqm-config {}: not a PQM configuration", path.display()))
 }
 
 /// Trains (or continues) one run to its planned epochs; the curve and the

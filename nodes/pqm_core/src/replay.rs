@@ -48,6 +48,19 @@ pub struct MetricBatch {
     pub target_is_next: Vec<f32>,
 }
 
+/// Where the metric's targets that are not a later state of the same
+/// episode come from (the `1 / (1 + replay_k)` share the paper leaves open).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OtherTargets {
+    /// A random stored state of any episode (best on bit-flip).
+    #[default]
+    Random,
+    /// A later state of the same episode too: every target is reachable
+    /// along the data (on Fetch a random state has another object position).
+    Future,
+}
+
 /// A batch for goal-conditioned learners (aimer, DQN): `(s_t, a_t, s_{t+1}, g)`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GoalBatch {
@@ -265,8 +278,15 @@ impl ReplayBuffer {
         Ok(())
     }
 
-    /// Samples `n` metric transitions.
-    pub fn sample_metric(&self, n: usize, rng: &mut ChaCha8Rng, out: &mut MetricBatch) {
+    /// Samples `n` metric transitions: with HER's future probability the
+    /// target is a later state of the same episode, else as `other` says.
+    pub fn sample_metric(
+        &self,
+        n: usize,
+        other: OtherTargets,
+        rng: &mut ChaCha8Rng,
+        out: &mut MetricBatch,
+    ) {
         let ds = self.shape.state_dim;
         out.states.clear();
         out.actions.clear();
@@ -277,10 +297,15 @@ impl ReplayBuffer {
             let (e, t, future) = self.draw(rng);
             let target = match future {
                 Some(tf) => self.state(e, tf),
-                None => {
-                    let e2 = rng.random_range(0..self.len);
-                    self.state(e2, rng.random_range(0..=self.shape.episode_len))
-                }
+                None => match other {
+                    OtherTargets::Random => {
+                        let e2 = rng.random_range(0..self.len);
+                        self.state(e2, rng.random_range(0..=self.shape.episode_len))
+                    }
+                    OtherTargets::Future => {
+                        self.state(e, rng.random_range(t + 1..=self.shape.episode_len))
+                    }
+                },
             };
             let next = self.state(e, t + 1);
             out.states.extend_from_slice(self.state(e, t));
@@ -353,8 +378,8 @@ mod tests {
         back.load_named(&map, "replay").unwrap();
         let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
         let (mut m1, mut m2) = (MetricBatch::default(), MetricBatch::default());
-        b.sample_metric(64, &mut r1, &mut m1);
-        back.sample_metric(64, &mut r2, &mut m2);
+        b.sample_metric(64, OtherTargets::Random, &mut r1, &mut m1);
+        back.sample_metric(64, OtherTargets::Random, &mut r2, &mut m2);
         assert_eq!(m1, m2);
         // The ring cursor came back too: the next push overwrites the same slot.
         let ep = Episode {
@@ -442,7 +467,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut batch = MetricBatch::default();
         let n = 100_000;
-        b.sample_metric(n, &mut rng, &mut batch);
+        b.sample_metric(n, OtherTargets::Random, &mut rng, &mut batch);
         let mut future = 0usize;
         for i in 0..n {
             let s = batch.states[i];
@@ -460,5 +485,27 @@ mod tests {
         // Mean over t in 0..3 of (3 - t)/8 = 2/8 -> 0.8 + 0.2 * 0.25 = 0.85.
         let p = future as f64 / n as f64;
         assert!((p - 0.85).abs() < 0.006, "future rate {p}");
+    }
+
+    #[test]
+    fn with_other_targets_future_every_metric_target_is_a_later_state_of_the_episode() {
+        let b = buffer(3, 4, 100);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut batch = MetricBatch::default();
+        let n = 20_000;
+        b.sample_metric(n, OtherTargets::Future, &mut rng, &mut batch);
+        let mut next = 0usize;
+        for i in 0..n {
+            let (s, target) = (batch.states[i], batch.targets[i]);
+            assert_eq!(
+                (target / 100.0).floor(),
+                (s / 100.0).floor(),
+                "other episode"
+            );
+            assert!(target > s && target - s <= 4.0, "{target} for {s}");
+            next += usize::from(batch.target_is_next[i] == 1.0);
+        }
+        // Some targets are the next state itself (remaining distance 0).
+        assert!(next > n / 10, "{next} next-state targets");
     }
 }

@@ -9,6 +9,7 @@ pub mod node;
 pub mod params;
 pub mod policy_node;
 pub mod ros_args;
+pub mod security;
 pub mod sim_node;
 pub mod topics;
 pub mod trainer_node;

@@ -5,6 +5,7 @@
 
 use crate::params::{ParamSources, ParamSpec, Params};
 use crate::ros_args::{domain_id_from_env, resolve_topic, RosArgs};
+use crate::security::{Security, SecurityEnv};
 use crate::topics::{self, TopicSpec};
 use anyhow::{anyhow, bail, Context as _, Result};
 use pqm_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
@@ -277,6 +278,22 @@ fn type_name<M: Message>() -> MessageTypeName {
     MessageTypeName::new(M::PACKAGE, M::NAME)
 }
 
+/// The DDS context's options: the domain, and the enclave's files when
+/// security is on.
+fn context_options(domain_id: u16, security: &Security) -> ContextOptions {
+    let options = ContextOptions::new().domain_id(domain_id);
+    match security {
+        Security::Off => options,
+        #[cfg(feature = "security")]
+        // SROS2 keys are not encrypted (RustDDS reads no password either).
+        Security::On { dir, .. } => options.enable_security(dir, String::new()),
+        #[cfg(not(feature = "security"))]
+        Security::On { .. } => {
+            unreachable!("Security::resolve refuses security without the feature")
+        }
+    }
+}
+
 impl RosNode {
     /// Starts a node from the process's command line; `--help` prints the
     /// node's parameters and topics and exits.
@@ -300,6 +317,18 @@ impl RosNode {
     /// else 0), for clients and tests that join several domains in one
     /// process.
     pub fn start_on_domain(spec: &NodeSpec, args: &[String], domain: Option<u16>) -> Result<Self> {
+        Self::start_with_security(spec, args, domain, &SecurityEnv::from_process())
+    }
+
+    /// [`RosNode::start_on_domain`] with the DDS Security settings given
+    /// instead of read from `ROS_SECURITY_*` (several identities in one
+    /// process, as in tests).
+    pub fn start_with_security(
+        spec: &NodeSpec,
+        args: &[String],
+        domain: Option<u16>,
+        security_env: &SecurityEnv,
+    ) -> Result<Self> {
         let ros = RosArgs::parse(args).map_err(|e| anyhow!("{}: {e}", spec.name))?;
         init_logging(ros.log_level.as_deref());
         if let Some(extra) = ros.rest.first() {
@@ -327,8 +356,21 @@ impl RosNode {
             Some(d) => d,
             None => domain_id_from_env().map_err(|e| anyhow!(e))?,
         };
-        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
-            .map_err(|e| anyhow!("cannot join DDS domain {domain_id}: {e:?}"))?;
+        let (security, warning) = Security::resolve(security_env, ros.enclave.as_deref(), &fqn)
+            .map_err(|e| anyhow!("{fqn}: {e}"))?;
+        if let Some(w) = warning {
+            tracing::warn!(target: "pqm", "{w}");
+        }
+        let context =
+            Context::with_options(context_options(domain_id, &security)).map_err(|e| {
+                anyhow!(
+                    "cannot join DDS domain {domain_id}{}: {e:?}",
+                    security.describe()
+                )
+            })?;
+        if let Security::On { enclave, .. } = &security {
+            tracing::info!(target: "pqm", enclave, "DDS Security on");
+        }
         let mut options = NodeOptions::new()
             .enable_rosout(true)
             .start_parameter_services(true);

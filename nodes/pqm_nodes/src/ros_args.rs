@@ -19,6 +19,8 @@ pub struct RosArgs {
     pub remaps: Vec<(String, String)>,
     /// `--log-level` (`debug`, `info`, `warn`, `error`).
     pub log_level: Option<String>,
+    /// `--enclave /name` (`-e`): the DDS Security enclave (see `security`).
+    pub enclave: Option<String>,
     /// Arguments outside `--ros-args ... --` (for the node itself).
     pub rest: Vec<String>,
 }
@@ -85,11 +87,11 @@ impl RosArgs {
                     out.log_level = Some(level);
                 }
                 "--enclave" | "-e" => {
-                    value(a)?;
+                    out.enclave = Some(value(a)?);
                 }
                 other => {
                     return Err(format!(
-                        "unknown ROS argument `{other}`: expected --params-file FILE, -p NAME:=VALUE, -r FROM:=TO, --log-level LEVEL or --"
+                        "unknown ROS argument `{other}`: expected --params-file FILE, -p NAME:=VALUE, -r FROM:=TO, --log-level LEVEL, --enclave NAME or --"
                     ))
                 }
             }

@@ -71,21 +71,37 @@ pub fn spec() -> NodeSpec {
 pub struct SeqBook {
     /// Next expected sequence number per simulator.
     pub next: BTreeMap<String, u64>,
+    /// Latest episode id accepted per simulator (ids grow across restarts:
+    /// they start from the simulator's start time).
+    #[serde(default)]
+    pub last_episode: BTreeMap<String, u64>,
     pub received: u64,
     pub lost: u64,
     pub duplicates: u64,
+    /// Simulators seen starting their sequence again (restarted with the
+    /// same `sim_id`).
+    #[serde(default)]
+    pub restarts: u64,
 }
 
 impl SeqBook {
-    /// Whether to accept a batch `seq` from `sim`; counts gaps and repeats.
-    pub fn accept(&mut self, sim: &str, seq: u64) -> bool {
+    /// Whether to accept batch `seq` of `episode` from `sim`; counts gaps
+    /// and repeats. A sequence number already passed with a newer episode
+    /// than any before is a restarted simulator: a new stream, accepted.
+    pub fn accept(&mut self, sim: &str, seq: u64, episode: u64) -> bool {
         let next = self.next.entry(sim.to_string()).or_insert(0);
+        let last = self.last_episode.entry(sim.to_string()).or_insert(0);
         if seq < *next {
-            self.duplicates += 1;
-            return false;
+            if episode <= *last {
+                self.duplicates += 1;
+                return false;
+            }
+            self.restarts += 1;
+            *next = 0;
         }
         self.lost += seq - *next;
         *next = seq + 1;
+        *last = (*last).max(episode);
         self.received += 1;
         true
     }
@@ -323,6 +339,7 @@ fn report(health: &Health, t: &Trainer) {
     health.set("transitions_received", t.seq.received);
     health.set("transitions_lost", t.seq.lost);
     health.set("transitions_duplicate", t.seq.duplicates);
+    health.set("sim_restarts", t.seq.restarts);
     health.set(
         "replay_episodes",
         t.tasks.iter().map(|r| r.buffer.episodes()).sum::<usize>(),
@@ -449,7 +466,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             format_args!("transitions dropped: {e}"),
                         );
                     }
-                    Ok(_) if !t.seq.accept(&b.sim_id, b.seq) => {
+                    Ok(_) if !t.seq.accept(&b.sim_id, b.seq, b.episode) => {
                         tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
                     }
                     Ok(k) => {
@@ -522,11 +539,26 @@ mod tests {
     #[test]
     fn sequence_numbers_count_gaps_and_refuse_repeats() {
         let mut b = SeqBook::default();
-        assert!(b.accept("a", 0) && b.accept("a", 1) && b.accept("b", 0));
-        assert!(b.accept("a", 4)); // 2 and 3 lost
-        assert!(!b.accept("a", 3)); // late: dropped, not trained on
-        assert!(!b.accept("a", 4)); // duplicate
+        assert!(b.accept("a", 0, 100) && b.accept("a", 1, 101) && b.accept("b", 0, 50));
+        assert!(b.accept("a", 4, 104)); // 2 and 3 lost
+        assert!(!b.accept("a", 3, 103)); // late: dropped, not trained on
+        assert!(!b.accept("a", 4, 104)); // duplicate
         assert_eq!((b.received, b.lost, b.duplicates), (4, 2, 2));
+    }
+
+    #[test]
+    fn a_restarted_simulator_with_the_same_id_starts_a_new_stream() {
+        let mut b = SeqBook::default();
+        for seq in 0..5 {
+            assert!(b.accept("sim", seq, 1000 + seq));
+        }
+        // Restarted later: its episode ids start from its new start time.
+        assert!(b.accept("sim", 0, 9000));
+        assert!(b.accept("sim", 1, 9001));
+        assert!(!b.accept("sim", 1, 9001)); // a repeat of the new stream
+        assert!(!b.accept("sim", 0, 1000)); // a repeat from the old one
+        assert!(b.accept("sim", 3, 9003)); // 2 lost in the new stream
+        assert_eq!((b.received, b.lost, b.duplicates, b.restarts), (8, 1, 2, 1));
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::discrete::matrix;
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
-use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
+use crate::replay::{Episode, GoalBatch, MetricBatch, OtherTargets, ReplayBuffer};
 use crate::Result;
 use candle_core::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -50,6 +50,15 @@ pub struct ContinuousPqmConfig {
     /// the critic is never trained on the states the aimer proposes, and the
     /// aimer learns to pick targets the critic under-estimates.
     pub aimer_target_weight: f32,
+    /// Upper bound on the critic's Bellman targets, in steps (not in the
+    /// paper; `None`, the default, leaves them unbounded). DDPG+HER clips
+    /// its targets to its horizon `1 / (1 - gamma)` = 50 steps; without a
+    /// bound, targets nothing in the data ever reaches (another episode's
+    /// object position, an aimer's state off the data) only ever grow.
+    pub max_steps: Option<f32>,
+    /// Metric targets that are not a later state of the same episode:
+    /// `random` (a random stored state, the default) or `future`.
+    pub other_targets: OtherTargets,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -67,6 +76,8 @@ impl Default for ContinuousPqmConfig {
             lambda2: 50.0,
             action_l2: 1.0,
             aimer_target_weight: 1.0,
+            max_steps: None,
+            other_targets: OtherTargets::Random,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -383,7 +394,7 @@ impl ContinuousPqm {
         rng: &mut ChaCha8Rng,
     ) -> Result<(f32, f32)> {
         let b = self.config.batch_size;
-        buffer.sample_metric(b, rng, &mut self.metric_batch);
+        buffer.sample_metric(b, self.config.other_targets, rng, &mut self.metric_batch);
         let mb = &self.metric_batch;
         let s = self.norm_states(&mb.states)?;
         let n = self.norm_states(&mb.next_states)?;
@@ -393,8 +404,9 @@ impl ContinuousPqm {
         let rest: Vec<f32> = Self::f(&self.critic_target, &n, &t, &a_next, true)?
             .flatten_all()?
             .to_vec1()?;
+        let cap = self.config.max_steps.unwrap_or(f32::INFINITY);
         let y2: Vec<f32> = (0..b)
-            .map(|i| 1.0 + (1.0 - mb.target_is_next[i]) * rest[i])
+            .map(|i| (1.0 + (1.0 - mb.target_is_next[i]) * rest[i]).min(cap))
             .collect();
         let mut y = vec![1.0f32; b];
         y.extend(y2);
@@ -442,7 +454,10 @@ impl ContinuousPqm {
             .aimer_net(k)
             .forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
         let a_next = Self::pre(&self.actor_target, &n, &h, true)?.tanh()?;
-        let y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
+        let mut y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
+        if let Some(cap) = self.config.max_steps {
+            y = y.minimum(f64::from(cap))?;
+        }
         let f = Self::f(&self.critic, &s, &h, &a, false)?;
         Ok((f - y)?.sqr()?.mean_all()?)
     }
@@ -649,7 +664,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut probe = rng.clone();
         let mut mb = MetricBatch::default();
-        buffer.sample_metric(6, &mut probe, &mut mb);
+        buffer.sample_metric(6, OtherTargets::Random, &mut probe, &mut mb);
         let f = |s: f64, t: f64, a: f64| sp(s + 2.0 * t + 0.5 * a);
         let (mut critic, mut actor) = (0.0, 0.0);
         for i in 0..6 {
@@ -700,7 +715,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut probe = rng.clone();
         let (mut mb, mut gb) = (MetricBatch::default(), GoalBatch::default());
-        buffer.sample_metric(6, &mut probe, &mut mb);
+        buffer.sample_metric(6, OtherTargets::Random, &mut probe, &mut mb);
         buffer.sample_goal(6, &mut probe, &mut gb);
         let f = |s: f64, t: f64, a: f64| sp(s + 2.0 * t + 0.5 * a);
         let mut expected = 0.0;

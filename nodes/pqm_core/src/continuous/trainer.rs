@@ -114,6 +114,15 @@ impl ContinuousTrainConfig {
                 return bad(field, "0".into(), ">= 1");
             }
         }
+        if let Some(m) = self.pqm.max_steps {
+            if !(m >= 1.0 && m.is_finite()) {
+                return bad(
+                    "pqm.max_steps",
+                    m.to_string(),
+                    "a finite number >= 1 (or absent)",
+                );
+            }
+        }
         if self.algo == Algo::Dqn {
             return Err(CoreError::Config(
                 "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
@@ -565,5 +574,22 @@ impl ContinuousTrainer {
         );
         write_atomic(&dir.join("config.yaml"), text.as_bytes())?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_steps_must_be_a_finite_bound_of_at_least_one_step() {
+        let mut c = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        c.pqm.max_steps = Some(50.0);
+        c.validate().unwrap();
+        for bad in [0.5, f32::NAN, f32::INFINITY] {
+            c.pqm.max_steps = Some(bad);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("pqm.max_steps"), "{e}");
+        }
     }
 }

@@ -17,7 +17,7 @@ use crate::checkpoint::{
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
-use crate::replay::{Episode, GoalBatch, MetricBatch, ReplayBuffer};
+use crate::replay::{Episode, GoalBatch, MetricBatch, OtherTargets, ReplayBuffer};
 use crate::Result;
 use candle_core::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
@@ -184,7 +184,7 @@ impl DiscretePqm {
     fn metric_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
         let b = self.config.batch_size;
         let d = self.state_dim;
-        buffer.sample_metric(b, rng, &mut self.metric_batch);
+        buffer.sample_metric(b, OtherTargets::Random, rng, &mut self.metric_batch);
         let mb = &self.metric_batch;
         let s = self.state_norm.normalize(&mb.states);
         let next = self.state_norm.normalize(&mb.next_states);
@@ -403,7 +403,7 @@ mod tests {
         // Expected loss from the samples the same RNG will draw.
         let mut probe_rng = rng.clone();
         let mut mb = MetricBatch::default();
-        buffer.sample_metric(4, &mut probe_rng, &mut mb);
+        buffer.sample_metric(4, OtherTargets::Random, &mut probe_rng, &mut mb);
         let phi = |s: f32, t: f32| [s + 2.0 * t, 3.0 - t];
         let mut expected = 0.0;
         for i in 0..4 {
