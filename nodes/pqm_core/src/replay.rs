@@ -68,6 +68,12 @@ pub struct GoalBatch {
     pub actions: Vec<f32>,
     pub next_states: Vec<f32>,
     pub goals: Vec<f32>,
+    /// Per sample, the later state of the episode its goal was taken from
+    /// (a real state in that goal), or the episode's last state when the
+    /// goal is the episode's own.
+    pub goal_states: Vec<f32>,
+    /// `1.0` where the goal was taken from `goal_states`, else `0.0`.
+    pub goal_from_state: Vec<f32>,
 }
 
 /// Fixed-capacity ring buffer of episodes.
@@ -323,6 +329,8 @@ impl ReplayBuffer {
         out.actions.clear();
         out.next_states.clear();
         out.goals.clear();
+        out.goal_states.clear();
+        out.goal_from_state.clear();
         for _ in 0..n {
             let (e, t, future) = self.draw(rng);
             out.states.extend_from_slice(self.state(e, t));
@@ -332,8 +340,15 @@ impl ReplayBuffer {
                 Some(tf) => {
                     let s = self.state(e, tf);
                     out.goals.extend(self.goal_indices.iter().map(|&i| s[i]));
+                    out.goal_states.extend_from_slice(s);
+                    out.goal_from_state.push(1.0);
                 }
-                None => out.goals.extend_from_slice(self.goal(e)),
+                None => {
+                    out.goals.extend_from_slice(self.goal(e));
+                    out.goal_states
+                        .extend_from_slice(self.state(e, self.shape.episode_len));
+                    out.goal_from_state.push(0.0);
+                }
             }
         }
     }
@@ -485,6 +500,38 @@ mod tests {
         // Mean over t in 0..3 of (3 - t)/8 = 2/8 -> 0.8 + 0.2 * 0.25 = 0.85.
         let p = future as f64 / n as f64;
         assert!((p - 0.85).abs() < 0.006, "future rate {p}");
+    }
+
+    #[test]
+    fn goal_batches_carry_the_state_each_relabelled_goal_was_taken_from() {
+        let b = buffer(3, 4, 100);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut batch = GoalBatch::default();
+        let n = 5_000;
+        b.sample_goal(n, &mut rng, &mut batch);
+        assert_eq!(
+            (batch.goal_states.len(), batch.goal_from_state.len()),
+            (n, n)
+        );
+        let mut relabelled = 0;
+        for i in 0..n {
+            let (s, g, from) = (
+                batch.states[i],
+                batch.goal_states[i],
+                batch.goal_from_state[i],
+            );
+            assert_eq!((g / 100.0).floor(), (s / 100.0).floor(), "other episode");
+            if from == 1.0 {
+                // The goal is that state's goal coordinate, a later one.
+                assert_eq!(batch.goals[i], g);
+                assert!(g > s);
+                relabelled += 1;
+            } else {
+                assert!(batch.goals[i] < 0.0, "own goal expected");
+            }
+        }
+        let p = relabelled as f64 / n as f64;
+        assert!((p - 0.8).abs() < 0.02, "relabelled share {p}");
     }
 
     #[test]

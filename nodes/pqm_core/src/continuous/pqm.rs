@@ -59,6 +59,12 @@ pub struct ContinuousPqmConfig {
     /// Metric targets that are not a later state of the same episode:
     /// `random` (a random stored state, the default) or `future`.
     pub other_targets: OtherTargets,
+    /// Weight of an anchor of the aimer on the data (not in the paper; 0,
+    /// the default, turns it off): for goals HER took from a later state
+    /// `s_k` of the episode, `w * |h - s_k|^2` in normalised units, so the
+    /// aimer's targets stay near real states in the goal, where the critic
+    /// and the actor were trained.
+    pub aimer_anchor_weight: f32,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -78,6 +84,7 @@ impl Default for ContinuousPqmConfig {
             aimer_target_weight: 1.0,
             max_steps: None,
             other_targets: OtherTargets::Random,
+            aimer_anchor_weight: 0.0,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -485,8 +492,15 @@ impl ContinuousPqm {
         let dist = ((raw.index_select(&idx, 1)? - g)?.sqr()?.sum(1)? + 1e-8)?.sqrt()?;
         let v = self.validity(&h, &raw)?;
         let c = &self.config;
-        let loss = ((f.mean_all()? + (dist.mean_all()? * f64::from(c.lambda1))?)?
+        let mut loss = ((f.mean_all()? + (dist.mean_all()? * f64::from(c.lambda1))?)?
             + (v.mean_all()? * f64::from(c.lambda2))?)?;
+        if c.aimer_anchor_weight > 0.0 {
+            let w = f64::from(c.aimer_anchor_weight);
+            let anchor = self.norm_states(&self.goal_batch.goal_states)?;
+            let mask = Tensor::from_slice(&self.goal_batch.goal_from_state, (b, 1), &self.device)?;
+            let sq = (h - anchor)?.sqr()?.sum_keepdim(1)?;
+            loss = (loss + ((sq * mask)?.mean_all()? * w)?)?;
+        }
         if k == 0 {
             self.aimer_opt.backward_step(&loss)?;
         } else {
@@ -787,6 +801,35 @@ mod tests {
             frozen,
             (agent.critic.snapshot(), agent.actor.snapshot()),
             "the aimer step must not move critic or actor"
+        );
+    }
+
+    #[test]
+    fn the_aimer_anchor_adds_its_distance_to_the_state_each_relabelled_goal_came_from() {
+        let (mut agent, buffer) = tiny(5);
+        agent.config.aimer_anchor_weight = 3.0;
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut probe = rng.clone();
+        let mut gb = GoalBatch::default();
+        buffer.sample_goal(5, &mut probe, &mut gb);
+        let mut expected = 0.0;
+        for i in 0..5 {
+            let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
+            let h = 0.5 * s + g;
+            let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
+            let d = ((h - g).powi(2) + 1e-8).sqrt();
+            let v = (h.abs() - 3.0).max(0.0).powi(2);
+            let anchor = f64::from(gb.goal_from_state[i]) * (h - gb.goal_states[i] as f64).powi(2);
+            expected += (f + 500.0 * d + 50.0 * v + 3.0 * anchor) / 5.0;
+        }
+        assert!(
+            gb.goal_from_state.contains(&1.0),
+            "no relabelled goal drawn"
+        );
+        let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
+        assert!(
+            (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
+            "{loss} vs {expected}"
         );
     }
 
