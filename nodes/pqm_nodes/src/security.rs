@@ -91,28 +91,23 @@ impl Security {
             ));
         }
         let problem = match &env.keystore {
-            None => {
-                Some("ROS_SECURITY_ENABLE=true but ROS_SECURITY_KEYSTORE is not set".to_string())
-            }
+            None => "ROS_SECURITY_ENABLE=true but ROS_SECURITY_KEYSTORE is not set".to_string(),
             Some(ks) => {
                 let dir = enclave_dir(Path::new(ks), &enclave);
                 match missing_files(&dir) {
                     None if cfg!(feature = "security") => {
                         return Ok((Security::On { enclave, dir }, None))
                     }
-                    None => Some(
-                        "this build has no DDS Security (built without the `security` feature)"
-                            .to_string(),
-                    ),
-                    Some(m) => Some(format!(
+                    None => "this build has no DDS Security (built without the `security` feature)"
+                        .to_string(),
+                    Some(m) => format!(
                         "enclave {enclave}: {} missing in {}",
                         m.join(", "),
                         dir.display()
-                    )),
+                    ),
                 }
             }
         };
-        let problem = problem.expect("every other case returned");
         if enforce {
             Err(format!(
                 "DDS Security (ROS_SECURITY_STRATEGY=Enforce): {problem}"

@@ -764,6 +764,25 @@ mod tests {
         );
     }
 
+    /// The tiny agent's aimer loss over `gb` by hand: `h(s, g) = 0.5 s + g`
+    /// (normalisers are the identity before any update), lambda1 500,
+    /// lambda2 50, and the anchor with weight `anchor_w`.
+    fn expected_aimer_loss(gb: &GoalBatch, anchor_w: f64) -> f64 {
+        let n = gb.goals.len();
+        (0..n)
+            .map(|i| {
+                let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
+                let h = 0.5 * s + g;
+                let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
+                let d = ((h - g).powi(2) + 1e-8).sqrt();
+                let v = (h.abs() - 3.0).max(0.0).powi(2);
+                let anchor =
+                    f64::from(gb.goal_from_state[i]) * (h - gb.goal_states[i] as f64).powi(2);
+                (f + 500.0 * d + 50.0 * v + anchor_w * anchor) / n as f64
+            })
+            .sum()
+    }
+
     #[test]
     fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
         let (mut agent, buffer) = tiny(5);
@@ -771,15 +790,7 @@ mod tests {
         let mut probe = rng.clone();
         let mut gb = GoalBatch::default();
         buffer.sample_goal(5, &mut probe, &mut gb);
-        let mut expected = 0.0;
-        for i in 0..5 {
-            let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
-            let h = 0.5 * s + g; // normalisers are the identity before any update
-            let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
-            let d = ((h - g).powi(2) + 1e-8).sqrt();
-            let v = (h.abs() - 3.0).max(0.0).powi(2);
-            expected += (f + 500.0 * d + 50.0 * v) / 5.0;
-        }
+        let expected = expected_aimer_loss(&gb, 0.0);
         // h(s, g) = 0.5 s + g in raw units (identity normalisers); DDPG has no aimer.
         let h = ContinuousAgent::aim(&agent, &[0.5], &[2.0])
             .unwrap()
@@ -812,16 +823,7 @@ mod tests {
         let mut probe = rng.clone();
         let mut gb = GoalBatch::default();
         buffer.sample_goal(5, &mut probe, &mut gb);
-        let mut expected = 0.0;
-        for i in 0..5 {
-            let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
-            let h = 0.5 * s + g;
-            let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
-            let d = ((h - g).powi(2) + 1e-8).sqrt();
-            let v = (h.abs() - 3.0).max(0.0).powi(2);
-            let anchor = f64::from(gb.goal_from_state[i]) * (h - gb.goal_states[i] as f64).powi(2);
-            expected += (f + 500.0 * d + 50.0 * v + 3.0 * anchor) / 5.0;
-        }
+        let expected = expected_aimer_loss(&gb, 3.0);
         assert!(
             gb.goal_from_state.contains(&1.0),
             "no relabelled goal drawn"
