@@ -48,6 +48,8 @@ fn help_explains_every_training_flag() {
         "--out",
         "--transfer-from",
         "--epsilon",
+        "--device",
+        "--pqm-config",
     ] {
         assert!(help.contains(flag), "train --help lacks {flag}:\n{help}");
     }
@@ -187,6 +189,51 @@ fn bad_input_gets_errors_that_name_the_problem() {
         out_s,
     ]);
     assert!(err.contains("algo") && err.contains("pqm"), "{err}");
+    // Devices: a name that is none, CUDA in a CPU-only build, bit-flip on a GPU.
+    let fetch = |device: &str, algo: &str| {
+        fails(&[
+            "train",
+            "--env",
+            "fetch-push",
+            "--algo",
+            algo,
+            "--epochs",
+            "1",
+            "--out",
+            out_s,
+            "--device",
+            device,
+        ])
+    };
+    let err = fetch("tpu", "pqm");
+    assert!(
+        err.contains("`tpu`") && err.contains("cpu, cuda or cuda:N"),
+        "{err}"
+    );
+    if !cfg!(feature = "cuda") {
+        let err = fetch("cuda", "pqm");
+        assert!(err.contains("--features cuda"), "{err}");
+    }
+    let err = fails(&["train", "--epochs", "1", "--out", out_s, "--device", "cuda"]);
+    assert!(
+        err.contains("bit-flip") && err.contains("--device"),
+        "{err}"
+    );
+    // Fetch transfer needs a PQM learner.
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-push",
+        "--algo",
+        "ddpg",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+        "--transfer-from",
+        out_s,
+    ]);
+    assert!(err.contains("--transfer-from needs --algo pqm"), "{err}");
 
     // A truncated checkpoint is refused with the file's name.
     let run = dir.path().join("run");

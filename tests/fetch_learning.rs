@@ -176,3 +176,89 @@ fn a_corrupt_resume_file_is_refused() {
         .to_string();
     assert!(err.contains("does not exist"), "{err}");
 }
+
+/// Transfer (figure 6): a push run started from a pick-and-place run has
+/// its metric, actor, their targets and normalisers, and a fresh aimer;
+/// a DDPG source or a trained run is refused.
+#[test]
+fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
+    let assets = find_assets(None).expect("run ./scripts/setup.sh");
+    let factory_for = |task: FetchTask| -> EnvFactory {
+        let assets = assets.clone();
+        Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>))
+    };
+    let tiny = |env: &str, algo: Algo| {
+        let mut c = ContinuousTrainConfig::fetch(env, algo, 3, 1);
+        c.cycles_per_epoch = 2;
+        c.opt_steps_per_cycle = 5;
+        c.test_episodes = 1;
+        c.pqm.hidden = vec![32, 32];
+        c.pqm.aimer_hidden = vec![32];
+        c.ddpg.hidden = vec![32, 32];
+        c
+    };
+    let pnp_dir = tempfile::tempdir().unwrap();
+    let pnp_factory = factory_for(FetchTask::PickAndPlace);
+    let mut pnp = ContinuousTrainer::new(
+        tiny("fetch-pick-and-place", Algo::Pqm),
+        &pnp_factory,
+        &Device::Cpu,
+    )
+    .unwrap();
+    pnp.run_epoch().unwrap();
+    pnp.save(pnp_dir.path()).unwrap();
+    let push_factory = factory_for(FetchTask::Push);
+    let mut c = tiny("fetch-push", Algo::Pqm);
+    c.seed = 4; // other initial weights than the source's
+    let mut push = ContinuousTrainer::new(c.clone(), &push_factory, &Device::Cpu).unwrap();
+    let fresh_aimer: Vec<_> = fingerprint(&push)
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("aimer."))
+        .collect();
+    push.transfer_from(pnp_dir.path()).unwrap();
+    let source = fingerprint(&pnp);
+    let after = fingerprint(&push);
+    let of = |all: &[(String, Vec<u32>)], prefix: &str| -> Vec<(String, Vec<u32>)> {
+        all.iter()
+            .filter(|(n, _)| n.starts_with(prefix))
+            .cloned()
+            .collect()
+    };
+    for prefix in [
+        "critic.",
+        "actor.",
+        "critic_target.",
+        "actor_target.",
+        "state_norm.",
+        "goal_norm.",
+    ] {
+        assert!(!of(&source, prefix).is_empty(), "{prefix}");
+        assert_eq!(
+            of(&after, prefix),
+            of(&source, prefix),
+            "{prefix} transferred"
+        );
+    }
+    assert_eq!(of(&after, "aimer."), fresh_aimer, "the aimer stays fresh");
+    assert_ne!(of(&after, "aimer."), of(&source, "aimer."));
+    assert_eq!(
+        push.config().transferred_from.as_deref(),
+        Some(pnp_dir.path().display().to_string().as_str())
+    );
+    // It trains on from there, and a trained run cannot take a transfer.
+    push.run_epoch().unwrap();
+    let err = push.transfer_from(pnp_dir.path()).unwrap_err().to_string();
+    assert!(err.contains("fresh run"), "{err}");
+    // A DDPG run has no metric to give.
+    let ddpg_dir = tempfile::tempdir().unwrap();
+    let ddpg = ContinuousTrainer::new(
+        tiny("fetch-pick-and-place", Algo::Ddpg),
+        &pnp_factory,
+        &Device::Cpu,
+    )
+    .unwrap();
+    ddpg.save(ddpg_dir.path()).unwrap();
+    let mut push = ContinuousTrainer::new(c, &push_factory, &Device::Cpu).unwrap();
+    let err = push.transfer_from(ddpg_dir.path()).unwrap_err().to_string();
+    assert!(err.contains("weights.safetensors"), "{err}");
+}

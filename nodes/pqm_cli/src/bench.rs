@@ -65,6 +65,10 @@ pub struct TrainStepArgs {
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<std::path::PathBuf>,
+    /// Fetch: where the networks run: cpu, cuda or cuda:N (CUDA needs a
+    /// build with `--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -151,6 +155,12 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
     if args.env != "bitflip" {
         return train_step_fetch(args);
     }
+    if args.device != "cpu" {
+        bail!(
+            "--device {}: the bit-flip benchmark runs on the CPU; --device is for Fetch",
+            args.device
+        );
+    }
     let config = TrainConfig::bitflip(args.bits, "first", args.algo.into(), 1, 0);
     let batch = config.pqm.batch_size;
     let mut trainer = Trainer::new(config, &candle_core::Device::Cpu)?;
@@ -212,7 +222,7 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
         goal_dim: indices.len(),
         episode_len: EPISODE_STEPS,
     };
-    let device = candle_core::Device::Cpu;
+    let device = pqm_core::device::parse_device(&args.device)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut agent = build_agent(&config, shape, &indices, &mut rng, &device)?;
     let mut buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices);
@@ -247,9 +257,10 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     }
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "bench=train-step impl=candle env={} algo={} threads={} batch={batch} steps={} seconds={secs:.3}",
+        "bench=train-step impl=candle env={} algo={} device={} threads={} batch={batch} steps={} seconds={secs:.3}",
         args.env,
         algo.name(),
+        args.device,
         args.threads,
         args.steps
     );

@@ -71,7 +71,10 @@ pub struct TrainArgs {
     pub resume: Option<PathBuf>,
     /// Start from another PQM run's metric (transfer): a run folder written
     /// by `pqm train`; with --seeds, RUN_DIR/seed<K> is used when present.
-    /// A fresh aimer is trained and the metric fine-tuned.
+    /// A fresh aimer is trained and the metric fine-tuned. Fetch: the
+    /// critic, actor, their target networks and the input normalisers are
+    /// taken (e.g. from fetch-pick-and-place into fetch-push, figure 6),
+    /// with the source's --hidden sizes.
     #[arg(long, value_name = "RUN_DIR")]
     pub transfer_from: Option<PathBuf>,
     /// Epsilon of the epsilon-greedy exploration during training episodes.
@@ -106,6 +109,11 @@ pub struct TrainArgs {
     /// Write the checkpoint every this many epochs (and at the end).
     #[arg(long, default_value_t = 50)]
     pub checkpoint_every: usize,
+    /// Where the networks train: cpu, cuda or cuda:N (CUDA needs a build
+    /// with `--features cuda`). Environments, replay and normalisers stay
+    /// on the CPU; a resumed run may change device.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 /// One run to train: its configuration and output folder.
@@ -244,6 +252,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     if args.resume.is_some() {
         bail!("--resume is for Fetch runs; a bit-flip run is short enough to run again");
+    }
+    if args.device != "cpu" {
+        bail!(
+            "--device {}: bit-flip trains on the CPU (its networks are too small for a GPU to help); --device is for Fetch runs",
+            args.device
+        );
     }
     let out = args
         .out

@@ -21,6 +21,8 @@ struct FetchJob {
     out: PathBuf,
     start: Start,
     epochs: usize,
+    /// Transfer: the PQM run whose metric and actor this one starts from.
+    transfer: Option<PathBuf>,
 }
 
 enum Start {
@@ -29,8 +31,8 @@ enum Start {
 }
 
 pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
-    if args.transfer_from.is_some() {
-        bail!("--transfer-from is not supported on Fetch yet (bit-flip only)");
+    if args.transfer_from.is_some() && !matches!(args.algo, crate::train::AlgoArg::Pqm) {
+        bail!("--transfer-from needs --algo pqm: only PQM has a metric and actor to transfer");
     }
     if args.resume.is_some()
         && (args.hidden.is_some() || args.aimer_hidden.is_some() || args.pqm_config.is_some())
@@ -44,6 +46,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         .as_deref()
         .map(read_pqm_config)
         .transpose()?;
+    let device = pqm_core::device::parse_device(&args.device)?;
     let assets = find_assets(args.assets.as_deref())?;
     let factory: EnvFactory =
         Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
@@ -76,6 +79,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 out,
                 start: Start::Resume(args.epochs),
                 epochs: args.epochs.unwrap_or(0),
+                transfer: None,
             }
         } else {
             let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
@@ -84,6 +88,22 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.episodes_per_cycle = args.episodes_per_cycle;
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
+            }
+            let transfer = args
+                .transfer_from
+                .as_deref()
+                .map(|dir| crate::train::transfer_source(dir, seed));
+            if let Some(source) = &transfer {
+                // The metric's sizes are the source's unless --hidden says otherwise.
+                let src = read_run_config(source)?;
+                if src.algo != pqm_core::Algo::Pqm {
+                    bail!(
+                        "--transfer-from {}: a {} run has no metric to transfer (it needs a PQM run)",
+                        source.display(),
+                        src.algo.name()
+                    );
+                }
+                config.pqm.hidden = src.pqm.hidden.clone();
             }
             if let Some(n) = args.test_episodes {
                 config.test_episodes = n;
@@ -101,6 +121,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 out,
                 start: Start::New(Box::new(config)),
                 epochs,
+                transfer,
             }
         };
         jobs.push(job);
@@ -111,7 +132,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         workers,
         |job| job.epochs as u64,
         |job| job.label.clone(),
-        |job, bar| train_one(job, &factory, bar),
+        |job, bar| train_one(job, &factory, &device, bar),
     );
     let mut curves = Vec::new();
     for (job, result) in jobs.iter().zip(results) {
@@ -128,6 +149,15 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
     Ok(())
 }
 
+/// The configuration of a Fetch run folder (`model/config.yaml`).
+fn read_run_config(run: &std::path::Path) -> Result<ContinuousTrainConfig> {
+    let path = run.join("model").join("config.yaml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {} (is it a Fetch run folder?)", path.display()))?;
+    serde_norway::from_str(&text)
+        .with_context(|| format!("{}: not a Fetch run configuration", path.display()))
+}
+
 /// Reads a `--pqm-config` file: the PQM's hyper-parameters in YAML.
 fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
     let text = std::fs::read_to_string(path)
@@ -139,11 +169,24 @@ fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
 /// Trains (or continues) one run to its planned epochs; the curve and the
 /// checkpoint (with the resume state) are written after every epoch, so a
 /// run cut short keeps its partial curve and resumes from its last epoch.
-fn train_one(job: &FetchJob, factory: &EnvFactory, bar: &ProgressBar) -> Result<Vec<EpochRecord>> {
-    let device = candle_core::Device::Cpu;
+fn train_one(
+    job: &FetchJob,
+    factory: &EnvFactory,
+    device: &candle_core::Device,
+    bar: &ProgressBar,
+) -> Result<Vec<EpochRecord>> {
     let mut trainer = match &job.start {
-        Start::New(config) => ContinuousTrainer::new((**config).clone(), factory, &device)?,
-        Start::Resume(epochs) => ContinuousTrainer::resume(&job.out, *epochs, factory, &device)
+        Start::New(config) => {
+            let mut trainer = ContinuousTrainer::new((**config).clone(), factory, device)?;
+            if let Some(source) = &job.transfer {
+                trainer
+                    .transfer_from(source)
+                    .with_context(|| format!("--transfer-from {}", source.display()))?;
+                tracing::info!(run = %job.label, from = %source.display(), "metric and actor transferred");
+            }
+            trainer
+        }
+        Start::Resume(epochs) => ContinuousTrainer::resume(&job.out, *epochs, factory, device)
             .with_context(|| format!("cannot resume {}", job.out.display()))?,
     };
     std::fs::create_dir_all(&job.out)

@@ -54,6 +54,12 @@ pub trait ContinuousAgent: Send {
     fn weights(&self) -> Result<Vec<(String, Tensor)>>;
     /// Restores what [`ContinuousAgent::weights`] saved; nothing changes on error.
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+    /// Transfer: takes the task-agnostic part of another run's weights
+    /// (PQM: metric, actor, their targets and the input normalisers),
+    /// keeping this learner's aimers; nothing changes on error.
+    fn load_metric(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
+        Err("only a PQM learner has a metric and actor to transfer".into())
+    }
     /// Every optimiser's moments and step count, as named tensors (resume).
     fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>>;
     /// Restores what [`ContinuousAgent::optimizer_state`] saved.

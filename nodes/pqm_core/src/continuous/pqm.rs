@@ -65,6 +65,14 @@ pub struct ContinuousPqmConfig {
     /// aimer's targets stay near real states in the goal, where the critic
     /// and the actor were trained.
     pub aimer_anchor_weight: f32,
+    /// Weight of the actor's loss on the aimer's targets (not in the paper;
+    /// 0, the default, turns it off): `w * f(s, h, a(s, h))` with
+    /// `h = h(s, g)` (aimer and critic frozen) beside the paper's actor loss
+    /// on the data's targets. The policy is `a(s, h(s, g))`, but without it
+    /// the actor is only trained toward stored states; on Push those are
+    /// mostly states where the object did not move, and it learns to move
+    /// the gripper while ignoring the object in the aimer's target.
+    pub actor_aimer_weight: f32,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -85,6 +93,7 @@ impl Default for ContinuousPqmConfig {
             max_steps: None,
             other_targets: OtherTargets::Random,
             aimer_anchor_weight: 0.0,
+            actor_aimer_weight: 0.0,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -432,26 +441,30 @@ impl ContinuousPqm {
         // Actor through the frozen critic.
         let pre = Self::pre(&self.actor, &s, &t, false)?;
         let f_pi = Self::f(&self.critic, &s, &t, &pre.tanh()?, true)?;
-        let actor_loss =
-            (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * f64::from(self.config.action_l2))?)?;
+        let l2 = f64::from(self.config.action_l2);
+        let mut actor_loss = (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * l2)?)?;
+        let wa = self.config.actor_aimer_weight;
+        if wa > 0.0 {
+            if w <= 0.0 {
+                buffer.sample_goal(b, rng, &mut self.goal_batch);
+            }
+            let (sg, h) = self.goal_batch_targets(k)?;
+            let pre_h = Self::pre(&self.actor, &sg, &h, false)?;
+            let f_h = Self::f(&self.critic, &sg, &h, &pre_h.tanh()?, true)?;
+            let on_aimer = (f_h.mean_all()? + (pre_h.sqr()?.mean_all()? * l2)?)?;
+            actor_loss = (actor_loss + (on_aimer * f64::from(wa))?)?;
+        }
         self.actor_opt.backward_step(&actor_loss)?;
         Ok((critic_loss.to_scalar()?, actor_loss.to_scalar()?))
     }
 
     /// The Bellman residual of the critic on the aimer's targets (see
     /// [`ContinuousPqmConfig::aimer_target_weight`]); aimer frozen.
-    fn aimer_target_loss(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Tensor> {
-        let b = self.config.batch_size;
-        buffer.sample_goal(b, rng, &mut self.goal_batch);
+    /// The goal batch's states and aimer `k`'s targets for them, both
+    /// normalised (aimer frozen).
+    fn goal_batch_targets(&self, k: usize) -> Result<(Tensor, Tensor)> {
         let gb = &self.goal_batch;
         let s = self.norm_states(&gb.states)?;
-        let n = self.norm_states(&gb.next_states)?;
-        let a = matrix(&gb.actions, self.action_dim, &self.device)?;
         let g = matrix(
             &self.goal_norm.normalize(&gb.goals),
             self.goal_indices.len(),
@@ -460,6 +473,23 @@ impl ContinuousPqm {
         let h = self
             .aimer_net(k)
             .forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
+        Ok((s, h))
+    }
+
+    /// Draws a fresh goal batch (the critic's term on the aimer's targets
+    /// and the actor's share one).
+    fn aimer_target_loss(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Tensor> {
+        let b = self.config.batch_size;
+        buffer.sample_goal(b, rng, &mut self.goal_batch);
+        let (s, h) = self.goal_batch_targets(k)?;
+        let gb = &self.goal_batch;
+        let n = self.norm_states(&gb.next_states)?;
+        let a = matrix(&gb.actions, self.action_dim, &self.device)?;
         let a_next = Self::pre(&self.actor_target, &n, &h, true)?.tanh()?;
         let mut y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
         if let Some(cap) = self.config.max_steps {
@@ -619,6 +649,22 @@ impl ContinuousAgent for ContinuousPqm {
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
         Ok(())
     }
+
+    fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
+        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        load_all(
+            map,
+            &[
+                (&self.critic, "critic"),
+                (&self.actor, "actor"),
+                (&self.critic_target, "critic_target"),
+                (&self.actor_target, "actor_target"),
+            ],
+        )?;
+        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -762,6 +808,90 @@ mod tests {
             agent.aimer.snapshot(),
             "the aimer is frozen here"
         );
+    }
+
+    #[test]
+    fn the_actor_can_also_be_trained_toward_the_aimers_targets() {
+        let (mut agent, buffer) = tiny(6);
+        agent.config.actor_aimer_weight = 2.0;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut probe = rng.clone();
+        let (mut mb, mut gb) = (MetricBatch::default(), GoalBatch::default());
+        buffer.sample_metric(6, OtherTargets::Random, &mut probe, &mut mb);
+        buffer.sample_goal(6, &mut probe, &mut gb);
+        let aimer_before = agent.aimer.snapshot();
+        let (_, a) = agent.metric_step(0, &buffer, &mut rng).unwrap();
+        // The actor's loss is taken with the critic after its step.
+        let v = |i: usize| -> Vec<f64> {
+            agent.critic.vars()[i]
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .into_iter()
+                .map(f64::from)
+                .collect()
+        };
+        let (w, b) = (v(0), v(1));
+        let f_new = |s: f64, t: f64| {
+            let a = (t - s).tanh(); // actor pre = t - s
+            sp(w[0] * s + w[1] * t + w[2] * a + b[0]) + (t - s).powi(2)
+        };
+        let on_data: f64 = (0..6)
+            .map(|i| f_new(mb.states[i] as f64, mb.targets[i] as f64) / 6.0)
+            .sum();
+        let on_aimer: f64 = (0..6)
+            .map(|i| {
+                let (s, g) = (gb.states[i] as f64, gb.goals[i] as f64);
+                f_new(s, 0.5 * s + g) / 6.0 // h(s, g) = 0.5 s + g
+            })
+            .sum();
+        let expected = on_data + 2.0 * on_aimer;
+        assert!((f64::from(a) - expected).abs() < 1e-4, "{a} vs {expected}");
+        assert!(on_aimer > 1e-3, "the aimer's part must count");
+        assert_eq!(aimer_before, agent.aimer.snapshot(), "aimer frozen");
+    }
+
+    #[test]
+    fn transfer_takes_metric_actor_and_normalisers_and_keeps_the_fresh_aimer() {
+        let (source, _) = tiny(4);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut fresh =
+            ContinuousPqm::new(1, 1, vec![0], source.config.clone(), &mut rng, &Device::Cpu)
+                .unwrap();
+        let aimer_before = fresh.aimer.snapshot();
+        assert_ne!(fresh.critic.snapshot(), source.critic.snapshot());
+        let map: TensorMap = source.weights().unwrap().into_iter().collect();
+        fresh.load_metric(&map).unwrap();
+        for (a, b) in [
+            (&fresh.critic, &source.critic),
+            (&fresh.actor, &source.actor),
+            (&fresh.critic_target, &source.critic_target),
+            (&fresh.actor_target, &source.actor_target),
+        ] {
+            assert_eq!(a.snapshot(), b.snapshot());
+        }
+        assert_eq!(
+            fresh.aimer.snapshot(),
+            aimer_before,
+            "the aimer stays fresh"
+        );
+        // Networks of another size are refused and nothing changes.
+        let mut other = ContinuousPqm::new(
+            1,
+            1,
+            vec![0],
+            ContinuousPqmConfig {
+                hidden: vec![3],
+                ..source.config.clone()
+            },
+            &mut rng,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let before = other.critic.snapshot();
+        assert!(other.load_metric(&map).is_err());
+        assert_eq!(other.critic.snapshot(), before);
     }
 
     /// The tiny agent's aimer loss over `gb` by hand: `h(s, g) = 0.5 s + g`

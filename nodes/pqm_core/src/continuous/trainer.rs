@@ -65,6 +65,10 @@ pub struct ContinuousTrainConfig {
     /// `env`'s state layout and goal coordinates.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_tasks: Vec<String>,
+    /// PQM transfer: the run folder whose metric and actor this run
+    /// started from (a record; the weights are taken once, at the start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transferred_from: Option<String>,
 }
 
 impl ContinuousTrainConfig {
@@ -87,6 +91,7 @@ impl ContinuousTrainConfig {
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),
+            transferred_from: None,
         }
     }
 
@@ -362,6 +367,29 @@ impl ContinuousTrainer {
         trainer.wall_before = meta.wall_s;
         trainer.records = meta.records;
         Ok(trainer)
+    }
+
+    /// Transfer (paper section 3.2): starts this fresh PQM run from the
+    /// metric and actor of `source` (critic, actor, their target networks,
+    /// input normalisers: see [`ContinuousAgent::load_metric`]); the aimer
+    /// stays fresh and everything is then trained as usual. Refused once
+    /// the run has trained, and when the networks do not fit.
+    pub fn transfer_from(&mut self, source: &Path) -> Result<()> {
+        if self.epoch > 0 || self.opt_steps > 0 {
+            return Err(CoreError::Config(
+                "transfer applies to a fresh run, before its first epoch".into(),
+            ));
+        }
+        let path = source.join("model").join("weights.safetensors");
+        let map = crate::checkpoint::load_tensors(&path, &Device::Cpu)?;
+        self.agent.load_metric(&map).map_err(|reason| {
+            CoreError::from(CheckpointError::Mismatch {
+                path: path.clone(),
+                reason,
+            })
+        })?;
+        self.config.transferred_from = Some(source.display().to_string());
+        Ok(())
     }
 
     /// Epochs completed.
