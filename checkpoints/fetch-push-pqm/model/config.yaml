@@ -1,4 +1,4 @@
-# pqm continuous-control run: epoch 58, env steps 1160000, optimisation steps 116000, dropped episodes 0
+# pqm continuous-control weights trained offline (examples/offline_pqm, 60000 optimisation steps) on the replay of runs/fetch-push-ddpg; not a pqm train run
 env: fetch-push
 algo: pqm
 seed: 1
@@ -25,6 +25,8 @@ pqm:
   lambda2: 50.0
   action_l2: 1.0
   aimer_target_weight: 1.0
+  max_steps: null
+  other_targets: random
   polyak: 0.95
   batch_size: 256
   adam:

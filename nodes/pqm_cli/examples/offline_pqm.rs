@@ -8,7 +8,8 @@
 //! counts the buffer's episodes in which the puck moved more than 5 cm
 //! (cumulative, per 1600 episodes).
 //!
-//! usage: offline_pqm SOURCE_RUN PQM_YAML STEPS OUT_DIR
+//! usage: offline_pqm SOURCE_RUN PQM_YAML STEPS OUT_DIR [FIRST_EPISODES]
+//! (FIRST_EPISODES: keep only the source's first that many episodes)
 //! (PQM_YAML: the `pqm:` section, as for `pqm train --pqm-config`)
 use anyhow::Result;
 use pqm_core::checkpoint::{load_tensors_with_metadata, save_tensors};
@@ -41,6 +42,18 @@ fn main() -> Result<()> {
         .load_named(&map, "replay")
         .map_err(anyhow::Error::msg)?;
     drop(map);
+    if let Some(first) = args.get(5) {
+        let first: usize = first.parse()?;
+        let mut kept = ReplayBuffer::new(shape, 1_000_000, 4.0, vec![3, 4, 5]);
+        for e in 0..first.min(buffer.episodes()) {
+            kept.push(&Episode {
+                states: (0..=50).flat_map(|t| buffer.state(e, t).to_vec()).collect(),
+                actions: (0..50).flat_map(|t| buffer.action(e, t).to_vec()).collect(),
+                goal: buffer.goal(e).to_vec(),
+            });
+        }
+        buffer = kept;
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?;
     let mut moved = 0;
