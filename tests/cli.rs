@@ -190,28 +190,26 @@ fn bad_input_gets_errors_that_name_the_problem() {
     ]);
     assert!(err.contains("algo") && err.contains("pqm"), "{err}");
     // Devices: a name that is none, CUDA in a CPU-only build, bit-flip on a GPU.
-    let fetch = |device: &str, algo: &str| {
-        fails(&[
+    let fetch_push = |more: &[&str]| {
+        let mut args = vec![
             "train",
             "--env",
             "fetch-push",
-            "--algo",
-            algo,
             "--epochs",
             "1",
             "--out",
             out_s,
-            "--device",
-            device,
-        ])
+        ];
+        args.extend_from_slice(more);
+        fails(&args)
     };
-    let err = fetch("tpu", "pqm");
+    let err = fetch_push(&["--device", "tpu"]);
     assert!(
         err.contains("`tpu`") && err.contains("cpu, cuda or cuda:N"),
         "{err}"
     );
     if !cfg!(feature = "cuda") {
-        let err = fetch("cuda", "pqm");
+        let err = fetch_push(&["--device", "cuda"]);
         assert!(err.contains("--features cuda"), "{err}");
     }
     let err = fails(&["train", "--epochs", "1", "--out", out_s, "--device", "cuda"]);
@@ -220,19 +218,7 @@ fn bad_input_gets_errors_that_name_the_problem() {
         "{err}"
     );
     // Fetch transfer needs a PQM learner.
-    let err = fails(&[
-        "train",
-        "--env",
-        "fetch-push",
-        "--algo",
-        "ddpg",
-        "--epochs",
-        "1",
-        "--out",
-        out_s,
-        "--transfer-from",
-        out_s,
-    ]);
+    let err = fetch_push(&["--algo", "ddpg", "--transfer-from", out_s]);
     assert!(err.contains("--transfer-from needs --algo pqm"), "{err}");
 
     // A truncated checkpoint is refused with the file's name.

@@ -22,6 +22,15 @@ use pqm_envs::{Action, GoalEnv};
 use rand::SeedableRng;
 use std::path::Path;
 
+/// Stored episode `e` of `buffer` (50 steps of FetchPush) as an [`Episode`].
+fn episode(buffer: &ReplayBuffer, e: usize) -> Episode {
+    Episode {
+        states: (0..=50).flat_map(|t| buffer.state(e, t).to_vec()).collect(),
+        actions: (0..50).flat_map(|t| buffer.action(e, t).to_vec()).collect(),
+        goal: buffer.goal(e).to_vec(),
+    }
+}
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let (run, cfg_path, steps, out) = (&args[1], &args[2], args[3].parse::<usize>()?, &args[4]);
@@ -46,11 +55,7 @@ fn main() -> Result<()> {
         let first: usize = first.parse()?;
         let mut kept = ReplayBuffer::new(shape, 1_000_000, 4.0, vec![3, 4, 5]);
         for e in 0..first.min(buffer.episodes()) {
-            kept.push(&Episode {
-                states: (0..=50).flat_map(|t| buffer.state(e, t).to_vec()).collect(),
-                actions: (0..50).flat_map(|t| buffer.action(e, t).to_vec()).collect(),
-                goal: buffer.goal(e).to_vec(),
-            });
+            kept.push(&episode(&buffer, e));
         }
         buffer = kept;
     }
@@ -58,21 +63,16 @@ fn main() -> Result<()> {
     let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?;
     let mut moved = 0;
     for e in 0..buffer.episodes() {
-        let states: Vec<f32> = (0..=50).flat_map(|t| buffer.state(e, t).to_vec()).collect();
-        let actions: Vec<f32> = (0..50).flat_map(|t| buffer.action(e, t).to_vec()).collect();
+        let ep = episode(&buffer, e);
         let d: f32 = (3..6)
-            .map(|i| (states[50 * 25 + i] - states[i]).powi(2))
+            .map(|i| (ep.states[50 * 25 + i] - ep.states[i]).powi(2))
             .sum::<f32>()
             .sqrt();
         moved += (d > 0.05) as usize;
         if (e + 1) % 1600 == 0 {
             print!("{moved} ");
         }
-        pqm.observe(&Episode {
-            states,
-            actions,
-            goal: buffer.goal(e).to_vec(),
-        });
+        pqm.observe(&ep);
     }
     println!(
         "buffer: {} episodes, {} with the puck moved > 5 cm",

@@ -83,9 +83,9 @@ pub fn table(
 
 /// The Fetch environment of a continuous-control run, if it is one.
 fn fetch_env_of(run: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(run.join("model").join("config.yaml")).ok()?;
-    let c: pqm_core::continuous::ContinuousTrainConfig = serde_norway::from_str(&text).ok()?;
-    Some(c.env)
+    pqm_core::continuous::trainer::read_run_config(run)
+        .ok()
+        .map(|c| c.env)
 }
 
 /// Figure 7 for a Fetch PQM run.

@@ -95,7 +95,8 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 .map(|dir| crate::train::transfer_source(dir, seed));
             if let Some(source) = &transfer {
                 // The metric's sizes are the source's unless --hidden says otherwise.
-                let src = read_run_config(source)?;
+                let src = pqm_core::continuous::trainer::read_run_config(source)
+                    .context("--transfer-from")?;
                 if src.algo != pqm_core::Algo::Pqm {
                     bail!(
                         "--transfer-from {}: a {} run has no metric to transfer (it needs a PQM run)",
@@ -147,15 +148,6 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         )?;
     }
     Ok(())
-}
-
-/// The configuration of a Fetch run folder (`model/config.yaml`).
-fn read_run_config(run: &std::path::Path) -> Result<ContinuousTrainConfig> {
-    let path = run.join("model").join("config.yaml");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {} (is it a Fetch run folder?)", path.display()))?;
-    serde_norway::from_str(&text)
-        .with_context(|| format!("{}: not a Fetch run configuration", path.display()))
 }
 
 /// Reads a `--pqm-config` file: the PQM's hyper-parameters in YAML.

@@ -5,7 +5,7 @@
 
 use crate::params::{ParamSpec, Params, Range};
 use crate::trainer_node::env_of_task;
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use candle_core::Device;
 use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
 use pqm_core::continuous::pqm::aimer_for;
@@ -90,16 +90,8 @@ impl Model {
     /// A run folder's networks (`model/config.yaml` gives their sizes), with
     /// `aimer_task`'s aimer when the run trained one per task.
     pub fn load(run: &Path, task: FetchTask, aimer_task: Option<&str>) -> Result<Self> {
-        let cfg_path = run.join("model").join("config.yaml");
-        let text = std::fs::read_to_string(&cfg_path)
-            .with_context(|| format!("weights: cannot read {}", cfg_path.display()))?;
-        let config: pqm_core::continuous::ContinuousTrainConfig = serde_norway::from_str(&text)
-            .with_context(|| {
-                format!(
-                    "weights: {} is not a Fetch run configuration",
-                    cfg_path.display()
-                )
-            })?;
+        let config = pqm_core::continuous::trainer::read_run_config(run)
+            .map_err(|e| anyhow!("weights: {e}"))?;
         let trained: Vec<String> = std::iter::once(config.env.clone())
             .chain(config.extra_tasks.iter().map(|t| env_of_task(t)))
             .collect();

@@ -432,10 +432,20 @@ impl ContinuousPqm {
         let aa = Tensor::cat(&[&a, &a], 0)?;
         let f = Self::f(&self.critic, &ss, &tt, &aa, false)?;
         let mut critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
-        let w = self.config.aimer_target_weight;
-        if w > 0.0 {
-            critic_loss =
-                (critic_loss + (self.aimer_target_loss(k, buffer, rng)? * f64::from(w))?)?;
+        let (w, wa) = (
+            self.config.aimer_target_weight,
+            self.config.actor_aimer_weight,
+        );
+        // One goal batch and the aimer's targets for it serve both terms on
+        // those targets (the critic's and the actor's); the aimer is frozen.
+        let aimed = if w > 0.0 || wa > 0.0 {
+            buffer.sample_goal(b, rng, &mut self.goal_batch);
+            Some(self.goal_batch_targets(k)?)
+        } else {
+            None
+        };
+        if let Some((sg, h)) = aimed.as_ref().filter(|_| w > 0.0) {
+            critic_loss = (critic_loss + (self.aimer_target_loss(sg, h)? * f64::from(w))?)?;
         }
         self.critic_opt.backward_step(&critic_loss)?;
         // Actor through the frozen critic.
@@ -443,14 +453,9 @@ impl ContinuousPqm {
         let f_pi = Self::f(&self.critic, &s, &t, &pre.tanh()?, true)?;
         let l2 = f64::from(self.config.action_l2);
         let mut actor_loss = (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * l2)?)?;
-        let wa = self.config.actor_aimer_weight;
-        if wa > 0.0 {
-            if w <= 0.0 {
-                buffer.sample_goal(b, rng, &mut self.goal_batch);
-            }
-            let (sg, h) = self.goal_batch_targets(k)?;
-            let pre_h = Self::pre(&self.actor, &sg, &h, false)?;
-            let f_h = Self::f(&self.critic, &sg, &h, &pre_h.tanh()?, true)?;
+        if let Some((sg, h)) = aimed.as_ref().filter(|_| wa > 0.0) {
+            let pre_h = Self::pre(&self.actor, sg, h, false)?;
+            let f_h = Self::f(&self.critic, sg, h, &pre_h.tanh()?, true)?;
             let on_aimer = (f_h.mean_all()? + (pre_h.sqr()?.mean_all()? * l2)?)?;
             actor_loss = (actor_loss + (on_aimer * f64::from(wa))?)?;
         }
@@ -458,8 +463,6 @@ impl ContinuousPqm {
         Ok((critic_loss.to_scalar()?, actor_loss.to_scalar()?))
     }
 
-    /// The Bellman residual of the critic on the aimer's targets (see
-    /// [`ContinuousPqmConfig::aimer_target_weight`]); aimer frozen.
     /// The goal batch's states and aimer `k`'s targets for them, both
     /// normalised (aimer frozen).
     fn goal_batch_targets(&self, k: usize) -> Result<(Tensor, Tensor)> {
@@ -476,26 +479,19 @@ impl ContinuousPqm {
         Ok((s, h))
     }
 
-    /// Draws a fresh goal batch (the critic's term on the aimer's targets
-    /// and the actor's share one).
-    fn aimer_target_loss(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Tensor> {
-        let b = self.config.batch_size;
-        buffer.sample_goal(b, rng, &mut self.goal_batch);
-        let (s, h) = self.goal_batch_targets(k)?;
+    /// The Bellman residual of the critic on the aimer's targets `h` for the
+    /// goal batch's states `s` (see
+    /// [`ContinuousPqmConfig::aimer_target_weight`]).
+    fn aimer_target_loss(&self, s: &Tensor, h: &Tensor) -> Result<Tensor> {
         let gb = &self.goal_batch;
         let n = self.norm_states(&gb.next_states)?;
         let a = matrix(&gb.actions, self.action_dim, &self.device)?;
-        let a_next = Self::pre(&self.actor_target, &n, &h, true)?.tanh()?;
-        let mut y = (Self::f(&self.critic_target, &n, &h, &a_next, true)? + 1.0)?;
+        let a_next = Self::pre(&self.actor_target, &n, h, true)?.tanh()?;
+        let mut y = (Self::f(&self.critic_target, &n, h, &a_next, true)? + 1.0)?;
         if let Some(cap) = self.config.max_steps {
             y = y.minimum(f64::from(cap))?;
         }
-        let f = Self::f(&self.critic, &s, &h, &a, false)?;
+        let f = Self::f(&self.critic, s, h, &a, false)?;
         Ok((f - y)?.sqr()?.mean_all()?)
     }
 
@@ -684,6 +680,22 @@ mod tests {
         (1.0 + x.exp()).ln()
     }
 
+    /// The tiny agent's critic as it is now, `f(s, t, a) = softplus(w . (s, t, a) + b)`.
+    fn linear_critic(agent: &ContinuousPqm) -> impl Fn(f64, f64, f64) -> f64 {
+        let v = |i: usize| -> Vec<f64> {
+            agent.critic.vars()[i]
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .into_iter()
+                .map(f64::from)
+                .collect()
+        };
+        let (w, b) = (v(0), v(1));
+        move |s, t, a| sp(w[0] * s + w[1] * t + w[2] * a + b[0])
+    }
+
     /// 1-d states, 1-d actions, linear nets: hand-computed losses.
     fn tiny(batch: usize) -> (ContinuousPqm, ReplayBuffer) {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -748,19 +760,7 @@ mod tests {
         assert!((f64::from(c) - critic).abs() < 1e-4, "{c} vs {critic}");
         // The actor loss uses the critic after its Adam step (actor unchanged then):
         // mean f_new(s, t, tanh(t - s)) + mean (t - s)^2.
-        let w: Vec<f32> = agent.critic.vars()[0]
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let b: Vec<f32> = agent.critic.vars()[1]
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let f_new = |s: f64, t: f64, a: f64| {
-            sp(f64::from(w[0]) * s + f64::from(w[1]) * t + f64::from(w[2]) * a + f64::from(b[0]))
-        };
+        let f_new = linear_critic(&agent);
         for i in 0..6 {
             let (s, t) = (mb.states[i] as f64, mb.targets[i] as f64);
             actor += f_new(s, t, (t - s).tanh()) / 6.0;
@@ -822,20 +822,10 @@ mod tests {
         let aimer_before = agent.aimer.snapshot();
         let (_, a) = agent.metric_step(0, &buffer, &mut rng).unwrap();
         // The actor's loss is taken with the critic after its step.
-        let v = |i: usize| -> Vec<f64> {
-            agent.critic.vars()[i]
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-                .into_iter()
-                .map(f64::from)
-                .collect()
-        };
-        let (w, b) = (v(0), v(1));
+        let critic = linear_critic(&agent);
         let f_new = |s: f64, t: f64| {
             let a = (t - s).tanh(); // actor pre = t - s
-            sp(w[0] * s + w[1] * t + w[2] * a + b[0]) + (t - s).powi(2)
+            critic(s, t, a) + (t - s).powi(2)
         };
         let on_data: f64 = (0..6)
             .map(|i| f_new(mb.states[i] as f64, mb.targets[i] as f64) / 6.0)

@@ -185,6 +185,25 @@ pub fn resume_path(run: &Path) -> std::path::PathBuf {
     run.join("model").join("resume.safetensors")
 }
 
+/// The configuration of a Fetch run folder: `RUN/model/config.yaml`, as
+/// [`ContinuousTrainer::save`] writes it (the sizes serving and transfer
+/// build their networks with). The error names the file and what is wrong.
+pub fn read_run_config(run: &Path) -> Result<ContinuousTrainConfig> {
+    let path = run.join("model").join("config.yaml");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        CoreError::Config(format!(
+            "cannot read {} (is it a Fetch run folder?): {e}",
+            path.display()
+        ))
+    })?;
+    serde_norway::from_str(&text).map_err(|e| {
+        CoreError::Config(format!(
+            "{} is not a Fetch run configuration: {e}",
+            path.display()
+        ))
+    })
+}
+
 /// The learner a configuration names, for states, actions and episodes of
 /// `shape` and a task constraining the state coordinates `indices`.
 pub fn build_agent(
