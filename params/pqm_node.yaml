@@ -10,3 +10,4 @@ pqm_node:
     noise_eps: 0.2            # double, 0..1, dynamic: std of the action noise on training states
     target_wait_s: 0.5        # double, 0..60: how long a state waits for its step's target
     max_target_lag_steps: 0   # integer, 0..1000: then accept a target this many steps old (real time: a few)
+    act_on_latest_target: false # bool: act at once on a target up to max_target_lag_steps old (aimer off the critical path)

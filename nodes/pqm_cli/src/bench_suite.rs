@@ -2,15 +2,20 @@
 //! same control loop in one process.
 //!
 //! - in process: FetchReach step + aimer `h(s, g)` + actor `a(s, h)` per
-//!   step, the networks of `--weights`: steps per second;
+//!   step, the networks of `--weights`, through candle (as the offline
+//!   trainer's rollouts) and through the plain-array snapshot the nodes
+//!   serve: steps per second; ratios are against the faster of the two;
 //! - nodes: `fetch_sim` (lockstep) + `aimer_node` + `pqm_node` as separate
 //!   processes on a private DDS domain: steps per second and the
 //!   state-to-action latency the simulator measures (publish of state k to
-//!   receipt of action k, through the aimer and the pqm node), p50/p99/max;
+//!   receipt of action k), p50/p99/max, twice: pqm_node waiting for the
+//!   aimer's target of step k (the aimer on the critical path), then acting
+//!   at once on the latest target (`act_on_latest_target`, at most one
+//!   step old);
 //! - goal to first target: a client publishes a state, then goals, to an
 //!   `aimer_node` and times each answer.
 //!
-//! Last line: `steps_per_s=<nodes lockstep rate>`.
+//! Last line: `steps_per_s=<nodes lockstep rate, latest-target mode>`.
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
@@ -68,26 +73,35 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let mut env = FetchEnv::new(task, &assets)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let steps = args.episodes * 50;
-    let mut inference = Vec::with_capacity(steps);
-    let t0 = Instant::now();
-    for _ in 0..args.episodes {
-        let (mut s, g) = env.reset(&mut rng);
-        for _ in 0..50 {
-            let t = Instant::now();
-            let h = model.agent.aim(&s, &g)?;
-            let a = model.agent.act_toward(&s, &h)?;
-            inference.push(t.elapsed().as_secs_f64() * 1e6);
-            s = env.step(&Action::Continuous(a))?.state;
+    let fast = model.fast();
+    let mut in_process = 0.0;
+    for (how, dense) in [("candle", false), ("plain arrays, as the nodes", true)] {
+        let mut inference = Vec::with_capacity(steps);
+        let t0 = Instant::now();
+        for _ in 0..args.episodes {
+            let (mut s, g) = env.reset(&mut rng);
+            for _ in 0..50 {
+                let t = Instant::now();
+                let a = if dense {
+                    fast.act_toward(&s, &fast.aim(&s, &g))
+                } else {
+                    model.agent.act_toward(&s, &model.agent.aim(&s, &g)?)?
+                };
+                inference.push(t.elapsed().as_secs_f64() * 1e6);
+                s = env.step(&Action::Continuous(a))?.state;
+            }
         }
+        let rate = steps as f64 / t0.elapsed().as_secs_f64();
+        let (i50, i99, imax) = quantiles(inference);
+        println!(
+            "single-sample aimer + actor inference ({how}): p50 {i50:.0} us, p99 {i99:.0} us, max {imax:.0} us"
+        );
+        println!("in-process loop (step + aim + act, {how}): {rate:.0} steps/s");
+        // The ratio is against the faster loop.
+        in_process = f64::max(in_process, rate);
     }
-    let in_process = steps as f64 / t0.elapsed().as_secs_f64();
-    let (i50, i99, imax) = quantiles(inference);
-    println!(
-        "single-sample aimer + actor inference: p50 {i50:.0} us, p99 {i99:.0} us, max {imax:.0} us"
-    );
-    println!("in-process loop (step + aim + act): {in_process:.0} steps/s");
 
-    // Through the nodes.
+    // Through the nodes, in both of pqm_node's target modes.
     let bin = std::env::current_exe()?
         .parent()
         .map(Path::to_path_buf)
@@ -109,48 +123,66 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             )
         })
     };
-    let mut helpers = [
-        spawn("pqm_node", &["-p", &weights])?,
-        spawn("aimer_node", &["-p", &weights, "-p", "task:=reach"])?,
-    ];
-    std::thread::sleep(Duration::from_secs(2));
-    let episodes = format!("max_episodes:={}", args.episodes + 1);
-    let mut sim = spawn(
-        "fetch_sim",
-        &[
-            "-p",
-            "clock_mode:=lockstep",
-            "-p",
-            "mode:=training",
-            "-p",
-            "test_every:=1",
-            "-p",
-            &episodes,
-        ],
-    )?;
-    let status = sim.wait()?;
-    let log = std::fs::read_to_string(dir.path().join("fetch_sim.log"))?;
-    if !status.success() {
-        bail!("fetch_sim failed:\n{log}");
-    }
-    let (Some(rate), Some(p50), Some(p99), Some(max)) = (
-        field(&log, "steps_per_s"),
-        field(&log, "latency_p50_us"),
-        field(&log, "latency_p99_us"),
-        field(&log, "latency_max_us"),
-    ) else {
-        bail!("no state-to-action summary in the simulator's log:\n{log}");
-    };
-    println!(
-        "nodes, lockstep (sim -> aimer -> pqm -> sim): {rate:.0} steps/s = {:.2} x in-process",
-        rate / in_process
-    );
-    println!("state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
-    for h in &mut helpers[..1] {
+    let stop = |child: &mut std::process::Child| {
         let _ = Command::new("kill")
-            .args(["-TERM", &h.id().to_string()])
+            .args(["-TERM", &child.id().to_string()])
             .status();
-        let _ = h.wait();
+        let _ = child.wait();
+    };
+    let episodes = format!("max_episodes:={}", args.episodes + 1);
+    let mut aimer = spawn("aimer_node", &["-p", &weights, "-p", "task:=reach"])?;
+    let mut rate = 0.0;
+    for (mode, extra) in [
+        ("this step's target", &[][..]),
+        (
+            "latest target",
+            &[
+                "-p",
+                "act_on_latest_target:=true",
+                "-p",
+                "max_target_lag_steps:=1",
+            ][..],
+        ),
+    ] {
+        let mut pqm_args = vec!["-p", weights.as_str()];
+        pqm_args.extend_from_slice(extra);
+        let mut pqm = spawn("pqm_node", &pqm_args)?;
+        std::thread::sleep(Duration::from_secs(2));
+        let mut sim = spawn(
+            "fetch_sim",
+            &[
+                "-p",
+                "clock_mode:=lockstep",
+                "-p",
+                "mode:=training",
+                "-p",
+                "test_every:=1",
+                "-p",
+                &episodes,
+            ],
+        )?;
+        let status = sim.wait()?;
+        stop(&mut pqm);
+        let log = std::fs::read_to_string(dir.path().join("fetch_sim.log"))?;
+        if !status.success() {
+            stop(&mut aimer);
+            bail!("fetch_sim failed:\n{log}");
+        }
+        let (Some(r), Some(p50), Some(p99), Some(max)) = (
+            field(&log, "steps_per_s"),
+            field(&log, "latency_p50_us"),
+            field(&log, "latency_p99_us"),
+            field(&log, "latency_max_us"),
+        ) else {
+            stop(&mut aimer);
+            bail!("no state-to-action summary in the simulator's log:\n{log}");
+        };
+        println!(
+            "nodes, lockstep, pqm_node on {mode}: {r:.0} steps/s = {:.2} x in-process",
+            r / in_process
+        );
+        println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
+        rate = r;
     }
 
     // Goal to first target, against the running aimer.
@@ -196,12 +228,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             }
         }
     }
-    for h in &mut helpers[1..] {
-        let _ = Command::new("kill")
-            .args(["-TERM", &h.id().to_string()])
-            .status();
-        let _ = h.wait();
-    }
+    stop(&mut aimer);
     if lat.is_empty() {
         bail!("the aimer never answered a goal");
     }

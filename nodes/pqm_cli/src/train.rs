@@ -100,6 +100,17 @@ pub struct TrainArgs {
     /// still apply on top.
     #[arg(long, value_name = "FILE")]
     pub pqm_config: Option<PathBuf>,
+    /// Fetch: share of the sampled transitions drawn from episodes whose
+    /// object moved more than --moved-min-motion (0..=1; 0, the default,
+    /// samples uniformly as the paper does). Ours: on Push, PQM's own
+    /// exploration stops pushing the puck and this keeps the pushes it
+    /// had in every batch (docs/RESULTS.md).
+    #[arg(long, default_value_t = 0.0)]
+    pub moved_share: f64,
+    /// Fetch: how far (metres) an episode's object must get from its start
+    /// to count as moved for --moved-share.
+    #[arg(long, default_value_t = 0.05)]
+    pub moved_min_motion: f32,
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,

@@ -86,6 +86,8 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             let mut config =
                 ContinuousTrainConfig::fetch(task.name(), args.algo.into(), seed, epochs);
             config.episodes_per_cycle = args.episodes_per_cycle;
+            config.moved_share = args.moved_share;
+            config.moved_min_motion = args.moved_min_motion;
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
             }

@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod continuous;
 pub mod curve;
+pub mod dense;
 pub mod device;
 pub mod discrete;
 pub mod eval;

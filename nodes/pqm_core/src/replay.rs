@@ -9,6 +9,12 @@
 //!   from the whole buffer (ALGORITHM.md: the best of the variants tried);
 //! - aimer/DQN goals `g` are the task coordinates of `s_{t'}`; otherwise
 //!   the episode's own goal.
+//!
+//! Optionally ([`ReplayBuffer::with_moved_priority`]) a share of the
+//! sampled transitions comes from episodes whose goal coordinates moved
+//! (on Fetch Push: the puck was pushed), a simple form of energy-based
+//! trajectory prioritisation (Zhao & Tresp 2018) for when such episodes are
+//! rare in what the learner's own exploration collects.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -88,6 +94,20 @@ pub struct ReplayBuffer {
     next: usize,
     future_p: f64,
     goal_indices: Vec<usize>,
+    /// Per stored episode, how far its goal coordinates got from where they
+    /// started (largest Euclidean distance from state 0).
+    motion: Vec<f32>,
+    /// Stored episodes whose `motion` exceeds the priority's threshold.
+    moved: Vec<usize>,
+    priority: Option<MovedPriority>,
+}
+
+/// Draw `share` of the sampled transitions from episodes whose goal
+/// coordinates moved more than `min_motion` (when there are any).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MovedPriority {
+    pub share: f64,
+    pub min_motion: f32,
 }
 
 impl ReplayBuffer {
@@ -115,7 +135,49 @@ impl ReplayBuffer {
             next: 0,
             future_p: 1.0 - 1.0 / (1.0 + replay_k),
             goal_indices,
+            motion: Vec::new(),
+            moved: Vec::new(),
+            priority: None,
         }
+    }
+
+    /// This buffer, drawing `priority.share` of its samples from episodes
+    /// whose goal coordinates moved (a share of 0 keeps uniform sampling
+    /// and the exact random stream of a buffer without priority).
+    pub fn with_moved_priority(mut self, priority: MovedPriority) -> Self {
+        self.priority = (priority.share > 0.0).then_some(priority);
+        self.recount_moved();
+        self
+    }
+
+    /// Stored episodes whose goal coordinates got farther than
+    /// `min_motion` from where they started (on Push: pushes).
+    pub fn count_moved(&self, min_motion: f32) -> usize {
+        self.motion.iter().filter(|&&m| m > min_motion).count()
+    }
+
+    fn episode_motion(&self, e: usize) -> f32 {
+        let start = self.state(e, 0);
+        (1..=self.shape.episode_len)
+            .map(|t| {
+                let s = self.state(e, t);
+                self.goal_indices
+                    .iter()
+                    .map(|&i| (s[i] - start[i]).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+            })
+            .fold(0.0, f32::max)
+    }
+
+    fn recount_moved(&mut self) {
+        self.motion = (0..self.len).map(|e| self.episode_motion(e)).collect();
+        self.moved = match self.priority {
+            Some(p) => (0..self.len)
+                .filter(|&e| self.motion[e] > p.min_motion)
+                .collect(),
+            None => Vec::new(),
+        };
     }
 
     /// The stored shapes.
@@ -154,17 +216,27 @@ impl ReplayBuffer {
         assert_eq!(ep.states.len(), (t + 1) * state_dim, "episode states");
         assert_eq!(ep.actions.len(), t * action_dim, "episode actions");
         assert_eq!(ep.goal.len(), goal_dim, "episode goal");
-        if self.len < self.max_episodes {
+        let i = if self.len < self.max_episodes {
             self.states.extend_from_slice(&ep.states);
             self.actions.extend_from_slice(&ep.actions);
             self.goals.extend_from_slice(&ep.goal);
+            self.motion.push(0.0);
             self.len += 1;
+            self.len - 1
         } else {
             let i = self.next;
             self.states[i * (t + 1) * state_dim..(i + 1) * (t + 1) * state_dim]
                 .copy_from_slice(&ep.states);
             self.actions[i * t * action_dim..(i + 1) * t * action_dim].copy_from_slice(&ep.actions);
             self.goals[i * goal_dim..(i + 1) * goal_dim].copy_from_slice(&ep.goal);
+            i
+        };
+        self.motion[i] = self.episode_motion(i);
+        if let Some(p) = self.priority {
+            self.moved.retain(|&e| e != i);
+            if self.motion[i] > p.min_motion {
+                self.moved.push(i);
+            }
         }
         self.next = (self.next + 1) % self.max_episodes;
     }
@@ -189,12 +261,18 @@ impl ReplayBuffer {
         &self.goals[e * d..(e + 1) * d]
     }
 
-    /// Draws a uniform transition `(episode, t)` and, with probability
-    /// `future_p`, a future index in `t + 1..=T`.
+    /// Draws a transition `(episode, t)` (uniform, or from a moved episode
+    /// with the priority's share) and, with probability `future_p`, a
+    /// future index in `t + 1..=T`.
     fn draw(&self, rng: &mut ChaCha8Rng) -> (usize, usize, Option<usize>) {
         assert!(self.len > 0, "sampling from an empty replay buffer");
         let t_len = self.shape.episode_len;
-        let e = rng.random_range(0..self.len);
+        let e = match self.priority {
+            Some(p) if !self.moved.is_empty() && rng.random_bool(p.share) => {
+                self.moved[rng.random_range(0..self.moved.len())]
+            }
+            _ => rng.random_range(0..self.len),
+        };
         let t = rng.random_range(0..t_len);
         let future = if rng.random_bool(self.future_p) {
             Some(rng.random_range(t + 1..=t_len))
@@ -281,6 +359,7 @@ impl ReplayBuffer {
         }
         (self.states, self.actions, self.goals, self.len, self.next) =
             (states, actions, goals, len, next);
+        self.recount_moved();
         Ok(())
     }
 
@@ -418,6 +497,106 @@ mod tests {
             "{err}"
         );
         assert_eq!(wrong.episodes(), 0);
+    }
+
+    /// T = 2 episodes of one coordinate: `moves` of them go 0 -> 1 -> 0
+    /// (largest distance 1), the others stay at 5.
+    fn moving_buffer(still: usize, moves: usize, capacity_episodes: usize) -> ReplayBuffer {
+        let shape = ReplayShape {
+            state_dim: 1,
+            action_dim: 1,
+            goal_dim: 1,
+            episode_len: 2,
+        };
+        let mut b = ReplayBuffer::new(shape, 2 * capacity_episodes, 4.0, vec![0]);
+        for i in 0..still + moves {
+            let states = if i < still {
+                vec![5.0, 5.0, 5.0]
+            } else {
+                vec![0.0, 1.0, 0.0]
+            };
+            b.push(&Episode {
+                states,
+                actions: vec![0.0; 2],
+                goal: vec![0.0],
+            });
+        }
+        b
+    }
+
+    fn share_from_moved(b: &ReplayBuffer, seed: u64) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut batch = MetricBatch::default();
+        b.sample_metric(20_000, OtherTargets::Random, &mut rng, &mut batch);
+        batch.states.iter().filter(|&&s| s != 5.0).count() as f64 / 20_000.0
+    }
+
+    #[test]
+    fn moved_priority_draws_its_share_from_episodes_whose_goal_moved() {
+        // 1 moved episode in 10: uniform sampling gives it 1/10 of the batch.
+        let uniform = moving_buffer(9, 1, 100);
+        assert_eq!(uniform.count_moved(0.5), 1);
+        assert_eq!(uniform.count_moved(1.0), 0, "the threshold is strict");
+        assert!((share_from_moved(&uniform, 1) - 0.1).abs() < 0.01);
+        // Share 0.5: half the batch from it, plus its 1/10 of the other half.
+        let b = moving_buffer(9, 1, 100).with_moved_priority(MovedPriority {
+            share: 0.5,
+            min_motion: 0.5,
+        });
+        assert!((share_from_moved(&b, 1) - 0.55).abs() < 0.015);
+        // Share 0 is the uniform buffer, sample for sample.
+        let off = moving_buffer(9, 1, 100).with_moved_priority(MovedPriority {
+            share: 0.0,
+            min_motion: 0.5,
+        });
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let (mut m1, mut m2) = (MetricBatch::default(), MetricBatch::default());
+        uniform.sample_metric(64, OtherTargets::Random, &mut r1, &mut m1);
+        off.sample_metric(64, OtherTargets::Random, &mut r2, &mut m2);
+        assert_eq!(m1, m2);
+        // A threshold nothing passes falls back to uniform sampling.
+        let none = moving_buffer(9, 1, 100).with_moved_priority(MovedPriority {
+            share: 0.5,
+            min_motion: 2.0,
+        });
+        assert!((share_from_moved(&none, 1) - 0.1).abs() < 0.01);
+    }
+
+    #[test]
+    fn moved_priority_follows_the_ring_and_a_restore() {
+        let priority = MovedPriority {
+            share: 1.0,
+            min_motion: 0.5,
+        };
+        // Capacity 3 episodes: 2 moved then 3 still ones overwrite them all.
+        let mut b = moving_buffer(0, 2, 3).with_moved_priority(priority);
+        assert_eq!(share_from_moved(&b, 2), 1.0);
+        for _ in 0..3 {
+            b.push(&Episode {
+                states: vec![5.0; 3],
+                actions: vec![0.0; 2],
+                goal: vec![0.0],
+            });
+        }
+        assert_eq!(b.count_moved(0.5), 0);
+        assert_eq!(share_from_moved(&b, 2), 0.0);
+        // One moved episode again, in slot 0; a restored buffer finds it too.
+        b.push(&Episode {
+            states: vec![0.0, 1.0, 0.0],
+            actions: vec![0.0; 2],
+            goal: vec![0.0],
+        });
+        assert_eq!(share_from_moved(&b, 4), 1.0);
+        let map: crate::checkpoint::TensorMap =
+            b.named_tensors("replay").unwrap().into_iter().collect();
+        let mut back = ReplayBuffer::new(b.shape(), 6, 4.0, vec![0]).with_moved_priority(priority);
+        back.load_named(&map, "replay").unwrap();
+        assert_eq!(back.count_moved(0.5), 1);
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
+        let (mut m1, mut m2) = (MetricBatch::default(), MetricBatch::default());
+        b.sample_metric(64, OtherTargets::Random, &mut r1, &mut m1);
+        back.sample_metric(64, OtherTargets::Random, &mut r2, &mut m2);
+        assert_eq!(m1, m2);
     }
 
     #[test]

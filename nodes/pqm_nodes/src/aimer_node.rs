@@ -266,8 +266,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let (Some(g), Some(s), true) = (&goal, &state, fresh) else {
             continue;
         };
-        let h = model.agent.aim(&s.observation, g)?;
-        let steps = model.agent.estimate(&s.observation, &h)?[0];
+        let h = model.fast().aim(&s.observation, g);
+        let steps = model.fast().estimate(&s.observation, &h)[0];
         let _ = target_pub.publish(Target {
             header: Header::new(Time::now(), "world"),
             task: policy.task.clone(),

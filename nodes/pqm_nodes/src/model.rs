@@ -8,6 +8,7 @@ use crate::trainer_node::env_of_task;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
+use pqm_core::continuous::inference::PqmInference;
 use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
 use pqm_envs::fetch::FetchTask;
@@ -48,6 +49,9 @@ pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
 /// A served continuous PQM and the version of its weights.
 pub struct Model {
     pub agent: ContinuousPqm,
+    /// `agent`'s snapshot for the control loop's single-sample inference,
+    /// taken again whenever weights are loaded or swapped in.
+    fast: PqmInference,
     pub version: u64,
     /// An aimer_node's task: of weights with an aimer per task, its own is
     /// the one loaded (see [`aimer_for`]).
@@ -81,6 +85,7 @@ impl Model {
             &Device::Cpu,
         )?;
         Ok(Self {
+            fast: agent.inference(),
             agent,
             version: 0,
             aimer_task: None,
@@ -113,6 +118,7 @@ impl Model {
             .agent
             .load_weights(&map)
             .map_err(|e| anyhow!("weights: {}: {e}", run.display()))?;
+        model.fast = model.agent.inference();
         model.version = 1;
         Ok(model)
     }
@@ -146,8 +152,15 @@ impl Model {
         self.agent
             .load_weights(&map)
             .map_err(|e| format!("weights version {version} does not fit: {e}"))?;
+        self.fast = self.agent.inference();
         self.version = version;
         Ok(())
+    }
+
+    /// The served networks for one control step (plain arrays: see
+    /// [`PqmInference`]).
+    pub fn fast(&self) -> &PqmInference {
+        &self.fast
     }
 }
 
@@ -280,6 +293,11 @@ mod tests {
             served.agent.act_toward(&s, &s).unwrap(),
             source.agent.act_toward(&s, &s).unwrap()
         );
+        // The control loop's snapshot was swapped with them.
+        assert_eq!(
+            served.fast().act_toward(&s, &s),
+            source.fast().act_toward(&s, &s)
+        );
         assert_eq!(served.version, 3);
         // Older or equal versions are refused.
         let err = served.apply(2, &file).unwrap_err();
@@ -308,6 +326,11 @@ mod tests {
             .unwrap_err();
         assert!(err.contains("does not fit"), "{err}");
         assert_eq!(served.agent.act_toward(&s, &s).unwrap(), before);
+        assert_eq!(
+            served.fast(),
+            &served.agent.inference(),
+            "the snapshot is the agent's"
+        );
         assert_eq!(served.version, 0);
         // A chunk with flipped bytes fails the hash.
         let bytes = weights_bytes(&tiny(1).agent).unwrap();

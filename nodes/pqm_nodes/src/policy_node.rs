@@ -26,7 +26,8 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("random_eps", V::Double(0.3), Range::Double(0.0, 1.0), "training: probability of a uniform random action").dynamic(),
         ParamSpec::new("noise_eps", V::Double(0.2), Range::Double(0.0, 1.0), "training: std of the gaussian action noise").dynamic(),
         ParamSpec::new("target_wait_s", V::Double(0.5), Range::Double(0.0, 60.0), "how long a state waits for the aimer's target of the same step"),
-        ParamSpec::new("max_target_lag_steps", V::Integer(0), Range::Int(0, 1000), "after target_wait_s, accept a target this many steps older than the state (real time: a few; lockstep: 0)"),
+        ParamSpec::new("max_target_lag_steps", V::Integer(0), Range::Int(0, 1000), "after target_wait_s (or at once with act_on_latest_target), accept a target this many steps older than the state (real time: a few; lockstep: 0)"),
+        ParamSpec::new("act_on_latest_target", V::Boolean(false), Range::Any, "act at once on the newest target of the episode up to max_target_lag_steps old instead of waiting for this step's: takes the aimer off the control loop's critical path, the action then aims at a target computed from an earlier state (each episode's first step still waits)"),
     ]);
     NodeSpec {
         name: "pqm_node",
@@ -109,6 +110,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(p.i64("seed") as u64 ^ 0xac70);
     let wait = Duration::from_secs_f64(p.f64("target_wait_s"));
     let max_lag = p.i64("max_target_lag_steps") as u32;
+    let latest = p.bool("act_on_latest_target");
     let mut asm = Assembler::default();
     let mut pending: Option<(State, Instant)> = None;
     let mut target: Option<Target> = None;
@@ -152,7 +154,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         };
         let chosen = match &target {
             Some(t) if fits(t, 0) => Some(t.clone()),
-            Some(t) if since.elapsed() >= wait && fits(t, max_lag) => Some(t.clone()),
+            Some(t) if (latest || since.elapsed() >= wait) && fits(t, max_lag) => Some(t.clone()),
             _ => None,
         };
         let Some(t) = chosen else {
@@ -165,9 +167,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             continue;
         };
         let (state, _) = pending.take().expect("pending state");
-        let mut a = model
-            .agent
-            .act_toward(&state.observation, &t.target_state)?;
+        let mut a = model.fast().act_toward(&state.observation, &t.target_state);
         if state.explore {
             let (re, ne) = (live_f64(&node, "random_eps"), live_f64(&node, "noise_eps"));
             if rng.random_bool(re) {
@@ -180,8 +180,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
         }
         debug_assert_eq!(a.len(), da);
         let steps = model
-            .agent
-            .estimate_action(&state.observation, &t.target_state, &a)?[0];
+            .fast()
+            .estimate_action(&state.observation, &t.target_state, &a)[0];
         let _ = action_pub.publish(Action {
             header: Header::new(Time::now(), "world"),
             episode: state.episode,

@@ -3,6 +3,7 @@
 //! cycle-based training loop of the HER baselines ([`trainer`]).
 
 pub mod ddpg;
+pub mod inference;
 pub mod pqm;
 pub mod trainer;
 

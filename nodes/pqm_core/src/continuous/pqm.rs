@@ -17,9 +17,11 @@
 //! observation, the squared inconsistency of the relative position
 //! `obs[6..9]` with `obs[3..6] - obs[0..3]`, in units of 1 cm.
 
+use super::inference::PqmInference;
 use super::{ContinuousAgent, Mlps};
 use crate::agent::StepLosses;
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
+use crate::dense::DenseMlp;
 use crate::discrete::matrix;
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
@@ -388,6 +390,18 @@ impl ContinuousPqm {
         Ok(Self::f(&self.critic, &s, &t, &a, true)?
             .flatten_all()?
             .to_vec1()?)
+    }
+
+    /// A snapshot of the first aimer, actor, critic and normalisers for
+    /// fast single-sample inference ([`PqmInference`]).
+    pub fn inference(&self) -> PqmInference {
+        PqmInference {
+            state_norm: self.state_norm.clone(),
+            goal_norm: self.goal_norm.clone(),
+            aimer: DenseMlp::from_mlp(&self.aimer),
+            actor: DenseMlp::from_mlp(&self.actor),
+            critic: DenseMlp::from_mlp(&self.critic),
+        }
     }
 
     /// State, action and goal sizes.

@@ -18,7 +18,7 @@ use crate::checkpoint::{
     CheckpointError,
 };
 use crate::curve::{median_time_to_goal, EpochRecord};
-use crate::replay::{Episode, ReplayBuffer, ReplayShape};
+use crate::replay::{Episode, MovedPriority, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
 use candle_core::Device;
 use pqm_envs::{Action, ActionSpace, GoalEnv};
@@ -55,6 +55,16 @@ pub struct ContinuousTrainConfig {
     pub replay_k: f64,
     /// Goal tolerance (Fetch: 0.05 m, Euclidean).
     pub goal_tolerance: f32,
+    /// Share of the sampled transitions drawn from episodes whose goal
+    /// coordinates moved more than `moved_min_motion` (on Push: the puck
+    /// was pushed). 0, the default, samples uniformly as the paper does;
+    /// ours, for when the learner's own exploration rarely moves the object.
+    #[serde(default)]
+    pub moved_share: f64,
+    /// How far (goal units, Fetch: metres) an episode's goal coordinates
+    /// must get from their start to count as moved (0.05).
+    #[serde(default = "default_moved_min_motion")]
+    pub moved_min_motion: f32,
     #[serde(default)]
     pub pqm: ContinuousPqmConfig,
     #[serde(default)]
@@ -88,6 +98,8 @@ impl ContinuousTrainConfig {
             buffer_size: 1_000_000,
             replay_k: 4.0,
             goal_tolerance: 0.05,
+            moved_share: 0.0,
+            moved_min_motion: default_moved_min_motion(),
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),
@@ -105,6 +117,7 @@ impl ContinuousTrainConfig {
         for (field, v) in [
             ("random_eps", self.random_eps),
             ("noise_eps", self.noise_eps),
+            ("moved_share", self.moved_share),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(field, v.to_string(), "0.0..=1.0");
@@ -118,6 +131,13 @@ impl ContinuousTrainConfig {
             if v == 0 {
                 return bad(field, "0".into(), ">= 1");
             }
+        }
+        if !(self.moved_min_motion >= 0.0 && self.moved_min_motion.is_finite()) {
+            return bad(
+                "moved_min_motion",
+                self.moved_min_motion.to_string(),
+                "a finite number >= 0",
+            );
         }
         if let Some(m) = self.pqm.max_steps {
             if !(m >= 1.0 && m.is_finite()) {
@@ -135,6 +155,10 @@ impl ContinuousTrainConfig {
         }
         Ok(())
     }
+}
+
+fn default_moved_min_motion() -> f32 {
+    0.05
 }
 
 /// Builds one environment instance.
@@ -310,7 +334,11 @@ impl ContinuousTrainer {
             episode_len: t_len,
         };
         let agent = build_agent(&config, shape, &indices, &mut rng, device)?;
-        let buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices);
+        let buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices)
+            .with_moved_priority(MovedPriority {
+                share: config.moved_share,
+                min_motion: config.moved_min_motion,
+            });
         Ok(Self {
             config,
             envs,
@@ -565,6 +593,12 @@ impl ContinuousTrainer {
         }
         let (success_rate, median_time_to_goal) = self.evaluate()?;
         self.epoch += 1;
+        tracing::debug!(
+            epoch = self.epoch,
+            episodes = self.buffer.episodes(),
+            moved = self.buffer.count_moved(self.config.moved_min_motion),
+            "replay: stored episodes, and those whose goal coordinates moved"
+        );
         let k = k.max(1) as f64;
         let record = EpochRecord {
             epoch: self.epoch,
@@ -637,6 +671,27 @@ mod tests {
             c.pqm.max_steps = Some(bad);
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("pqm.max_steps"), "{e}");
+        }
+    }
+
+    #[test]
+    fn moved_priority_settings_are_range_checked_by_name() {
+        let mut c = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        c.moved_share = 0.5;
+        c.validate().unwrap();
+        for bad in [-0.1, 1.5, f64::NAN] {
+            c.moved_share = bad;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains("`moved_share`") && e.contains("0.0..=1.0"),
+                "{e}"
+            );
+        }
+        c.moved_share = 0.5;
+        for bad in [-0.01, f32::NAN, f32::INFINITY] {
+            c.moved_min_motion = bad;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("`moved_min_motion`"), "{e}");
         }
     }
 }
