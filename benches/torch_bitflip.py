@@ -11,16 +11,8 @@ import time
 
 import numpy as np
 import torch
-from torch import nn
 
-
-def mlp(sizes):
-    layers = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
+from torch_common import mlp, polyak
 
 
 class Buffer:
@@ -71,12 +63,6 @@ class Buffer:
         e, t, fut, tf = self.draw(rng, b)
         g = np.where(fut[:, None], self.states[e, tf][:, self.task], self.goals[e])
         return self.states[e, t], self.actions[e, t], self.states[e, t + 1], g
-
-
-def polyak(target, online, decay=0.95):
-    with torch.no_grad():
-        for pt, po in zip(target.parameters(), online.parameters()):
-            pt.mul_(decay).add_(po, alpha=1 - decay)
 
 
 def main():

@@ -24,20 +24,12 @@ import time
 
 import numpy as np
 import torch
-from torch import nn
 from torch.nn.functional import softplus
+
+from torch_common import mlp, polyak
 
 T, D, DA = 50, 25, 4
 GOAL = [3, 4, 5]
-
-
-def mlp(sizes):
-    layers = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
 
 
 class Buffer:
@@ -77,12 +69,6 @@ class Buffer:
         e, t, fut, tf = self.draw(rng, b)
         g = np.where(fut[:, None], self.states[e, tf][:, GOAL], self.goals[e])
         return self.states[e, t], self.actions[e, t], self.states[e, t + 1], g
-
-
-def polyak(target, online, decay=0.95):
-    with torch.no_grad():
-        for pt, po in zip(target.parameters(), online.parameters()):
-            pt.mul_(decay).add_(po, alpha=1 - decay)
 
 
 def frozen(*nets):

@@ -7,6 +7,7 @@ aimer_node:
     hidden: [512, 512, 512]   # integer[]: critic/actor hidden layers (fresh networks)
     aimer_hidden: [256, 256, 256]  # integer[]: aimer hidden layers (fresh networks)
     seed: 1                   # integer, 0..
+    # Goal checks (the simulator in serve mode runs the same ones):
     workspace_min: [1.0, 0.3, 0.35]  # double[3]: lowest reachable goal (m)
     workspace_max: [1.7, 1.2, 1.0]   # double[3]: highest reachable goal (m)
     out_of_workspace: reject  # string, reject | clamp (with a warning)

@@ -17,3 +17,9 @@ fetch_sim:
     stats_file: ""            # string: CSV of finished episodes ("" = none)
     fault_every: 0            # integer, 0..: fault injection for drills: every n-th episode's 10th step made unstable (0: off)
     assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)
+    # Serve mode's goal checks, the same as the aimers' (set them in `/**`
+    # of a suite file so both agree):
+    workspace_min: [1.0, 0.3, 0.35]  # double[3]: lowest reachable goal (m)
+    workspace_max: [1.7, 1.2, 1.0]   # double[3]: highest reachable goal (m)
+    out_of_workspace: reject  # string, reject | clamp (with a warning)
+    max_goal_values: 64       # integer, 1..1000000: longer goals are refused first

@@ -1,7 +1,7 @@
 //! Hardening of the node suite, through the topics: bad input is rejected
 //! with a log line naming what was wrong and a counter on `/diagnostics`
 //! while the node keeps serving; `kill -9` of any node loses only what
-//! the figures printed here say. Each test has its own DDS domain (65..=70)
+//! the figures printed here say. Each test has its own DDS domain (65..=70, 76)
 //! and prints its figures (`docs/RELIABILITY.md` records them).
 
 #[path = "common/mod.rs"]
@@ -704,6 +704,82 @@ fn the_sim_holds_still_while_the_pqm_node_or_the_aimer_is_dead_and_control_resum
     }
     assert_eq!(pqm.stop().map(|s| s.success()), Some(true));
     assert_eq!(aimer.stop().map(|s| s.success()), Some(true));
+}
+
+/// The serving simulator judges goals as the aimers do: with
+/// `out_of_workspace:=clamp` on both, a goal beyond the workspace becomes
+/// the same clamped goal in the simulator's states and the aimer's targets,
+/// so the pqm node acts on it; a non-finite goal is refused by the
+/// simulator with a counter and it goes on serving.
+#[test]
+fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 76;
+    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
+    let clamp = ["-p", "out_of_workspace:=clamp"];
+    let _pqm = Proc::start(PQM, domain, d, "pqm", &["-p", weights.as_str()]);
+    let mut aimer_args = vec!["-p", weights.as_str(), "-p", "task:=reach"];
+    aimer_args.extend(clamp);
+    let _aimer = Proc::start(AIMER, domain, d, "aimer", &aimer_args);
+    let mut sim_args = vec!["-p", "mode:=serve", "-p", "clock_mode:=realtime"];
+    sim_args.extend(clamp);
+    let sim = Proc::start(SIM, domain, d, "sim", &sim_args);
+    let mut peer = peer(domain);
+    let goal_pub = peer.publisher::<Goal>(&topics::GOAL).unwrap();
+    let state_sub = peer.subscription::<State>(&topics::STATE).unwrap();
+    let diag_sub = diagnostics(&mut peer);
+    let mut diag = Diagnostics::default();
+    assert!(
+        diag.wait_for(&diag_sub, Duration::from_secs(20), |d| d
+            .level("fetch_sim")
+            .is_some()),
+        "the sim never reported on /diagnostics:\n{}",
+        sim.log()
+    );
+    await_reader(&peer, &goal_pub);
+    // x = 2.5 m is beyond workspace_max (1.7 m).
+    let far = goal("reach", vec![2.5, 0.75, 0.6]);
+    let clamped = vec![1.7f32, 0.75, 0.6];
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut seen = None;
+    while seen.is_none() && Instant::now() < deadline {
+        goal_pub.publish(far.clone()).unwrap();
+        if let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) {
+            seen = Some(s.desired_goal);
+        }
+    }
+    assert_eq!(seen, Some(clamped), "the sim's goal:\n{}", sim.tail(20));
+    let controlled = |d: &Diagnostics| d.get("fetch_sim", "controlled_steps");
+    assert!(
+        diag.wait_for(&diag_sub, Duration::from_secs(30), |d| controlled(d) > 20
+            && d.get("fetch_sim", "goals_clamped") >= 1),
+        "the pqm node does not act on the clamped goal: {} steps controlled\n{}",
+        controlled(&diag),
+        sim.tail(20)
+    );
+    goal_pub
+        .publish(goal("reach", vec![1.3, f64::NAN, 0.6]))
+        .unwrap();
+    assert!(
+        diag.wait_for(&diag_sub, Duration::from_secs(20), |d| d
+            .get("fetch_sim", "goals_rejected")
+            >= 1),
+        "the sim did not refuse a NaN goal:\n{}",
+        sim.tail(20)
+    );
+    // Still serving: the next valid goal is taken (an episode is 50 steps
+    // per goal, so the clamped one may be over by now).
+    let next = goal("reach", vec![1.3, 0.8, 0.55]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut taken = false;
+    while !taken && Instant::now() < deadline {
+        goal_pub.publish(next.clone()).unwrap();
+        while let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) {
+            taken |= s.desired_goal == vec![1.3f32, 0.8, 0.55];
+        }
+    }
+    assert!(taken, "no state for the next goal:\n{}", sim.tail(20));
 }
 
 /// An unstable simulation step (MuJoCo warning, non-finite state, here

@@ -13,6 +13,7 @@
 //!   `reset_on_goal: false`).
 //! - `/clock` carries simulation time, `joint_states` the joints.
 
+use crate::goal_policy::{goal_params, judge_one, GoalPolicy};
 use crate::node::{take_timeout, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
@@ -42,7 +43,7 @@ pub fn spec() -> NodeSpec {
     NodeSpec {
         name: "fetch_sim",
         about: "MuJoCo Fetch simulation: publishes states, /clock and joint states, applies actions, manages episodes and goals, publishes transitions",
-        params: vec![
+        params: [vec![
             ParamSpec::new("env", V::String("fetch-reach".into()), Range::OneOf(&FetchTask::NAMES), "Fetch task to simulate"),
             ParamSpec::new("mode", V::String("training".into()), Range::OneOf(&["training", "serve"]), "training: own goals, resets, transitions; serve: goals from pqm/goal"),
             ParamSpec::new("clock_mode", V::String("lockstep".into()), Range::OneOf(&["lockstep", "realtime"]), "lockstep: wait for each step's action; realtime: step at rate_hz with the latest action"),
@@ -58,7 +59,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
-        ],
+        ], goal_params()].concat(),
         topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::DIAGNOSTICS],
     }
 }
@@ -81,6 +82,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let env_name = p.str("env").to_string();
     let task = FetchTask::parse(&env_name).map_err(|e| anyhow!("{e}"))?;
     let task_name = task_of_env(&env_name);
+    // Serving: the same goal checks as the aimers, so both accept, clamp or
+    // refuse the same goals.
+    let goals = GoalPolicy::from_params(&p, &task_name, task.goal_indices().len());
     let assets =
         find_assets((!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))))
             .map_err(|e| anyhow!("{e}"))?;
@@ -175,12 +179,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     break 'episodes;
                 }
                 match take_timeout(&goal_sub, Duration::from_millis(100)) {
-                    Some(Ok((g, _))) if g.task == task_name => {
-                        match valid_goal(&g, indices.len()) {
-                            Ok(v) => break v,
-                            Err(e) => {
-                                health.warn("goals_rejected", format_args!("goal rejected: {e}"));
-                            }
+                    Some(Ok((g, _))) => {
+                        if let Some(v) = judge_one(&g, &goals, &health) {
+                            break v;
                         }
                     }
                     Some(Err(e)) => {
@@ -229,20 +230,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
             // A new user goal while serving replaces the current one.
             if !training {
                 while let Ok(Some((g, _))) = goal_sub.take() {
-                    if g.task != task_name {
-                        continue;
-                    }
-                    match valid_goal(&g, indices.len()) {
-                        Ok(v) if Some(&v) != user_goal.as_ref() => {
+                    match judge_one(&g, &goals, &health) {
+                        Some(v) if Some(&v) != user_goal.as_ref() => {
                             user_goal = Some(v);
                             tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
                             finish(&mut ep, &env, &indices, &mut stats, &health)?;
                             continue 'episodes;
                         }
-                        Ok(_) => {}
-                        Err(e) => {
-                            health.warn("goals_rejected", format_args!("goal rejected: {e}"));
-                        }
+                        _ => {}
                     }
                 }
             }
@@ -367,24 +362,6 @@ fn controlled(health: &crate::node::Health, holding: &mut bool) {
         tracing::info!(target: "pqm", "actions again: control resumed");
         health.status(level::OK, "ok");
     }
-}
-
-/// A goal's values, checked: the task's number of coordinates, all finite.
-pub fn valid_goal(g: &Goal, dim: usize) -> Result<Vec<f32>, String> {
-    if g.values.len() != dim {
-        return Err(format!(
-            "task `{}` takes {dim} target values, got {}",
-            g.task,
-            g.values.len()
-        ));
-    }
-    if let Some(i) = g.values.iter().position(|v| !v.is_finite()) {
-        return Err(format!(
-            "task `{}`: target value {i} is {}",
-            g.task, g.values[i]
-        ));
-    }
-    Ok(g.values.iter().map(|&v| v as f32).collect())
 }
 
 /// An action for this episode's current step, checked (else `None`, counted).

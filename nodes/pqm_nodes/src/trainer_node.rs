@@ -56,7 +56,7 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("publish_period_s", V::Double(2.0), Range::Double(0.05, 3600.0), "seconds between weight publications (when they changed)"),
         ParamSpec::new("checkpoint_period_s", V::Double(30.0), Range::Double(0.1, 86_400.0), "seconds between checkpoints"),
         ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
-        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::aimer_node::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
+        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
     ]);
     NodeSpec {
         name: "trainer_node",
