@@ -15,3 +15,5 @@ trainer_node:
     checkpoint_period_s: 30.0 # double, 0.1..86400: seconds between checkpoints
     episode_len: 50           # integer: steps per episode of the feeding simulators
     tasks: []                 # string[], each of reach | push | slide | pick_and_place: further tasks with their own aimer and replay (their sims: env fetch-<task>, the same state layout as env)
+    moved_share: 0.0          # double, 0..1: share of each batch from episodes whose object moved (0 = uniform, the paper; push: 0.5)
+    moved_min_motion: 0.05    # double, 0..10: metres an episode's object must move to count as moved

@@ -421,6 +421,78 @@ fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {
 mod tests {
     use super::*;
 
+    /// Each node's file in `params/` documents every parameter the node
+    /// declares, with its default, and nothing else; the suite files
+    /// resolve for every node they configure.
+    #[test]
+    fn the_params_files_match_the_nodes_declarations() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../params");
+        let nodes = [
+            (crate::sim_node::spec(), "fetch_sim"),
+            (crate::policy_node::spec(), "pqm_node"),
+            (crate::aimer_node::spec(), "aimer_node"),
+            (crate::trainer_node::spec(), "trainer_node"),
+        ];
+        for (spec, file) in &nodes {
+            let path = dir.join(format!("{file}.yaml"));
+            let fqn = format!("/{}", spec.name);
+            let written: Vec<String> = read_params_file(&path, &fqn)
+                .unwrap()
+                .into_iter()
+                .map(|(n, _)| n)
+                .collect();
+            let files = [path.clone()];
+            let sources = ParamSources {
+                files: &files,
+                overrides: &[],
+            };
+            let (params, warnings) = Params::resolve(&spec.params, &fqn, &sources)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(warnings.is_empty(), "{warnings:?}");
+            for p in &spec.params {
+                assert!(
+                    written.iter().any(|n| n == p.name),
+                    "{} does not document `{}`",
+                    path.display(),
+                    p.name
+                );
+                assert_eq!(
+                    params.get(p.name),
+                    &p.default,
+                    "{}: `{}` is not the default",
+                    path.display(),
+                    p.name
+                );
+            }
+        }
+        for (suite, fqns) in [
+            (
+                "suite.yaml",
+                ["/fetch_sim", "/pqm_node", "/aimer_reach", "/trainer_node"],
+            ),
+            (
+                "serve_push.yaml",
+                ["/fetch_sim", "/pqm_node", "/aimer_push", "/trainer_node"],
+            ),
+        ] {
+            let files = [dir.join(suite)];
+            for fqn in fqns {
+                let (spec, _) = nodes
+                    .iter()
+                    .find(|(s, _)| {
+                        fqn.ends_with(s.name) || fqn.starts_with("/aimer") && s.name == "aimer_node"
+                    })
+                    .unwrap();
+                let sources = ParamSources {
+                    files: &files,
+                    overrides: &[],
+                };
+                Params::resolve(&spec.params, fqn, &sources)
+                    .unwrap_or_else(|e| panic!("{suite} for {fqn}: {e}"));
+            }
+        }
+    }
+
     fn specs() -> Vec<ParamSpec> {
         vec![
             ParamSpec::new(

@@ -30,7 +30,7 @@ use pqm_core::checkpoint::{
 };
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
-use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::replay::{Episode, MovedPriority, ReplayBuffer, ReplayShape};
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
@@ -56,6 +56,8 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("publish_period_s", V::Double(2.0), Range::Double(0.05, 3600.0), "seconds between weight publications (when they changed)"),
         ParamSpec::new("checkpoint_period_s", V::Double(30.0), Range::Double(0.1, 86_400.0), "seconds between checkpoints"),
         ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
+        ParamSpec::new("moved_share", V::Double(0.0), Range::Double(0.0, 1.0), "share of each batch drawn from episodes whose object moved more than moved_min_motion (0: uniform, as the paper; push: 0.5, see docs/RESULTS.md)"),
+        ParamSpec::new("moved_min_motion", V::Double(0.05), Range::Double(0.0, 10.0), "metres an episode's object must move to count for moved_share"),
         ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
     ]);
     NodeSpec {
@@ -361,6 +363,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     config.pqm = pqm_config(&p);
     config.pqm.batch_size = p.i64("batch_size") as usize;
     config.buffer_size = p.i64("buffer_size") as usize;
+    config.moved_share = p.f64("moved_share");
+    config.moved_min_motion = p.f64("moved_min_motion") as f32;
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
         action_dim: 4,
@@ -386,7 +390,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
             config.buffer_size,
             config.replay_k,
             task.goal_indices(),
-        ),
+        )
+        .with_moved_priority(MovedPriority {
+            share: config.moved_share,
+            min_motion: config.moved_min_motion,
+        }),
     };
     let mut tasks = vec![replay(&env)];
     for extra in &config.extra_tasks {
