@@ -117,7 +117,8 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
     write_csv(&csv, &rows)?;
     plot::accuracy(
         &png,
-        &format!("metric accuracy, {env_name}: estimate at the start vs steps taken"),
+        &format!("metric accuracy, {env_name}"),
+        plot::STEPS_AXES,
         &[("successful test episodes".to_string(), rows.clone())],
     )?;
     println!(
@@ -156,6 +157,7 @@ pub fn run(args: AccuracyArgs) -> Result<()> {
     plot::accuracy(
         &png,
         &format!("metric accuracy, task {task}"),
+        plot::HAMMING_AXES,
         &[(format!("{name} pairs"), rows.clone())],
     )?;
     println!("true_distance count mean_estimate std_estimate");

@@ -224,8 +224,17 @@ pub fn band_curves(
     draw_panels(path, title, &curve_panels(series, time_axis_max(series)))
 }
 
-/// Estimate against true distance with ±1 std, and the diagonal (figure 4).
-pub fn accuracy(path: &Path, title: &str, panels: &[(String, Vec<DistanceRow>)]) -> Result<()> {
+/// Axis labels of an accuracy plot: bit-flip's (figure 4) or Fetch's (figure 7).
+pub const HAMMING_AXES: (&str, &str) = ("true distance (Hamming)", "min_a f(s, s', a)");
+pub const STEPS_AXES: (&str, &str) = ("steps taken", "f(s, s', a(s, s')) at the start");
+
+/// Estimate against true distance with ±1 std, and the diagonal (figures 4, 7).
+pub fn accuracy(
+    path: &Path,
+    title: &str,
+    (x_label, y_label): (&'static str, &'static str),
+    panels: &[(String, Vec<DistanceRow>)],
+) -> Result<()> {
     let y_max = panels
         .iter()
         .flat_map(|(_, rows)| {
@@ -238,8 +247,8 @@ pub fn accuracy(path: &Path, title: &str, panels: &[(String, Vec<DistanceRow>)])
         .iter()
         .map(|(caption, rows)| Panel {
             caption: caption.clone(),
-            x_label: "true distance (Hamming)",
-            y_label: "min_a f(s, s', a)",
+            x_label,
+            y_label,
             y_range: (0.0, y_max),
             bands: vec![Band {
                 label: "PQM estimate ±1 std".into(),

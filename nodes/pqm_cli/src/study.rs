@@ -151,6 +151,7 @@ pub fn run(args: StudyArgs) -> Result<()> {
             plot::accuracy(
                 &args.out.join("figure4_metric_accuracy.png"),
                 &format!("metric accuracy, PQM `first`, seed {seed}"),
+                plot::HAMMING_AXES,
                 &[
                     ("in-task pairs".into(), in_task.clone()),
                     ("random pairs".into(), random.clone()),
