@@ -195,7 +195,7 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
 fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     use pqm_core::continuous::trainer::build_agent;
     use pqm_core::continuous::ContinuousTrainConfig;
-    use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+    use pqm_core::replay::{Episode, ReplayShape};
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, EPISODE_STEPS};
     use pqm_envs::GoalEnv;
     use rand::{Rng, SeedableRng};
@@ -225,7 +225,7 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     let device = pqm_core::device::parse_device(&args.device)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut agent = build_agent(&config, shape, &indices, &mut rng, &device)?;
-    let mut buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices);
+    let mut buffer = config.replay_buffer(shape, indices);
     let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
     for _ in 0..args.episodes.unwrap_or(200) {
         let (s0, goal) = env.reset(&mut rng);

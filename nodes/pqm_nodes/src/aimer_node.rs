@@ -19,12 +19,12 @@ use std::time::Duration;
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
     let mut params = model_params();
-    params.extend([ParamSpec::new(
+    params.push(ParamSpec::new(
         "task",
         V::String("reach".into()),
         Range::OneOf(&TASKS),
         "the task whose goals this aimer answers",
-    )]);
+    ));
     params.extend(goal_params());
     NodeSpec {
         name: "aimer_node",

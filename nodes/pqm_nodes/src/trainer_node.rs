@@ -30,7 +30,7 @@ use pqm_core::checkpoint::{
 };
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
-use pqm_core::replay::{Episode, MovedPriority, ReplayBuffer, ReplayShape};
+use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
@@ -385,16 +385,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     agent.name_task(&crate::sim_node::task_of_env(&env));
     let replay = |env: &str| TaskReplay {
         env: env.to_string(),
-        buffer: ReplayBuffer::new(
-            shape,
-            config.buffer_size,
-            config.replay_k,
-            task.goal_indices(),
-        )
-        .with_moved_priority(MovedPriority {
-            share: config.moved_share,
-            min_motion: config.moved_min_motion,
-        }),
+        buffer: config.replay_buffer(shape, task.goal_indices()),
     };
     let mut tasks = vec![replay(&env)];
     for extra in &config.extra_tasks {

@@ -107,6 +107,18 @@ impl ContinuousTrainConfig {
         }
     }
 
+    /// The HER replay buffer this configuration describes (capacity,
+    /// `replay_k`, the moved-object priority), for episodes of `shape` whose
+    /// goals constrain the state coordinates `goal_indices`.
+    pub fn replay_buffer(&self, shape: ReplayShape, goal_indices: Vec<usize>) -> ReplayBuffer {
+        ReplayBuffer::new(shape, self.buffer_size, self.replay_k, goal_indices).with_moved_priority(
+            MovedPriority {
+                share: self.moved_share,
+                min_motion: self.moved_min_motion,
+            },
+        )
+    }
+
     /// Checks ranges; the error names the field and the allowed range.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, value: String, allowed: &str| {
@@ -334,11 +346,7 @@ impl ContinuousTrainer {
             episode_len: t_len,
         };
         let agent = build_agent(&config, shape, &indices, &mut rng, device)?;
-        let buffer = ReplayBuffer::new(shape, config.buffer_size, config.replay_k, indices)
-            .with_moved_priority(MovedPriority {
-                share: config.moved_share,
-                min_motion: config.moved_min_motion,
-            });
+        let buffer = config.replay_buffer(shape, indices);
         Ok(Self {
             config,
             envs,
