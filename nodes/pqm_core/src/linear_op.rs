@@ -11,9 +11,12 @@
 //! sum.
 //!
 //! Threads: every GEMM here splits the rows of its output into one block
-//! per thread (rayon), each a single-threaded gemm call. For the paper's
-//! shapes (256-512 rows, 54-512 columns) this scales better over 2 cores
-//! than gemm's own parallel split (docs/BENCHMARKS.md).
+//! per compute thread, each a single-threaded gemm call, run on candle's
+//! barrier pool (`candle_core::utils::barrier_pool`: the calling thread
+//! plus `RAYON_NUM_THREADS - 1` workers that spin between operations).
+//! Using the pool candle's element-wise kernels already keep busy, rather
+//! than a second one, is what lets a step gain from a second core
+//! (docs/BENCHMARKS.md).
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor};
 
@@ -50,28 +53,35 @@ unsafe fn gemm_rows(
     unsafe impl Send for Job {}
     unsafe impl Sync for Job {}
     let job = Job { lhs, rhs };
-    let threads = candle_core::utils::get_num_threads().max(1);
+    let pool = candle_core::utils::barrier_pool();
     // Below ~1 MFLOP a block is not worth a thread.
-    let blocks = if m * n * k < 1 << 20 {
+    let blocks = if m * n * k < 1 << 20 || n == 0 {
         1
     } else {
-        threads.min(m.max(1))
+        (pool.n_workers() + 1).min(m.max(1))
     };
-    let rows = m.div_ceil(blocks.max(1)).max(1);
-    let run = |i: usize, chunk: &mut [f32]| {
-        let r = chunk.len() / n.max(1);
+    let rows = m.div_ceil(blocks).max(1);
+    let dst_ptr = dst.as_mut_ptr() as usize;
+    let run = |i: usize| {
+        let first = i * rows;
+        if first >= m {
+            return;
+        }
+        let r = rows.min(m - first);
         let job = &job;
-        // SAFETY: rows i*rows .. i*rows + r of lhs exist (caller's contract).
+        // SAFETY: block i writes only rows first .. first + r of dst, which
+        // no other block touches; rows first .. first + r of lhs exist
+        // (caller's contract).
         unsafe {
             gemm::gemm(
                 r,
                 n,
                 k,
-                chunk.as_mut_ptr(),
+                (dst_ptr as *mut f32).add(first * n),
                 1,
                 n as isize,
                 accumulate,
-                job.lhs.ptr.offset((i * rows) as isize * job.lhs.rs),
+                job.lhs.ptr.offset(first as isize * job.lhs.rs),
                 job.lhs.cs,
                 job.lhs.rs,
                 job.rhs.ptr,
@@ -86,13 +96,14 @@ unsafe fn gemm_rows(
             );
         }
     };
-    if blocks <= 1 || n == 0 {
-        run(0, dst);
+    if blocks <= 1 {
+        run(0);
     } else {
-        use rayon::prelude::*;
-        dst.par_chunks_mut(rows * n)
-            .enumerate()
-            .for_each(|(i, chunk)| run(i, chunk));
+        // candle's own pool, the one its element-wise kernels use: its
+        // worker spins between operations, so the GEMMs of a step find it
+        // awake instead of waking a second pool whose threads would fight
+        // the spinning one for the cores.
+        pool.execute(run);
     }
 }
 

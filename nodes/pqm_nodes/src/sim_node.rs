@@ -146,10 +146,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
 
     let publish_state = |env: &FetchEnv, ep: &Episode| {
         let stamp = Time::from_nanos((env.state().time * 1e9) as u64);
-        let header = Header::new(stamp.clone(), "world");
         let achieved: Vec<f32> = indices.iter().map(|&i| ep.state[i]).collect();
         let _ = state_pub.publish(State {
-            header: header.clone(),
+            header: Header::new(stamp, "world"),
             episode: ep.id,
             step: ep.step,
             observation: ep.state.clone(),
@@ -157,10 +156,20 @@ pub fn run(mut node: RosNode) -> Result<()> {
             desired_goal: ep.goal.clone(),
             explore: training && !ep.test,
         });
-        let _ = clock_pub.publish(Clock { clock: stamp });
+    };
+    // `/clock` and `/joint_states` of the state just published. They go out
+    // once that state's action is in (or the episode ended), not beside the
+    // state: each publication occupies this participant's event loop, and
+    // there they delayed the state on its way to the nodes that act on it
+    // (docs/BENCHMARKS.md, the ping-pong micro-benchmark).
+    let publish_extras = |env: &FetchEnv| {
+        let stamp = Time::from_nanos((env.state().time * 1e9) as u64);
+        let _ = clock_pub.publish(Clock {
+            clock: stamp.clone(),
+        });
         let js = env.joint_states();
         let _ = joints_pub.publish(JointState {
-            header,
+            header: Header::new(stamp, "world"),
             name: js.iter().map(|j| j.0.clone()).collect(),
             position: js.iter().map(|j| j.1).collect(),
             velocity: js.iter().map(|j| j.2).collect(),
@@ -280,6 +289,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     }
                 }
             };
+            publish_extras(&env);
             if fault_every > 0
                 && count.is_multiple_of(fault_every)
                 && ep.step == 10.min(episode_len - 1)
@@ -314,6 +324,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 next_tick += period;
             }
         }
+        publish_extras(&env);
         finish(&mut ep, &env, &indices, &mut stats, &health)?;
         mark.get_or_insert((Instant::now(), steps_run));
         if training && !ep.test {
