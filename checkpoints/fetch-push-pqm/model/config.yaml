@@ -1,8 +1,8 @@
-# pqm continuous-control weights trained offline (examples/offline_pqm, 60000 optimisation steps) on the replay of runs/fetch-push-ddpg; not a pqm train run
+# pqm continuous-control run: epoch 64, env steps 1280000, optimisation steps 128000, dropped episodes 0
 env: fetch-push
 algo: pqm
 seed: 1
-epochs: 100
+epochs: 80
 cycles_per_epoch: 50
 episodes_per_cycle: 8
 opt_steps_per_cycle: 40
@@ -12,6 +12,8 @@ noise_eps: 0.2
 buffer_size: 1000000
 replay_k: 4.0
 goal_tolerance: 0.05
+moved_share: 0.5
+moved_min_motion: 0.05
 pqm:
   hidden:
   - 256
@@ -27,6 +29,8 @@ pqm:
   aimer_target_weight: 1.0
   max_steps: null
   other_targets: random
+  aimer_anchor_weight: 0.0
+  actor_aimer_weight: 1.0
   polyak: 0.95
   batch_size: 256
   adam:
