@@ -121,8 +121,11 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
         plot::STEPS_AXES,
         &[("successful test episodes".to_string(), rows.clone())],
     )?;
+    let reached: usize = rows.iter().map(|r| r.count).sum();
+    let at_goal = episodes.saturating_sub(reached + failed);
     println!(
-        "steps_taken count mean_estimate std_estimate   ({failed} of {episodes} episodes failed)"
+        "steps_taken count mean_estimate std_estimate   ({episodes} episodes: {at_goal} start at the goal, {reached} of the other {} reach it, {failed} fail)",
+        reached + failed
     );
     for r in &rows {
         println!(
