@@ -50,7 +50,6 @@ unsafe fn gemm_rows(
         rhs: Operand,
     }
     // SAFETY: the operands are only read, by blocks of disjoint output rows.
-    unsafe impl Send for Job {}
     unsafe impl Sync for Job {}
     let job = Job { lhs, rhs };
     let pool = candle_core::utils::barrier_pool();

@@ -56,42 +56,45 @@ fn next<M: 'static + serde::de::DeserializeOwned>(
     }
 }
 
-fn pong(domain: u16, spin: bool) -> Result<()> {
-    let mut node = RosNode::start_on_domain(&spec("pong"), &[], Some(domain))?;
+/// Answers each state on `topic` with `reply(state)` until 5 s pass
+/// without one (the `pong` and `aimer` roles).
+fn answer<M: pqm_msgs::Message>(
+    name: &'static str,
+    domain: u16,
+    spin: bool,
+    topic: &topics::TopicSpec,
+    reply: impl Fn(&State) -> M,
+) -> Result<()> {
+    let mut node = RosNode::start_on_domain(&spec(name), &[], Some(domain))?;
     let sub = node.subscription::<State>(&topics::STATE)?;
-    let publ = node.publisher::<Action>(&topics::ACTION)?;
+    let publ = node.publisher::<M>(topic)?;
     let mut idle = Instant::now();
     while idle.elapsed() < Duration::from_secs(5) {
         if let Some(s) = next(&sub, spin, Duration::from_millis(100)) {
             idle = Instant::now();
-            let _ = publ.publish(Action {
-                step: s.step,
-                action: vec![0.0; 4],
-                ..Default::default()
-            });
+            let _ = publ.publish(reply(&s));
         }
     }
     Ok(())
 }
 
+/// Answers each state with an action of the same step.
+fn pong(domain: u16, spin: bool) -> Result<()> {
+    answer("pong", domain, spin, &topics::ACTION, |s| Action {
+        step: s.step,
+        action: vec![0.0; 4],
+        ..Default::default()
+    })
+}
+
 /// Answers each state with a target of the same step.
 fn aimer(domain: u16, spin: bool) -> Result<()> {
-    let mut node = RosNode::start_on_domain(&spec("aimer"), &[], Some(domain))?;
-    let sub = node.subscription::<State>(&topics::STATE)?;
-    let publ = node.publisher::<Target>(&topics::TARGET)?;
-    let mut idle = Instant::now();
-    while idle.elapsed() < Duration::from_secs(5) {
-        if let Some(s) = next(&sub, spin, Duration::from_millis(100)) {
-            idle = Instant::now();
-            let _ = publ.publish(Target {
-                step: s.step,
-                target_state: vec![0.0; 25],
-                goal: vec![0.0; 3],
-                ..Default::default()
-            });
-        }
-    }
-    Ok(())
+    answer("aimer", domain, spin, &topics::TARGET, |s| Target {
+        step: s.step,
+        target_state: vec![0.0; 25],
+        goal: vec![0.0; 3],
+        ..Default::default()
+    })
 }
 
 /// Answers each state with an action once that step's target is in.

@@ -144,8 +144,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut holding = false;
     tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), %sim_id, "simulating");
 
+    let sim_time = |env: &FetchEnv| Time::from_nanos((env.time() * 1e9) as u64);
     let publish_state = |env: &FetchEnv, ep: &Episode| {
-        let stamp = Time::from_nanos((env.state().time * 1e9) as u64);
+        let stamp = sim_time(env);
         let achieved: Vec<f32> = indices.iter().map(|&i| ep.state[i]).collect();
         let _ = state_pub.publish(State {
             header: Header::new(stamp, "world"),
@@ -163,7 +164,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     // there they delayed the state on its way to the nodes that act on it
     // (docs/BENCHMARKS.md, the ping-pong micro-benchmark).
     let publish_extras = |env: &FetchEnv| {
-        let stamp = Time::from_nanos((env.state().time * 1e9) as u64);
+        let stamp = sim_time(env);
         let _ = clock_pub.publish(Clock {
             clock: stamp.clone(),
         });

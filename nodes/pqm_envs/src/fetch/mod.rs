@@ -495,6 +495,12 @@ impl FetchEnv {
             .collect()
     }
 
+    /// Simulation time in seconds (what `state().time` holds, without
+    /// copying the state).
+    pub fn time(&self) -> f64 {
+        self.sim.time()
+    }
+
     /// The state to save (qpos, qvel, time, goal, mocap).
     pub fn state(&self) -> FetchState {
         FetchState {
