@@ -55,7 +55,7 @@ fn help_explains_every_training_flag() {
     }
     assert!(help.contains("DQN+HER") && help.contains("first"), "{help}");
     let top = ok(&["--help"]);
-    for cmd in ["train", "metric-accuracy", "bench", "study"] {
+    for cmd in ["train", "metric-accuracy", "evaluate", "bench", "study"] {
         assert!(top.contains(cmd), "--help lacks {cmd}");
     }
 }
@@ -406,4 +406,51 @@ fn fetch_metric_accuracy_compares_estimates_with_steps_taken() {
     let (first, last) = (rows.first().unwrap(), rows.last().unwrap());
     assert!(first.0 < last.0 && first.2 < last.2, "{csv}");
     assert!(is_png(&prefix.with_extension("png")));
+}
+
+/// `pqm evaluate` on the repository's checkpoints: many greedy episodes,
+/// success at the last step with its interval; PQM and DDPG alike.
+#[test]
+fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
+    let ckpt = |name: &str| format!("{}/../../checkpoints/{name}", env!("CARGO_MANIFEST_DIR"));
+    let rate = |out: &str| -> f64 {
+        out.lines()
+            .find_map(|l| l.strip_prefix("success_rate="))
+            .unwrap_or_else(|| panic!("no success_rate line: {out}"))
+            .parse()
+            .unwrap()
+    };
+    let reach = ok(&[
+        "evaluate",
+        "--run",
+        &ckpt("fetch-reach-pqm"),
+        "--episodes",
+        "20",
+    ]);
+    assert!(reach.contains("95% interval"), "{reach}");
+    assert!(rate(&reach) >= 0.9, "{reach}");
+    // The DDPG push checkpoint on 10 episodes: it moves the puck to the
+    // goal in most (an untrained policy: only when it starts there, ~10 %).
+    let push = ok(&[
+        "evaluate",
+        "--run",
+        &ckpt("fetch-push-ddpg"),
+        "--episodes",
+        "10",
+    ]);
+    assert!(push.starts_with("ddpg run"), "{push}");
+    assert!(rate(&push) >= 0.5, "{push}");
+    let err = fails(&[
+        "evaluate",
+        "--run",
+        &ckpt("fetch-reach-pqm"),
+        "--env",
+        "fetch-push",
+    ]);
+    assert!(
+        err.contains("trained on fetch-reach, not fetch-push"),
+        "{err}"
+    );
+    let err = fails(&["evaluate", "--run", "/nonexistent/run"]);
+    assert!(err.contains("/nonexistent/run/model/config.yaml"), "{err}");
 }

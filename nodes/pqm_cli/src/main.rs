@@ -4,6 +4,7 @@
 mod accuracy;
 mod bench;
 mod bench_suite;
+mod evaluate;
 mod plot;
 mod replay;
 mod ros;
@@ -33,6 +34,9 @@ enum Command {
     /// Compare the learned metric min_a f(s, s', a) with the true distance
     /// (paper figure 4): writes a CSV and a PNG.
     MetricAccuracy(accuracy::AccuracyArgs),
+    /// Success rate of a trained Fetch run (PQM or DDPG) on many fresh
+    /// greedy episodes, with its 95% interval.
+    Evaluate(evaluate::EvaluateArgs),
     /// Benchmarks (each prints figures; the last line is `steps_per_s=<n>`).
     Bench {
         #[command(subcommand)]
@@ -77,6 +81,7 @@ fn main() {
     let result = match cli.command {
         Command::Train(args) => train::run(*args),
         Command::MetricAccuracy(args) => accuracy::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),
         Command::Replay(args) => replay::run(args),

@@ -108,47 +108,107 @@ pub fn metric_accuracy(
     Ok(summarize(&estimates, &dist))
 }
 
-/// Figure 7: greedy episodes of `agent` in `env`; for each that reaches
-/// its goal, the estimated steps at its first state against the steps it
-/// took. Returns the table and the number of episodes that failed.
-pub fn episode_metric_accuracy(
-    agent: &crate::continuous::ContinuousPqm,
+/// How one greedy episode of a continuous-control agent went.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeOutcome {
+    /// The state and goal the episode started from.
+    pub start: Vec<f32>,
+    pub goal: Vec<f32>,
+    /// The goal already held at reset.
+    pub started_at_goal: bool,
+    /// Steps taken when the goal first held, if it ever did.
+    pub first_reached: Option<usize>,
+    /// The goal holds at the episode's last step: the HER baselines' (and
+    /// the training curves') definition of success.
+    pub success: bool,
+    /// The simulation went unstable and the episode was cut short.
+    pub unstable: bool,
+}
+
+/// `episodes` greedy episodes of `agent` in `env` (no exploration), each
+/// run to its full length so that both "reached at some step" and "holds
+/// at the last step" are known. With `hold_at_goal` (ours, not the
+/// paper's), whenever the goal holds the robot is held still
+/// ([`pqm_envs::GoalEnv::hold_action`]) instead of acting on the policy.
+pub fn greedy_episodes(
+    agent: &dyn crate::continuous::ContinuousAgent,
     env: &mut dyn pqm_envs::GoalEnv,
     episodes: usize,
+    hold_at_goal: bool,
     rng: &mut ChaCha8Rng,
-) -> Result<(Vec<DistanceRow>, usize)> {
-    use crate::continuous::ContinuousAgent;
-    let (mut estimates, mut taken, mut failed) = (Vec::new(), Vec::new(), 0usize);
+) -> Result<Vec<EpisodeOutcome>> {
+    let mut out = Vec::with_capacity(episodes);
     for _ in 0..episodes {
-        let (s0, g) = env.reset(rng);
-        if env.is_success(&s0, &g) {
-            continue; // already there: nothing to estimate
-        }
-        let h = agent.aim(&s0, &g)?;
-        let estimate = agent.estimate(&s0, &h)?[0];
-        let mut s = s0;
-        let mut reached = None;
+        let (start, goal) = env.reset(rng);
+        let started_at_goal = env.is_success(&start, &goal);
+        let (mut s, mut first_reached, mut success, mut unstable) =
+            (start.clone(), None, started_at_goal, false);
         for t in 0..env.episode_len() {
-            let a = ContinuousAgent::act(agent, &s, &g)?;
+            let mut a = agent.act(&s, &goal)?;
+            if hold_at_goal && env.is_success(&s, &goal) {
+                a = env.hold_action(&a).ok_or_else(|| {
+                    crate::CoreError::Config("this environment has no hold action".into())
+                })?;
+            }
             let step = env.step(&pqm_envs::Action::Continuous(a))?;
             if step.unstable.is_some() {
+                unstable = true;
+                success = false;
                 break;
             }
             s = step.state;
-            if step.success {
-                reached = Some(t + 1);
-                break;
+            success = step.success;
+            if success && first_reached.is_none() {
+                first_reached = Some(t + 1);
             }
         }
-        match reached {
+        out.push(EpisodeOutcome {
+            start,
+            goal,
+            started_at_goal,
+            first_reached,
+            success,
+            unstable,
+        });
+    }
+    Ok(out)
+}
+
+/// Figure 7 from greedy episodes of `agent` (see [`greedy_episodes`]): for
+/// each that did not start at its goal and reached it, the estimated steps
+/// `f(s0, h, a(s0, h))` at its first state, `h` the aimer's target, against
+/// the steps it took to first reach the goal. Returns the table and the
+/// number of episodes (not started at the goal) that never reached it.
+pub fn episode_metric_accuracy(
+    agent: &crate::continuous::ContinuousPqm,
+    outcomes: &[EpisodeOutcome],
+) -> Result<(Vec<DistanceRow>, usize)> {
+    let (mut estimates, mut taken, mut failed) = (Vec::new(), Vec::new(), 0usize);
+    for o in outcomes.iter().filter(|o| !o.started_at_goal) {
+        match o.first_reached {
             Some(t) => {
-                estimates.push(estimate);
+                let h = agent.aim(&o.start, &o.goal)?;
+                estimates.push(agent.estimate(&o.start, &h)?[0]);
                 taken.push(t);
             }
             None => failed += 1,
         }
     }
     Ok((summarize(&estimates, &taken), failed))
+}
+
+/// A binomial proportion's 95 % Wilson score interval: `successes` of `n`.
+pub fn wilson_interval(successes: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (successes as f64, n as f64);
+    let z = 1.959_963_984_540_054_f64;
+    let p = k / n;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
 #[cfg(test)]
@@ -186,5 +246,18 @@ mod tests {
             (rows[1].true_distance, rows[1].mean, rows[1].std),
             (3, 5.0, 0.0)
         );
+    }
+
+    #[test]
+    fn wilson_interval_matches_hand_computation() {
+        // 9 of 10: p = 0.9, z = 1.96; centre (0.9 + 0.19208) / 1.38415 =
+        // 0.78899, half 1.96 * sqrt(0.009 + 0.00096) / 1.38415 = 0.14132.
+        let (lo, hi) = wilson_interval(9, 10);
+        assert!((lo - 0.5958).abs() < 1e-3, "{lo}");
+        assert!((hi - 0.9821).abs() < 1e-3, "{hi}");
+        let (lo, hi) = wilson_interval(0, 50);
+        assert!(lo.abs() < 1e-12, "{lo}");
+        assert!((hi - 0.0713).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson_interval(0, 0), (0.0, 1.0));
     }
 }

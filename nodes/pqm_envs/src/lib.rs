@@ -98,4 +98,11 @@ pub trait GoalEnv: Send {
     fn step(&mut self, action: &Action) -> Result<Step, EnvError>;
     /// Whether `state` is in the goal `goal` (the task's coordinates match).
     fn is_success(&self, state: &[f32], goal: &[f32]) -> bool;
+    /// The action that keeps the robot where it is, from the one a policy
+    /// chose (Fetch: no gripper motion, the policy's finger command kept so
+    /// a held object stays held); `None` where the environment has no such
+    /// action (bit-flip).
+    fn hold_action(&self, _action: &[f32]) -> Option<Vec<f32>> {
+        None
+    }
 }

@@ -240,6 +240,36 @@ pub fn read_run_config(run: &Path) -> Result<ContinuousTrainConfig> {
     })
 }
 
+/// The learner saved in a Fetch run folder (`RUN/model/config.yaml` and
+/// `weights.safetensors`), for environments of `shape` and a task on the
+/// state coordinates `indices`. Of a PQM trained with one aimer per task,
+/// `aimer_task`'s aimer is the one loaded (see
+/// [`super::pqm::aimer_for`]). Errors name the file and what did not fit.
+pub fn load_run_agent(
+    run: &Path,
+    aimer_task: &str,
+    shape: ReplayShape,
+    indices: &[usize],
+    device: &Device,
+) -> Result<(ContinuousTrainConfig, Box<dyn ContinuousAgent>)> {
+    let config = read_run_config(run)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut agent = build_agent(&config, shape, indices, &mut rng, device)?;
+    let path = run.join("model").join("weights.safetensors");
+    let mut map = crate::checkpoint::load_tensors(&path, device)?;
+    let mismatch = |reason| {
+        CoreError::from(CheckpointError::Mismatch {
+            path: path.clone(),
+            reason,
+        })
+    };
+    if config.algo == Algo::Pqm {
+        map = super::pqm::aimer_for(&map, aimer_task).map_err(mismatch)?;
+    }
+    agent.load_weights(&map).map_err(mismatch)?;
+    Ok((config, agent))
+}
+
 /// The learner a configuration names, for states, actions and episodes of
 /// `shape` and a task constraining the state coordinates `indices`.
 pub fn build_agent(

@@ -736,6 +736,14 @@ fn mat2euler(m: &[f64]) -> [f64; 3] {
 }
 
 impl GoalEnv for FetchEnv {
+    fn hold_action(&self, action: &[f32]) -> Option<Vec<f32>> {
+        // Actions are (dx, dy, dz, fingers): the mocap moves by the delta,
+        // so a zero delta keeps the gripper in place.
+        let mut hold = action.to_vec();
+        hold[..3].fill(0.0);
+        Some(hold)
+    }
+
     fn state_dim(&self) -> usize {
         self.task.obs_dim()
     }
@@ -922,5 +930,26 @@ mod tests {
             a.step_f64(&[0.3, -0.2, 0.1, 1.0]).unwrap(),
             b.step_f64(&[0.3, -0.2, 0.1, 1.0]).unwrap()
         );
+    }
+
+    #[test]
+    fn the_hold_action_keeps_the_gripper_where_it_is_and_the_finger_command() {
+        let mut e = env(FetchTask::PickAndPlace);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        e.reset(&mut rng);
+        let moving = [0.8f32, -0.5, 0.6, -0.7];
+        let before = e.step(&Action::Continuous(moving.to_vec())).unwrap().state;
+        let hold = e.hold_action(&moving).unwrap();
+        assert_eq!(hold, vec![0.0, 0.0, 0.0, -0.7]);
+        let mut s = before.clone();
+        for _ in 0..10 {
+            s = e.step(&Action::Continuous(hold.clone())).unwrap().state;
+        }
+        let drift: f32 = (0..3)
+            .map(|i| (s[i] - before[i]).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        // The policy's motion would have moved it 10 x ~3 cm.
+        assert!(drift < 0.01, "gripper drifted {drift} m while held");
     }
 }

@@ -1,0 +1,140 @@
+//! `pqm evaluate`: the success rate of a trained Fetch run on many fresh
+//! greedy episodes, with its 95 % interval — the training curve's 10 test
+//! episodes per epoch cannot tell 0.8 from 0.9.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use pqm_core::curve::median_time_to_goal;
+use pqm_core::eval::{greedy_episodes, wilson_interval};
+use pqm_core::replay::ReplayShape;
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::{ActionSpace, GoalEnv};
+use rand::SeedableRng;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// A Fetch run folder written by `pqm train` or trainer_node (holds
+    /// model/config.yaml and model/weights.safetensors); PQM or DDPG.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Environment to evaluate on (default: the one the run trained on).
+    /// A PQM trained with several tasks' aimers uses this task's aimer.
+    #[arg(long)]
+    pub env: Option<String>,
+    /// Number of greedy test episodes (no exploration).
+    #[arg(long, default_value_t = 200)]
+    pub episodes: usize,
+    /// Seed of the episodes' initial states and goals.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Hold the arm still (no gripper motion, the policy's finger command
+    /// kept) at every step where the goal already holds, instead of acting
+    /// on the policy. Ours, not the paper's: it separates "gets the object
+    /// there" from "leaves it there"; the training curves never use it.
+    #[arg(long)]
+    pub hold_at_goal: bool,
+    /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+}
+
+pub fn run(args: EvaluateArgs) -> Result<()> {
+    crate::set_compute_threads(1);
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let trained = pqm_core::continuous::trainer::read_run_config(&args.run)?;
+    let env_name = args.env.clone().unwrap_or(trained.env.clone());
+    let task = FetchTask::parse(&env_name)?;
+    let tasks: Vec<String> = std::iter::once(trained.env.clone())
+        .chain(
+            trained
+                .extra_tasks
+                .iter()
+                .map(|t| pqm_nodes::trainer_node::env_of_task(t)),
+        )
+        .collect();
+    if !tasks.contains(&env_name) {
+        bail!(
+            "run {} was trained on {}, not {env_name}: a run is evaluated on its own environments",
+            args.run.display(),
+            tasks.join(", ")
+        );
+    }
+    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    let ActionSpace::Continuous(action_dim) = env.action_space() else {
+        unreachable!("Fetch actions are continuous")
+    };
+    let indices = env.task().indices.clone();
+    let shape = ReplayShape {
+        state_dim: env.state_dim(),
+        action_dim,
+        goal_dim: indices.len(),
+        episode_len: env.episode_len(),
+    };
+    let (config, agent) = pqm_core::continuous::trainer::load_run_agent(
+        &args.run,
+        &pqm_nodes::sim_node::task_of_env(&env_name),
+        shape,
+        &indices,
+        &candle_core::Device::Cpu,
+    )
+    .with_context(|| format!("cannot load run {}", args.run.display()))?;
+    let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
+        indicatif::ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} episodes {eta}")
+            .expect("valid template"),
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let mut outcomes = Vec::with_capacity(args.episodes);
+    for _ in 0..args.episodes {
+        outcomes.extend(greedy_episodes(
+            agent.as_ref(),
+            &mut env,
+            1,
+            args.hold_at_goal,
+            &mut rng,
+        )?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let n = outcomes.len();
+    let count = |f: &dyn Fn(&pqm_core::eval::EpisodeOutcome) -> bool| {
+        outcomes.iter().filter(|o| f(o)).count()
+    };
+    let success = count(&|o| o.success);
+    let at_start = count(&|o| o.started_at_goal);
+    let moving: Vec<_> = outcomes.iter().filter(|o| !o.started_at_goal).collect();
+    let reached = moving.iter().filter(|o| o.first_reached.is_some()).count();
+    let moved_success = moving.iter().filter(|o| o.success).count();
+    let unstable = count(&|o| o.unstable);
+    let (lo, hi) = wilson_interval(success, n);
+    let (mlo, mhi) = wilson_interval(moved_success, moving.len());
+    let median = median_time_to_goal(outcomes.iter().map(|o| o.first_reached), env.episode_len());
+    let hidden = match config.algo {
+        pqm_core::agent::Algo::Ddpg => &config.ddpg.hidden,
+        _ => &config.pqm.hidden,
+    };
+    println!(
+        "{} run {} (hidden {hidden:?}, trained on {}), {n} greedy episodes of {env_name}, seed {}{}",
+        config.algo.name(),
+        args.run.display(),
+        config.env,
+        args.seed,
+        if args.hold_at_goal { ", holding still at the goal" } else { "" }
+    );
+    println!(
+        "success at the last step: {success}/{n} = {:.3} (95% interval {lo:.3}-{hi:.3})",
+        success as f64 / n as f64
+    );
+    println!(
+        "  of the {} episodes not starting at the goal: {moved_success} succeed = {:.3} (95% interval {mlo:.3}-{mhi:.3}); {reached} reach the goal at some step",
+        moving.len(),
+        moved_success as f64 / moving.len().max(1) as f64
+    );
+    println!(
+        "started at the goal: {at_start}; simulation unstable: {unstable}; median time to goal: {median} steps"
+    );
+    println!("success_rate={:.4}", success as f64 / n as f64);
+    Ok(())
+}
