@@ -282,7 +282,7 @@ fn weights_swap_without_dropping_a_step_and_bad_weights_are_refused() {
             aimer_hidden: vec![32],
             ..ContinuousPqmConfig::default()
         };
-        weights_bytes(&Model::fresh(task, config, seed).unwrap().agent).unwrap()
+        weights_bytes(Model::fresh(task, config, seed).unwrap().agent()).unwrap()
     };
     let good = small(32, 7);
     let mut truncated = good.clone();

@@ -560,7 +560,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     assert_ne!(w("aimer@push.0.weight"), w("aimer@pick_and_place.0.weight"));
     let pnp = Model::load(&ckpt, FetchTask::PickAndPlace, Some("pick_and_place")).unwrap();
     let served: pqm_core::checkpoint::TensorMap =
-        pqm_core::continuous::ContinuousAgent::weights(&pnp.agent)
+        pqm_core::continuous::ContinuousAgent::weights(pnp.agent())
             .unwrap()
             .into_iter()
             .collect();

@@ -6,10 +6,10 @@
 //! met at reset skipped) and the weights under OUT_DIR/model/ (a run folder
 //! `pqm metric-accuracy` and `push_probe` read). With STEPS = 0 it only
 //! counts the buffer's episodes in which the puck moved more than 5 cm
-//! (cumulative, per 1600 episodes).
+//! (cumulative, per 1600 episodes, oldest stored episode first).
 //!
 //! usage: offline_pqm SOURCE_RUN PQM_YAML STEPS OUT_DIR [FIRST_EPISODES]
-//! (FIRST_EPISODES: keep only the source's first that many episodes)
+//! (FIRST_EPISODES: keep only the source's oldest that many stored episodes)
 //! (PQM_YAML: the `pqm:` section, as for `pqm train --pqm-config`)
 use anyhow::Result;
 use pqm_core::checkpoint::{load_tensors_with_metadata, save_tensors};
@@ -54,7 +54,7 @@ fn main() -> Result<()> {
     if let Some(first) = args.get(5) {
         let first: usize = first.parse()?;
         let mut kept = ReplayBuffer::new(shape, 1_000_000, 4.0, vec![3, 4, 5]);
-        for e in 0..first.min(buffer.episodes()) {
+        for e in buffer.oldest_first().take(first) {
             kept.push(&episode(&buffer, e));
         }
         buffer = kept;
@@ -62,14 +62,14 @@ fn main() -> Result<()> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?;
     let mut moved = 0;
-    for e in 0..buffer.episodes() {
+    for (k, e) in buffer.oldest_first().enumerate() {
         let ep = episode(&buffer, e);
         let d: f32 = (3..6)
             .map(|i| (ep.states[50 * 25 + i] - ep.states[i]).powi(2))
             .sum::<f32>()
             .sqrt();
         moved += (d > 0.05) as usize;
-        if (e + 1) % 1600 == 0 {
+        if (k + 1) % 1600 == 0 {
             print!("{moved} ");
         }
         pqm.observe(&ep);

@@ -30,7 +30,7 @@ fn main() -> Result<()> {
     let (pqm_run, ddpg_run, n) = (&args[1], &args[2], args[3].parse::<usize>()?);
     let task = FetchTask::parse("fetch-push")?;
     let model = pqm_nodes::model::Model::load(Path::new(pqm_run), task, None)?;
-    let pqm = &model.agent;
+    let pqm = model.agent();
     let text = std::fs::read_to_string(Path::new(ddpg_run).join("model/config.yaml"))?;
     let cfg: ContinuousTrainConfig = serde_norway::from_str(&text)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);

@@ -102,8 +102,8 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
     let episodes = args.samples.unwrap_or(200);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let outcomes =
-        pqm_core::eval::greedy_episodes(&model.agent, &mut env, episodes, false, &mut rng)?;
-    let (rows, failed) = pqm_core::eval::episode_metric_accuracy(&model.agent, &outcomes)?;
+        pqm_core::eval::greedy_episodes(model.agent(), &mut env, episodes, false, &mut rng)?;
+    let (rows, failed) = pqm_core::eval::episode_metric_accuracy(model.agent(), &outcomes)?;
     if rows.is_empty() {
         bail!(
             "no test episode of {} reached its goal ({failed} failed): nothing to compare",

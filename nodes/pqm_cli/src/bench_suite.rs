@@ -85,7 +85,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
                 let a = if dense {
                     fast.act_toward(&s, &fast.aim(&s, &g))
                 } else {
-                    model.agent.act_toward(&s, &model.agent.aim(&s, &g)?)?
+                    model.agent().act_toward(&s, &model.agent().aim(&s, &g)?)?
                 };
                 inference.push(t.elapsed().as_secs_f64() * 1e6);
                 s = env.step(&Action::Continuous(a))?.state;

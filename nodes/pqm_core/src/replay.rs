@@ -195,6 +195,17 @@ impl ReplayBuffer {
         self.len
     }
 
+    /// The stored episodes' slots from the oldest to the newest (after the
+    /// buffer has wrapped, slot order is not the order of arrival).
+    pub fn oldest_first(&self) -> impl Iterator<Item = usize> + '_ {
+        let start = if self.len < self.max_episodes {
+            0
+        } else {
+            self.next
+        };
+        (0..self.len).map(move |k| (start + k) % self.max_episodes.max(1))
+    }
+
     /// Most episodes kept before the oldest is overwritten.
     pub fn max_episodes(&self) -> usize {
         self.max_episodes
@@ -456,6 +467,18 @@ mod tests {
             });
         }
         b
+    }
+
+    #[test]
+    fn oldest_first_is_the_order_of_arrival_before_and_after_wrapping() {
+        let goals =
+            |b: &ReplayBuffer| -> Vec<f32> { b.oldest_first().map(|e| b.goal(e)[0]).collect() };
+        assert_eq!(goals(&buffer(3, 3, 15)), vec![-1.0, -2.0, -3.0]);
+        // 7 episodes into 5 slots (15 transitions): episodes 2..=6 remain, slot 0 holds 5.
+        let wrapped = buffer(7, 3, 15);
+        assert_eq!(wrapped.goal(0)[0], -6.0);
+        assert_eq!(goals(&wrapped), vec![-3.0, -4.0, -5.0, -6.0, -7.0]);
+        assert_eq!(goals(&buffer(5, 3, 15)), vec![-1.0, -2.0, -3.0, -4.0, -5.0]);
     }
 
     #[test]

@@ -65,7 +65,7 @@ fn take_goals(
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let mut model = Model::from_params(&p, Some(p.str("task")))?;
-    let (d, _, dg) = model.agent.dims();
+    let (d, _, dg) = model.agent().dims();
     let policy = GoalPolicy::from_params(&p, p.str("task"), dg);
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;

@@ -48,7 +48,9 @@ pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
 
 /// A served continuous PQM and the version of its weights.
 pub struct Model {
-    pub agent: ContinuousPqm,
+    /// Read through [`Model::agent`]: weights change only through this
+    /// type, which re-takes `fast` each time.
+    agent: ContinuousPqm,
     /// `agent`'s snapshot for the control loop's single-sample inference,
     /// taken again whenever weights are loaded or swapped in.
     fast: PqmInference,
@@ -59,6 +61,12 @@ pub struct Model {
 }
 
 impl Model {
+    /// The served networks (read-only: weights change through
+    /// [`Model::apply`] and the loaders, which keep the fast snapshot in step).
+    pub fn agent(&self) -> &ContinuousPqm {
+        &self.agent
+    }
+
     /// From the node's parameters: the `weights` run folder, or fresh
     /// networks; `aimer_task` for an aimer_node.
     pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {

@@ -101,7 +101,7 @@ pub fn check_state(s: &State, dim: usize) -> Result<(), String> {
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let mut model = Model::from_params(&p, None)?;
-    let (d, da, _) = model.agent.dims();
+    let (d, da, _) = model.agent().dims();
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
