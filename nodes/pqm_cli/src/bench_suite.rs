@@ -1,8 +1,8 @@
 //! `pqm bench suite`: the node suite's latencies on loopback against the
 //! same control loop in one process.
 //!
-//! - in process: FetchReach step + aimer `h(s, g)` + actor `a(s, h)` per
-//!   step, the networks of `--weights`, through candle (as the offline
+//! - in process: a Fetch step (the task `--weights` was trained on) +
+//!   aimer `h(s, g)` + actor `a(s, h)` per step, the networks of `--weights`, through candle (as the offline
 //!   trainer's rollouts) and through the plain-array snapshot the nodes
 //!   serve: steps per second; ratios are against the faster of the two;
 //! - nodes: `fetch_sim` (lockstep) + `aimer_node` + `pqm_node` as separate
@@ -32,7 +32,9 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, Args)]
 pub struct SuiteArgs {
-    /// Run folder whose networks drive the arm (FetchReach).
+    /// Run folder whose networks drive the arm; the benchmark runs the
+    /// Fetch task it was trained on (e.g. checkpoints/fetch-push-pqm, what
+    /// the suite serves by default).
     #[arg(long, default_value = "checkpoints/fetch-reach-pqm")]
     pub weights: PathBuf,
     /// Episodes of 50 steps through the nodes.
@@ -66,8 +68,11 @@ fn field(log: &str, key: &str) -> Option<f64> {
 }
 
 pub fn run(args: SuiteArgs) -> Result<()> {
-    let task = FetchTask::Reach;
-    let model = Model::load(&args.weights, task, Some("reach"))?;
+    let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
+    let task = FetchTask::parse(&env_name)?;
+    let task_name = pqm_nodes::sim_node::task_of_env(&env_name);
+    let model = Model::load(&args.weights, task, Some(&task_name))?;
+    println!("{env_name}, networks of {}", args.weights.display());
     let assets = find_assets(None)?;
     // In process.
     let mut env = FetchEnv::new(task, &assets)?;
@@ -108,6 +113,8 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         .ok_or_else(|| anyhow!("no binary folder"))?;
     let dir = tempfile::tempdir()?;
     let weights = format!("weights:={}", args.weights.display());
+    let env_param = format!("env:={env_name}");
+    let task_param = format!("task:={task_name}");
     let spawn = |name: &str, extra: &[&str]| -> Result<std::process::Child> {
         let log = std::fs::File::create(dir.path().join(format!("{name}.log")))?;
         let mut cmd = Command::new(bin.join(name));
@@ -130,7 +137,10 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         let _ = child.wait();
     };
     let episodes = format!("max_episodes:={}", args.episodes + 1);
-    let mut aimer = spawn("aimer_node", &["-p", &weights, "-p", "task:=reach"])?;
+    let mut aimer = spawn(
+        "aimer_node",
+        &["-p", &weights, "-p", &env_param, "-p", &task_param],
+    )?;
     let mut rate = 0.0;
     for (mode, extra) in [
         ("this step's target", &[][..]),
@@ -144,13 +154,15 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             ][..],
         ),
     ] {
-        let mut pqm_args = vec!["-p", weights.as_str()];
+        let mut pqm_args = vec!["-p", weights.as_str(), "-p", env_param.as_str()];
         pqm_args.extend_from_slice(extra);
         let mut pqm = spawn("pqm_node", &pqm_args)?;
         std::thread::sleep(Duration::from_secs(2));
         let mut sim = spawn(
             "fetch_sim",
             &[
+                "-p",
+                &env_param,
                 "-p",
                 "clock_mode:=lockstep",
                 "-p",
@@ -197,7 +209,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let state_pub = client.publisher::<State>(&topics::STATE)?;
     let goal_pub = client.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = client.subscription::<Target>(&topics::TARGET)?;
-    let (s, _) = env.reset(&mut rng);
+    let (s, g) = env.reset(&mut rng);
     let state = State {
         episode: 1,
         observation: s,
@@ -210,10 +222,11 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     while lat.len() < args.goals && Instant::now() < deadline {
         i += 1;
         let _ = state_pub.publish(state.clone());
-        let values = vec![1.2 + 0.001 * (i % 200) as f64, 0.75, 0.5];
+        let mut values: Vec<f64> = g.iter().map(|&x| f64::from(x)).collect();
+        values[0] += 0.001 * (i % 200) as f64;
         let sent = Instant::now();
         let _ = goal_pub.publish(Goal {
-            task: "reach".into(),
+            task: task_name.clone(),
             values: values.clone(),
             ..Default::default()
         });
