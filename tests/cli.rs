@@ -55,7 +55,14 @@ fn help_explains_every_training_flag() {
     }
     assert!(help.contains("DQN+HER") && help.contains("first"), "{help}");
     let top = ok(&["--help"]);
-    for cmd in ["train", "metric-accuracy", "evaluate", "bench", "study"] {
+    for cmd in [
+        "train",
+        "metric-accuracy",
+        "evaluate",
+        "compare",
+        "bench",
+        "study",
+    ] {
         assert!(top.contains(cmd), "--help lacks {cmd}");
     }
 }
@@ -453,4 +460,55 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
     );
     let err = fails(&["evaluate", "--run", "/nonexistent/run"]);
     assert!(err.contains("/nonexistent/run/model/config.yaml"), "{err}");
+}
+
+/// `pqm compare` draws several runs' curves on one plot (figure 6) and
+/// prints each run's mean and best success over the epochs it keeps.
+#[test]
+fn compare_overlays_runs_and_summarises_their_first_epochs() {
+    let dir = tempfile::tempdir().unwrap();
+    let header =
+        "epoch,env_steps,opt_steps,success_rate,median_time_to_goal,value_loss,aimer_loss,wall_s";
+    for (name, rates) in [("a", [0.1, 0.3, 0.9]), ("b", [0.0, 0.0, 0.2])] {
+        let run = dir.path().join(name);
+        std::fs::create_dir_all(&run).unwrap();
+        let mut csv = format!("{header}\n");
+        for (i, r) in rates.iter().enumerate() {
+            csv.push_str(&format!("{},0,0,{r},50.0,1.0,1.0,1.0\n", i + 1));
+        }
+        std::fs::write(run.join("curve.csv"), csv).unwrap();
+    }
+    let png = dir.path().join("fig6.png");
+    let arg = |name: &str| format!("{name}={}", dir.path().join(name).display());
+    let out = ok(&[
+        "compare",
+        "--run",
+        &arg("a"),
+        "--run",
+        &arg("b"),
+        "--epochs",
+        "2",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    // The first two epochs only: a's 0.9 is cut.
+    assert!(out.contains("a 2 0.200 0.30"), "{out}");
+    assert!(out.contains("b 2 0.000 0.00"), "{out}");
+    assert!(is_png(&png));
+    let err = fails(&[
+        "compare",
+        "--run",
+        "nolabel",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(err.contains("LABEL=RUN_DIR"), "{err}");
+    let err = fails(&[
+        "compare",
+        "--run",
+        "x=/nonexistent",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(err.contains("/nonexistent/curve.csv"), "{err}");
 }

@@ -4,6 +4,7 @@
 mod accuracy;
 mod bench;
 mod bench_suite;
+mod compare;
 mod evaluate;
 mod plot;
 mod replay;
@@ -37,6 +38,9 @@ enum Command {
     /// Success rate of a trained Fetch run (PQM or DDPG) on many fresh
     /// greedy episodes, with its 95% interval.
     Evaluate(evaluate::EvaluateArgs),
+    /// Several runs' learning curves on one plot (figure 6), with each
+    /// run's mean and best test success.
+    Compare(compare::CompareArgs),
     /// Benchmarks (each prints figures; the last line is `steps_per_s=<n>`).
     Bench {
         #[command(subcommand)]
@@ -82,6 +86,7 @@ fn main() {
         Command::Train(args) => train::run(*args),
         Command::MetricAccuracy(args) => accuracy::run(args),
         Command::Evaluate(args) => evaluate::run(args),
+        Command::Compare(args) => compare::run(args),
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),
         Command::Replay(args) => replay::run(args),
