@@ -123,7 +123,7 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
         &[("successful test episodes".to_string(), rows.clone())],
     )?;
     let reached: usize = rows.iter().map(|r| r.count).sum();
-    let at_goal = episodes.saturating_sub(reached + failed);
+    let at_goal = outcomes.iter().filter(|o| o.started_at_goal).count();
     println!(
         "steps_taken count mean_estimate std_estimate   ({episodes} episodes: {at_goal} start at the goal, {reached} of the other {} reach it, {failed} fail)",
         reached + failed

@@ -1,6 +1,6 @@
 //! `pqm compare`: several runs' learning curves on one plot (the paper's
 //! figure 6: PQM with transfer against DDPG+HER and PQM from scratch), with
-//! each run's summed test successes over the epochs shown.
+//! each run's mean and best test success over the epochs shown.
 
 use crate::plot;
 use anyhow::{bail, Context, Result};

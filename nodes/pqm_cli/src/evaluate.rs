@@ -6,9 +6,8 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use pqm_core::curve::median_time_to_goal;
 use pqm_core::eval::{greedy_episodes, wilson_interval};
-use pqm_core::replay::ReplayShape;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
-use pqm_envs::{ActionSpace, GoalEnv};
+use pqm_envs::GoalEnv;
 use rand::SeedableRng;
 use std::path::PathBuf;
 
@@ -47,14 +46,7 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let trained = pqm_core::continuous::trainer::read_run_config(&args.run)?;
     let env_name = args.env.clone().unwrap_or(trained.env.clone());
     let task = FetchTask::parse(&env_name)?;
-    let tasks: Vec<String> = std::iter::once(trained.env.clone())
-        .chain(
-            trained
-                .extra_tasks
-                .iter()
-                .map(|t| pqm_nodes::trainer_node::env_of_task(t)),
-        )
-        .collect();
+    let tasks = pqm_nodes::model::trained_envs(&trained);
     if !tasks.contains(&env_name) {
         bail!(
             "run {} was trained on {}, not {env_name}: a run is evaluated on its own environments",
@@ -63,18 +55,11 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         );
     }
     let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
-    let ActionSpace::Continuous(action_dim) = env.action_space() else {
-        unreachable!("Fetch actions are continuous")
-    };
+    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &env_name)?;
     let indices = env.task().indices.clone();
-    let shape = ReplayShape {
-        state_dim: env.state_dim(),
-        action_dim,
-        goal_dim: indices.len(),
-        episode_len: env.episode_len(),
-    };
-    let (config, agent) = pqm_core::continuous::trainer::load_run_agent(
+    let agent = pqm_core::continuous::trainer::load_run_agent(
         &args.run,
+        &trained,
         &pqm_nodes::sim_node::task_of_env(&env_name),
         shape,
         &indices,
@@ -111,15 +96,15 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let (lo, hi) = wilson_interval(success, n);
     let (mlo, mhi) = wilson_interval(moved_success, moving.len());
     let median = median_time_to_goal(outcomes.iter().map(|o| o.first_reached), env.episode_len());
-    let hidden = match config.algo {
-        pqm_core::agent::Algo::Ddpg => &config.ddpg.hidden,
-        _ => &config.pqm.hidden,
+    let hidden = match trained.algo {
+        pqm_core::agent::Algo::Ddpg => &trained.ddpg.hidden,
+        _ => &trained.pqm.hidden,
     };
     println!(
         "{} run {} (hidden {hidden:?}, trained on {}), {n} greedy episodes of {env_name}, seed {}{}",
-        config.algo.name(),
+        trained.algo.name(),
         args.run.display(),
-        config.env,
+        trained.env,
         args.seed,
         if args.hold_at_goal { ", holding still at the goal" } else { "" }
     );

@@ -46,6 +46,14 @@ pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
     }
 }
 
+/// The Fetch environments a run trained on: its `env` and those of its
+/// `extra_tasks` (a trainer_node run with one aimer per task).
+pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec<String> {
+    std::iter::once(config.env.clone())
+        .chain(config.extra_tasks.iter().map(|t| env_of_task(t)))
+        .collect()
+}
+
 /// A served continuous PQM and the version of its weights.
 pub struct Model {
     /// Read through [`Model::agent`]: weights change only through this
@@ -105,9 +113,7 @@ impl Model {
     pub fn load(run: &Path, task: FetchTask, aimer_task: Option<&str>) -> Result<Self> {
         let config = pqm_core::continuous::trainer::read_run_config(run)
             .map_err(|e| anyhow!("weights: {e}"))?;
-        let trained: Vec<String> = std::iter::once(config.env.clone())
-            .chain(config.extra_tasks.iter().map(|t| env_of_task(t)))
-            .collect();
+        let trained = trained_envs(&config);
         if !trained.iter().any(|e| e == task.name()) {
             anyhow::bail!(
                 "weights: {} was trained on {}, this node runs {}",

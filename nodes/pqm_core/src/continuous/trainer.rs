@@ -240,21 +240,38 @@ pub fn read_run_config(run: &Path) -> Result<ContinuousTrainConfig> {
     })
 }
 
-/// The learner saved in a Fetch run folder (`RUN/model/config.yaml` and
-/// `weights.safetensors`), for environments of `shape` and a task on the
-/// state coordinates `indices`. Of a PQM trained with one aimer per task,
-/// `aimer_task`'s aimer is the one loaded (see
-/// [`super::pqm::aimer_for`]). Errors name the file and what did not fit.
+/// What a continuous-control learner stores of `env`'s episodes (`name`
+/// for the error when its actions are discrete).
+pub fn continuous_shape(env: &dyn GoalEnv, name: &str) -> Result<ReplayShape> {
+    let ActionSpace::Continuous(action_dim) = env.action_space() else {
+        return Err(CoreError::Config(format!(
+            "`{name}` has discrete actions: use the bit-flip learners"
+        )));
+    };
+    Ok(ReplayShape {
+        state_dim: env.state_dim(),
+        action_dim,
+        goal_dim: env.task().indices.len(),
+        episode_len: env.episode_len(),
+    })
+}
+
+/// The learner `config` (see [`read_run_config`]) describes, with the
+/// weights of the run folder `run` (`RUN/model/weights.safetensors`), for
+/// environments of `shape` and a task on the state coordinates `indices`.
+/// Of a PQM trained with one aimer per task, `aimer_task`'s aimer is the
+/// one loaded (see [`super::pqm::aimer_for`]). Errors name the file and
+/// what did not fit.
 pub fn load_run_agent(
     run: &Path,
+    config: &ContinuousTrainConfig,
     aimer_task: &str,
     shape: ReplayShape,
     indices: &[usize],
     device: &Device,
-) -> Result<(ContinuousTrainConfig, Box<dyn ContinuousAgent>)> {
-    let config = read_run_config(run)?;
+) -> Result<Box<dyn ContinuousAgent>> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut agent = build_agent(&config, shape, indices, &mut rng, device)?;
+    let mut agent = build_agent(config, shape, indices, &mut rng, device)?;
     let path = run.join("model").join("weights.safetensors");
     let mut map = crate::checkpoint::load_tensors(&path, device)?;
     let mismatch = |reason| {
@@ -267,7 +284,7 @@ pub fn load_run_agent(
         map = super::pqm::aimer_for(&map, aimer_task).map_err(mismatch)?;
     }
     agent.load_weights(&map).map_err(mismatch)?;
-    Ok((config, agent))
+    Ok(agent)
 }
 
 /// The learner a configuration names, for states, actions and episodes of
@@ -359,22 +376,11 @@ impl ContinuousTrainer {
             .map(|_| make_env())
             .collect::<Result<Vec<_>>>()?;
         let probe = &envs[0];
-        let ActionSpace::Continuous(action_dim) = probe.action_space() else {
-            return Err(CoreError::Config(format!(
-                "`{}` has discrete actions: use the bit-flip learners",
-                config.env
-            )));
-        };
-        let (d, t_len) = (probe.state_dim(), probe.episode_len());
+        let shape = continuous_shape(probe.as_ref(), &config.env)?;
+        let action_dim = shape.action_dim;
         let indices = probe.task().indices.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let test_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7e57_7e57_7e57_7e57);
-        let shape = ReplayShape {
-            state_dim: d,
-            action_dim,
-            goal_dim: indices.len(),
-            episode_len: t_len,
-        };
         let agent = build_agent(&config, shape, &indices, &mut rng, device)?;
         let buffer = config.replay_buffer(shape, indices);
         Ok(Self {
