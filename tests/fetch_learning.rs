@@ -3,7 +3,7 @@
 
 use candle_core::Device;
 use pqm_core::continuous::trainer::EnvFactory;
-use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer};
+use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
 use pqm_core::Algo;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
@@ -120,8 +120,13 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
         }
         first.save(dir.path()).unwrap();
         drop(first);
-        let mut second =
-            ContinuousTrainer::resume(dir.path(), None, &factory, &Device::Cpu).unwrap();
+        let mut second = ContinuousTrainer::resume(
+            dir.path(),
+            ResumeOverrides::default(),
+            &factory,
+            &Device::Cpu,
+        )
+        .unwrap();
         assert_eq!(second.epoch(), 2);
         for _ in 0..2 {
             second.run_epoch().unwrap();
@@ -146,6 +151,95 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
     }
 }
 
+/// The largest change of any trained weight (normalisers and the target
+/// networks, which follow by polyak averaging, left out)
+/// between two snapshots of the same run.
+fn largest_weight_change(before: &ContinuousTrainer, after: &ContinuousTrainer) -> f64 {
+    let flat = |t: &ContinuousTrainer| -> Vec<(String, Vec<f64>)> {
+        let mut v: Vec<(String, Vec<f64>)> = t
+            .agent()
+            .weights()
+            .unwrap()
+            .into_iter()
+            .filter(|(name, _)| !name.contains("norm") && !name.contains("target"))
+            .map(|(name, tensor)| {
+                let values = tensor
+                    .flatten_all()
+                    .unwrap()
+                    .to_dtype(candle_core::DType::F64)
+                    .unwrap()
+                    .to_vec1::<f64>()
+                    .unwrap();
+                (name, values)
+            })
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let (a, b) = (flat(before), flat(after));
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(&b)
+        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+        .fold(0.0, f64::max)
+}
+
+/// `--resume --lr`: the new rate drives the optimiser from the next epoch
+/// on (a rate near 0 leaves the networks where they were, the run's own
+/// rate moves them), is recorded in the configuration, and an invalid rate
+/// is refused with the field named.
+#[test]
+fn a_resumed_run_can_step_its_learning_rate() {
+    for algo in [Algo::Pqm, Algo::Ddpg] {
+        let mut c = small(algo, 3);
+        c.cycles_per_epoch = 2;
+        c.opt_steps_per_cycle = 5;
+        c.test_episodes = 1;
+        let factory = reach_factory();
+        let dir = tempfile::tempdir().unwrap();
+        let mut first = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
+        first.run_epoch().unwrap();
+        first.save(dir.path()).unwrap();
+        let resume = |lr: Option<f64>| {
+            ContinuousTrainer::resume(
+                dir.path(),
+                ResumeOverrides { epochs: None, lr },
+                &factory,
+                &Device::Cpu,
+            )
+        };
+        let mut same = resume(None).unwrap();
+        let mut slow = resume(Some(1e-12)).unwrap();
+        assert!(same.config().lr_steps.is_empty());
+        assert_eq!(
+            slow.config().lr_steps,
+            vec![LrStep {
+                from_epoch: 2,
+                lr: 1e-12
+            }]
+        );
+        let lr = match algo {
+            Algo::Ddpg => slow.config().ddpg.adam.lr,
+            _ => slow.config().pqm.adam.lr,
+        };
+        assert_eq!(lr, 1e-12, "{algo:?}");
+        same.run_epoch().unwrap();
+        slow.run_epoch().unwrap();
+        let moved = largest_weight_change(&first, &same);
+        let held = largest_weight_change(&first, &slow);
+        assert!(
+            moved > 1e-4,
+            "{algo:?}: the run's own rate moved weights by {moved}"
+        );
+        assert!(held < 1e-9, "{algo:?}: rate 1e-12 moved weights by {held}");
+        let err = resume(Some(0.0)).err().unwrap().to_string();
+        assert!(
+            err.contains("adam.lr") && err.contains("0 < lr <= 1"),
+            "{err}"
+        );
+    }
+}
+
 /// A damaged resume file is refused with its path named, and nothing is
 /// started from it.
 #[test]
@@ -161,19 +255,29 @@ fn a_corrupt_resume_file_is_refused() {
     let path = pqm_core::continuous::trainer::resume_path(dir.path());
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-    let err = ContinuousTrainer::resume(dir.path(), None, &factory, &Device::Cpu)
-        .err()
-        .expect("a truncated resume file must be refused")
-        .to_string();
+    let err = ContinuousTrainer::resume(
+        dir.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .err()
+    .expect("a truncated resume file must be refused")
+    .to_string();
     assert!(
         err.contains("resume.safetensors") && err.contains("corrupt"),
         "{err}"
     );
     let missing = tempfile::tempdir().unwrap();
-    let err = ContinuousTrainer::resume(missing.path(), None, &factory, &Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = ContinuousTrainer::resume(
+        missing.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .err()
+    .unwrap()
+    .to_string();
     assert!(err.contains("does not exist"), "{err}");
 }
 

@@ -111,6 +111,12 @@ pub struct TrainArgs {
     /// to count as moved for --moved-share.
     #[arg(long, default_value_t = 0.05)]
     pub moved_min_motion: f32,
+    /// Fetch: Adam learning rate of every network (default 1e-3, the HER
+    /// baselines'). With --resume, a step to this rate from the run's next
+    /// epoch on, for a run whose curve oscillates; the optimiser moments
+    /// carry over and config.yaml records the step (`lr_steps`).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,

@@ -6,7 +6,9 @@ use crate::train::{default_workers, in_parallel, TrainArgs};
 use anyhow::{bail, Context, Result};
 use indicatif::ProgressBar;
 use pqm_core::continuous::trainer::{resume_path, EnvFactory};
-use pqm_core::continuous::{ContinuousPqmConfig, ContinuousTrainConfig, ContinuousTrainer};
+use pqm_core::continuous::{
+    ContinuousPqmConfig, ContinuousTrainConfig, ContinuousTrainer, ResumeOverrides,
+};
 use pqm_core::curve::{write_csv, EpochRecord};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
@@ -27,7 +29,7 @@ struct FetchJob {
 
 enum Start {
     New(Box<ContinuousTrainConfig>),
-    Resume(Option<usize>),
+    Resume(ResumeOverrides),
 }
 
 pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
@@ -77,7 +79,10 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             FetchJob {
                 label,
                 out,
-                start: Start::Resume(args.epochs),
+                start: Start::Resume(ResumeOverrides {
+                    epochs: args.epochs,
+                    lr: args.lr,
+                }),
                 epochs: args.epochs.unwrap_or(0),
                 transfer: None,
             }
@@ -110,6 +115,10 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             }
             if let Some(n) = args.test_episodes {
                 config.test_episodes = n;
+            }
+            if let Some(lr) = args.lr {
+                config.pqm.adam.lr = lr;
+                config.ddpg.adam.lr = lr;
             }
             if let Some(h) = &args.hidden {
                 config.pqm.hidden = h.clone();
@@ -180,8 +189,14 @@ fn train_one(
             }
             trainer
         }
-        Start::Resume(epochs) => ContinuousTrainer::resume(&job.out, *epochs, factory, device)
-            .with_context(|| format!("cannot resume {}", job.out.display()))?,
+        Start::Resume(overrides) => {
+            let trainer = ContinuousTrainer::resume(&job.out, *overrides, factory, device)
+                .with_context(|| format!("cannot resume {}", job.out.display()))?;
+            if let Some(lr) = overrides.lr {
+                tracing::info!(run = %job.label, from_epoch = trainer.epoch() + 1, lr, "learning rate stepped");
+            }
+            trainer
+        }
     };
     std::fs::create_dir_all(&job.out)
         .with_context(|| format!("cannot create {}", job.out.display()))?;

@@ -9,7 +9,7 @@ pub mod trainer;
 
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use pqm::{ContinuousPqm, ContinuousPqmConfig};
-pub use trainer::{ContinuousTrainConfig, ContinuousTrainer};
+pub use trainer::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
 
 use crate::agent::StepLosses;
 use crate::checkpoint::TensorMap;

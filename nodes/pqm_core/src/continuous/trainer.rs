@@ -79,6 +79,34 @@ pub struct ContinuousTrainConfig {
     /// started from (a record; the weights are taken once, at the start).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transferred_from: Option<String>,
+    /// Learning-rate steps taken when the run was resumed
+    /// ([`ResumeOverrides::lr`]), oldest first: the run trained with the
+    /// algorithm's `adam.lr` as first configured until the first step's
+    /// epoch. Empty: one rate throughout.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lr_steps: Vec<LrStep>,
+}
+
+/// A change of learning rate in a resumed run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LrStep {
+    /// The first epoch trained with `lr` (1-based, as in the curve).
+    pub from_epoch: usize,
+    pub lr: f64,
+}
+
+/// What [`ContinuousTrainer::resume`] may change in a run; the default
+/// changes nothing, so the resumed run takes exactly the uninterrupted one's
+/// steps.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ResumeOverrides {
+    /// The planned number of epochs.
+    pub epochs: Option<usize>,
+    /// A new Adam learning rate for every network of the run's algorithm
+    /// from the next epoch on (a step down once a run oscillates); the
+    /// optimiser moments carry over and the step is recorded in
+    /// [`ContinuousTrainConfig::lr_steps`].
+    pub lr: Option<f64>,
 }
 
 impl ContinuousTrainConfig {
@@ -104,6 +132,7 @@ impl ContinuousTrainConfig {
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),
             transferred_from: None,
+            lr_steps: Vec::new(),
         }
     }
 
@@ -150,6 +179,14 @@ impl ContinuousTrainConfig {
                 self.moved_min_motion.to_string(),
                 "a finite number >= 0",
             );
+        }
+        for (field, lr) in [
+            ("pqm.adam.lr", self.pqm.adam.lr),
+            ("ddpg.adam.lr", self.ddpg.adam.lr),
+        ] {
+            if !(lr > 0.0 && lr <= 1.0) {
+                return bad(field, lr.to_string(), "0 < lr <= 1");
+            }
         }
         if let Some(m) = self.pqm.max_steps {
             if !(m >= 1.0 && m.is_finite()) {
@@ -404,11 +441,11 @@ impl ContinuousTrainer {
     /// Continues the run saved in `run` by [`ContinuousTrainer::save`]:
     /// networks, optimiser moments, normalisers, replay buffer, both RNG
     /// streams, counters and the curve so far, so that the resumed run takes
-    /// exactly the steps the uninterrupted one would have. `epochs`, when
-    /// given, replaces the planned number of epochs.
+    /// exactly the steps the uninterrupted one would have, unless
+    /// `overrides` changes the planned epochs or the learning rate.
     pub fn resume(
         run: &Path,
-        epochs: Option<usize>,
+        overrides: ResumeOverrides,
         make_env: &EnvFactory,
         device: &Device,
     ) -> Result<Self> {
@@ -433,8 +470,18 @@ impl ContinuousTrainer {
             )));
         }
         let mut config = meta.config.clone();
-        if let Some(n) = epochs {
+        if let Some(n) = overrides.epochs {
             config.epochs = n;
+        }
+        if let Some(lr) = overrides.lr {
+            match config.algo {
+                Algo::Ddpg => config.ddpg.adam.lr = lr,
+                _ => config.pqm.adam.lr = lr,
+            }
+            config.lr_steps.push(LrStep {
+                from_epoch: meta.epoch + 1,
+                lr,
+            });
         }
         let mut trainer = Self::new(config, make_env, device)?;
         let mismatch = |reason: String| {
