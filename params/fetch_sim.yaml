@@ -15,6 +15,7 @@ fetch_sim:
     reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
     sim_id: ""                # string: identity on transitions (default: node name and pid)
     stats_file: ""            # string: CSV of finished episodes ("" = none)
+    lanes: 1                  # integer, 1..16: lockstep training: episodes side by side, each on its own simulation (one lane's DDS round trip overlaps another's physics); >1 needs mode training, clock_mode lockstep, policy external
     fault_every: 0            # integer, 0..: fault injection for drills: every n-th episode's 10th step made unstable (0: off)
     assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)
     # Serve mode's goal checks, the same as the aimers' (set them in `/**`

@@ -12,10 +12,13 @@
 //!   aimer's target of step k (the aimer on the critical path), then acting
 //!   at once on the latest target (`act_on_latest_target`, at most one
 //!   step old);
+//!   Each with `fetch_sim` running every `--lanes` count: with several
+//!   lanes, episodes run side by side and one lane's round trip overlaps
+//!   another's physics (its latency then includes that wait);
 //! - goal to first target: a client publishes a state, then goals, to an
 //!   `aimer_node` and times each answer.
 //!
-//! Last line: `steps_per_s=<nodes lockstep rate, latest-target mode>`.
+//! Last line: `steps_per_s=<nodes lockstep rate, latest-target mode, last --lanes>`.
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
@@ -43,6 +46,10 @@ pub struct SuiteArgs {
     /// Goals sent for the goal-to-target latency.
     #[arg(long, default_value_t = 200)]
     pub goals: usize,
+    /// Lane counts of `fetch_sim` to run the nodes with (episodes side by
+    /// side; each in both of pqm_node's target modes).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub lanes: Vec<usize>,
     /// DDS domain used by the benchmark's nodes.
     #[arg(long, default_value_t = 97)]
     pub domain_id: u16,
@@ -142,7 +149,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         &["-p", &weights, "-p", &env_param, "-p", &task_param],
     )?;
     let mut rate = 0.0;
-    for (mode, extra) in [
+    let modes: [(&str, &[&str]); 2] = [
         ("this step's target", &[][..]),
         (
             "latest target",
@@ -153,7 +160,13 @@ pub fn run(args: SuiteArgs) -> Result<()> {
                 "max_target_lag_steps:=1",
             ][..],
         ),
-    ] {
+    ];
+    for (lanes, (mode, extra)) in args
+        .lanes
+        .iter()
+        .flat_map(|&n| modes.iter().map(move |m| (n, *m)))
+    {
+        let lanes_param = format!("lanes:={lanes}");
         let mut pqm_args = vec!["-p", weights.as_str(), "-p", env_param.as_str()];
         pqm_args.extend_from_slice(extra);
         let mut pqm = spawn("pqm_node", &pqm_args)?;
@@ -171,6 +184,8 @@ pub fn run(args: SuiteArgs) -> Result<()> {
                 "test_every:=1",
                 "-p",
                 &episodes,
+                "-p",
+                &lanes_param,
             ],
         )?;
         let status = sim.wait()?;
@@ -190,9 +205,10 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             bail!("no state-to-action summary in the simulator's log:\n{log}");
         };
         println!(
-            "nodes, lockstep, pqm_node on {mode}: {r:.0} steps/s = {:.2} x in-process",
+            "nodes, lockstep, {lanes} lane(s), pqm_node on {mode}: {r:.0} steps/s = {:.2} x in-process",
             r / in_process
         );
+        // With several lanes an action may also wait while another lane steps.
         println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
         rate = r;
     }

@@ -1,7 +1,10 @@
 //! `aimer_node`: one process per task. Takes goals on `pqm/goal` whose
-//! `task` is its own (others are ignored), keeps the latest valid one, and
-//! answers every state on `pqm/state` with the target state `h(s, g)` and
-//! the estimated steps `f(s, h, a(s, h))` on `pqm/target`.
+//! `task` is its own (others are ignored) and answers states on
+//! `pqm/state` with the target state `h(s, g)` and the estimated steps
+//! `f(s, h, a(s, h))` on `pqm/target`: the newest state of each episode,
+//! aimed at that episode's goal (`desired_goal`, when it is one of this
+//! task's goals) or, for a state that names none, at the newest goal; a
+//! new goal is answered at once for the newest state that names none.
 
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy, TASKS};
 use crate::model::{model_params, Assembler, Model};
@@ -14,7 +17,8 @@ use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Goal, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
 use ros2_client::ParameterValue as V;
-use std::time::Duration;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
 
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
@@ -40,23 +44,80 @@ pub fn spec() -> NodeSpec {
     }
 }
 
-fn take_goals(
-    sub: &ros2_client::Subscription<Goal>,
-    policy: &GoalPolicy,
-    health: &Health,
-) -> Option<Vec<f32>> {
-    let mut latest = None;
-    loop {
-        let g = match sub.take() {
-            Ok(Some((g, _))) => g,
-            Ok(None) => return latest,
+/// The goals this aimer has accepted: the newest, and the recent ones that
+/// episodes may still pursue (a simulator running several lanes has a goal
+/// per episode in flight).
+#[derive(Default)]
+struct Goals {
+    latest: Option<Vec<f32>>,
+    recent: VecDeque<Vec<f32>>,
+}
+
+/// Recent goals remembered for the states that carry them.
+const RECENT_GOALS: usize = 256;
+/// How long a state whose goal has not arrived yet waits for it (the goal
+/// and the first state of an episode travel on different topics).
+const GOAL_GRACE: Duration = Duration::from_secs(1);
+
+impl Goals {
+    /// Takes a valid goal; true when it differs from the newest.
+    fn accept(&mut self, g: Vec<f32>) -> bool {
+        let fresh = self.latest.as_ref() != Some(&g);
+        if !self.recent.contains(&g) {
+            if self.recent.len() == RECENT_GOALS {
+                self.recent.pop_front();
+            }
+            self.recent.push_back(g.clone());
+        }
+        if fresh {
+            tracing::info!(target: "pqm", goal = ?g, "new goal");
+        }
+        self.latest = Some(g);
+        fresh
+    }
+
+    /// Drains `sub`; true when the newest goal changed.
+    fn take(
+        &mut self,
+        sub: &ros2_client::Subscription<Goal>,
+        policy: &GoalPolicy,
+        health: &Health,
+    ) -> bool {
+        let mut fresh = false;
+        loop {
+            match sub.take() {
+                Ok(Some((g, _))) => fresh |= self.judge(Ok(g), policy, health),
+                Ok(None) => return fresh,
+                Err(e) => {
+                    self.judge(Err(e), policy, health);
+                }
+            }
+        }
+    }
+
+    fn judge(
+        &mut self,
+        g: ros2_client::ReadResult<Goal>,
+        policy: &GoalPolicy,
+        health: &Health,
+    ) -> bool {
+        match g {
+            Ok(g) => judge_one(&g, policy, health).is_some_and(|v| self.accept(v)),
             Err(e) => {
                 health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
-                continue;
+                false
             }
-        };
-        if let Some(v) = judge_one(&g, policy, health) {
-            latest = Some(v);
+        }
+    }
+
+    /// The goal to aim `s` at: the episode's own (`desired_goal`) when it
+    /// is one of this task's goals, the newest goal when the state names
+    /// none; `None` while the episode's goal is not (yet) one of ours.
+    fn for_state(&self, s: &State) -> Option<&Vec<f32>> {
+        if s.desired_goal.is_empty() {
+            self.latest.as_ref()
+        } else {
+            self.recent.iter().find(|g| **g == s.desired_goal)
         }
     }
 }
@@ -73,68 +134,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let target_pub = node.publisher::<Target>(&topics::TARGET)?;
     let health = node.health.clone();
     let mut asm = Assembler::default();
-    let mut goal: Option<Vec<f32>> = None;
-    let mut state: Option<State> = None;
-    tracing::info!(target: "pqm", task = %policy.task, weights_version = model.version, "aiming");
-    while node.running() {
-        apply_weights(&weights_sub, &mut asm, &mut model, &health);
-        let mut fresh = false;
-        if let Some(g) = take_goals(&goal_sub, &policy, &health) {
-            if goal.as_ref() != Some(&g) {
-                tracing::info!(target: "pqm", goal = ?g, "new goal");
-                fresh = true;
-            }
-            goal = Some(g);
-        }
-        // Wake for whichever comes first: a goal or a state.
-        let wait = Duration::from_millis(if fresh { 0 } else { 50 });
-        let first_state = match take_either(&state_sub, &goal_sub, wait) {
-            Some(Either::First(s)) => Some(s),
-            Some(Either::Second(Ok(g))) => {
-                if let Some(v) = judge_one(&g, &policy, &health) {
-                    fresh |= goal.as_ref() != Some(&v);
-                    goal = Some(v);
-                }
-                None
-            }
-            Some(Either::Second(Err(e))) => {
-                health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
-                None
-            }
-            None => None,
-        };
-        match first_state {
-            Some(Ok(s)) => {
-                let mut newest = s;
-                while let Ok(Some((s, _))) = state_sub.take() {
-                    newest = s;
-                }
-                match check_state(&newest, d) {
-                    Ok(()) => {
-                        state = Some(newest);
-                        fresh = true;
-                    }
-                    Err(e) => {
-                        health.warn("states_rejected", format_args!("{e}"));
-                    }
-                }
-            }
-            Some(Err(e)) => {
-                health.warn(
-                    "states_undecodable",
-                    format_args!("undecodable state: {e:?}"),
-                );
-            }
-            None => {}
-        }
-        // Goals may have arrived while waiting for the state.
-        if let Some(g) = take_goals(&goal_sub, &policy, &health) {
-            fresh |= goal.as_ref() != Some(&g);
-            goal = Some(g);
-        }
-        let (Some(g), Some(s), true) = (&goal, &state, fresh) else {
-            continue;
-        };
+    let mut goals = Goals::default();
+    // The newest valid state (a new goal is answered for it at once).
+    let mut newest: Option<State> = None;
+    // States whose episode's goal has not arrived, newest per episode.
+    let mut waiting: Vec<(State, Instant)> = Vec::new();
+    let aim = |s: &State, g: &Vec<f32>, model: &Model| {
         let h = model.fast().aim(&s.observation, g);
         let steps = model.fast().estimate(&s.observation, &h)[0];
         let _ = target_pub.publish(Target {
@@ -147,6 +152,77 @@ pub fn run(mut node: RosNode) -> Result<()> {
             steps_to_go: steps,
         });
         health.count("targets", 1);
+    };
+    tracing::info!(target: "pqm", task = %policy.task, weights_version = model.version, "aiming");
+    while node.running() {
+        apply_weights(&weights_sub, &mut asm, &mut model, &health);
+        let mut fresh = goals.take(&goal_sub, &policy, &health);
+        // Wake for whichever comes first: a goal or a state.
+        let wait = Duration::from_millis(if fresh || !waiting.is_empty() { 2 } else { 50 });
+        let mut states: Vec<State> = Vec::new();
+        match take_either(&state_sub, &goal_sub, wait) {
+            Some(Either::First(Ok(s))) => states.push(s),
+            Some(Either::First(Err(e))) => health.warn(
+                "states_undecodable",
+                format_args!("undecodable state: {e:?}"),
+            ),
+            Some(Either::Second(g)) => fresh |= goals.judge(g, &policy, &health),
+            None => {}
+        }
+        if !states.is_empty() {
+            while let Ok(Some((s, _))) = state_sub.take() {
+                states.push(s);
+            }
+        }
+        // Goals may have arrived while waiting for the states.
+        fresh |= goals.take(&goal_sub, &policy, &health);
+        // The newest state of each episode (several lanes interleave theirs).
+        let mut latest: Vec<State> = Vec::new();
+        for s in states {
+            if let Err(e) = check_state(&s, d) {
+                health.warn("states_rejected", format_args!("{e}"));
+                continue;
+            }
+            latest.retain(|o| o.episode != s.episode);
+            waiting.retain(|(o, _)| o.episode != s.episode);
+            latest.push(s);
+        }
+        // Whether the newest state was answered in this round.
+        let mut answered_newest = false;
+        for s in latest {
+            match goals.for_state(&s) {
+                Some(g) => {
+                    aim(&s, g, &model);
+                    answered_newest = true;
+                }
+                None => {
+                    if !s.desired_goal.is_empty() {
+                        waiting.push((s.clone(), Instant::now()));
+                    }
+                    answered_newest = false;
+                }
+            }
+            newest = Some(s);
+        }
+        // States whose goal came late; those of other tasks' goals expire.
+        waiting.retain(|(s, since)| match goals.for_state(s) {
+            Some(g) => {
+                aim(s, g, &model);
+                false
+            }
+            None if since.elapsed() >= GOAL_GRACE => {
+                health.count("states_of_other_goals", 1);
+                false
+            }
+            None => true,
+        });
+        // A new goal is answered at once for the newest state, when that
+        // state names no goal of its own (one that does is answered with it).
+        if let (true, false, Some(s), Some(g)) = (fresh, answered_newest, &newest, &goals.latest) {
+            if s.desired_goal.is_empty() {
+                aim(s, g, &model);
+            }
+        }
     }
     tracing::info!(target: "pqm", "stopping");
     Ok(())

@@ -556,6 +556,20 @@ pub fn take_timeout<M: 'static + serde::de::DeserializeOwned>(
     ))
 }
 
+/// A parameter value that `run` found invalid together with the others
+/// (each value alone passed its declared range): `main` reports it as a
+/// bad parameter, exit code 2, like one refused at start-up.
+#[derive(Debug)]
+pub struct BadParameter(pub String);
+
+impl std::fmt::Display for BadParameter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadParameter {}
+
 /// A node executable's `main`: starts the node (a bad argument or
 /// parameter stops here with exit code 2 and a message naming it), runs
 /// it (a failure: exit code 1), and exits 0 after a clean shutdown.
@@ -577,7 +591,8 @@ pub fn main(spec: &NodeSpec, run: fn(RosNode) -> Result<()>) -> std::process::Ex
         Err(e) => {
             tracing::error!(target: "pqm", "{name} failed: {e:#}");
             eprintln!("{name}: error: {e:#}");
-            std::process::ExitCode::from(1)
+            let bad_parameter = e.downcast_ref::<BadParameter>().is_some();
+            std::process::ExitCode::from(if bad_parameter { 2 } else { 1 })
         }
     }
 }

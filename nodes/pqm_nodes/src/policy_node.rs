@@ -1,5 +1,6 @@
-//! `pqm_node` (quasi-metric + actor): for each state on `pqm/state` and the
-//! aimer's target for it on `pqm/target`, publishes the action `a(s, s')`
+//! `pqm_node` (quasi-metric + actor): for each state on `pqm/state` (the
+//! newest of each episode) and the aimer's target for it on `pqm/target`
+//! (the newest of that episode), publishes the action `a(s, s')`
 //! and the estimated steps `f(s, s', a)` on `pqm/action`. Explores (random
 //! action with probability `random_eps`, else gaussian noise `noise_eps`)
 //! only on states marked `explore` (training episodes). New weights from
@@ -7,7 +8,7 @@
 //! at all.
 
 use crate::model::{model_params, Assembler, Model};
-use crate::node::{take_timeout, Health, NodeSpec, RosNode};
+use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::Result;
@@ -17,6 +18,7 @@ use pqm_msgs::std_msgs::Header;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use ros2_client::{ParameterValue as V, Subscription};
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 /// The node's declaration.
@@ -112,17 +114,39 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let max_lag = p.i64("max_target_lag_steps") as u32;
     let latest = p.bool("act_on_latest_target");
     let mut asm = Assembler::default();
-    let mut pending: Option<(State, Instant)> = None;
-    let mut target: Option<Target> = None;
+    // States awaiting their target, the newest per episode, oldest first
+    // (a simulator running several lanes interleaves its episodes).
+    let mut pending: Vec<(State, Instant)> = Vec::new();
+    // The newest target of each recent episode.
+    let mut targets: VecDeque<Target> = VecDeque::new();
+    let keep_target = |targets: &mut VecDeque<Target>, t: Target| match targets
+        .iter_mut()
+        .find(|o| o.episode == t.episode)
+    {
+        Some(o) if o.step <= t.step => *o = t,
+        Some(_) => {}
+        None => {
+            if targets.len() == RECENT_EPISODES {
+                targets.pop_front();
+            }
+            targets.push_back(t);
+        }
+    };
+    let keep_state = |pending: &mut Vec<(State, Instant)>, s: State| {
+        let before = pending.len();
+        pending.retain(|(o, _)| o.episode != s.episode);
+        health.count("states_skipped", (before - pending.len()) as u64);
+        pending.push((s, Instant::now()));
+    };
     tracing::info!(target: "pqm", weights_version = model.version, state_dim = d, "serving actions");
     while node.running() {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         while let Ok(Some((t, _))) = target_sub.take() {
-            target = Some(t);
+            keep_target(&mut targets, t);
         }
-        if pending.is_none() {
+        if pending.is_empty() {
             match take_timeout(&state_sub, Duration::from_millis(100)) {
-                Some(Ok((s, _))) => pending = Some((s, Instant::now())),
+                Some(Ok((s, _))) => keep_state(&mut pending, s),
                 Some(Err(e)) => {
                     health.warn(
                         "states_undecodable",
@@ -132,69 +156,91 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 None => continue,
             }
         }
-        // Only the newest state matters.
+        // Only the newest state of an episode matters.
         while let Ok(Some((s, _))) = state_sub.take() {
-            health.count("states_skipped", u64::from(pending.is_some()));
-            pending = Some((s, Instant::now()));
+            keep_state(&mut pending, s);
         }
-        let Some((state, since)) = pending.as_ref() else {
-            continue;
-        };
-        if let Err(e) = check_state(state, d) {
-            health.warn("states_rejected", format_args!("{e}"));
-            pending = None;
-            continue;
-        }
-        let fits = |t: &Target, lag: u32| {
-            t.episode == state.episode
-                && t.step <= state.step
-                && state.step - t.step <= lag
-                && t.target_state.len() == d
-                && (state.desired_goal.is_empty() || t.goal == state.desired_goal)
-        };
-        let chosen = match &target {
-            Some(t) if fits(t, 0) => Some(t.clone()),
-            Some(t) if (latest || since.elapsed() >= wait) && fits(t, max_lag) => Some(t.clone()),
-            _ => None,
-        };
-        let Some(t) = chosen else {
-            if since.elapsed() >= wait {
-                health.count("states_without_target", 1);
-                pending = None;
-            } else if let Some(Ok((t, _))) = take_timeout(&target_sub, Duration::from_millis(20)) {
-                target = Some(t);
+        let mut waiting = false;
+        let mut i = 0;
+        while i < pending.len() {
+            let (state, since) = &pending[i];
+            if let Err(e) = check_state(state, d) {
+                health.warn("states_rejected", format_args!("{e}"));
+                pending.remove(i);
+                continue;
             }
-            continue;
-        };
-        let (state, _) = pending.take().expect("pending state");
-        let mut a = model.fast().act_toward(&state.observation, &t.target_state);
-        if state.explore {
-            let (re, ne) = (live_f64(&node, "random_eps"), live_f64(&node, "noise_eps"));
-            if rng.random_bool(re) {
-                a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
-            } else if ne > 0.0 {
-                let noise = rand_distr::Normal::new(0.0f32, ne as f32).expect("finite std");
-                a.iter_mut()
-                    .for_each(|x| *x = (*x + rng.sample(noise)).clamp(-1.0, 1.0));
+            let fits = |t: &Target, lag: u32| {
+                t.episode == state.episode
+                    && t.step <= state.step
+                    && state.step - t.step <= lag
+                    && t.target_state.len() == d
+                    && (state.desired_goal.is_empty() || t.goal == state.desired_goal)
+            };
+            let target = targets.iter().find(|t| t.episode == state.episode);
+            let chosen = match target {
+                Some(t) if fits(t, 0) => Some(t.clone()),
+                Some(t) if (latest || since.elapsed() >= wait) && fits(t, max_lag) => {
+                    Some(t.clone())
+                }
+                _ => None,
+            };
+            let Some(t) = chosen else {
+                if since.elapsed() >= wait {
+                    health.count("states_without_target", 1);
+                    pending.remove(i);
+                } else {
+                    waiting = true;
+                    i += 1;
+                }
+                continue;
+            };
+            let (state, _) = pending.remove(i);
+            let mut a = model.fast().act_toward(&state.observation, &t.target_state);
+            if state.explore {
+                let (re, ne) = (live_f64(&node, "random_eps"), live_f64(&node, "noise_eps"));
+                if rng.random_bool(re) {
+                    a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+                } else if ne > 0.0 {
+                    let noise = rand_distr::Normal::new(0.0f32, ne as f32).expect("finite std");
+                    a.iter_mut()
+                        .for_each(|x| *x = (*x + rng.sample(noise)).clamp(-1.0, 1.0));
+                }
+            }
+            debug_assert_eq!(a.len(), da);
+            let steps = model
+                .fast()
+                .estimate_action(&state.observation, &t.target_state, &a)[0];
+            let _ = action_pub.publish(Action {
+                header: Header::new(Time::now(), "world"),
+                episode: state.episode,
+                step: state.step,
+                action: a,
+                steps_to_go: steps,
+                weights_version: model.version,
+            });
+            health.count("actions", 1);
+        }
+        // Wake for the awaited target, or another lane's state.
+        if waiting {
+            match take_either(&target_sub, &state_sub, Duration::from_millis(20)) {
+                Some(Either::First(Ok(t))) => keep_target(&mut targets, t),
+                Some(Either::Second(Ok(s))) => keep_state(&mut pending, s),
+                Some(Either::First(Err(e)) | Either::Second(Err(e))) => {
+                    health.warn(
+                        "samples_undecodable",
+                        format_args!("undecodable sample: {e:?}"),
+                    );
+                }
+                None => {}
             }
         }
-        debug_assert_eq!(a.len(), da);
-        let steps = model
-            .fast()
-            .estimate_action(&state.observation, &t.target_state, &a)[0];
-        let _ = action_pub.publish(Action {
-            header: Header::new(Time::now(), "world"),
-            episode: state.episode,
-            step: state.step,
-            action: a,
-            steps_to_go: steps,
-            weights_version: model.version,
-        });
-        health.count("actions", 1);
     }
     tracing::info!(target: "pqm", "stopping");
     Ok(())
 }
+
+/// Episodes whose newest target is kept (more than any simulator's lanes).
+const RECENT_EPISODES: usize = 64;
 
 fn live_f64(node: &RosNode, name: &str) -> f64 {
     match node.live_param(name) {

@@ -4,6 +4,9 @@
 //!   (training as fast as the nodes allow); `realtime` steps at `rate_hz`
 //!   with the latest action, like a real robot, and holds a zero action
 //!   when none came for `action_timeout_s`.
+//! - `lanes: N` (lockstep training) runs N episodes side by side on N
+//!   simulations, so one lane's DDS round trip overlaps another's physics;
+//!   the aimer and `pqm_node` answer each episode's states with its own goal.
 //! - `mode: training` resets every `episode_len` steps, samples a goal per
 //!   episode, publishes it on `pqm/goal`, and publishes each finished
 //!   episode on `pqm/transitions` (sequence-numbered); every `test_every`-th
@@ -14,7 +17,7 @@
 //! - `/clock` carries simulation time, `joint_states` the joints.
 
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy};
-use crate::node::{take_timeout, NodeSpec, RosNode};
+use crate::node::{take_timeout, BadParameter, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::{anyhow, Context, Result};
@@ -28,8 +31,9 @@ use pqm_msgs::sensor_msgs::JointState;
 use pqm_msgs::std_msgs::Header;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use ros2_client::ParameterValue as V;
+use ros2_client::{ParameterValue as V, Publisher};
 use std::io::Write;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The task name of a Fetch environment (`fetch-pick-and-place` ->
@@ -58,6 +62,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
             ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
+            ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
         ], goal_params()].concat(),
         topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::DIAGNOSTICS],
@@ -66,6 +71,9 @@ pub fn spec() -> NodeSpec {
 
 struct Episode {
     id: u64,
+    /// 1-based count of the episodes this simulator started (test and
+    /// fault schedules).
+    ordinal: u64,
     step: u32,
     test: bool,
     goal: Vec<f32>,
@@ -74,6 +82,220 @@ struct Episode {
     state: Vec<f32>,
     started: Instant,
     reached: bool,
+}
+
+/// How a step ended.
+enum Stepped {
+    /// The episode goes on.
+    Running,
+    /// The episode took its last step.
+    Done,
+    /// The simulation became unstable: the episode is dropped.
+    Unstable,
+}
+
+/// What every episode of the simulator shares: its publishers, schedules
+/// and counters, whether it runs one episode at a time or several lanes.
+struct Sim {
+    state_pub: Publisher<State>,
+    goal_pub: Publisher<Goal>,
+    trans_pub: Publisher<TransitionBatch>,
+    clock_pub: Publisher<Clock>,
+    joints_pub: Publisher<JointState>,
+    health: Arc<Health>,
+    indices: Vec<usize>,
+    training: bool,
+    env_name: String,
+    task_name: String,
+    sim_id: String,
+    episode_len: u32,
+    test_every: u64,
+    fault_every: u64,
+    stats: Option<std::fs::File>,
+    /// Episode ids are unique across restarts: start time in ms, then a count.
+    id_base: u64,
+    /// Episodes started.
+    count: u64,
+    /// Transition batches published.
+    seq: u64,
+    steps_run: u64,
+    /// State-to-action latency of every externally driven step.
+    latencies: Vec<Duration>,
+    /// The rate is measured from the end of the first episode on, so that
+    /// DDS discovery (the first action may wait for it) is not counted.
+    mark: Option<(Instant, u64)>,
+    /// Whether the last step held still for want of an action.
+    holding: bool,
+}
+
+impl Sim {
+    fn publish_state(&self, env: &FetchEnv, ep: &Episode) {
+        let achieved: Vec<f32> = self.indices.iter().map(|&i| ep.state[i]).collect();
+        let _ = self.state_pub.publish(State {
+            header: Header::new(sim_time(env), "world"),
+            episode: ep.id,
+            step: ep.step,
+            observation: ep.state.clone(),
+            achieved_goal: achieved,
+            desired_goal: ep.goal.clone(),
+            explore: self.training && !ep.test,
+        });
+    }
+
+    /// `/clock` and `/joint_states` of the state just published. They go
+    /// out once that state's action is in (or the episode ended), not
+    /// beside the state: each publication occupies this participant's event
+    /// loop, and there they delayed the state on its way to the nodes that
+    /// act on it (docs/BENCHMARKS.md, the ping-pong micro-benchmark).
+    fn publish_extras(&self, env: &FetchEnv) {
+        let stamp = sim_time(env);
+        let _ = self.clock_pub.publish(Clock {
+            clock: stamp.clone(),
+        });
+        let js = env.joint_states();
+        let _ = self.joints_pub.publish(JointState {
+            header: Header::new(stamp, "world"),
+            name: js.iter().map(|j| j.0.clone()).collect(),
+            position: js.iter().map(|j| j.1).collect(),
+            velocity: js.iter().map(|j| j.2).collect(),
+            effort: Vec::new(),
+        });
+    }
+
+    /// Starts an episode from `state` towards `goal`: in training, announces
+    /// the goal on `pqm/goal`; publishes the first state.
+    fn begin(&mut self, env: &FetchEnv, state: Vec<f32>, goal: Vec<f32>) -> Episode {
+        self.count += 1;
+        let test =
+            self.training && self.test_every > 0 && self.count.is_multiple_of(self.test_every);
+        let ep = Episode {
+            id: self.id_base + self.count,
+            ordinal: self.count,
+            step: 0,
+            test,
+            goal,
+            states: state.clone(),
+            actions: Vec::new(),
+            state,
+            started: Instant::now(),
+            reached: false,
+        };
+        if self.training {
+            let _ = self.goal_pub.publish(Goal {
+                stamp: Time::now(),
+                task: self.task_name.clone(),
+                values: ep.goal.iter().map(|&x| f64::from(x)).collect(),
+            });
+        }
+        self.publish_state(env, &ep);
+        ep
+    }
+
+    /// Applies `action` to `ep` (with the fault schedule) and publishes the
+    /// new state. `extras`: publish `/clock` and `/joint_states` first.
+    fn step(
+        &mut self,
+        env: &mut FetchEnv,
+        ep: &mut Episode,
+        action: Vec<f32>,
+        extras: bool,
+    ) -> Result<Stepped> {
+        if extras {
+            self.publish_extras(env);
+        }
+        if self.fault_every > 0
+            && ep.ordinal.is_multiple_of(self.fault_every)
+            && ep.step == 10.min(self.episode_len - 1)
+        {
+            let mut blown = env.state();
+            blown.qvel.iter_mut().for_each(|v| *v = 1e30);
+            env.set_state(&blown).map_err(|e| anyhow!("{e}"))?;
+        }
+        let step = env
+            .step(&EnvAction::Continuous(action.clone()))
+            .map_err(|e| anyhow!("{e}"))?;
+        if let Some(reason) = step.unstable {
+            self.health.count("unstable_episodes", 1);
+            tracing::warn!(target: "pqm", episode = ep.id, step = ep.step, %reason, "simulation unstable: episode dropped, resetting");
+            return Ok(Stepped::Unstable);
+        }
+        ep.step += 1;
+        ep.reached = step.success;
+        ep.state = step.state;
+        ep.states.extend_from_slice(&ep.state);
+        ep.actions.extend_from_slice(&action);
+        self.steps_run += 1;
+        self.publish_state(env, ep);
+        Ok(if ep.step >= self.episode_len {
+            Stepped::Done
+        } else {
+            Stepped::Running
+        })
+    }
+
+    /// Ends a finished episode: its record, and in training its
+    /// transitions on `pqm/transitions` (test episodes are not published).
+    fn end(&mut self, env: &FetchEnv, ep: &mut Episode, extras: bool) -> Result<()> {
+        if extras {
+            self.publish_extras(env);
+        }
+        finish(ep, &self.indices, &mut self.stats, &self.health)?;
+        self.mark.get_or_insert((Instant::now(), self.steps_run));
+        if self.training && !ep.test {
+            let msg = TransitionBatch {
+                header: Header::new(Time::now(), "world"),
+                sim_id: self.sim_id.clone(),
+                seq: self.seq,
+                episode: ep.id,
+                env: self.env_name.clone(),
+                state_dim: ep.state.len() as u32,
+                action_dim: ACTION_DIM as u32,
+                states: std::mem::take(&mut ep.states),
+                actions: std::mem::take(&mut ep.actions),
+                goal: ep.goal.clone(),
+            };
+            self.trans_pub
+                .publish(msg)
+                .map_err(|e| anyhow!("cannot publish transitions: {e:?}"))?;
+            self.seq += 1;
+            self.health.set("transitions_published", self.seq);
+        }
+        Ok(())
+    }
+
+    /// A policy action drove a step: counts it and, after holding still,
+    /// says that control is back.
+    fn controlled(&mut self) {
+        self.health.count("controlled_steps", 1);
+        if std::mem::take(&mut self.holding) {
+            tracing::info!(target: "pqm", "actions again: control resumed");
+            self.health.status(level::OK, "ok");
+        }
+    }
+
+    /// Logs the run's figures: rate, state-to-action latency, episodes.
+    fn summary(&mut self, wall: f64) {
+        let (rate_steps, rate_wall) = match self.mark {
+            Some((at, steps)) if self.steps_run > steps => {
+                (self.steps_run - steps, at.elapsed().as_secs_f64())
+            }
+            _ => (self.steps_run, wall),
+        };
+        if !self.latencies.is_empty() {
+            let lat = &mut self.latencies;
+            lat.sort();
+            let q = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e6;
+            tracing::info!(target: "pqm", steps = self.steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
+        }
+        tracing::info!(target: "pqm", episodes = self.count, transitions_published = self.seq, steps = self.steps_run, wall_s = format!("{wall:.1}"), "stopping");
+    }
+}
+
+/// Fetch's action size: gripper x, y, z and the fingers.
+const ACTION_DIM: usize = 4;
+
+fn sim_time(env: &FetchEnv) -> Time {
+    Time::from_nanos((env.time() * 1e9) as u64)
 }
 
 /// Runs the node until SIGINT/SIGTERM or `max_episodes`.
@@ -88,22 +310,28 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let assets =
         find_assets((!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))))
             .map_err(|e| anyhow!("{e}"))?;
-    let mut env = FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?;
     let training = p.str("mode") == "training";
     let lockstep = p.str("clock_mode") == "lockstep";
-    let episode_len = p.i64("episode_len") as u32;
-    let test_every = p.i64("test_every") as u64;
+    let policy = p.str("policy").to_string();
+    let lanes = p.i64("lanes") as usize;
+    if lanes > 1 && !(training && lockstep && policy == "external") {
+        return Err(BadParameter(format!(
+            "parameter `lanes` = {lanes}: more than 1 lane needs mode:=training, clock_mode:=lockstep and policy:=external (got mode {}, clock_mode {}, policy {policy})",
+            p.str("mode"),
+            p.str("clock_mode")
+        ))
+        .into());
+    }
+    let mut env = FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?;
     let max_episodes = p.i64("max_episodes") as u64;
     let timeout = Duration::from_secs_f64(p.f64("action_timeout_s"));
     let period = Duration::from_secs_f64(1.0 / p.f64("rate_hz"));
-    let policy = p.str("policy").to_string();
-    let fault_every = p.i64("fault_every") as u64;
     let sim_id = if p.str("sim_id").is_empty() {
         format!("{}#{}", node.fqn(), std::process::id())
     } else {
         p.str("sim_id").to_string()
     };
-    let mut stats = match p.str("stats_file") {
+    let stats = match p.str("stats_file") {
         "" => None,
         path => {
             let mut f =
@@ -112,73 +340,63 @@ pub fn run(mut node: RosNode) -> Result<()> {
             Some(f)
         }
     };
-    let state_pub = node.publisher::<State>(&topics::STATE)?;
-    let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
-    let trans_pub = node.publisher::<TransitionBatch>(&topics::TRANSITIONS)?;
-    let clock_pub = node.publisher::<Clock>(&topics::CLOCK)?;
-    let joints_pub = node.publisher::<JointState>(&topics::JOINT_STATES)?;
+    let mut sim = Sim {
+        state_pub: node.publisher::<State>(&topics::STATE)?,
+        goal_pub: node.publisher::<Goal>(&topics::GOAL)?,
+        trans_pub: node.publisher::<TransitionBatch>(&topics::TRANSITIONS)?,
+        clock_pub: node.publisher::<Clock>(&topics::CLOCK)?,
+        joints_pub: node.publisher::<JointState>(&topics::JOINT_STATES)?,
+        health: node.health.clone(),
+        indices: env.task().indices.clone(),
+        training,
+        env_name: env_name.clone(),
+        task_name: task_name.clone(),
+        sim_id: sim_id.clone(),
+        episode_len: p.i64("episode_len") as u32,
+        test_every: p.i64("test_every") as u64,
+        fault_every: p.i64("fault_every") as u64,
+        stats,
+        id_base: (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_millis() as u64)
+            * 1000,
+        count: 0,
+        seq: 0,
+        steps_run: 0,
+        latencies: Vec::new(),
+        mark: None,
+        holding: false,
+    };
     let action_sub = node.subscription::<Action>(&topics::ACTION)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let health = node.health.clone();
     let shutdown = node.shutdown_flag();
-    let indices = env.task().indices.clone();
-    let (d, da) = (env.state_dim(), 4usize);
     let mut rng = ChaCha8Rng::seed_from_u64(p.i64("seed") as u64);
-    // Episode ids are unique across restarts: start time in ms, then a count.
-    let id_base = (std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default()
-        .as_millis() as u64)
-        * 1000;
-    let mut count = 0u64;
-    let mut seq = 0u64;
-    let mut user_goal: Option<Vec<f32>> = None;
-    // State-to-action latency of every externally driven step, and steps run.
-    let mut latencies: Vec<Duration> = Vec::new();
-    let mut steps_run = 0u64;
     let loop_started = Instant::now();
-    // The rate is measured from the end of the first episode on, so that
-    // DDS discovery (the first action may wait for it) is not counted.
-    let mut mark: Option<(Instant, u64)> = None;
-    // Whether the last step held still for want of an action.
-    let mut holding = false;
-    tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), %sim_id, "simulating");
+    tracing::info!(target: "pqm", env = %env_name, task = %task_name, mode = p.str("mode"), clock = p.str("clock_mode"), lanes, %sim_id, "simulating");
 
-    let sim_time = |env: &FetchEnv| Time::from_nanos((env.time() * 1e9) as u64);
-    let publish_state = |env: &FetchEnv, ep: &Episode| {
-        let stamp = sim_time(env);
-        let achieved: Vec<f32> = indices.iter().map(|&i| ep.state[i]).collect();
-        let _ = state_pub.publish(State {
-            header: Header::new(stamp, "world"),
-            episode: ep.id,
-            step: ep.step,
-            observation: ep.state.clone(),
-            achieved_goal: achieved,
-            desired_goal: ep.goal.clone(),
-            explore: training && !ep.test,
-        });
-    };
-    // `/clock` and `/joint_states` of the state just published. They go out
-    // once that state's action is in (or the episode ended), not beside the
-    // state: each publication occupies this participant's event loop, and
-    // there they delayed the state on its way to the nodes that act on it
-    // (docs/BENCHMARKS.md, the ping-pong micro-benchmark).
-    let publish_extras = |env: &FetchEnv| {
-        let stamp = sim_time(env);
-        let _ = clock_pub.publish(Clock {
-            clock: stamp.clone(),
-        });
-        let js = env.joint_states();
-        let _ = joints_pub.publish(JointState {
-            header: Header::new(stamp, "world"),
-            name: js.iter().map(|j| j.0.clone()).collect(),
-            position: js.iter().map(|j| j.1).collect(),
-            velocity: js.iter().map(|j| j.2).collect(),
-            effort: Vec::new(),
-        });
-    };
+    if lanes > 1 {
+        let mut envs = vec![env];
+        for _ in 1..lanes {
+            envs.push(FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?);
+        }
+        run_lanes(
+            &mut sim,
+            envs,
+            &action_sub,
+            &node,
+            &mut rng,
+            max_episodes,
+            timeout,
+        )?;
+        sim.summary(loop_started.elapsed().as_secs_f64());
+        std::thread::sleep(Duration::from_millis(300));
+        return Ok(());
+    }
 
-    'episodes: while node.running() && (max_episodes == 0 || count < max_episodes) {
+    let mut user_goal: Option<Vec<f32>> = None;
+    'episodes: while node.running() && (max_episodes == 0 || sim.count < max_episodes) {
         // Start an episode.
         let (state, goal): (Vec<f32>, Vec<f32>) = if training {
             env.reset(&mut rng)
@@ -200,7 +418,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     _ => {}
                 }
             };
-            if p.bool("reset_on_goal") || count == 0 {
+            if p.bool("reset_on_goal") || sim.count == 0 {
                 env.reset(&mut rng);
             }
             let mut s = env.state();
@@ -209,31 +427,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
             user_goal = Some(g.clone());
             (now.observation.iter().map(|&x| x as f32).collect(), g)
         };
-        count += 1;
-        let test = training && test_every > 0 && count.is_multiple_of(test_every);
-        let mut ep = Episode {
-            id: id_base + count,
-            step: 0,
-            test,
-            goal: goal.clone(),
-            states: state.clone(),
-            actions: Vec::new(),
-            state,
-            started: Instant::now(),
-            reached: false,
-        };
-        if training {
-            let _ = goal_pub.publish(Goal {
-                stamp: Time::now(),
-                task: task_name.clone(),
-                values: goal.iter().map(|&x| f64::from(x)).collect(),
-            });
-        }
-        publish_state(&env, &ep);
+        let mut ep = sim.begin(&env, state, goal);
         let mut published_at = Instant::now();
         let mut last_action: Option<(Vec<f32>, Instant)> = None;
         let mut next_tick = Instant::now() + period;
-        while ep.step < episode_len {
+        loop {
             if !node.running() {
                 break 'episodes;
             }
@@ -244,7 +442,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         Some(v) if Some(&v) != user_goal.as_ref() => {
                             user_goal = Some(v);
                             tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
-                            finish(&mut ep, &env, &indices, &mut stats, &health)?;
+                            finish(&mut ep, &sim.indices, &mut sim.stats, &health)?;
                             continue 'episodes;
                         }
                         _ => {}
@@ -252,18 +450,20 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 }
             }
             let action = match policy.as_str() {
-                "random" => (0..da).map(|_| rng.random_range(-1.0f32..1.0)).collect(),
-                "zero" => vec![0.0; da],
+                "random" => (0..ACTION_DIM)
+                    .map(|_| rng.random_range(-1.0f32..1.0))
+                    .collect(),
+                "zero" => vec![0.0; ACTION_DIM],
                 _ if lockstep => match wait_action(&action_sub, &ep, timeout, &health, &shutdown) {
                     Some(a) => {
-                        latencies.push(published_at.elapsed());
-                        controlled(&health, &mut holding);
+                        sim.latencies.push(published_at.elapsed());
+                        sim.controlled();
                         a
                     }
                     None => {
-                        holding = true;
+                        sim.holding = true;
                         health.status(level::WARN, "holding: no action from pqm_node");
-                        vec![0.0; da]
+                        vec![0.0; ACTION_DIM]
                     }
                 },
                 _ => {
@@ -275,46 +475,28 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     }
                     match &last_action {
                         Some((a, at)) if at.elapsed() <= timeout => {
-                            controlled(&health, &mut holding);
+                            sim.controlled();
                             a.clone()
                         }
                         _ => {
                             health.count("held_zero_steps", 1);
-                            if !holding {
-                                holding = true;
+                            if !sim.holding {
+                                sim.holding = true;
                                 tracing::warn!(target: "pqm", "no action for {:.2} s: holding still (zero action)", timeout.as_secs_f64());
                             }
                             health.status(level::WARN, "holding: no action from pqm_node");
-                            vec![0.0; da]
+                            vec![0.0; ACTION_DIM]
                         }
                     }
                 }
             };
-            publish_extras(&env);
-            if fault_every > 0
-                && count.is_multiple_of(fault_every)
-                && ep.step == 10.min(episode_len - 1)
-            {
-                let mut blown = env.state();
-                blown.qvel.iter_mut().for_each(|v| *v = 1e30);
-                env.set_state(&blown).map_err(|e| anyhow!("{e}"))?;
-            }
-            let step = env
-                .step(&EnvAction::Continuous(action.clone()))
-                .map_err(|e| anyhow!("{e}"))?;
-            if let Some(reason) = step.unstable {
-                health.count("unstable_episodes", 1);
-                tracing::warn!(target: "pqm", episode = ep.id, step = ep.step, %reason, "simulation unstable: episode dropped, resetting");
-                continue 'episodes;
-            }
-            ep.step += 1;
-            ep.reached = step.success;
-            ep.state = step.state.clone();
-            ep.states.extend_from_slice(&step.state);
-            ep.actions.extend_from_slice(&action);
-            steps_run += 1;
-            publish_state(&env, &ep);
+            let stepped = sim.step(&mut env, &mut ep, action, true)?;
             published_at = Instant::now();
+            match stepped {
+                Stepped::Unstable => continue 'episodes,
+                Stepped::Done => break,
+                Stepped::Running => {}
+            }
             if !lockstep {
                 let now = Instant::now();
                 if next_tick > now {
@@ -325,55 +507,120 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 next_tick += period;
             }
         }
-        publish_extras(&env);
-        finish(&mut ep, &env, &indices, &mut stats, &health)?;
-        mark.get_or_insert((Instant::now(), steps_run));
-        if training && !ep.test {
-            let msg = TransitionBatch {
-                header: Header::new(Time::now(), "world"),
-                sim_id: sim_id.clone(),
-                seq,
-                episode: ep.id,
-                env: env_name.clone(),
-                state_dim: d as u32,
-                action_dim: da as u32,
-                states: std::mem::take(&mut ep.states),
-                actions: std::mem::take(&mut ep.actions),
-                goal: ep.goal.clone(),
-            };
-            trans_pub
-                .publish(msg)
-                .map_err(|e| anyhow!("cannot publish transitions: {e:?}"))?;
-            seq += 1;
-            health.set("transitions_published", seq);
-        }
+        sim.end(&env, &mut ep, true)?;
     }
-    let wall = loop_started.elapsed().as_secs_f64();
-    let (rate_steps, rate_wall) = match mark {
-        Some((at, steps)) if steps_run > steps => (steps_run - steps, at.elapsed().as_secs_f64()),
-        _ => (steps_run, wall),
-    };
-    if !latencies.is_empty() {
-        latencies.sort();
-        let q = |p: f64| {
-            latencies[((latencies.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e6
-        };
-        tracing::info!(target: "pqm", steps = steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
-    }
-    tracing::info!(target: "pqm", episodes = count, transitions_published = seq, steps = steps_run, wall_s = format!("{wall:.1}"), "stopping");
+    sim.summary(loop_started.elapsed().as_secs_f64());
     // Give reliable writers a moment to deliver the last samples.
     std::thread::sleep(Duration::from_millis(300));
     Ok(())
 }
 
-/// Counts a step driven by a policy action; after holding still, says
-/// that control is back.
-fn controlled(health: &crate::node::Health, holding: &mut bool) {
-    health.count("controlled_steps", 1);
-    if std::mem::take(holding) {
-        tracing::info!(target: "pqm", "actions again: control resumed");
-        health.status(level::OK, "ok");
+/// One simulation of a multi-lane run and the episode it is in.
+struct Lane {
+    env: FetchEnv,
+    ep: Episode,
+    /// When the state awaiting its action went out.
+    published_at: Instant,
+}
+
+/// Lockstep training with several episodes side by side, one per lane:
+/// each lane waits for the action of its own step, and while it waits the
+/// others step, so the DDS hops of one lane overlap the physics of
+/// another. Actions are matched to lanes by episode and step; a lane whose
+/// action does not come within `timeout` applies zero. `/clock` and
+/// `/joint_states` follow the first lane.
+fn run_lanes(
+    sim: &mut Sim,
+    envs: Vec<FetchEnv>,
+    action_sub: &ros2_client::Subscription<Action>,
+    node: &RosNode,
+    rng: &mut ChaCha8Rng,
+    max_episodes: u64,
+    timeout: Duration,
+) -> Result<()> {
+    let more = |sim: &Sim| max_episodes == 0 || sim.count < max_episodes;
+    let mut lanes: Vec<Option<Lane>> = Vec::new();
+    for mut env in envs {
+        if !more(sim) {
+            break;
+        }
+        let (state, goal) = env.reset(rng);
+        let ep = sim.begin(&env, state, goal);
+        lanes.push(Some(Lane {
+            env,
+            ep,
+            published_at: Instant::now(),
+        }));
     }
+    while node.running() && lanes.iter().any(Option::is_some) {
+        // The lane an action arrived for, and the action.
+        let mut due: Vec<(usize, Vec<f32>)> = Vec::new();
+        let oldest = lanes
+            .iter()
+            .flatten()
+            .map(|l| l.published_at)
+            .min()
+            .expect("a lane is running");
+        let wait = (oldest + timeout)
+            .saturating_duration_since(Instant::now())
+            .min(Duration::from_millis(100));
+        match take_timeout(action_sub, wait) {
+            Some(Ok((a, _))) => {
+                let lane = lanes.iter().position(|l| {
+                    l.as_ref()
+                        .is_some_and(|l| l.ep.id == a.episode && l.ep.step == a.step)
+                });
+                match lane {
+                    Some(i) => {
+                        let l = lanes[i].as_ref().expect("lane");
+                        if let Some(v) = check_action(&a, &l.ep, &sim.health) {
+                            sim.latencies.push(l.published_at.elapsed());
+                            sim.controlled();
+                            due.push((i, v));
+                        }
+                    }
+                    None => sim.health.count("actions_stale", 1),
+                }
+            }
+            Some(Err(e)) => sim.health.warn(
+                "actions_undecodable",
+                format_args!("undecodable action: {e:?}"),
+            ),
+            None => {}
+        }
+        for (i, slot) in lanes.iter().enumerate() {
+            if let Some(l) = slot {
+                if l.published_at.elapsed() >= timeout && !due.iter().any(|(j, _)| *j == i) {
+                    sim.health.count("action_timeouts", 1);
+                    tracing::warn!(target: "pqm", episode = l.ep.id, step = l.ep.step, "no action within {:.2} s: applying zero", timeout.as_secs_f64());
+                    sim.holding = true;
+                    sim.health
+                        .status(level::WARN, "holding: no action from pqm_node");
+                    due.push((i, vec![0.0; ACTION_DIM]));
+                }
+            }
+        }
+        for (i, action) in due {
+            let slot = &mut lanes[i];
+            let l = slot.as_mut().expect("lane");
+            let stepped = sim.step(&mut l.env, &mut l.ep, action, i == 0)?;
+            l.published_at = Instant::now();
+            if let Stepped::Running = stepped {
+                continue;
+            }
+            if let Stepped::Done = stepped {
+                sim.end(&l.env, &mut l.ep, i == 0)?;
+            }
+            if more(sim) {
+                let (state, goal) = l.env.reset(rng);
+                l.ep = sim.begin(&l.env, state, goal);
+                l.published_at = Instant::now();
+            } else {
+                *slot = None;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// An action for this episode's current step, checked (else `None`, counted).
@@ -434,7 +681,6 @@ fn wait_action(
 
 fn finish(
     ep: &mut Episode,
-    env: &FetchEnv,
     indices: &[usize],
     stats: &mut Option<std::fs::File>,
     health: &crate::node::Health,
@@ -446,7 +692,6 @@ fn finish(
         .map(|(a, g)| (a - g).powi(2))
         .sum::<f32>()
         .sqrt();
-    let _ = env;
     health.count(if ep.test { "test_episodes" } else { "episodes" }, 1);
     if ep.reached {
         health.count(
