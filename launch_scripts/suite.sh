@@ -65,11 +65,13 @@ if [ "$serve" = 1 ]; then
   weights="${weights:-$root/checkpoints/${task}-pqm}"
   [ -f "$weights/model/weights.safetensors" ] || { echo "suite.sh: no checkpoint at $weights (expected model/weights.safetensors)" >&2; exit 2; }
   set_common=(-p "env:=$task" -p "weights:=$weights")
-  sim_args=(-p mode:=serve -p clock_mode:=realtime)
+  sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1)
   pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02)
 else
   set_common=(-p "env:=$task")
   sim_args=(-p mode:=training -p "clock_mode:=$clock")
+  # Lanes (params/suite.yaml) run episodes side by side in lockstep only.
+  [ "$clock" = realtime ] && sim_args+=(-p lanes:=1)
   pqm_args=()
 fi
 pids=()

@@ -9,6 +9,9 @@ fetch_sim:
   ros__parameters:
     mode: training
     clock_mode: lockstep
+    # Two episodes side by side: one's DDS round trip overlaps the other's
+    # physics (docs/BENCHMARKS.md); suite.sh sets 1 for --realtime and --serve.
+    lanes: 2
 aimer_reach:
   ros__parameters:
     task: reach
