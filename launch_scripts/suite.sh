@@ -66,7 +66,8 @@ if [ "$serve" = 1 ]; then
   [ -f "$weights/model/weights.safetensors" ] || { echo "suite.sh: no checkpoint at $weights (expected model/weights.safetensors)" >&2; exit 2; }
   set_common=(-p "env:=$task" -p "weights:=$weights")
   sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1)
-  pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02)
+  # Serving holds the gripper still once the goal holds (pqm_node hold_at_goal).
+  pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02 -p hold_at_goal:=true)
 else
   set_common=(-p "env:=$task")
   sim_args=(-p mode:=training -p "clock_mode:=$clock")

@@ -11,3 +11,5 @@ pqm_node:
     target_wait_s: 0.5        # double, 0..60: how long a state waits for its step's target
     max_target_lag_steps: 0   # integer, 0..1000: then accept a target this many steps old (real time: a few)
     act_on_latest_target: false # bool: act at once on a target up to max_target_lag_steps old (aimer off the critical path)
+    hold_at_goal: false       # bool, dynamic: greedy states already at their goal get no gripper motion (fingers kept): the object stays (ours; suite.sh --serve sets true)
+    goal_tolerance_m: 0.05    # double, 0..1, dynamic: hold_at_goal's distance between achieved and desired goal (Fetch's success threshold)

@@ -13,6 +13,8 @@ pqm_node:
   ros__parameters:
     max_target_lag_steps: 5
     target_wait_s: 0.02
+    # Keep the puck at the goal once it is there (ours, not the paper's).
+    hold_at_goal: true
 aimer_push:
   ros__parameters:
     task: push

@@ -3,7 +3,9 @@
 //! (the newest of that episode), publishes the action `a(s, s')`
 //! and the estimated steps `f(s, s', a)` on `pqm/action`. Explores (random
 //! action with probability `random_eps`, else gaussian noise `noise_eps`)
-//! only on states marked `explore` (training episodes). New weights from
+//! only on states marked `explore` (training episodes). With
+//! `hold_at_goal`, a greedy state already at its goal gets the hold action
+//! (no gripper motion) so that a pushed object stays there. New weights from
 //! `pqm/weights` are swapped in between two control steps, whole or not
 //! at all.
 
@@ -29,6 +31,8 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("noise_eps", V::Double(0.2), Range::Double(0.0, 1.0), "training: std of the gaussian action noise").dynamic(),
         ParamSpec::new("target_wait_s", V::Double(0.5), Range::Double(0.0, 60.0), "how long a state waits for the aimer's target of the same step"),
         ParamSpec::new("max_target_lag_steps", V::Integer(0), Range::Int(0, 1000), "after target_wait_s (or at once with act_on_latest_target), accept a target this many steps older than the state (real time: a few; lockstep: 0)"),
+        ParamSpec::new("hold_at_goal", V::Boolean(false), Range::Any, "greedy states whose achieved goal is within goal_tolerance_m of their desired goal get no gripper motion (the actor's finger command kept) instead of the actor's action: keeps a pushed object at the goal (ours, not the paper's; `pqm evaluate --hold-at-goal` measures it)").dynamic(),
+        ParamSpec::new("goal_tolerance_m", V::Double(pqm_envs::fetch::DISTANCE_THRESHOLD), Range::Double(0.0, 1.0), "hold_at_goal: distance (m) between achieved and desired goal within which the goal holds (Fetch's success threshold)").dynamic(),
         ParamSpec::new("act_on_latest_target", V::Boolean(false), Range::Any, "act at once on the newest target of the episode up to max_target_lag_steps old instead of waiting for this step's: takes the aimer off the control loop's critical path, the action then aims at a target computed from an earlier state (each episode's first step still waits)"),
     ]);
     NodeSpec {
@@ -206,6 +210,13 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         .for_each(|x| *x = (*x + rng.sample(noise)).clamp(-1.0, 1.0));
                 }
             }
+            if !state.explore
+                && live_bool(&node, "hold_at_goal")
+                && at_goal(&state, live_f64(&node, "goal_tolerance_m"))
+            {
+                a = pqm_envs::fetch::hold_still(&a);
+                health.count("held_at_goal", 1);
+            }
             debug_assert_eq!(a.len(), da);
             let steps = model
                 .fast()
@@ -241,6 +252,27 @@ pub fn run(mut node: RosNode) -> Result<()> {
 
 /// Episodes whose newest target is kept (more than any simulator's lanes).
 const RECENT_EPISODES: usize = 64;
+
+/// Whether the state's achieved goal is within `tolerance` of its desired
+/// goal (false when it names none).
+fn at_goal(s: &State, tolerance: f64) -> bool {
+    !s.desired_goal.is_empty()
+        && s.achieved_goal.len() == s.desired_goal.len()
+        && s.achieved_goal
+            .iter()
+            .zip(&s.desired_goal)
+            .map(|(a, g)| f64::from(a - g).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            < tolerance
+}
+
+fn live_bool(node: &RosNode, name: &str) -> bool {
+    match node.live_param(name) {
+        V::Boolean(v) => v,
+        _ => node.params.bool(name),
+    }
+}
 
 fn live_f64(node: &RosNode, name: &str) -> f64 {
     match node.live_param(name) {

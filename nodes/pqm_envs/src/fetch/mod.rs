@@ -735,13 +735,19 @@ fn mat2euler(m: &[f64]) -> [f64; 3] {
     }
 }
 
+/// The Fetch action that keeps the gripper where it is, from the one a
+/// policy chose: actions are (dx, dy, dz, fingers) and the mocap moves by
+/// the delta, so a zero delta holds the gripper; the finger command is
+/// kept so a held object stays held.
+pub fn hold_still(action: &[f32]) -> Vec<f32> {
+    let mut hold = action.to_vec();
+    hold[..3].fill(0.0);
+    hold
+}
+
 impl GoalEnv for FetchEnv {
     fn hold_action(&self, action: &[f32]) -> Option<Vec<f32>> {
-        // Actions are (dx, dy, dz, fingers): the mocap moves by the delta,
-        // so a zero delta keeps the gripper in place.
-        let mut hold = action.to_vec();
-        hold[..3].fill(0.0);
-        Some(hold)
+        Some(hold_still(action))
     }
 
     fn state_dim(&self) -> usize {
