@@ -1,8 +1,8 @@
-# pqm continuous-control run: epoch 64, env steps 1280000, optimisation steps 128000, dropped episodes 0
+# pqm continuous-control run: epoch 96, env steps 1920000, optimisation steps 192000, dropped episodes 0
 env: fetch-push
 algo: pqm
 seed: 1
-epochs: 80
+epochs: 96
 cycles_per_epoch: 50
 episodes_per_cycle: 8
 opt_steps_per_cycle: 40
@@ -34,7 +34,7 @@ pqm:
   polyak: 0.95
   batch_size: 256
   adam:
-    lr: 0.001
+    lr: 0.0001
     beta1: 0.9
     beta2: 0.999
     eps: 1e-8
@@ -51,3 +51,8 @@ ddpg:
     beta1: 0.9
     beta2: 0.999
     eps: 1e-8
+lr_steps:
+- from_epoch: 69
+  lr: 0.0003
+- from_epoch: 85
+  lr: 0.0001
