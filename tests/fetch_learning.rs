@@ -73,30 +73,38 @@ fn bad_configurations_are_refused_with_the_field_named() {
     assert!(err.contains("dqn") && err.contains("ddpg"), "{err}");
 }
 
-/// All weights, optimiser moments and normalisers of a run, bit for bit.
-fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
-    let agent = t.agent();
-    let mut all: Vec<(String, Vec<u32>)> = agent
-        .weights()
-        .unwrap()
+/// Named tensors of a run as values, sorted by name.
+fn values(tensors: Vec<(String, candle_core::Tensor)>) -> Vec<(String, Vec<f64>)> {
+    let mut all: Vec<(String, Vec<f64>)> = tensors
         .into_iter()
-        .chain(agent.optimizer_state().unwrap())
         .map(|(name, tensor)| {
-            let bits = tensor
+            let v = tensor
                 .flatten_all()
                 .unwrap()
                 .to_dtype(candle_core::DType::F64)
                 .unwrap()
                 .to_vec1::<f64>()
-                .unwrap()
-                .iter()
-                .map(|v| (*v as f32).to_bits())
-                .collect();
-            (name, bits)
+                .unwrap();
+            (name, v)
         })
         .collect();
-    all.sort();
+    all.sort_by(|a, b| a.0.cmp(&b.0));
     all
+}
+
+/// All weights, optimiser moments and normalisers of a run, bit for bit.
+fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
+    let agent = t.agent();
+    let tensors = agent
+        .weights()
+        .unwrap()
+        .into_iter()
+        .chain(agent.optimizer_state().unwrap())
+        .collect();
+    values(tensors)
+        .into_iter()
+        .map(|(name, v)| (name, v.iter().map(|x| (*x as f32).to_bits()).collect()))
+        .collect()
 }
 
 /// N epochs in one go and N/2 + resume + N/2 take exactly the same steps.
@@ -152,31 +160,15 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
 }
 
 /// The largest change of any trained weight (normalisers and the target
-/// networks, which follow by polyak averaging, left out)
-/// between two snapshots of the same run.
+/// networks, which follow by polyak averaging, left out) between two
+/// snapshots of the same run.
 fn largest_weight_change(before: &ContinuousTrainer, after: &ContinuousTrainer) -> f64 {
-    let flat = |t: &ContinuousTrainer| -> Vec<(String, Vec<f64>)> {
-        let mut v: Vec<(String, Vec<f64>)> = t
-            .agent()
-            .weights()
-            .unwrap()
-            .into_iter()
-            .filter(|(name, _)| !name.contains("norm") && !name.contains("target"))
-            .map(|(name, tensor)| {
-                let values = tensor
-                    .flatten_all()
-                    .unwrap()
-                    .to_dtype(candle_core::DType::F64)
-                    .unwrap()
-                    .to_vec1::<f64>()
-                    .unwrap();
-                (name, values)
-            })
-            .collect();
-        v.sort_by(|a, b| a.0.cmp(&b.0));
+    let trained = |t: &ContinuousTrainer| {
+        let mut v = values(t.agent().weights().unwrap());
+        v.retain(|(name, _)| !name.contains("norm") && !name.contains("target"));
         v
     };
-    let (a, b) = (flat(before), flat(after));
+    let (a, b) = (trained(before), trained(after));
     assert_eq!(a.len(), b.len());
     a.iter()
         .zip(&b)
