@@ -269,6 +269,19 @@ pub mod msg {
             data: Vec<u8>,
         }
     );
+
+    impl State {
+        /// Euclidean distance between the achieved and the desired goal,
+        /// coordinate by coordinate as far as both go (Fetch: metres).
+        pub fn goal_distance(&self) -> f32 {
+            self.achieved_goal
+                .iter()
+                .zip(&self.desired_goal)
+                .map(|(a, g)| (a - g).powi(2))
+                .sum::<f32>()
+                .sqrt()
+        }
+    }
 }
 
 #[cfg(test)]

@@ -159,13 +159,7 @@ pub fn goal(args: GoalArgs) -> Result<()> {
         }
         episode = Some(s.episode);
         quiet_since = Instant::now();
-        let dist = s
-            .achieved_goal
-            .iter()
-            .zip(&s.desired_goal)
-            .map(|(a, g)| (a - g).powi(2))
-            .sum::<f32>()
-            .sqrt();
+        let dist = s.goal_distance();
         closest = closest.min(dist);
         last = Some((s.step, dist));
         if s.step % args.every.max(1) == 0 || dist < GOAL_TOLERANCE {

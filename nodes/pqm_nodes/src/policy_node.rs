@@ -258,13 +258,7 @@ const RECENT_EPISODES: usize = 64;
 fn at_goal(s: &State, tolerance: f64) -> bool {
     !s.desired_goal.is_empty()
         && s.achieved_goal.len() == s.desired_goal.len()
-        && s.achieved_goal
-            .iter()
-            .zip(&s.desired_goal)
-            .map(|(a, g)| f64::from(a - g).powi(2))
-            .sum::<f64>()
-            .sqrt()
-            < tolerance
+        && f64::from(s.goal_distance()) < tolerance
 }
 
 fn live_bool(node: &RosNode, name: &str) -> bool {

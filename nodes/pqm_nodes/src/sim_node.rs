@@ -71,9 +71,6 @@ pub fn spec() -> NodeSpec {
 
 struct Episode {
     id: u64,
-    /// 1-based count of the episodes this simulator started (test and
-    /// fault schedules).
-    ordinal: u64,
     step: u32,
     test: bool,
     goal: Vec<f32>,
@@ -170,7 +167,6 @@ impl Sim {
             self.training && self.test_every > 0 && self.count.is_multiple_of(self.test_every);
         let ep = Episode {
             id: self.id_base + self.count,
-            ordinal: self.count,
             step: 0,
             test,
             goal,
@@ -203,8 +199,10 @@ impl Sim {
         if extras {
             self.publish_extras(env);
         }
+        // The episode's 1-based count, as its id holds it.
+        let ordinal = ep.id - self.id_base;
         if self.fault_every > 0
-            && ep.ordinal.is_multiple_of(self.fault_every)
+            && ordinal.is_multiple_of(self.fault_every)
             && ep.step == 10.min(self.episode_len - 1)
         {
             let mut blown = env.state();
@@ -271,6 +269,13 @@ impl Sim {
             tracing::info!(target: "pqm", "actions again: control resumed");
             self.health.status(level::OK, "ok");
         }
+    }
+
+    /// Ends the run: logs its figures, then gives reliable writers a
+    /// moment to deliver the last samples.
+    fn close(&mut self, wall: f64) {
+        self.summary(wall);
+        std::thread::sleep(Duration::from_millis(300));
     }
 
     /// Logs the run's figures: rate, state-to-action latency, episodes.
@@ -390,8 +395,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             max_episodes,
             timeout,
         )?;
-        sim.summary(loop_started.elapsed().as_secs_f64());
-        std::thread::sleep(Duration::from_millis(300));
+        sim.close(loop_started.elapsed().as_secs_f64());
         return Ok(());
     }
 
@@ -509,9 +513,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         }
         sim.end(&env, &mut ep, true)?;
     }
-    sim.summary(loop_started.elapsed().as_secs_f64());
-    // Give reliable writers a moment to deliver the last samples.
-    std::thread::sleep(Duration::from_millis(300));
+    sim.close(loop_started.elapsed().as_secs_f64());
     Ok(())
 }
 
