@@ -111,6 +111,13 @@ pub struct TrainArgs {
     /// to count as moved for --moved-share.
     #[arg(long, default_value_t = 0.05)]
     pub moved_min_motion: f32,
+    /// Fetch pick-and-place: share of the training episodes (0..=1) that
+    /// start with the object already held a few centimetres above the table
+    /// (a scripted grasp with the real physics after the reset): the HER
+    /// paper's exploration aid for this task. Test episodes and evaluations
+    /// always start as the paper's. 0, the default, is the paper's set-up.
+    #[arg(long)]
+    pub grasped_start: Option<f64>,
     /// Fetch: Adam learning rate of every network (default 1e-3, the HER
     /// baselines'). With --resume, a step to this rate from the run's next
     /// epoch on, for a run whose curve oscillates; the optimiser moments

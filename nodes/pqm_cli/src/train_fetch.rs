@@ -37,10 +37,13 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         bail!("--transfer-from needs --algo pqm: only PQM has a metric and actor to transfer");
     }
     if args.resume.is_some()
-        && (args.hidden.is_some() || args.aimer_hidden.is_some() || args.pqm_config.is_some())
+        && (args.hidden.is_some()
+            || args.aimer_hidden.is_some()
+            || args.pqm_config.is_some()
+            || args.grasped_start.is_some())
     {
         bail!(
-            "--hidden/--aimer-hidden/--pqm-config cannot change with --resume: the run keeps its configuration"
+            "--hidden/--aimer-hidden/--pqm-config/--grasped-start cannot change with --resume: the run keeps its configuration"
         );
     }
     let pqm_config = args
@@ -50,8 +53,6 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         .transpose()?;
     let device = pqm_core::device::parse_device(&args.device)?;
     let assets = find_assets(args.assets.as_deref())?;
-    let factory: EnvFactory =
-        Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
     let multi = args.seeds.is_some();
     let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
     let root = args
@@ -59,6 +60,26 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         .clone()
         .or_else(|| args.out.clone())
         .expect("clap requires --out or --resume");
+    // The environments' training aid is part of the run: a resumed run
+    // keeps the one its configuration records.
+    let grasped_start = match &args.resume {
+        Some(_) => {
+            let first = if multi {
+                root.join(format!("seed{}", seeds[0]))
+            } else {
+                root.clone()
+            };
+            pqm_core::continuous::trainer::read_run_config(&first)
+                .map(|c| c.grasped_start_share)
+                .unwrap_or(0.0)
+        }
+        None => args.grasped_start.unwrap_or(0.0),
+    };
+    let factory: EnvFactory = Box::new(move || {
+        let mut env = FetchEnv::new(task, &assets)?;
+        env.set_grasped_start_share(grasped_start)?;
+        Ok(Box::new(env) as Box<dyn GoalEnv>)
+    });
     let mut jobs = Vec::new();
     for &seed in &seeds {
         let out = if multi {
@@ -93,6 +114,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.episodes_per_cycle = args.episodes_per_cycle;
             config.moved_share = args.moved_share;
             config.moved_min_motion = args.moved_min_motion;
+            config.grasped_start_share = grasped_start;
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
             }

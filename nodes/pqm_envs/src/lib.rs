@@ -94,6 +94,12 @@ pub trait GoalEnv: Send {
     fn episode_len(&self) -> usize;
     /// Starts a new episode; returns the initial state and the goal.
     fn reset(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>);
+    /// Starts a training episode: [`Self::reset`] unless the environment
+    /// was set up with an exploration aid for training (Fetch's grasped
+    /// starts); test and evaluation episodes always use `reset`.
+    fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        self.reset(rng)
+    }
     /// Applies one action.
     fn step(&mut self, action: &Action) -> Result<Step, EnvError>;
     /// Whether `state` is in the goal `goal` (the task's coordinates match).

@@ -65,6 +65,12 @@ pub struct ContinuousTrainConfig {
     /// must get from their start to count as moved (0.05).
     #[serde(default = "default_moved_min_motion")]
     pub moved_min_motion: f32,
+    /// Share of training episodes the environment starts with the object
+    /// already held (Fetch pick-and-place: the HER paper's exploration
+    /// aid; the environment factory applies it). 0, the default, is the
+    /// paper's set-up; test episodes never use it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grasped_start_share: f64,
     #[serde(default)]
     pub pqm: ContinuousPqmConfig,
     #[serde(default)]
@@ -128,6 +134,7 @@ impl ContinuousTrainConfig {
             goal_tolerance: 0.05,
             moved_share: 0.0,
             moved_min_motion: default_moved_min_motion(),
+            grasped_start_share: 0.0,
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),
@@ -159,6 +166,7 @@ impl ContinuousTrainConfig {
             ("random_eps", self.random_eps),
             ("noise_eps", self.noise_eps),
             ("moved_share", self.moved_share),
+            ("grasped_start_share", self.grasped_start_share),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(field, v.to_string(), "0.0..=1.0");
@@ -204,6 +212,10 @@ impl ContinuousTrainConfig {
         }
         Ok(())
     }
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn default_moved_min_motion() -> f32 {
@@ -589,7 +601,11 @@ impl ContinuousTrainer {
             } else {
                 &mut self.rng
             };
-            let (s, g) = env.reset(rng);
+            let (s, g) = if test {
+                env.reset(rng)
+            } else {
+                env.reset_for_training(rng)
+            };
             let reached = env.is_success(&s, &g).then_some(0);
             states.extend_from_slice(&s);
             goals.extend_from_slice(&g);
@@ -783,6 +799,24 @@ mod tests {
             c.moved_min_motion = bad;
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("`moved_min_motion`"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_grasped_start_share_is_range_checked_and_kept_in_the_run_config() {
+        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 1, 1);
+        // The paper's set-up writes no such field: older run folders read back.
+        let plain = serde_norway::to_string(&c).unwrap();
+        assert!(!plain.contains("grasped_start_share"), "{plain}");
+        c.grasped_start_share = 0.5;
+        c.validate().unwrap();
+        let text = serde_norway::to_string(&c).unwrap();
+        let back: ContinuousTrainConfig = serde_norway::from_str(&text).unwrap();
+        assert_eq!(back.grasped_start_share, 0.5);
+        for bad in [-0.1, 1.5, f64::NAN] {
+            c.grasped_start_share = bad;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("`grasped_start_share`"), "{e}");
         }
     }
 }

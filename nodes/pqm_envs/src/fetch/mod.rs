@@ -264,6 +264,7 @@ pub struct FetchEnv {
     physics: std::time::Duration,
     callback_physics: std::time::Duration,
     reward_type: RewardType,
+    grasped_start_share: f64,
 }
 
 fn joint_qpos_len(jtype: i32) -> usize {
@@ -362,6 +363,7 @@ impl FetchEnv {
             physics: std::time::Duration::ZERO,
             callback_physics: std::time::Duration::ZERO,
             reward_type: RewardType::Sparse,
+            grasped_start_share: 0.0,
         };
         env.env_setup()?;
         Ok(env)
@@ -477,6 +479,87 @@ impl FetchEnv {
         self.goal = goal;
         self.steps = 0;
         self.observe(None)
+    }
+
+    /// Makes [`GoalEnv::reset_for_training`] start this share of training
+    /// episodes with the object already held between the fingers, a few
+    /// centimetres above the table (the HER paper's exploration aid for
+    /// pick-and-place: the learner sees lifted objects long before it
+    /// learns to grasp). Tasks whose gripper is blocked or that have no
+    /// object ignore it. 0, the default, is the paper's set-up.
+    pub fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&share) {
+            return Err(EnvError::InvalidParameter {
+                name: "grasped_start_share",
+                value: share.to_string(),
+                expected: "a share in 0.0..=1.0".into(),
+            });
+        }
+        self.grasped_start_share = share;
+        Ok(())
+    }
+
+    /// A reset (as [`Self::reset_f64`]), then a scripted grasp with the
+    /// real dynamics: open the fingers over the object, descend, close, lift
+    /// by `lift` metres. The episode's step count starts after it. Returns
+    /// the first state; the grasp may slip (the state is a real one either
+    /// way), which [`Self::is_holding`] tells.
+    pub fn reset_grasped(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+        lift: f64,
+    ) -> Result<FetchStep, EnvError> {
+        let mut s = self.reset_f64(rng);
+        let Some(site) = self.object_site else {
+            return Ok(s);
+        };
+        if self.p.block_gripper {
+            return Ok(s);
+        }
+        let object = self.site_xpos(site);
+        // (waypoint, fingers, steps at most): above, down, close, lift.
+        let above = [object[0], object[1], object[2] + 0.06];
+        let at = [object[0], object[1], object[2]];
+        let up = [object[0], object[1], object[2] + lift];
+        for (target, fingers, max_steps, tolerance) in [
+            (above, 1.0, 20, 0.01),
+            (at, 1.0, 12, 0.006),
+            (at, -1.0, 6, f64::INFINITY),
+            (up, -1.0, 12, 0.01),
+        ] {
+            for k in 0..max_steps {
+                let grip = self.site_xpos(self.grip_site);
+                let delta: [f64; 3] = std::array::from_fn(|i| target[i] - grip[i]);
+                let dist = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
+                // Closing runs all its steps; moving stops once there.
+                if dist < tolerance && k > 0 {
+                    break;
+                }
+                let a: Vec<f64> = delta
+                    .iter()
+                    .map(|d| (d / 0.05 * 2.0).clamp(-1.0, 1.0))
+                    .chain([fingers])
+                    .collect();
+                s = self.step_f64(&a)?;
+                if s.unstable.is_some() {
+                    return Ok(s);
+                }
+            }
+        }
+        self.steps = 0;
+        Ok(s)
+    }
+
+    /// Whether the object sits between the fingers (centred under the grip
+    /// site within 1.5 cm, at most 4 cm below it) and off the table: what a
+    /// successful grasp leaves.
+    pub fn is_holding(&self) -> bool {
+        let Some(site) = self.object_site else {
+            return false;
+        };
+        let (o, g) = (self.site_xpos(site), self.site_xpos(self.grip_site));
+        let planar = ((o[0] - g[0]).powi(2) + (o[1] - g[1]).powi(2)).sqrt();
+        planar < 0.015 && (0.0..0.04).contains(&(g[2] - o[2])) && o[2] > self.height_offset + 0.01
     }
 
     /// Name, position and velocity of every hinge and slide joint (arm,
@@ -771,6 +854,20 @@ impl GoalEnv for FetchEnv {
         (to_f32(&s.observation), to_f32(&s.desired_goal))
     }
 
+    fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        if self.grasped_start_share > 0.0 && rng.random_bool(self.grasped_start_share) {
+            let lift = rng.random_range(0.02..0.10);
+            match self.reset_grasped(rng, lift) {
+                Ok(s) if s.unstable.is_none() => {
+                    return (to_f32(&s.observation), to_f32(&s.desired_goal))
+                }
+                // A grasp the physics rejected: an ordinary start instead.
+                _ => {}
+            }
+        }
+        self.reset(rng)
+    }
+
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
         let Action::Continuous(a) = action else {
             return Err(EnvError::WrongLength {
@@ -811,6 +908,47 @@ mod tests {
 
     fn env(task: FetchTask) -> FetchEnv {
         FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
+    }
+
+    #[test]
+    fn a_grasped_start_holds_the_object_and_lifts_it_with_the_gripper() {
+        let mut e = env(FetchTask::PickAndPlace);
+        let mut held = 0;
+        for seed in 0..10 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let before = e
+                .reset_f64(&mut ChaCha8Rng::seed_from_u64(seed))
+                .observation;
+            let s = e.reset_grasped(&mut rng, 0.05).unwrap();
+            assert!(s.unstable.is_none());
+            // The same reset draws, then the grasp: the object was where the
+            // plain reset put it, and the episode's step count starts now.
+            assert_eq!(e.steps, 0);
+            let moved = ((s.observation[3] - before[3]).powi(2)
+                + (s.observation[4] - before[4]).powi(2))
+            .sqrt();
+            assert!(moved < 0.02, "seed {seed}: the object slid {moved} m");
+            if e.is_holding() {
+                held += 1;
+                // Up by 5 cm with the fingers closed: the object follows.
+                let z0 = s.observation[5];
+                let mut last = s;
+                for _ in 0..3 {
+                    last = e.step_f64(&[0.0, 0.0, 0.33, -1.0]).unwrap();
+                }
+                let dz = last.observation[5] - z0;
+                assert!(dz > 0.03, "seed {seed}: the held object rose only {dz} m");
+            }
+        }
+        assert!(held >= 9, "{held} of 10 grasps held the object");
+        // Push blocks the gripper: nothing to grasp with, a plain reset.
+        let mut push = env(FetchTask::Push);
+        let plain = push.reset_f64(&mut ChaCha8Rng::seed_from_u64(3));
+        let grasped = push
+            .reset_grasped(&mut ChaCha8Rng::seed_from_u64(3), 0.05)
+            .unwrap();
+        assert_eq!(plain.observation, grasped.observation);
+        assert!(e.set_grasped_start_share(1.5).is_err());
     }
 
     #[test]
