@@ -26,11 +26,16 @@ Options:
                            pqm_node and aimer_node run in namespace /<task>,
                            their transitions and weights go to the one
                            trainer, which trains an aimer per task (repeatable)
+  --control-cpus LIST      pin the control path (fetch_sim, pqm_node, the
+                           aimers) to these CPUs, e.g. 1 or 2,3, and the
+                           trainer to the others (each node's cpu_affinity):
+                           a control step's DDS hops then stay on one CPU
+                           (docs/BENCHMARKS.md, "CPU affinity")
   -h, --help               this text
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=()
+task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
@@ -41,6 +46,7 @@ while [ $# -gt 0 ]; do
     --run) run="$2"; shift 2 ;;
     --realtime) clock=realtime; shift ;;
     --also-task) also+=("$2"); shift 2 ;;
+    --control-cpus) control_cpus="$2"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "suite.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -75,11 +81,24 @@ else
   [ "$clock" = realtime ] && sim_args+=(-p lanes:=1)
   pqm_args=()
 fi
+# --control-cpus: the control path on those CPUs, the trainer on the rest.
+control_pin=() trainer_pin=()
+if [ -n "$control_cpus" ]; then
+  [[ "$control_cpus" =~ ^[0-9]+(,[0-9]+)*$ ]] || { echo "suite.sh: --control-cpus $control_cpus: expected CPU numbers separated by commas, e.g. 1 or 2,3" >&2; exit 2; }
+  control_pin=(-p "cpu_affinity:=[$control_cpus]")
+  rest=""
+  for c in $(seq 0 $(($(nproc) - 1))); do
+    [[ ",$control_cpus," == *",$c,"* ]] || rest="${rest:+$rest,}$c"
+  done
+  [ -n "$rest" ] && trainer_pin=(-p "cpu_affinity:=[$rest]")
+fi
 pids=()
 names=()
 start() { # name binary args...
   local name="$1" b="$2"; shift 2
-  "$bin/$b" --ros-args "${common[@]}" "$@" >"$run/$name.log" 2>&1 &
+  local pin=("${control_pin[@]}")
+  [ "$b" = trainer_node ] && pin=("${trainer_pin[@]}")
+  "$bin/$b" --ros-args "${common[@]}" "$@" "${pin[@]}" >"$run/$name.log" 2>&1 &
   pids+=($!); names+=("$name")
 }
 stop_all() {

@@ -190,6 +190,9 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
     )
     .unwrap();
     let p = params.display().to_string();
+    // The runner's own parameters reach every node too: pinned to one CPU.
+    let cpu = *pqm_nodes::scheduling::allowed_cpus().last().unwrap();
+    let affinity = format!("cpu_affinity:=[{cpu}]");
     let mut sim = Proc::start(
         SIM,
         63,
@@ -200,6 +203,8 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
             &p,
             "-p",
             "max_episodes:=2",
+            "-p",
+            &affinity,
             "--log-level",
             "debug",
         ],
@@ -218,6 +223,7 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
         "{log}"
     );
     assert!(log.contains("parameter=\"seed\" value=5 source="), "{log}");
+    assert!(log.contains(&format!("cpus=[{cpu}]")), "{log}");
     assert_eq!(log.matches("episode finished").count(), 2, "{log}");
     assert!(log.contains("steps=7"), "{log}");
     // A bad value: start-up refused with the parameter and the allowed range.
@@ -227,6 +233,15 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
     assert_eq!(status.code(), Some(2), "{log}");
     assert!(
         log.contains("`rate_hz`") && log.contains("1..=1000"),
+        "{log}"
+    );
+    // A CPU the process may not use: refused the same way.
+    let mut off = Proc::start(SIM, 63, d, "off", &["-p", "cpu_affinity:=[1023]"]);
+    let status = off.wait(Duration::from_secs(30)).expect("exits");
+    let log = off.log();
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains("`cpu_affinity`") && log.contains("1023"),
         "{log}"
     );
     let mut missing = Proc::start(

@@ -53,6 +53,10 @@ pub struct SuiteArgs {
     /// DDS domain used by the benchmark's nodes.
     #[arg(long, default_value_t = 97)]
     pub domain_id: u16,
+    /// CPUs for the nodes (their `cpu_affinity` parameter) and for the
+    /// in-process loop it is compared with, e.g. `1`; default: any CPU.
+    #[arg(long, value_delimiter = ',')]
+    pub cpu_affinity: Vec<usize>,
 }
 
 fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
@@ -81,6 +85,15 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let model = Model::load(&args.weights, task, Some(&task_name))?;
     println!("{env_name}, networks of {}", args.weights.display());
     let assets = find_assets(None)?;
+    let affinity = if args.cpu_affinity.is_empty() {
+        None
+    } else {
+        // The in-process loop runs on the same CPUs as the nodes.
+        pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
+        let list: Vec<String> = args.cpu_affinity.iter().map(usize::to_string).collect();
+        println!("nodes and in-process loop on CPU(s) {}", list.join(","));
+        Some(format!("cpu_affinity:=[{}]", list.join(",")))
+    };
     // In process.
     let mut env = FetchEnv::new(task, &assets)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
@@ -125,9 +138,11 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let spawn = |name: &str, extra: &[&str]| -> Result<std::process::Child> {
         let log = std::fs::File::create(dir.path().join(format!("{name}.log")))?;
         let mut cmd = Command::new(bin.join(name));
-        cmd.arg("--ros-args")
-            .args(extra)
-            .env("ROS_DOMAIN_ID", args.domain_id.to_string())
+        cmd.arg("--ros-args").args(extra);
+        if let Some(a) = &affinity {
+            cmd.args(["-p", a]);
+        }
+        cmd.env("ROS_DOMAIN_ID", args.domain_id.to_string())
             .stdout(Stdio::null())
             .stderr(log);
         cmd.spawn().with_context(|| {

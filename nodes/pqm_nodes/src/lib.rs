@@ -10,6 +10,7 @@ pub mod node;
 pub mod params;
 pub mod policy_node;
 pub mod ros_args;
+pub mod scheduling;
 pub mod security;
 pub mod sim_node;
 pub mod topics;

@@ -32,13 +32,21 @@ pub struct NodeSpec {
 }
 
 impl NodeSpec {
+    /// Every parameter the node declares: its own, then the runner's
+    /// ([`crate::scheduling::params`]: `cpu_affinity`, `thread_priority`).
+    pub fn all_params(&self) -> Vec<ParamSpec> {
+        let mut all = self.params.clone();
+        all.extend(crate::scheduling::params());
+        all
+    }
+
     /// `--help`: usage, parameters with type, default, range and meaning.
     pub fn help(&self) -> String {
         let mut s = format!(
             "{}: {}\n\nUsage: {} [--ros-args [--params-file FILE] [-p NAME:=VALUE]... [-r __ns:=/NS] [-r __node:=NAME] [-r FROM:=TO]... [--log-level LEVEL]]\n\nEnvironment: ROS_DOMAIN_ID (0..=232, default 0).\n\nParameters:\n",
             self.name, self.about, self.name
         );
-        for p in &self.params {
+        for p in &self.all_params() {
             s += &format!(
                 "  {} ({}, default {}{}): {}\n      allowed: {}\n",
                 p.name,
@@ -341,7 +349,7 @@ impl RosNode {
         let name = ros.node_name.clone().unwrap_or_else(|| spec.name.into());
         let fqn = format!("{}/{name}", namespace.trim_end_matches('/'));
         let (params, warnings) = Params::resolve(
-            &spec.params,
+            &spec.all_params(),
             &fqn,
             &ParamSources {
                 files: &ros.params_files,
@@ -350,6 +358,11 @@ impl RosNode {
         )
         .map_err(|e| anyhow!("{fqn}: {e}"))?;
         for w in warnings {
+            tracing::warn!(target: "pqm", "{w}");
+        }
+        // Before the DDS participant starts its threads: they inherit it.
+        let scheduling = crate::scheduling::apply(&params).map_err(|e| anyhow!("{fqn}: {e}"))?;
+        if let Some(w) = &scheduling.warning {
             tracing::warn!(target: "pqm", "{w}");
         }
         let domain_id = match domain {
@@ -377,7 +390,7 @@ impl RosNode {
         for (k, v) in params.values() {
             options = options.declare_parameter(k, v.clone());
         }
-        let specs = spec.params.clone();
+        let specs = spec.all_params();
         // Declaring runs the validator too: read-only applies once started.
         let started = Arc::new(AtomicBool::new(false));
         let started_v = Arc::clone(&started);
@@ -432,7 +445,7 @@ impl RosNode {
         for s in this.params.specs() {
             tracing::debug!(target: "pqm", parameter = s.name, value = %crate::params::show(this.params.get(s.name)), source = this.params.source(s.name), "parameter");
         }
-        tracing::info!(target: "pqm", node = %this.fqn(), domain_id, "started");
+        tracing::info!(target: "pqm", node = %this.fqn(), domain_id, cpus = ?scheduling.cpus, fifo_priority = ?scheduling.fifo_priority, "started");
         Ok(this)
     }
 

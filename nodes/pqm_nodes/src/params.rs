@@ -446,10 +446,11 @@ mod tests {
                 files: &files,
                 overrides: &[],
             };
-            let (params, warnings) = Params::resolve(&spec.params, &fqn, &sources)
+            let declared = spec.all_params();
+            let (params, warnings) = Params::resolve(&declared, &fqn, &sources)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(warnings.is_empty(), "{warnings:?}");
-            for p in &spec.params {
+            for p in &declared {
                 assert!(
                     written.iter().any(|n| n == p.name),
                     "{} does not document `{}`",
@@ -487,7 +488,7 @@ mod tests {
                     files: &files,
                     overrides: &[],
                 };
-                Params::resolve(&spec.params, fqn, &sources)
+                Params::resolve(&spec.all_params(), fqn, &sources)
                     .unwrap_or_else(|e| panic!("{suite} for {fqn}: {e}"));
             }
         }

@@ -1,0 +1,231 @@
+//! Where and how a node's threads run: `cpu_affinity` (the CPUs it may
+//! use) and `thread_priority` (`SCHED_FIFO` at that priority), the two
+//! real-time settings of ros2_control's controller manager, for every node.
+//! Applied once at start-up, before the DDS participant starts its
+//! threads, so that every thread of the node (RustDDS's event loop, the
+//! spinner, the control loop) inherits them.
+//!
+//! On a small machine the control path's nodes (`fetch_sim`, `pqm_node`,
+//! the aimers) on one CPU hand a sample from thread to thread on that CPU
+//! instead of waking another one, which is what most of a DDS hop costs
+//! there (docs/BENCHMARKS.md, "CPU affinity"); the trainer then keeps the
+//! other CPUs to itself.
+
+use crate::params::{ParamSpec, Params, Range};
+use anyhow::{bail, Result};
+use ros2_client::ParameterValue as V;
+
+/// The scheduling parameters every node declares.
+pub fn params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new(
+            "cpu_affinity",
+            V::IntegerArray(vec![]),
+            Range::Int(0, 1023),
+            "CPUs (as numbered by the OS) every thread of the node may run on; [] = any CPU. The control path's nodes on one CPU and the trainer on the others keep a control step's DDS hops on one CPU",
+        ),
+        ParamSpec::new(
+            "thread_priority",
+            V::Integer(0),
+            Range::Int(0, 99),
+            "0 = the OS's default time-sharing; 1..99 = real-time SCHED_FIFO at this priority for every thread of the node (needs CAP_SYS_NICE or an rtprio limit; without it the node warns and runs at the default)",
+        ),
+    ]
+}
+
+/// What [`apply`] did, for the start-up log.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Applied {
+    pub cpus: Vec<usize>,
+    pub fifo_priority: Option<i32>,
+    /// Why a requested priority could not be set.
+    pub warning: Option<String>,
+}
+
+/// Applies `cpu_affinity` and `thread_priority` to the calling thread,
+/// which the threads it starts afterwards inherit. A CPU that this process
+/// may not use stops start-up (naming the parameter and the CPUs it may
+/// use); a refused priority is a warning, as in ros2_control.
+pub fn apply(params: &Params) -> Result<Applied> {
+    let cpus: Vec<usize> = match params.get("cpu_affinity") {
+        V::IntegerArray(v) => v.iter().map(|&c| c as usize).collect(),
+        _ => unreachable!("cpu_affinity is declared integer[]"),
+    };
+    let priority = params.i64("thread_priority") as i32;
+    let mut applied = Applied {
+        cpus: Vec::new(),
+        fifo_priority: None,
+        warning: None,
+    };
+    if !cpus.is_empty() {
+        pin_current_thread(&cpus)?;
+        applied.cpus = cpus;
+    }
+    if priority > 0 {
+        match set_fifo(priority) {
+            Ok(()) => applied.fifo_priority = Some(priority),
+            Err(e) => {
+                applied.warning = Some(format!(
+                    "parameter `thread_priority` = {priority}: cannot switch to SCHED_FIFO ({e}); running with the default scheduling"
+                ))
+            }
+        }
+    }
+    Ok(applied)
+}
+
+/// The CPUs this process may run on now.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; the call fills it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
+}
+
+/// Pins the calling thread (and the threads and processes it starts
+/// afterwards) to `cpus`.
+pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
+    set_affinity(cpus)
+}
+
+fn set_affinity(cpus: &[usize]) -> Result<()> {
+    let allowed = allowed_cpus();
+    if let Some(bad) = cpus.iter().find(|c| !allowed.contains(c)) {
+        bail!(
+            "parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is not one this process may use (allowed: {allowed:?})"
+        );
+    }
+    // SAFETY: the set is built with the libc macros and passed with its size.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        bail!(
+            "parameter `cpu_affinity` = {cpus:?}: the OS refused it ({})",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
+}
+
+fn set_fifo(priority: i32) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: plain system call on the calling thread with a valid param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// The calling thread's scheduling policy and priority (for tests and the
+/// start-up log).
+pub fn current_policy() -> (i32, i32) {
+    // SAFETY: plain system calls on the calling thread.
+    unsafe {
+        let policy = libc::sched_getscheduler(0);
+        let mut param: libc::sched_param = std::mem::zeroed();
+        libc::sched_getparam(0, &mut param);
+        (policy, param.sched_priority)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::ParamSources;
+
+    fn resolve(overrides: &[(&str, &str)]) -> std::result::Result<Params, String> {
+        let overrides: Vec<(String, String)> = overrides
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        Params::resolve(
+            &params(),
+            "/t",
+            &ParamSources {
+                files: &[],
+                overrides: &overrides,
+            },
+        )
+        .map(|(p, _)| p)
+    }
+
+    #[test]
+    fn an_affinity_pins_the_thread_and_the_threads_it_starts() {
+        let cpu = *allowed_cpus().last().expect("some CPU");
+        let value = format!("[{cpu}]");
+        let p = resolve(&[("cpu_affinity", &value)]).unwrap();
+        // A thread of its own, so the test runner's threads keep their CPUs.
+        let (mine, child) = std::thread::spawn(move || {
+            let applied = apply(&p).unwrap();
+            assert_eq!(applied.cpus, vec![cpu]);
+            let child = std::thread::spawn(allowed_cpus).join().unwrap();
+            (allowed_cpus(), child)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(mine, vec![cpu]);
+        assert_eq!(child, vec![cpu], "a thread started afterwards inherits it");
+    }
+
+    #[test]
+    fn a_cpu_the_process_may_not_use_stops_start_up_naming_the_parameter() {
+        let p = resolve(&[("cpu_affinity", "[1023]")]).unwrap();
+        if allowed_cpus().contains(&1023) {
+            return;
+        }
+        let e = std::thread::spawn(move || apply(&p).unwrap_err().to_string())
+            .join()
+            .unwrap();
+        assert!(e.contains("`cpu_affinity`") && e.contains("1023"), "{e}");
+        let e = resolve(&[("thread_priority", "120")]).unwrap_err();
+        assert!(
+            e.contains("`thread_priority`") && e.contains("0..=99"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_priority_switches_to_fifo_or_warns_and_keeps_the_default() {
+        let p = resolve(&[("thread_priority", "10")]).unwrap();
+        let (applied, policy) = std::thread::spawn(move || {
+            let applied = apply(&p).unwrap();
+            (applied, current_policy())
+        })
+        .join()
+        .unwrap();
+        match applied.fifo_priority {
+            Some(10) => assert_eq!(policy, (libc::SCHED_FIFO, 10)),
+            _ => {
+                let w = applied.warning.expect("a refused priority says why");
+                assert!(w.contains("`thread_priority`"), "{w}");
+                assert_eq!(policy.0, libc::SCHED_OTHER);
+            }
+        }
+        // The default changes nothing.
+        let p = resolve(&[]).unwrap();
+        let applied = std::thread::spawn(move || apply(&p).unwrap())
+            .join()
+            .unwrap();
+        assert_eq!(
+            applied,
+            Applied {
+                cpus: vec![],
+                fifo_priority: None,
+                warning: None
+            }
+        );
+    }
+}
