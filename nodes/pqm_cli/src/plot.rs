@@ -59,7 +59,19 @@ where
         .flat_map(|b| b.points.iter().map(|p| p.0))
         .fold(x_max, f64::min)
         .min(0.0);
-    let mut chart = ChartBuilder::on(area)
+    // The legend goes in a strip under the chart, so it never hides a curve.
+    let mut entries: Vec<(String, ShapeStyle)> = Vec::new();
+    if panel.diagonal {
+        entries.push(("true distance".into(), BLACK.mix(0.4).stroke_width(1)));
+    }
+    for (i, band) in panel.bands.iter().enumerate() {
+        entries.push((band.label.clone(), COLORS[i % COLORS.len()].stroke_width(2)));
+    }
+    let line_h = 18;
+    let legend_h = 6 + line_h * entries.len() as u32;
+    let (_, h) = area.dim_in_pixel();
+    let (plot_area, legend_area) = area.split_vertically(h.saturating_sub(legend_h));
+    let mut chart = ChartBuilder::on(&plot_area)
         .caption(&panel.caption, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
@@ -80,9 +92,7 @@ where
                 [(0.0, 0.0), (x_max, x_max)],
                 BLACK.mix(0.4).stroke_width(1),
             ))
-            .map_err(err)?
-            .label("true distance")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK.mix(0.4)));
+            .map_err(err)?;
     }
     for (i, band) in panel.bands.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
@@ -99,25 +109,28 @@ where
                 band.points.iter().map(|&(x, m, _)| (x, m)),
                 color.stroke_width(2),
             ))
-            .map_err(err)?
-            .label(&band.label)
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
+            .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(err)?;
+    for (i, (label, style)) in entries.iter().enumerate() {
+        let y = 2 + (line_h * i as u32) as i32 + line_h as i32 / 2;
+        legend_area
+            .draw(&PathElement::new([(62, y), (84, y)], *style))
+            .map_err(err)?;
+        legend_area
+            .draw(&Text::new(
+                label.as_str(),
+                (90, y - 7),
+                ("sans-serif", 14).into_font(),
+            ))
+            .map_err(err)?;
+    }
     Ok(())
 }
 
 fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
     register_font();
     let width = 560 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (width, 440)).into_drawing_area();
+    let root = BitMapBackend::new(path, (width, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("plot: {e:?}"))?;
     let root = root
         .titled(title, ("sans-serif", 22))
