@@ -447,6 +447,31 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
     ]);
     assert!(push.starts_with("ddpg run"), "{push}");
     assert!(rate(&push) >= 0.5, "{push}");
+    assert!(!push.contains("above the object's start"), "{push}");
+    // Pick-and-place: success split between goals only a lifted object
+    // meets and the others; the two parts add up to the whole.
+    let pnp = ok(&[
+        "evaluate",
+        "--run",
+        &ckpt("fetch-pick-and-place-pqm-epoch61"),
+        "--episodes",
+        "20",
+    ]);
+    let line = pnp
+        .lines()
+        .find(|l| l.contains("goals more than 5 cm above the object's start"))
+        .unwrap_or_else(|| panic!("no air/table split: {pnp}"));
+    let fractions: Vec<(usize, usize)> = line
+        .split_whitespace()
+        .filter_map(|w| {
+            let (a, b) = w.split_once('/')?;
+            Some((a.parse().ok()?, b.parse().ok()?))
+        })
+        .collect();
+    assert_eq!(fractions.len(), 2, "{line}");
+    assert_eq!(fractions[0].1 + fractions[1].1, 20, "{line}");
+    let successes = (rate(&pnp) * 20.0).round() as usize;
+    assert_eq!(fractions[0].0 + fractions[1].0, successes, "{pnp}");
     let err = fails(&[
         "evaluate",
         "--run",

@@ -225,6 +225,15 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         );
         // With several lanes an action may also wait while another lane steps.
         println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
+        // Each episode's first action also waits for the aimer's answer to
+        // the new goal; the other 49 are the steady control loop.
+        if let (Some(s50), Some(s99), Some(smax)) = (
+            field(&log, "steady_p50_us"),
+            field(&log, "steady_p99_us"),
+            field(&log, "steady_max_us"),
+        ) {
+            println!("  without each episode's first step: p50 {s50:.0} us, p99 {s99:.0} us, max {smax:.0} us");
+        }
         rate = r;
     }
 

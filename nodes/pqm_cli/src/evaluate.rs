@@ -38,6 +38,12 @@ pub struct EvaluateArgs {
     pub assets: Option<PathBuf>,
 }
 
+/// How far (m) above the object's start a goal must be to count as one in
+/// the air: farther than the success tolerance (0.05 m), so only a lifted
+/// object meets it (pick-and-place draws half of its goals up to 0.45 m
+/// above the table).
+const AIR_GOAL_M: f32 = 0.05;
+
 pub fn run(args: EvaluateArgs) -> Result<()> {
     crate::set_compute_threads(1);
     if args.episodes == 0 {
@@ -117,6 +123,26 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         moving.len(),
         moved_success as f64 / moving.len().max(1) as f64
     );
+    // Pick-and-place: goals this far above the object's start need it
+    // lifted; the others can be met by pushing it along the table.
+    let lifted = |o: &&pqm_core::eval::EpisodeOutcome| {
+        indices.len() == 3 && o.goal[2] - o.start[indices[2]] > AIR_GOAL_M
+    };
+    let air: Vec<_> = outcomes.iter().filter(lifted).collect();
+    if !air.is_empty() {
+        let air_success = air.iter().filter(|o| o.success).count();
+        let table = n - air.len();
+        let table_success = success - air_success;
+        let (alo, ahi) = wilson_interval(air_success, air.len());
+        let (tlo, thi) = wilson_interval(table_success, table);
+        println!(
+            "  goals more than {:.0} cm above the object's start: {air_success}/{} = {:.3} (95% interval {alo:.3}-{ahi:.3}); the other goals: {table_success}/{table} = {:.3} ({tlo:.3}-{thi:.3})",
+            AIR_GOAL_M * 100.0,
+            air.len(),
+            air_success as f64 / air.len() as f64,
+            table_success as f64 / table.max(1) as f64
+        );
+    }
     println!(
         "started at the goal: {at_start}; simulation unstable: {unstable}; median time to goal: {median} steps"
     );

@@ -118,6 +118,10 @@ struct Sim {
     steps_run: u64,
     /// State-to-action latency of every externally driven step.
     latencies: Vec<Duration>,
+    /// The same without each episode's first step, whose action also
+    /// waits for the aimer's answer to the episode's new goal: the
+    /// steady control loop.
+    steady_latencies: Vec<Duration>,
     /// The rate is measured from the end of the first episode on, so that
     /// DDS discovery (the first action may wait for it) is not counted.
     mark: Option<(Instant, u64)>,
@@ -126,6 +130,14 @@ struct Sim {
 }
 
 impl Sim {
+    /// Records the state-to-action time of step `step` of an episode.
+    fn record_latency(&mut self, latency: Duration, step: u32) {
+        self.latencies.push(latency);
+        if step > 0 {
+            self.steady_latencies.push(latency);
+        }
+    }
+
     fn publish_state(&self, env: &FetchEnv, ep: &Episode) {
         let achieved: Vec<f32> = self.indices.iter().map(|&i| ep.state[i]).collect();
         let _ = self.state_pub.publish(State {
@@ -287,10 +299,13 @@ impl Sim {
             _ => (self.steps_run, wall),
         };
         if !self.latencies.is_empty() {
-            let lat = &mut self.latencies;
-            lat.sort();
-            let q = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e6;
-            tracing::info!(target: "pqm", steps = self.steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(0.5)), latency_p99_us = format!("{:.0}", q(0.99)), latency_max_us = format!("{:.0}", q(1.0)), "state-to-action summary");
+            let q = |lat: &mut Vec<Duration>, p: f64| {
+                lat.sort();
+                lat.get(((lat.len().max(1) - 1) as f64 * p).round() as usize)
+                    .map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
+            };
+            let (all, steady) = (&mut self.latencies, &mut self.steady_latencies);
+            tracing::info!(target: "pqm", steps = self.steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(all, 0.5)), latency_p99_us = format!("{:.0}", q(all, 0.99)), latency_max_us = format!("{:.0}", q(all, 1.0)), steady_p50_us = format!("{:.0}", q(steady, 0.5)), steady_p99_us = format!("{:.0}", q(steady, 0.99)), steady_max_us = format!("{:.0}", q(steady, 1.0)), "state-to-action summary");
         }
         tracing::info!(target: "pqm", episodes = self.count, transitions_published = self.seq, steps = self.steps_run, wall_s = format!("{wall:.1}"), "stopping");
     }
@@ -370,6 +385,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         seq: 0,
         steps_run: 0,
         latencies: Vec::new(),
+        steady_latencies: Vec::new(),
         mark: None,
         holding: false,
     };
@@ -460,7 +476,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 "zero" => vec![0.0; ACTION_DIM],
                 _ if lockstep => match wait_action(&action_sub, &ep, timeout, &health, &shutdown) {
                     Some(a) => {
-                        sim.latencies.push(published_at.elapsed());
+                        sim.record_latency(published_at.elapsed(), ep.step);
                         sim.controlled();
                         a
                     }
@@ -576,7 +592,7 @@ fn run_lanes(
                     Some(i) => {
                         let l = lanes[i].as_ref().expect("lane");
                         if let Some(v) = check_action(&a, &l.ep, &sim.health) {
-                            sim.latencies.push(l.published_at.elapsed());
+                            sim.record_latency(l.published_at.elapsed(), l.ep.step);
                             sim.controlled();
                             due.push((i, v));
                         }
