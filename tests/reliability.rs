@@ -971,3 +971,64 @@ fn pqm_node_holds_the_gripper_still_at_the_goal_when_asked() {
         "training states are never held: {exploring:?}"
     );
 }
+
+/// `grasped_start_share` in fetch_sim's training mode: training episodes
+/// start with the block held above the table, test episodes as the
+/// paper's, on the table.
+#[test]
+fn a_training_simulator_starts_pick_and_place_episodes_with_the_block_held() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 82;
+    let mut peer = peer(domain);
+    let state_sub = peer.subscription::<State>(&topics::STATE).unwrap();
+    let mut sim = Proc::start(
+        SIM,
+        domain,
+        d,
+        "sim",
+        &[
+            "-p",
+            "env:=fetch-pick-and-place",
+            "-p",
+            "policy:=zero",
+            "-p",
+            "grasped_start_share:=1.0",
+            "-p",
+            "test_every:=2",
+            "-p",
+            "episode_len:=5",
+            "-p",
+            "max_episodes:=40",
+        ],
+    );
+    // The block's height in each episode's first state, by whether it is a
+    // training (explore) episode.
+    let (mut training, mut test) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline && (training.len() < 5 || test.len() < 5) {
+        if let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) {
+            if s.step == 0 {
+                let z = s.observation[5];
+                if s.explore {
+                    training.push(z);
+                } else {
+                    test.push(z);
+                }
+            }
+        }
+    }
+    let status = sim.wait(Duration::from_secs(60));
+    assert_eq!(status.map(|s| s.success()), Some(true), "{}", sim.log());
+    assert!(
+        training.len() >= 5 && test.len() >= 5,
+        "{training:?} {test:?}"
+    );
+    // The table top holds the block's centre at ~0.425 m.
+    let held = training.iter().filter(|&&z| z > 0.435).count();
+    assert!(
+        held * 10 >= training.len() * 8,
+        "held in {held} of {training:?}"
+    );
+    assert!(test.iter().all(|&z| z < 0.43), "test episodes: {test:?}");
+}

@@ -55,6 +55,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("action_timeout_s", V::Double(0.5), Range::Double(0.001, 60.0), "realtime: hold a zero action when no action came for this long; lockstep: give up waiting for a step's action after this long and apply zero"),
             ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode (training) or per goal (serve)"),
             ParamSpec::new("test_every", V::Integer(10), Range::Int(0, 1_000_000), "training: every n-th episode is a greedy test episode (0: never)"),
+            ParamSpec::new("grasped_start_share", V::Double(0.0), Range::Double(0.0, 1.0), "training, pick-and-place: share of the training episodes (never test ones) that start with the object already held a few cm above the table, after a scripted grasp (the HER paper's exploration aid; `pqm train --grasped-start`); 0 = the paper's set-up"),
             ParamSpec::new("max_episodes", V::Integer(0), Range::Int(0, i64::MAX), "stop after this many episodes (0: run until SIGINT)"),
             ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
             ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
@@ -169,6 +170,19 @@ impl Sim {
             velocity: js.iter().map(|j| j.2).collect(),
             effort: Vec::new(),
         });
+    }
+
+    /// A new scene for the next episode: test episodes (and serving) always
+    /// start as the paper's; training ones may start with the object held
+    /// (`grasped_start_share`).
+    fn reset(&self, env: &mut FetchEnv, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        let next = self.count + 1;
+        let test = self.test_every > 0 && next.is_multiple_of(self.test_every);
+        if self.training && !test {
+            env.reset_for_training(rng)
+        } else {
+            env.reset(rng)
+        }
     }
 
     /// Starts an episode from `state` towards `goal`: in training, announces
@@ -342,7 +356,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
         ))
         .into());
     }
-    let mut env = FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?;
+    let grasped = p.f64("grasped_start_share");
+    let new_env = || -> Result<FetchEnv> {
+        let mut env = FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?;
+        env.set_grasped_start_share(grasped)
+            .map_err(|e| anyhow!("{e}"))?;
+        Ok(env)
+    };
+    let mut env = new_env()?;
     let max_episodes = p.i64("max_episodes") as u64;
     let timeout = Duration::from_secs_f64(p.f64("action_timeout_s"));
     let period = Duration::from_secs_f64(1.0 / p.f64("rate_hz"));
@@ -400,7 +421,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     if lanes > 1 {
         let mut envs = vec![env];
         for _ in 1..lanes {
-            envs.push(FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?);
+            envs.push(new_env()?);
         }
         run_lanes(
             &mut sim,
@@ -419,7 +440,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     'episodes: while node.running() && (max_episodes == 0 || sim.count < max_episodes) {
         // Start an episode.
         let (state, goal): (Vec<f32>, Vec<f32>) = if training {
-            env.reset(&mut rng)
+            sim.reset(&mut env, &mut rng)
         } else {
             // Serve: wait for a goal of our task.
             let g = loop {
@@ -562,7 +583,7 @@ fn run_lanes(
         if !more(sim) {
             break;
         }
-        let (state, goal) = env.reset(rng);
+        let (state, goal) = sim.reset(&mut env, rng);
         let ep = sim.begin(&env, state, goal);
         lanes.push(Some(Lane {
             env,
@@ -630,7 +651,7 @@ fn run_lanes(
                 sim.end(&l.env, &mut l.ep, i == 0)?;
             }
             if more(sim) {
-                let (state, goal) = l.env.reset(rng);
+                let (state, goal) = sim.reset(&mut l.env, rng);
                 l.ep = sim.begin(&l.env, state, goal);
                 l.published_at = Instant::now();
             } else {
