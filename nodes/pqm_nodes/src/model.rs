@@ -35,10 +35,7 @@ pub fn model_params() -> Vec<ParamSpec> {
 
 /// The network configuration a node's parameters describe.
 pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
-    let sizes = |name: &str| match p.get(name) {
-        V::IntegerArray(v) => v.iter().map(|&x| x as usize).collect(),
-        _ => unreachable!("declared as integer[]"),
-    };
+    let sizes = |name: &str| p.i64s(name).iter().map(|&x| x as usize).collect();
     ContinuousPqmConfig {
         hidden: sizes("hidden"),
         aimer_hidden: sizes("aimer_hidden"),

@@ -338,6 +338,13 @@ impl Params {
         }
     }
 
+    pub fn i64s(&self, name: &str) -> &[i64] {
+        match self.get(name) {
+            ParameterValue::IntegerArray(v) => v,
+            other => panic!("parameter `{name}` is {}, not integer[]", type_name(other)),
+        }
+    }
+
     pub fn strs(&self, name: &str) -> &[String] {
         match self.get(name) {
             ParameterValue::StringArray(v) => v,

@@ -47,10 +47,11 @@ pub struct Applied {
 /// may not use stops start-up (naming the parameter and the CPUs it may
 /// use); a refused priority is a warning, as in ros2_control.
 pub fn apply(params: &Params) -> Result<Applied> {
-    let cpus: Vec<usize> = match params.get("cpu_affinity") {
-        V::IntegerArray(v) => v.iter().map(|&c| c as usize).collect(),
-        _ => unreachable!("cpu_affinity is declared integer[]"),
-    };
+    let cpus: Vec<usize> = params
+        .i64s("cpu_affinity")
+        .iter()
+        .map(|&c| c as usize)
+        .collect();
     let priority = params.i64("thread_priority") as i32;
     let mut applied = Applied {
         cpus: Vec::new(),
@@ -91,10 +92,6 @@ pub fn allowed_cpus() -> Vec<usize> {
 /// Pins the calling thread (and the threads and processes it starts
 /// afterwards) to `cpus`.
 pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
-    set_affinity(cpus)
-}
-
-fn set_affinity(cpus: &[usize]) -> Result<()> {
     let allowed = allowed_cpus();
     if let Some(bad) = cpus.iter().find(|c| !allowed.contains(c)) {
         bail!(
@@ -129,22 +126,21 @@ fn set_fifo(priority: i32) -> std::io::Result<()> {
     Ok(())
 }
 
-/// The calling thread's scheduling policy and priority (for tests and the
-/// start-up log).
-pub fn current_policy() -> (i32, i32) {
-    // SAFETY: plain system calls on the calling thread.
-    unsafe {
-        let policy = libc::sched_getscheduler(0);
-        let mut param: libc::sched_param = std::mem::zeroed();
-        libc::sched_getparam(0, &mut param);
-        (policy, param.sched_priority)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::params::ParamSources;
+
+    /// The calling thread's scheduling policy and priority.
+    fn current_policy() -> (i32, i32) {
+        // SAFETY: plain system calls on the calling thread.
+        unsafe {
+            let policy = libc::sched_getscheduler(0);
+            let mut param: libc::sched_param = std::mem::zeroed();
+            libc::sched_getparam(0, &mut param);
+            (policy, param.sched_priority)
+        }
+    }
 
     fn resolve(overrides: &[(&str, &str)]) -> std::result::Result<Params, String> {
         let overrides: Vec<(String, String)> = overrides

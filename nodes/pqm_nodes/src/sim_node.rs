@@ -176,21 +176,23 @@ impl Sim {
     /// start as the paper's; training ones may start with the object held
     /// (`grasped_start_share`).
     fn reset(&self, env: &mut FetchEnv, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
-        let next = self.count + 1;
-        let test = self.test_every > 0 && next.is_multiple_of(self.test_every);
-        if self.training && !test {
+        if self.training && !self.is_test(self.count + 1) {
             env.reset_for_training(rng)
         } else {
             env.reset(rng)
         }
     }
 
+    /// Whether the `ordinal`-th episode (1-based) is a greedy test episode.
+    fn is_test(&self, ordinal: u64) -> bool {
+        self.training && self.test_every > 0 && ordinal.is_multiple_of(self.test_every)
+    }
+
     /// Starts an episode from `state` towards `goal`: in training, announces
     /// the goal on `pqm/goal`; publishes the first state.
     fn begin(&mut self, env: &FetchEnv, state: Vec<f32>, goal: Vec<f32>) -> Episode {
         self.count += 1;
-        let test =
-            self.training && self.test_every > 0 && self.count.is_multiple_of(self.test_every);
+        let test = self.is_test(self.count);
         let ep = Episode {
             id: self.id_base + self.count,
             step: 0,

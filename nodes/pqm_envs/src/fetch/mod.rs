@@ -517,7 +517,8 @@ impl FetchEnv {
             return Ok(s);
         }
         let object = self.site_xpos(site);
-        // (waypoint, fingers, steps at most): above, down, close, lift.
+        // (waypoint, fingers, steps at most, done within): above, down,
+        // close (all its steps), lift.
         let above = [object[0], object[1], object[2] + 0.06];
         let at = [object[0], object[1], object[2]];
         let up = [object[0], object[1], object[2] + lift];
