@@ -26,16 +26,21 @@ Options:
                            pqm_node and aimer_node run in namespace /<task>,
                            their transitions and weights go to the one
                            trainer, which trains an aimer per task (repeatable)
-  --control-cpus LIST      pin the control path (fetch_sim, pqm_node, the
-                           aimers) to these CPUs, e.g. 1 or 2,3, and the
-                           trainer to the others (each node's cpu_affinity):
-                           a control step's DDS hops then stay on one CPU
-                           (docs/BENCHMARKS.md, "CPU affinity")
+  --control-cpus LIST      pin the control path (fetch_sim, pqm_node) to these
+                           CPUs, e.g. 1 or 2,3, and the trainer to the others
+                           (each node's cpu_affinity): a control step's DDS
+                           hops then stay on one CPU (docs/BENCHMARKS.md,
+                           "CPU affinity"). The aimers go with the control
+                           path when training (the trainer keeps the other
+                           CPUs busy) and to the other CPUs with --serve
+                           (free there: the control CPU keeps to itself)
+  --aimer-cpus LIST        pin the aimers to these CPUs instead (with
+                           --control-cpus)
   -h, --help               this text
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus=""
+task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
@@ -47,6 +52,7 @@ while [ $# -gt 0 ]; do
     --realtime) clock=realtime; shift ;;
     --also-task) also+=("$2"); shift 2 ;;
     --control-cpus) control_cpus="$2"; shift 2 ;;
+    --aimer-cpus) aimer_cpus="$2"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "suite.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -81,16 +87,30 @@ else
   [ "$clock" = realtime ] && sim_args+=(-p lanes:=1)
   pqm_args=()
 fi
-# --control-cpus: the control path on those CPUs, the trainer on the rest.
-control_pin=() trainer_pin=()
+# --control-cpus: the control path on those CPUs, the trainer on the rest;
+# the aimers with the control path when training, on the rest when serving
+# (measured: docs/BENCHMARKS.md, "CPU affinity"), or on --aimer-cpus.
+cpu_list() { # option value
+  [[ "$2" =~ ^[0-9]+(,[0-9]+)*$ ]] || { echo "suite.sh: $1 $2: expected CPU numbers separated by commas, e.g. 1 or 2,3" >&2; exit 2; }
+}
+control_pin=() trainer_pin=() aimer_pin=()
+if [ -n "$aimer_cpus" ] && [ -z "$control_cpus" ]; then
+  echo "suite.sh: --aimer-cpus goes with --control-cpus" >&2; exit 2
+fi
 if [ -n "$control_cpus" ]; then
-  [[ "$control_cpus" =~ ^[0-9]+(,[0-9]+)*$ ]] || { echo "suite.sh: --control-cpus $control_cpus: expected CPU numbers separated by commas, e.g. 1 or 2,3" >&2; exit 2; }
+  cpu_list --control-cpus "$control_cpus"
   control_pin=(-p "cpu_affinity:=[$control_cpus]")
   rest=""
   for c in $(seq 0 $(($(nproc) - 1))); do
     [[ ",$control_cpus," == *",$c,"* ]] || rest="${rest:+$rest,}$c"
   done
   [ -n "$rest" ] && trainer_pin=(-p "cpu_affinity:=[$rest]")
+  aimer_pin=("${control_pin[@]}")
+  [ "$serve" = 1 ] && [ -n "$rest" ] && aimer_pin=("${trainer_pin[@]}")
+  if [ -n "$aimer_cpus" ]; then
+    cpu_list --aimer-cpus "$aimer_cpus"
+    aimer_pin=(-p "cpu_affinity:=[$aimer_cpus]")
+  fi
 fi
 pids=()
 names=()
@@ -98,6 +118,7 @@ start() { # name binary args...
   local name="$1" b="$2"; shift 2
   local pin=("${control_pin[@]}")
   [ "$b" = trainer_node ] && pin=("${trainer_pin[@]}")
+  [ "$b" = aimer_node ] && pin=("${aimer_pin[@]}")
   "$bin/$b" --ros-args "${common[@]}" "$@" "${pin[@]}" >"$run/$name.log" 2>&1 &
   pids+=($!); names+=("$name")
 }

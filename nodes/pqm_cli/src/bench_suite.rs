@@ -57,6 +57,21 @@ pub struct SuiteArgs {
     /// in-process loop it is compared with, e.g. `1`; default: any CPU.
     #[arg(long, value_delimiter = ',')]
     pub cpu_affinity: Vec<usize>,
+    /// CPUs for the aimer alone (default: those of `--cpu-affinity`), e.g.
+    /// `--cpu-affinity 1 --aimer-cpu-affinity 0`: the simulator and
+    /// pqm_node, the control path in the latest-target mode, keep CPU 1 to
+    /// themselves while the aimer answers goals beside them.
+    #[arg(long, value_delimiter = ',')]
+    pub aimer_cpu_affinity: Vec<usize>,
+}
+
+/// The `cpu_affinity:=[..]` override for a list of CPUs; `None` for none.
+fn affinity_param(cpus: &[usize]) -> Option<String> {
+    if cpus.is_empty() {
+        return None;
+    }
+    let list: Vec<String> = cpus.iter().map(usize::to_string).collect();
+    Some(format!("cpu_affinity:=[{}]", list.join(",")))
 }
 
 fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
@@ -85,15 +100,19 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let model = Model::load(&args.weights, task, Some(&task_name))?;
     println!("{env_name}, networks of {}", args.weights.display());
     let assets = find_assets(None)?;
-    let affinity = if args.cpu_affinity.is_empty() {
-        None
-    } else {
+    let affinity = affinity_param(&args.cpu_affinity);
+    if let Some(a) = &affinity {
         // The in-process loop runs on the same CPUs as the nodes.
         pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
-        let list: Vec<String> = args.cpu_affinity.iter().map(usize::to_string).collect();
-        println!("nodes and in-process loop on CPU(s) {}", list.join(","));
-        Some(format!("cpu_affinity:=[{}]", list.join(",")))
-    };
+        println!("nodes and in-process loop: {a}");
+    }
+    let aimer_affinity = affinity_param(&args.aimer_cpu_affinity).or(affinity.clone());
+    if !args.aimer_cpu_affinity.is_empty() {
+        println!(
+            "aimer_node: {}",
+            aimer_affinity.as_deref().unwrap_or_default()
+        );
+    }
     // In process.
     let mut env = FetchEnv::new(task, &assets)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
@@ -139,7 +158,12 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         let log = std::fs::File::create(dir.path().join(format!("{name}.log")))?;
         let mut cmd = Command::new(bin.join(name));
         cmd.arg("--ros-args").args(extra);
-        if let Some(a) = &affinity {
+        let pin = if name == "aimer_node" {
+            &aimer_affinity
+        } else {
+            &affinity
+        };
+        if let Some(a) = pin {
             cmd.args(["-p", a]);
         }
         cmd.env("ROS_DOMAIN_ID", args.domain_id.to_string())

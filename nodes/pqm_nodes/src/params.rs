@@ -230,9 +230,20 @@ impl Params {
         let spec_of = |name: &str| specs.iter().find(|s| s.name == name);
         let mut warnings = Vec::new();
         for file in sources.files {
-            for (name, value) in read_params_file(file, fqn)? {
+            for FileEntry {
+                name,
+                value,
+                wildcard,
+            } in read_params_file(file, fqn)?
+            {
                 let origin = file.display().to_string();
                 let Some(spec) = spec_of(&name) else {
+                    // A `/**` section is read by every node: each takes the
+                    // names it declares (as in ROS 2); an unknown name in the
+                    // node's own section is likely a typo.
+                    if wildcard {
+                        continue;
+                    }
                     warnings.push(format!(
                         "{origin}: unknown parameter `{name}` for node {fqn} (ignored); known: {}",
                         specs.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
@@ -358,10 +369,20 @@ impl Params {
     }
 }
 
+/// One value of a parameter file that applies to a node.
+#[derive(Debug, Clone)]
+pub struct FileEntry {
+    /// The parameter's name (nested maps joined with `.`).
+    pub name: String,
+    pub value: Value,
+    /// From a wildcard section (`/**`, `ns/**`), which every node reads.
+    pub wildcard: bool,
+}
+
 /// The parameters a ROS 2 params file gives node `fqn`: entries under
 /// `/**`, then under the node's fully qualified name or base name, each
 /// `ros__parameters:` map flattened with `.` between nested keys.
-pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<(String, Value)>, String> {
+pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<FileEntry>, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("parameter file {}: {e}", path.display()))?;
     let doc: Value = serde_norway::from_str(&text)
@@ -399,7 +420,13 @@ pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<(String, Value)>, 
                     path.display()
                 )
             })?;
-        flatten("", params, &mut out);
+        let mut values = Vec::new();
+        flatten("", params, &mut values);
+        out.extend(values.into_iter().map(|(name, value)| FileEntry {
+            name,
+            value,
+            wildcard: key.ends_with("**"),
+        }));
     }
     Ok(out)
 }
@@ -446,7 +473,7 @@ mod tests {
             let written: Vec<String> = read_params_file(&path, &fqn)
                 .unwrap()
                 .into_iter()
-                .map(|(n, _)| n)
+                .map(|e| e.name)
                 .collect();
             let files = [path.clone()];
             let sources = ParamSources {
@@ -601,7 +628,10 @@ mod tests {
 
     #[test]
     fn unknown_names_in_files_warn_and_missing_files_fail() {
-        let (_d, p) = file("/**:\n  ros__parameters:\n    colour: blue\n");
+        // The node's own section warns; `/**` holds other nodes' names too.
+        let (_d, p) = file(
+            "/**:\n  ros__parameters:\n    hidden: [64]\nsim:\n  ros__parameters:\n    colour: blue\n",
+        );
         let files = [p];
         let (_, warnings) = Params::resolve(
             &specs(),

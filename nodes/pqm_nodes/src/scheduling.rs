@@ -75,7 +75,7 @@ pub fn apply(params: &Params) -> Result<Applied> {
     Ok(applied)
 }
 
-/// The CPUs this process may run on now.
+/// The CPUs the calling thread may run on now (its affinity mask).
 pub fn allowed_cpus() -> Vec<usize> {
     // SAFETY: a zeroed cpu_set_t is a valid empty set; the call fills it.
     unsafe {
@@ -89,15 +89,7 @@ pub fn allowed_cpus() -> Vec<usize> {
     }
 }
 
-/// Pins the calling thread (and the threads and processes it starts
-/// afterwards) to `cpus`.
-pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
-    let allowed = allowed_cpus();
-    if let Some(bad) = cpus.iter().find(|c| !allowed.contains(c)) {
-        bail!(
-            "parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is not one this process may use (allowed: {allowed:?})"
-        );
-    }
+fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
     // SAFETY: the set is built with the libc macros and passed with its size.
     let rc = unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
@@ -107,9 +99,34 @@ pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
     };
     if rc != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Pins the calling thread (and the threads and processes it starts
+/// afterwards) to `cpus`. Any CPU of the machine that the process's cpuset
+/// grants may be asked for, also outside the mask it inherited (a node
+/// started by a pinned launcher may move to another CPU); a CPU the kernel
+/// does not grant (absent, offline, outside the cpuset) is an error naming
+/// it, and the thread keeps its previous CPUs.
+pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
+    let max = libc::CPU_SETSIZE as usize;
+    if let Some(bad) = cpus.iter().find(|&&c| c >= max) {
+        bail!("parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is beyond the {max} CPUs the OS can address");
+    }
+    let before = allowed_cpus();
+    if let Err(e) = set_affinity(cpus) {
         bail!(
-            "parameter `cpu_affinity` = {cpus:?}: the OS refused it ({})",
-            std::io::Error::last_os_error()
+            "parameter `cpu_affinity` = {cpus:?} is not allowed: the OS refused it ({e}); none of these CPUs is one this process may use"
+        );
+    }
+    // The kernel silently drops the CPUs outside the cpuset: read back.
+    let granted = allowed_cpus();
+    if let Some(bad) = cpus.iter().find(|c| !granted.contains(c)) {
+        let _ = set_affinity(&before);
+        bail!(
+            "parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is not one this process may use (granted of those: {granted:?})"
         );
     }
     Ok(())
@@ -177,15 +194,60 @@ mod tests {
     }
 
     #[test]
+    fn a_pinned_thread_may_still_be_moved_to_another_cpu_of_the_machine() {
+        // A launcher pinned to one CPU (the benchmark's control CPU) starts
+        // a node asking for another (the aimer's): the inherited mask is
+        // not what the node may use.
+        let all = allowed_cpus();
+        if all.len() < 2 {
+            return;
+        }
+        let (first, last) = (all[0], *all.last().unwrap());
+        let p = resolve(&[("cpu_affinity", &format!("[{first}]"))]).unwrap();
+        let (applied, now) = std::thread::spawn(move || {
+            pin_current_thread(&[last]).unwrap();
+            let applied = apply(&p).unwrap();
+            (applied, allowed_cpus())
+        })
+        .join()
+        .unwrap();
+        assert_eq!(applied.cpus, vec![first]);
+        assert_eq!(now, vec![first]);
+    }
+
+    #[test]
     fn a_cpu_the_process_may_not_use_stops_start_up_naming_the_parameter() {
         let p = resolve(&[("cpu_affinity", "[1023]")]).unwrap();
         if allowed_cpus().contains(&1023) {
             return;
         }
-        let e = std::thread::spawn(move || apply(&p).unwrap_err().to_string())
-            .join()
-            .unwrap();
+        let (e, before, after) = std::thread::spawn(move || {
+            let before = allowed_cpus();
+            let e = apply(&p).unwrap_err().to_string();
+            (e, before, allowed_cpus())
+        })
+        .join()
+        .unwrap();
         assert!(e.contains("`cpu_affinity`") && e.contains("1023"), "{e}");
+        assert_eq!(
+            before, after,
+            "a refused affinity leaves the CPUs as they were"
+        );
+        // One CPU of the machine with one it lacks: the lacking one is named.
+        let own = *allowed_cpus().first().unwrap();
+        let p = resolve(&[("cpu_affinity", &format!("[{own},1023]"))]).unwrap();
+        let (e, before, after) = std::thread::spawn(move || {
+            let before = allowed_cpus();
+            let e = apply(&p).unwrap_err().to_string();
+            (e, before, allowed_cpus())
+        })
+        .join()
+        .unwrap();
+        assert!(e.contains("CPU 1023"), "{e}");
+        assert_eq!(
+            before, after,
+            "a refused affinity leaves the CPUs as they were"
+        );
         let e = resolve(&[("thread_priority", "120")]).unwrap_err();
         assert!(
             e.contains("`thread_priority`") && e.contains("0..=99"),
