@@ -221,38 +221,34 @@ mod tests {
         if allowed_cpus().contains(&1023) {
             return;
         }
-        let (e, before, after) = std::thread::spawn(move || {
-            let before = allowed_cpus();
-            let e = apply(&p).unwrap_err().to_string();
-            (e, before, allowed_cpus())
-        })
-        .join()
-        .unwrap();
+        let e = refused(p);
         assert!(e.contains("`cpu_affinity`") && e.contains("1023"), "{e}");
-        assert_eq!(
-            before, after,
-            "a refused affinity leaves the CPUs as they were"
-        );
         // One CPU of the machine with one it lacks: the lacking one is named.
         let own = *allowed_cpus().first().unwrap();
-        let p = resolve(&[("cpu_affinity", &format!("[{own},1023]"))]).unwrap();
-        let (e, before, after) = std::thread::spawn(move || {
-            let before = allowed_cpus();
-            let e = apply(&p).unwrap_err().to_string();
-            (e, before, allowed_cpus())
-        })
-        .join()
-        .unwrap();
+        let e = refused(resolve(&[("cpu_affinity", &format!("[{own},1023]"))]).unwrap());
         assert!(e.contains("CPU 1023"), "{e}");
-        assert_eq!(
-            before, after,
-            "a refused affinity leaves the CPUs as they were"
-        );
         let e = resolve(&[("thread_priority", "120")]).unwrap_err();
         assert!(
             e.contains("`thread_priority`") && e.contains("0..=99"),
             "{e}"
         );
+    }
+
+    /// `apply`'s error on a thread of its own, checking that the refused
+    /// affinity left that thread's CPUs as they were.
+    fn refused(p: Params) -> String {
+        std::thread::spawn(move || {
+            let before = allowed_cpus();
+            let e = apply(&p).unwrap_err().to_string();
+            assert_eq!(
+                before,
+                allowed_cpus(),
+                "a refused affinity leaves the CPUs as they were"
+            );
+            e
+        })
+        .join()
+        .unwrap()
     }
 
     #[test]
