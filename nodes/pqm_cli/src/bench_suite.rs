@@ -106,13 +106,13 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
         println!("nodes and in-process loop: {a}");
     }
-    let aimer_affinity = affinity_param(&args.aimer_cpu_affinity).or(affinity.clone());
-    if !args.aimer_cpu_affinity.is_empty() {
-        println!(
-            "aimer_node: {}",
-            aimer_affinity.as_deref().unwrap_or_default()
-        );
-    }
+    let aimer_affinity = match affinity_param(&args.aimer_cpu_affinity) {
+        Some(a) => {
+            println!("aimer_node: {a}");
+            Some(a)
+        }
+        None => affinity.clone(),
+    };
     // In process.
     let mut env = FetchEnv::new(task, &assets)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
