@@ -488,42 +488,64 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
 }
 
 /// `pqm compare` draws several runs' curves on one plot (figure 6) and
-/// prints each run's mean and best success over the epochs it keeps.
+/// prints each series' mean and best success over the epochs it keeps; a
+/// series of several seeds (listed, or a `--seeds` folder) is averaged.
 #[test]
 fn compare_overlays_runs_and_summarises_their_first_epochs() {
     let dir = tempfile::tempdir().unwrap();
     let header =
         "epoch,env_steps,opt_steps,success_rate,median_time_to_goal,value_loss,aimer_loss,wall_s";
-    for (name, rates) in [("a", [0.1, 0.3, 0.9]), ("b", [0.0, 0.0, 0.2])] {
-        let run = dir.path().join(name);
-        std::fs::create_dir_all(&run).unwrap();
+    let write_run = |run: &std::path::Path, rates: &[f64]| {
+        std::fs::create_dir_all(run).unwrap();
         let mut csv = format!("{header}\n");
         for (i, r) in rates.iter().enumerate() {
             csv.push_str(&format!("{},0,0,{r},50.0,1.0,1.0,1.0\n", i + 1));
         }
         std::fs::write(run.join("curve.csv"), csv).unwrap();
-    }
+    };
+    let (rates_a, rates_b) = ([0.1, 0.3, 0.9], [0.0, 0.0, 0.2]);
+    write_run(&dir.path().join("a"), &rates_a);
+    write_run(&dir.path().join("b"), &rates_b);
+    // A folder as `pqm train --seeds 1,2` writes it (seed2 listed first on
+    // purpose: the order on disk does not matter).
+    write_run(&dir.path().join("seeds").join("seed2"), &rates_b);
+    write_run(&dir.path().join("seeds").join("seed1"), &rates_a);
     let png = dir.path().join("fig6.png");
-    let arg = |name: &str| format!("{name}={}", dir.path().join(name).display());
+    let path = |name: &str| dir.path().join(name).display().to_string();
     let out = ok(&[
         "compare",
         "--run",
-        &arg("a"),
+        &format!("a={}", path("a")),
         "--run",
-        &arg("b"),
+        &format!("b={}", path("b")),
+        "--run",
+        &format!("listed={},{}", path("a"), path("b")),
+        "--run",
+        &format!("folder={}", path("seeds")),
         "--epochs",
         "2",
         "--out",
         png.to_str().unwrap(),
     ]);
     // The first two epochs only: a's 0.9 is cut.
-    assert!(out.contains("a 2 0.200 0.30"), "{out}");
-    assert!(out.contains("b 2 0.000 0.00"), "{out}");
+    assert!(out.contains("a 1 2 0.200 0.000 0.30"), "{out}");
+    assert!(out.contains("b 1 2 0.000 0.000 0.00"), "{out}");
+    // Two seeds with means 0.2 and 0.0: 0.1 +- 0.1.
+    assert!(out.contains("listed 2 2 0.100 0.100 0.30"), "{out}");
+    assert!(out.contains("folder 2 2 0.100 0.100 0.30"), "{out}");
     assert!(is_png(&png));
     let err = fails(&[
         "compare",
         "--run",
         "nolabel",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(err.contains("LABEL=RUN_DIR"), "{err}");
+    let err = fails(&[
+        "compare",
+        "--run",
+        &format!("x={},", path("a")),
         "--out",
         png.to_str().unwrap(),
     ]);

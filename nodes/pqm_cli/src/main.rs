@@ -38,8 +38,8 @@ enum Command {
     /// Success rate of a trained Fetch run (PQM or DDPG) on many fresh
     /// greedy episodes, with its 95% interval.
     Evaluate(evaluate::EvaluateArgs),
-    /// Several runs' learning curves on one plot (figure 6), with each
-    /// run's mean and best test success.
+    /// Several runs' learning curves on one plot (figures 5, 6), seeds of
+    /// a series as mean ±1 std, with each series' mean and best success.
     Compare(compare::CompareArgs),
     /// Benchmarks (each prints figures; the last line is `steps_per_s=<n>`).
     Bench {
