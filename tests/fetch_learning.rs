@@ -6,7 +6,9 @@ use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
 use pqm_core::Algo;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
-use pqm_envs::GoalEnv;
+use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
+use rand_chacha::ChaCha8Rng;
+use std::sync::{Arc, Mutex};
 
 fn reach_factory() -> EnvFactory {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
@@ -230,6 +232,97 @@ fn a_resumed_run_can_step_its_learning_rate() {
             "{err}"
         );
     }
+}
+
+/// A FetchEnv that records the grasped-start share it is given.
+struct Recording {
+    inner: FetchEnv,
+    shares: Arc<Mutex<Vec<f64>>>,
+}
+
+impl GoalEnv for Recording {
+    fn state_dim(&self) -> usize {
+        self.inner.state_dim()
+    }
+    fn action_space(&self) -> ActionSpace {
+        self.inner.action_space()
+    }
+    fn task(&self) -> &Task {
+        self.inner.task()
+    }
+    fn episode_len(&self) -> usize {
+        self.inner.episode_len()
+    }
+    fn reset(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        self.inner.reset(rng)
+    }
+    fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+        self.inner.reset_for_training(rng)
+    }
+    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
+        self.shares.lock().unwrap().push(share);
+        self.inner.set_grasped_start_share(share)
+    }
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        self.inner.step(action)
+    }
+    fn is_success(&self, state: &[f32], goal: &[f32]) -> bool {
+        self.inner.is_success(state, goal)
+    }
+    fn hold_action(&self, action: &[f32]) -> Option<Vec<f32>> {
+        self.inner.hold_action(action)
+    }
+}
+
+/// The trainer gives every environment it makes the run's grasped-start
+/// share, a resumed run its own recorded one (the command line cannot
+/// change it), so no caller has to remember to.
+#[test]
+fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_on_resume() {
+    let assets = find_assets(None).expect("run ./scripts/setup.sh");
+    let shares = Arc::new(Mutex::new(Vec::new()));
+    let recorded = shares.clone();
+    let factory: EnvFactory = Box::new(move || {
+        Ok(Box::new(Recording {
+            inner: FetchEnv::new(FetchTask::PickAndPlace, &assets)?,
+            shares: recorded.clone(),
+        }) as Box<dyn GoalEnv>)
+    });
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Ddpg, 5, 2);
+    c.cycles_per_epoch = 1;
+    c.opt_steps_per_cycle = 1;
+    c.episodes_per_cycle = 2;
+    c.test_episodes = 3;
+    c.ddpg.hidden = vec![16];
+    c.grasped_start_share = 0.25;
+    let mut first = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
+    assert_eq!(
+        *shares.lock().unwrap(),
+        vec![0.25; 3],
+        "one per environment"
+    );
+    first.run_epoch().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    first.save(dir.path()).unwrap();
+    shares.lock().unwrap().clear();
+    let resumed = ContinuousTrainer::resume(
+        dir.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert_eq!(resumed.config().grasped_start_share, 0.25);
+    assert_eq!(*shares.lock().unwrap(), vec![0.25; 3], "kept on resume");
+    // An environment without grasped starts refuses a share, by name.
+    let task = Task::parse_bitflip("first", 4).unwrap();
+    let mut bitflip = pqm_envs::BitFlip::new(4, task).unwrap();
+    assert!(bitflip.set_grasped_start_share(0.0).is_ok());
+    let err = bitflip
+        .set_grasped_start_share(0.5)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("grasped_start_share"), "{err}");
 }
 
 /// A damaged resume file is refused with its path named, and nothing is

@@ -60,26 +60,10 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         .clone()
         .or_else(|| args.out.clone())
         .expect("clap requires --out or --resume");
-    // The environments' training aid is part of the run: a resumed run
-    // keeps the one its configuration records.
-    let grasped_start = match &args.resume {
-        Some(_) => {
-            let first = if multi {
-                root.join(format!("seed{}", seeds[0]))
-            } else {
-                root.clone()
-            };
-            pqm_core::continuous::trainer::read_run_config(&first)
-                .map(|c| c.grasped_start_share)
-                .unwrap_or(0.0)
-        }
-        None => args.grasped_start.unwrap_or(0.0),
-    };
-    let factory: EnvFactory = Box::new(move || {
-        let mut env = FetchEnv::new(task, &assets)?;
-        env.set_grasped_start_share(grasped_start)?;
-        Ok(Box::new(env) as Box<dyn GoalEnv>)
-    });
+    // The trainer sets the training aid (grasped starts) from the run's
+    // configuration, so a resumed run keeps its own.
+    let factory: EnvFactory =
+        Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
     let mut jobs = Vec::new();
     for &seed in &seeds {
         let out = if multi {
@@ -114,7 +98,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.episodes_per_cycle = args.episodes_per_cycle;
             config.moved_share = args.moved_share;
             config.moved_min_motion = args.moved_min_motion;
-            config.grasped_start_share = grasped_start;
+            config.grasped_start_share = args.grasped_start.unwrap_or(0.0);
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
             }

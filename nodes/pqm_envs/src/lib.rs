@@ -100,6 +100,21 @@ pub trait GoalEnv: Send {
     fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
         self.reset(rng)
     }
+    /// Sets the share of training episodes that start with the object
+    /// already held (Fetch's grasped starts, used by
+    /// [`Self::reset_for_training`]). An environment without that aid
+    /// accepts only 0.
+    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
+        if share == 0.0 {
+            Ok(())
+        } else {
+            Err(EnvError::InvalidParameter {
+                name: "grasped_start_share",
+                value: share.to_string(),
+                expected: "0 (this environment has no grasped starts)".into(),
+            })
+        }
+    }
     /// Applies one action.
     fn step(&mut self, action: &Action) -> Result<Step, EnvError>;
     /// Whether `state` is in the goal `goal` (the task's coordinates match).

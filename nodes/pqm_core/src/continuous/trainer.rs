@@ -67,7 +67,8 @@ pub struct ContinuousTrainConfig {
     pub moved_min_motion: f32,
     /// Share of training episodes the environment starts with the object
     /// already held (Fetch pick-and-place: the HER paper's exploration
-    /// aid; the environment factory applies it). 0, the default, is the
+    /// aid; the trainer sets it on every environment it makes, so a
+    /// resumed run keeps its own). 0, the default, is the
     /// paper's set-up; test episodes never use it.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub grasped_start_share: f64,
@@ -422,7 +423,11 @@ impl ContinuousTrainer {
     ) -> Result<Self> {
         config.validate()?;
         let envs = (0..config.episodes_per_cycle.max(config.test_episodes))
-            .map(|_| make_env())
+            .map(|_| {
+                let mut env = make_env()?;
+                env.set_grasped_start_share(config.grasped_start_share)?;
+                Ok(env)
+            })
             .collect::<Result<Vec<_>>>()?;
         let probe = &envs[0];
         let shape = continuous_shape(probe.as_ref(), &config.env)?;

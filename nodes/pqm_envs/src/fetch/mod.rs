@@ -481,24 +481,6 @@ impl FetchEnv {
         self.observe(None)
     }
 
-    /// Makes [`GoalEnv::reset_for_training`] start this share of training
-    /// episodes with the object already held between the fingers, a few
-    /// centimetres above the table (the HER paper's exploration aid for
-    /// pick-and-place: the learner sees lifted objects long before it
-    /// learns to grasp). Tasks whose gripper is blocked or that have no
-    /// object ignore it. 0, the default, is the paper's set-up.
-    pub fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
-        if !(0.0..=1.0).contains(&share) {
-            return Err(EnvError::InvalidParameter {
-                name: "grasped_start_share",
-                value: share.to_string(),
-                expected: "a share in 0.0..=1.0".into(),
-            });
-        }
-        self.grasped_start_share = share;
-        Ok(())
-    }
-
     /// A reset (as [`Self::reset_f64`]), then a scripted grasp with the
     /// real dynamics: open the fingers over the object, descend, close, lift
     /// by `lift` metres. The episode's step count starts after it. Returns
@@ -830,6 +812,24 @@ pub fn hold_still(action: &[f32]) -> Vec<f32> {
 }
 
 impl GoalEnv for FetchEnv {
+    /// Makes [`GoalEnv::reset_for_training`] start this share of training
+    /// episodes with the object already held between the fingers, a few
+    /// centimetres above the table (the HER paper's exploration aid for
+    /// pick-and-place: the learner sees lifted objects long before it
+    /// learns to grasp). Tasks whose gripper is blocked or that have no
+    /// object ignore it. 0, the default, is the paper's set-up.
+    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&share) {
+            return Err(EnvError::InvalidParameter {
+                name: "grasped_start_share",
+                value: share.to_string(),
+                expected: "a share in 0.0..=1.0".into(),
+            });
+        }
+        self.grasped_start_share = share;
+        Ok(())
+    }
+
     fn hold_action(&self, action: &[f32]) -> Option<Vec<f32>> {
         Some(hold_still(action))
     }
