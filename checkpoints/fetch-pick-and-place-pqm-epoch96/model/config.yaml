@@ -1,0 +1,59 @@
+# pqm continuous-control run: epoch 96, env steps 1920000, optimisation steps 192000, dropped episodes 0
+env: fetch-pick-and-place
+algo: pqm
+seed: 1
+epochs: 150
+cycles_per_epoch: 50
+episodes_per_cycle: 8
+opt_steps_per_cycle: 40
+test_episodes: 10
+random_eps: 0.3
+noise_eps: 0.2
+buffer_size: 1000000
+replay_k: 4.0
+goal_tolerance: 0.05
+moved_share: 0.5
+moved_min_motion: 0.05
+grasped_start_share: 0.5
+pqm:
+  hidden:
+  - 256
+  - 256
+  - 256
+  aimer_hidden:
+  - 256
+  - 256
+  - 256
+  lambda1: 500.0
+  lambda2: 50.0
+  action_l2: 1.0
+  aimer_target_weight: 1.0
+  max_steps: null
+  other_targets: random
+  aimer_anchor_weight: 0.0
+  actor_aimer_weight: 1.0
+  polyak: 0.95
+  batch_size: 256
+  adam:
+    lr: 0.0001
+    beta1: 0.9
+    beta2: 0.999
+    eps: 1e-8
+ddpg:
+  hidden:
+  - 256
+  - 256
+  - 256
+  action_l2: 1.0
+  polyak: 0.95
+  batch_size: 256
+  adam:
+    lr: 0.001
+    beta1: 0.9
+    beta2: 0.999
+    eps: 1e-8
+lr_steps:
+- from_epoch: 40
+  lr: 0.0003
+- from_epoch: 79
+  lr: 0.0001
