@@ -67,14 +67,6 @@ fn expand_seeds(dir: &Path) -> Vec<PathBuf> {
     }
 }
 
-/// Mean and (population) standard deviation.
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
-}
-
 pub fn run(args: CompareArgs) -> Result<()> {
     if args.epochs == Some(0) {
         bail!("--epochs must be at least 1");
@@ -102,7 +94,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
             .iter()
             .map(|r| r[..n].iter().map(|e| e.success_rate).sum::<f64>() / n as f64)
             .collect();
-        let (mean, sd) = mean_sd(&means);
+        let (mean, sd) = plot::mean_std(&means);
         let best = runs
             .iter()
             .flat_map(|r| r[..n].iter().map(|e| e.success_rate))

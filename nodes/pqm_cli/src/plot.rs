@@ -144,7 +144,8 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
     Ok(())
 }
 
-fn mean_std(values: &[f64]) -> (f64, f64) {
+/// Mean and (population) standard deviation; (0, 0) for no values.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
     let n = values.len().max(1) as f64;
     let mean = values.iter().sum::<f64>() / n;
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
