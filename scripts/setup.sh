@@ -8,6 +8,7 @@
 #    (.cargo/config.toml points mujoco-rs there and sets the rpath);
 #  - .deps/assets: the gymnasium-robotics asset folder (fetch/, stls/,
 #    textures/ in their relative layout);
+#  - EGL and Mesa's software OpenGL (apt, as root) for offscreen rendering;
 #  - the release build of the `pqm` command.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,6 +30,26 @@ if ! pkg-config --exists openssl 2>/dev/null || ! command -v openssl >/dev/null;
     else
         echo "setup: OpenSSL's headers and command are needed for DDS Security (Debian: apt-get install libssl-dev openssl pkg-config), or build with --no-default-features on pqm_nodes" >&2
         exit 1
+    fi
+fi
+
+# Offscreen rendering (`pqm render`, fetch_sim's camera, the rendering
+# tests): MuJoCo draws through EGL, here Mesa's software rasteriser.
+gl_missing() {
+    local lib
+    for lib in libEGL.so.1 libEGL_mesa.so.0 libGL.so.1; do
+        ldconfig -p 2>/dev/null | grep -q "$lib" || return 0
+    done
+    return 1
+}
+if gl_missing; then
+    gl_packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1"
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "setup: installing EGL and Mesa ($gl_packages) for offscreen rendering"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -q $gl_packages >/dev/null 2>&1 \
+            || { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $gl_packages >/dev/null; }
+    else
+        echo "setup: offscreen rendering needs EGL and Mesa (Debian: apt-get install $gl_packages); without them \`pqm render\`, the camera and the rendering tests fail with a message naming them" >&2
     fi
 fi
 

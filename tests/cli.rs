@@ -559,3 +559,258 @@ fn compare_overlays_runs_and_summarises_their_first_epochs() {
     ]);
     assert!(err.contains("/nonexistent/curve.csv"), "{err}");
 }
+
+/// The frames of a GIF file.
+fn gif_frames(path: &Path) -> usize {
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::Indexed);
+    let mut reader = options
+        .read_info(std::fs::File::open(path).unwrap())
+        .unwrap();
+    let mut n = 0;
+    while reader.read_next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    n
+}
+
+/// A PNG's width and height.
+fn png_size(path: &Path) -> (u32, u32) {
+    let reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()))
+        .read_info()
+        .unwrap();
+    (reader.info().width, reader.info().height)
+}
+
+/// `pqm render` on the PQM and DDPG push checkpoints: a GIF with one frame
+/// every K steps (first and last state included), a contact sheet laid
+/// out in rows of up to 6 captioned tiles (6 px apart, 18 px captions),
+/// and render.json; the target only where there is an aimer.
+#[test]
+fn render_writes_an_animation_a_contact_sheet_and_a_report_per_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = |name: &str| format!("{}/../../checkpoints/{name}", env!("CARGO_MANIFEST_DIR"));
+    let out = dir.path().join("pqm");
+    let args = |run: &str, out: &Path| -> Vec<String> {
+        [
+            "render",
+            "--run",
+            run,
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--every",
+            "5",
+            "--sheet-every",
+            "20",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    let a = args(&ckpt("fetch-push-pqm"), &out);
+    let printed = ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(printed.contains("2 episode(s) of fetch-push"), "{printed}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("render.json")).unwrap()).unwrap();
+    assert_eq!(report["target_drawn"], true);
+    assert_eq!(report["algo"], "pqm");
+    let episodes = report["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 2);
+    for (k, e) in episodes.iter().enumerate() {
+        // 50 steps, a frame every 5: states 0, 5, ..., 50.
+        assert_eq!(gif_frames(&out.join(format!("episode-{k}.gif"))), 11);
+        assert_eq!(e["gif_frames"], 11);
+        // Tiles at steps 0, 20, 40, 50: one row of 4.
+        assert_eq!(e["sheet_tiles"], 4);
+        assert_eq!(
+            png_size(&out.join(format!("episode-{k}.png"))),
+            (4 * 160 + 5 * 6, 120 + 18 + 2 * 6)
+        );
+        assert!(e["final_distance_m"].as_f64().unwrap() >= 0.0);
+    }
+    assert!(report["render_fps"].as_f64().unwrap() > 0.0);
+    // Sheet tiles fall on GIF frames: each state is drawn once.
+    assert_eq!(report["frames_rendered"], 2 * 11, "{report}");
+
+    let ddpg = dir.path().join("ddpg");
+    let a = args(&ckpt("fetch-push-ddpg"), &ddpg);
+    let mut a: Vec<&str> = a.iter().map(String::as_str).collect();
+    a[4] = "1";
+    ok(&a);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ddpg.join("render.json")).unwrap()).unwrap();
+    assert_eq!(report["target_drawn"], false);
+    assert_eq!(report["algo"], "ddpg");
+    assert!(is_png(&ddpg.join("episode-0.png")));
+
+    let err = fails(&[
+        "render",
+        "--run",
+        &ckpt("fetch-push-pqm"),
+        "--camera",
+        "ceiling",
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("unknown camera `ceiling`") && err.contains("head_camera_rgb"),
+        "{err}"
+    );
+    let err = fails(&[
+        "render",
+        "--run",
+        &ckpt("fetch-push-pqm"),
+        "--width",
+        "9000",
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(err.contains("9000") && err.contains("4096"), "{err}");
+}
+
+/// Without an OpenGL driver (here: EGL told to load none), rendering fails
+/// with an error naming what to install, and everything else still works.
+#[test]
+fn render_without_a_gl_driver_says_what_to_install() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = format!(
+        "{}/../../checkpoints/fetch-reach-pqm",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let no_gl = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_pqm"))
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .env(
+                "__EGL_VENDOR_LIBRARY_FILENAMES",
+                "/nonexistent/egl_vendor.json",
+            )
+            .env("LIBGL_ALWAYS_SOFTWARE", "1")
+            .output()
+            .unwrap()
+    };
+    let out = no_gl(&[
+        "render",
+        "--run",
+        &run,
+        "--episodes",
+        "1",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "rendered without a driver?");
+    assert!(
+        err.contains("no OpenGL driver") && err.contains("libegl-mesa0"),
+        "{err}"
+    );
+    assert!(
+        out.status.code() == Some(1),
+        "ended by a signal or a crash: {:?}\n{err}",
+        out.status
+    );
+    let out = no_gl(&["evaluate", "--run", &run, "--episodes", "2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `pqm replay` steps float32 actions as gymnasium steps a float32 array
+/// (clip and scale in float32): with `--dtype float32`, or a file that says
+/// so, it matches the Python reference's float32 run; the two sources of
+/// the precision must agree.
+#[test]
+fn replay_steps_float32_actions_as_gymnasium_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let status = Command::new(root.join(".deps/venv/bin/python"))
+        .arg(root.join("tests/python/fetch_reference.py"))
+        .arg(dir.path())
+        .args(["--steps", "40", "--seeds", "5", "--dtypes", "float32"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let rec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("fetch-push-seed5-float32.json")).unwrap(),
+    )
+    .unwrap();
+    let state = dir.path().join("state.json");
+    std::fs::write(&state, rec["state"].to_string()).unwrap();
+    let bare = dir.path().join("bare.json");
+    std::fs::write(&bare, rec["actions"].to_string()).unwrap();
+    let typed = dir.path().join("typed.json");
+    std::fs::write(
+        &typed,
+        serde_json::json!({"dtype": "float32", "actions": rec["actions"]}).to_string(),
+    )
+    .unwrap();
+    let replay = |actions: &Path, extra: &[&str]| -> Vec<serde_json::Value> {
+        let mut args = vec![
+            "replay",
+            "--env",
+            "fetch-push",
+            "--state",
+            state.to_str().unwrap(),
+            "--actions",
+            actions.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let max_diff = |steps: &[serde_json::Value]| -> f64 {
+        steps
+            .iter()
+            .zip(rec["steps"].as_array().unwrap())
+            .flat_map(|(ours, theirs)| {
+                let a: Vec<f64> = ours["qpos"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                let b: Vec<f64> = theirs["qpos"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                a.into_iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs())
+                    .collect::<Vec<_>>()
+            })
+            .fold(0.0, f64::max)
+    };
+    assert!(max_diff(&replay(&bare, &["--dtype", "float32"])) <= 1e-9);
+    assert!(max_diff(&replay(&typed, &[])) <= 1e-9);
+    // The same numbers stepped in float64 leave gymnasium's float32 run.
+    assert!(max_diff(&replay(&bare, &[])) > 1e-9);
+    let err = fails(&[
+        "replay",
+        "--env",
+        "fetch-push",
+        "--state",
+        state.to_str().unwrap(),
+        "--actions",
+        typed.to_str().unwrap(),
+        "--dtype",
+        "float64",
+    ]);
+    assert!(
+        err.contains("--dtype float64 contradicts") && err.contains("\"float32\""),
+        "{err}"
+    );
+}

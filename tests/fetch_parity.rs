@@ -2,7 +2,9 @@
 //! run from `.deps/venv`, which `scripts/setup.sh` installs): for every task,
 //! 3 initial states from the Python env and 200-step action sequences that
 //! make contact, every step's observation, goals, sparse and dense reward,
-//! success and qpos must agree within 1e-9.
+//! success and qpos must agree within 1e-9 — with the actions as a float64
+//! array and again as a float32 one (what a PyTorch policy hands to
+//! `env.step`, clipped and scaled in float32).
 
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchStep, FetchTask, RewardType};
 use serde_json::Value;
@@ -13,6 +15,18 @@ const TOL: f64 = 1e-9;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The reference trajectories, written once per test run (both tests read
+/// them) under cargo's scratch folder for integration tests.
+fn reference_dir() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fetch_parity");
+        let _ = std::fs::remove_dir_all(&dir);
+        reference(&dir);
+        dir
+    })
 }
 
 fn reference(dir: &Path) {
@@ -107,18 +121,45 @@ fn check_step(what: &str, t: usize, rust: &FetchStep, python: &Value) {
     );
 }
 
+/// The precision the actions of a reference file were stepped in.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Precision {
+    F64,
+    F32,
+}
+
+impl Precision {
+    /// The reference file's suffix, as fetch_reference.py names it.
+    fn suffix(self) -> &'static str {
+        match self {
+            Self::F64 => "",
+            Self::F32 => "-float32",
+        }
+    }
+
+    fn step(self, env: &mut FetchEnv, action: &[f64]) -> FetchStep {
+        match self {
+            Self::F64 => env.step_f64(action),
+            Self::F32 => env.step_f32(&action.iter().map(|&x| x as f32).collect::<Vec<_>>()),
+        }
+        .unwrap()
+    }
+}
+
 #[test]
-fn every_task_matches_gymnasium_robotics_step_for_step() {
-    let dir = tempfile::tempdir().unwrap();
-    reference(dir.path());
+fn every_task_matches_gymnasium_robotics_step_for_step_in_both_precisions() {
+    let dir = reference_dir();
     let assets = find_assets(None).expect("assets");
     let mut checked = 0;
-    for name in FetchTask::NAMES {
+    for (name, precision) in FetchTask::NAMES
+        .into_iter()
+        .flat_map(|n| [(n, Precision::F64), (n, Precision::F32)])
+    {
         let task = FetchTask::parse(name).unwrap();
         let mut env = FetchEnv::new(task, &assets).unwrap();
         for seed in 0..3 {
-            let what = format!("{name} seed {seed}");
-            let file = dir.path().join(format!("{name}-seed{seed}.json"));
+            let what = format!("{name} seed {seed} {precision:?}");
+            let file = dir.join(format!("{name}-seed{seed}{}.json", precision.suffix()));
             let rec: Value =
                 serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
             let state: FetchState = serde_json::from_value(rec["state"].clone()).unwrap();
@@ -135,9 +176,9 @@ fn every_task_matches_gymnasium_robotics_step_for_step() {
                 .zip(rec["steps"].as_array().unwrap())
                 .enumerate()
             {
-                let step = env.step_f64(&floats(a)).unwrap();
+                let step = precision.step(&mut env, &floats(a));
                 check_step(&what, t + 1, &step, expected);
-                let d = dense.step_f64(&floats(a)).unwrap();
+                let d = precision.step(&mut dense, &floats(a));
                 let want = expected["dense_reward"].as_f64().unwrap();
                 compare(&what, t + 1, "dense reward", &[d.reward], &[want]);
                 assert!(
@@ -165,9 +206,42 @@ fn every_task_matches_gymnasium_robotics_step_for_step() {
             }
         }
     }
-    assert_eq!(checked, 4 * 3 * 200);
+    assert_eq!(checked, 2 * 4 * 3 * 200);
     eprintln!(
         "largest |Rust - Python| over {checked} steps: {:e}",
         *MAX_DIFF.lock().unwrap()
+    );
+}
+
+/// The two precisions are different computations: float32 actions
+/// stepped through the float64 path leave gymnasium's float32 trajectory
+/// within a few steps, so the float32 check above can fail.
+#[test]
+fn float32_actions_stepped_in_float64_depart_from_gymnasium() {
+    let dir = reference_dir();
+    let assets = find_assets(None).expect("assets");
+    let rec: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("fetch-push-seed0-float32.json")).unwrap(),
+    )
+    .unwrap();
+    let mut env = FetchEnv::new(FetchTask::Push, &assets).unwrap();
+    env.set_state(&serde_json::from_value(rec["state"].clone()).unwrap())
+        .unwrap();
+    let departed = rec["actions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(rec["steps"].as_array().unwrap())
+        .take(20)
+        .any(|(a, expected)| {
+            let step = Precision::F64.step(&mut env, &floats(a));
+            step.qpos
+                .iter()
+                .zip(floats(&expected["qpos"]))
+                .any(|(r, p)| (r - p).abs() > TOL)
+        });
+    assert!(
+        departed,
+        "float64 stepping of float32 actions matched gymnasium's float32 run"
     );
 }

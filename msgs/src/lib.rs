@@ -44,6 +44,14 @@ impl<T: RosType> RosType for Vec<T> {
     }
 }
 
+/// A fixed-size array (`float64[9]`): on the wire, its values without a
+/// length.
+impl<T: RosType, const N: usize> RosType for [T; N] {
+    fn ros_type() -> String {
+        format!("{}[{N}]", T::ros_type())
+    }
+}
+
 /// A ROS 2 message type.
 pub trait Message: Serialize + DeserializeOwned + Clone + Default + Send + 'static {
     /// ROS package (`pqm_msgs`, `std_msgs`, ...).
@@ -152,8 +160,48 @@ pub mod rosgraph_msgs {
 }
 
 pub mod sensor_msgs {
-    //! `sensor_msgs/JointState` (`/joint_states`).
+    //! `sensor_msgs/JointState` (`/joint_states`), `Image` and `CameraInfo`
+    //! (`/camera/image_raw`, `/camera/camera_info`).
     use crate::std_msgs::Header;
+    crate::message!(
+        /// An uncompressed image: `height` rows of `step` bytes each.
+        "sensor_msgs" / Image {
+            header: Header,
+            height: u32,
+            width: u32,
+            encoding: String,
+            is_bigendian: u8,
+            step: u32,
+            data: Vec<u8>,
+        }
+    );
+    crate::message!(
+        /// A sub-window of an image (all zeros: the whole image).
+        "sensor_msgs" / RegionOfInterest {
+            x_offset: u32,
+            y_offset: u32,
+            height: u32,
+            width: u32,
+            do_rectify: bool,
+        }
+    );
+    crate::message!(
+        /// A camera's calibration: intrinsics `k`, rectification `r`,
+        /// projection `p` (row-major), distortion `d` of `distortion_model`.
+        "sensor_msgs" / CameraInfo {
+            header: Header,
+            height: u32,
+            width: u32,
+            distortion_model: String,
+            d: Vec<f64>,
+            k: [f64; 9],
+            r: [f64; 9],
+            p: [f64; 12],
+            binning_x: u32,
+            binning_y: u32,
+            roi: RegionOfInterest,
+        }
+    );
     crate::message!(
         /// Positions, velocities and efforts of named joints.
         "sensor_msgs" / JointState {
@@ -317,6 +365,31 @@ mod tests {
             "{} differs from {path}",
             M::full_name()
         );
+    }
+
+    /// The standard types as their upstream `.msg` files (ROS 2 Jazzy's
+    /// common_interfaces) declare them, comments left out.
+    #[test]
+    fn standard_types_match_their_upstream_definitions() {
+        let upstream: [(Vec<(&str, String)>, &str); 3] = [
+            (
+                sensor_msgs::Image::fields(),
+                "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data",
+            ),
+            (
+                sensor_msgs::CameraInfo::fields(),
+                "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi",
+            ),
+            (
+                sensor_msgs::RegionOfInterest::fields(),
+                "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify",
+            ),
+        ];
+        for (ours, text) in upstream {
+            let ours: Vec<(String, String)> =
+                ours.into_iter().map(|(n, t)| (n.to_string(), t)).collect();
+            assert_eq!(ours, parse_msg(text));
+        }
     }
 
     #[test]

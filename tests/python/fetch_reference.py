@@ -8,9 +8,12 @@ never match. The shim below hands `mujoco_utils` a view of the `mujoco`
 module whose `mjtJoint` and `mjtEq` are plain integers with the same values.
 It changes no physics call: every MuJoCo function is the real one.
 
-Usage: fetch_reference.py OUT_DIR [--steps 200] [--seeds 0,1,2]
-Writes OUT_DIR/<env>-seed<k>.json with the state after reset, the actions
-and every step's outputs.
+Usage: fetch_reference.py OUT_DIR [--steps 200] [--seeds 0,1,2] [--dtypes float64,float32]
+Writes OUT_DIR/<env>-seed<k>.json (float64 actions) and
+OUT_DIR/<env>-seed<k>-float32.json (the same script's actions as a float32
+array, as a PyTorch policy hands them to `env.step`: gymnasium then clips
+and scales them in float32) with the state after reset, the actions and
+every step's outputs.
 """
 import argparse
 import json
@@ -43,7 +46,7 @@ ENVS = {
 }
 
 
-def scripted_actions(env, rng, steps):
+def scripted_actions(env, rng, steps, dtype):
     """Drive the gripper to the object, press on it / close the gripper on
     it, then towards the goal, with noise: trajectories that make contact."""
     u = env.unwrapped
@@ -70,6 +73,7 @@ def scripted_actions(env, rng, steps):
         action = np.concatenate([a, [g + rng.normal(0.0, 0.2)]]).astype(np.float64)
         if t % 37 == 5:
             action[0] = 1.7  # out of range: exercises the clipping
+        action = action.astype(dtype)
         obs, reward, _, _, info = u.step(action)
         u.reward_type = "dense"
         dense = u.compute_reward(obs["achieved_goal"], u.goal, info)
@@ -94,6 +98,7 @@ def main():
     p.add_argument("out")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--dtypes", default="float64,float32")
     args = p.parse_args()
     install_shim()
     import gymnasium as gym
@@ -101,27 +106,33 @@ def main():
 
     gym.register_envs(gymnasium_robotics)
     os.makedirs(args.out, exist_ok=True)
-    for name, gym_id in ENVS.items():
-        for seed in [int(s) for s in args.seeds.split(",")]:
-            env = gym.make(gym_id)
-            obs, _ = env.reset(seed=seed)
-            u = env.unwrapped
-            state = {
-                "qpos": u.data.qpos.tolist(),
-                "qvel": u.data.qvel.tolist(),
-                "time": float(u.data.time),
-                "goal": u.goal.tolist(),
-            }
-            reset = {
-                "observation": obs["observation"].tolist(),
-                "achieved_goal": obs["achieved_goal"].tolist(),
-                "desired_goal": obs["desired_goal"].tolist(),
-            }
-            rng = np.random.default_rng(1000 + seed)
-            actions, steps = scripted_actions(env, rng, args.steps)
-            with open(os.path.join(args.out, f"{name}-seed{seed}.json"), "w") as f:
-                json.dump({"env": name, "seed": seed, "state": state, "reset": reset, "actions": actions, "steps": steps}, f)
-            env.close()
+    runs = [
+        (name, gym_id, seed, dtype)
+        for name, gym_id in ENVS.items()
+        for seed in [int(s) for s in args.seeds.split(",")]
+        for dtype in args.dtypes.split(",")
+    ]
+    for name, gym_id, seed, dtype in runs:
+        env = gym.make(gym_id)
+        obs, _ = env.reset(seed=seed)
+        u = env.unwrapped
+        state = {
+            "qpos": u.data.qpos.tolist(),
+            "qvel": u.data.qvel.tolist(),
+            "time": float(u.data.time),
+            "goal": u.goal.tolist(),
+        }
+        reset = {
+            "observation": obs["observation"].tolist(),
+            "achieved_goal": obs["achieved_goal"].tolist(),
+            "desired_goal": obs["desired_goal"].tolist(),
+        }
+        rng = np.random.default_rng(1000 + seed)
+        actions, steps = scripted_actions(env, rng, args.steps, np.dtype(dtype))
+        suffix = "" if dtype == "float64" else f"-{dtype}"
+        with open(os.path.join(args.out, f"{name}-seed{seed}{suffix}.json"), "w") as f:
+            json.dump({"env": name, "seed": seed, "dtype": dtype, "state": state, "reset": reset, "actions": actions, "steps": steps}, f)
+        env.close()
 
 
 if __name__ == "__main__":

@@ -21,6 +21,10 @@ pub enum BenchCommand {
     /// process, state-to-action and goal-to-target latencies; last line
     /// `steps_per_s=<n>` (through the nodes).
     Suite(crate::bench_suite::SuiteArgs),
+    /// Fetch rendering: frames per second at each size, bare and to a GIF
+    /// frame, beside MuJoCo's Python renderer on the same scene; last line
+    /// `render_fps=<n>` (bare, last size).
+    Render(crate::bench_render::RenderBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -76,6 +80,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::TrainStep(args) => train_step(args),
         BenchCommand::Sim(args) => sim(args),
         BenchCommand::Suite(args) => crate::bench_suite::run(args),
+        BenchCommand::Render(args) => crate::bench_render::run(args),
     }
 }
 

@@ -9,7 +9,7 @@ use pqm_core::eval::{greedy_episodes, wilson_interval};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
 use rand::SeedableRng;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct EvaluateArgs {
@@ -44,34 +44,60 @@ pub struct EvaluateArgs {
 /// above the table).
 const AIR_GOAL_M: f32 = 0.05;
 
-pub fn run(args: EvaluateArgs) -> Result<()> {
-    crate::set_compute_threads(1);
-    if args.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
-    let trained = pqm_core::continuous::trainer::read_run_config(&args.run)?;
-    let env_name = args.env.clone().unwrap_or(trained.env.clone());
+/// A trained Fetch run opened for greedy episodes: its configuration, the
+/// environment it is played on, and its agent with that task's aimer.
+pub struct FetchRun {
+    pub trained: pqm_core::continuous::ContinuousTrainConfig,
+    pub env_name: String,
+    pub env: FetchEnv,
+    pub agent: Box<dyn pqm_core::continuous::ContinuousAgent>,
+}
+
+/// Opens `run` (PQM or DDPG) on `env` (default: the environment it
+/// trained on; one of its own environments only).
+pub fn open_fetch_run(run: &Path, env: Option<&str>, assets: Option<&Path>) -> Result<FetchRun> {
+    let trained = pqm_core::continuous::trainer::read_run_config(run)?;
+    let env_name = env.map_or(trained.env.clone(), str::to_string);
     let task = FetchTask::parse(&env_name)?;
     let tasks = pqm_nodes::model::trained_envs(&trained);
     if !tasks.contains(&env_name) {
         bail!(
             "run {} was trained on {}, not {env_name}: a run is evaluated on its own environments",
-            args.run.display(),
+            run.display(),
             tasks.join(", ")
         );
     }
-    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    let env = FetchEnv::new(task, &find_assets(assets)?)?;
     let shape = pqm_core::continuous::trainer::continuous_shape(&env, &env_name)?;
-    let indices = env.task().indices.clone();
     let agent = pqm_core::continuous::trainer::load_run_agent(
-        &args.run,
+        run,
         &trained,
         &pqm_nodes::sim_node::task_of_env(&env_name),
         shape,
-        &indices,
+        &env.task().indices,
         &candle_core::Device::Cpu,
     )
-    .with_context(|| format!("cannot load run {}", args.run.display()))?;
+    .with_context(|| format!("cannot load run {}", run.display()))?;
+    Ok(FetchRun {
+        trained,
+        env_name,
+        env,
+        agent,
+    })
+}
+
+pub fn run(args: EvaluateArgs) -> Result<()> {
+    crate::set_compute_threads(1);
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let FetchRun {
+        trained,
+        env_name,
+        mut env,
+        agent,
+    } = open_fetch_run(&args.run, args.env.as_deref(), args.assets.as_deref())?;
+    let indices = env.task().indices.clone();
     let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
         indicatif::ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} episodes {eta}")
             .expect("valid template"),

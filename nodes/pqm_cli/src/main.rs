@@ -3,10 +3,13 @@
 
 mod accuracy;
 mod bench;
+mod bench_render;
 mod bench_suite;
 mod compare;
 mod evaluate;
+mod frames;
 mod plot;
+mod render;
 mod replay;
 mod ros;
 mod study;
@@ -46,6 +49,10 @@ enum Command {
         #[command(subcommand)]
         which: bench::BenchCommand,
     },
+    /// Draw greedy episodes of a trained Fetch run with MuJoCo's renderer:
+    /// per episode an animated GIF and a captioned contact sheet, with the
+    /// goal and (PQM) the aimer's target state s'; writes render.json.
+    Render(render::RenderArgs),
     /// Replay a Fetch environment from a saved state through a list of
     /// actions; prints one JSON object per step (observation, achieved_goal,
     /// desired_goal, reward, is_success, qpos).
@@ -90,6 +97,7 @@ fn main() {
         Command::Bench { which } => bench::run(which),
         Command::Study(args) => study::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Render(args) => render::run(args),
         Command::Goal(args) => ros::goal(args),
         Command::Echo(args) => ros::echo(args),
     };

@@ -22,7 +22,8 @@ const COLORS: [RGBColor; 5] = [
     RGBColor(148, 103, 189),
 ];
 
-fn register_font() {
+/// Makes the bundled DejaVu Sans the `sans-serif` of every chart and caption.
+pub fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         for style in [FontStyle::Normal, FontStyle::Bold] {

@@ -17,9 +17,17 @@ pub struct ReplayArgs {
     /// (optionally "mocap_pos", "mocap_quat"), as read from an env after reset.
     #[arg(long)]
     pub state: PathBuf,
-    /// JSON file with a list of 4-float actions [dx, dy, dz, gripper].
+    /// JSON file with a list of 4-float actions [dx, dy, dz, gripper], or
+    /// an object {"dtype": "float32" | "float64", "actions": [...]} that
+    /// names their precision.
     #[arg(long)]
     pub actions: PathBuf,
+    /// Precision of the actions, as the array handed to gymnasium's
+    /// `env.step` would have it: `float32` (a PyTorch policy's output, what
+    /// `/pqm/action` carries) is clipped and scaled in float32, `float64`
+    /// in float64. Default: the file's "dtype", else float64.
+    #[arg(long, value_enum)]
+    pub dtype: Option<Dtype>,
     /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
@@ -27,6 +35,50 @@ pub struct ReplayArgs {
     /// `dense` (minus the distance).
     #[arg(long, value_enum, default_value = "sparse")]
     pub reward: RewardArg,
+}
+
+/// The precision of replayed actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dtype {
+    Float32,
+    Float64,
+}
+
+impl Dtype {
+    /// As numpy and the actions file spell it.
+    fn name(self) -> &'static str {
+        match self {
+            Self::Float32 => "float32",
+            Self::Float64 => "float64",
+        }
+    }
+}
+
+/// ACTIONS.json: a bare list, or a list with its precision.
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum ActionsFile {
+    Bare(Vec<Vec<f64>>),
+    Typed {
+        dtype: Dtype,
+        actions: Vec<Vec<f64>>,
+    },
+}
+
+/// The actions and their precision: the flag's and the file's must agree
+/// where both are given.
+fn actions_and_dtype(file: ActionsFile, flag: Option<Dtype>) -> Result<(Vec<Vec<f64>>, Dtype)> {
+    match (file, flag) {
+        (ActionsFile::Bare(actions), flag) => Ok((actions, flag.unwrap_or(Dtype::Float64))),
+        (ActionsFile::Typed { dtype, actions }, None) => Ok((actions, dtype)),
+        (ActionsFile::Typed { dtype, actions }, Some(flag)) if flag == dtype => Ok((actions, dtype)),
+        (ActionsFile::Typed { dtype, .. }, Some(flag)) => bail!(
+            "--dtype {} contradicts the actions file's \"dtype\": \"{}\"; give one or make them agree",
+            flag.name(),
+            dtype.name()
+        ),
+    }
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -45,7 +97,7 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &PathBuf, what: &str) -> Resu
 pub fn run(args: ReplayArgs) -> Result<()> {
     let task = FetchTask::parse(&args.env)?;
     let state: FetchState = read_json(&args.state, "state")?;
-    let actions: Vec<Vec<f64>> = read_json(&args.actions, "actions")?;
+    let (actions, dtype) = actions_and_dtype(read_json(&args.actions, "actions")?, args.dtype)?;
     for (i, a) in actions.iter().enumerate() {
         if a.len() != 4 {
             bail!(
@@ -68,7 +120,11 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     for (i, a) in actions.iter().enumerate() {
-        let step = env.step_f64(a)?;
+        let step = match dtype {
+            Dtype::Float64 => env.step_f64(a)?,
+            // Rounded to the nearest float32, as `np.float32(x)` does.
+            Dtype::Float32 => env.step_f32(&a.iter().map(|&x| x as f32).collect::<Vec<_>>())?,
+        };
         if let Some(reason) = &step.unstable {
             out.flush()?;
             bail!("the simulation became unstable at step {i}: {reason}; replay stopped");

@@ -43,11 +43,16 @@ pub struct GoalArgs {
 #[derive(Debug, Args)]
 pub struct EchoArgs {
     /// Topic: pqm/goal, pqm/state, pqm/target, pqm/action, pqm/transitions,
-    /// pqm/weights, /clock, joint_states, /diagnostics.
+    /// pqm/weights, /clock, joint_states, camera/image_raw,
+    /// camera/camera_info, /diagnostics. Images print without their pixels
+    /// (`data_bytes` instead), as `ros2 topic echo --no-arr` does.
     pub topic: String,
-    /// Stop after this many messages (default: until Ctrl-C).
+    /// Stop after this many messages (default: until Ctrl-C; 1 with --save).
     #[arg(long)]
     pub count: Option<usize>,
+    /// camera/image_raw only: write the latest frame to this PNG file.
+    #[arg(long)]
+    pub save: Option<std::path::PathBuf>,
     /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     pub domain_id: Option<u16>,
@@ -195,14 +200,22 @@ pub fn goal(args: GoalArgs) -> Result<()> {
 /// Distance at which a Fetch goal counts as reached (the environments' 0.05 m).
 const GOAL_TOLERANCE: f32 = 0.05;
 
-fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
+/// Takes messages of `topic` until `--count` (or Ctrl-C, or `--timeout`
+/// without one), handing each to `on_message`.
+fn echo_with<M: Message>(
+    node: &mut RosNode,
+    topic: &TopicSpec,
+    args: &EchoArgs,
+    mut on_message: impl FnMut(M) -> Result<()>,
+) -> Result<()> {
     let sub = node.subscription::<M>(topic)?;
+    let count = args.count.or(args.save.is_some().then_some(1));
     let mut n = 0usize;
     let mut last = Instant::now();
-    while node.running() && args.count.is_none_or(|c| n < c) {
+    while node.running() && count.is_none_or(|c| n < c) {
         match take_timeout(&sub, Duration::from_millis(200)) {
             Some(Ok((m, _))) => {
-                println!("{}", serde_json::to_string(&m)?);
+                on_message(m)?;
                 n += 1;
                 last = Instant::now();
             }
@@ -219,6 +232,42 @@ fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -
     Ok(())
 }
 
+/// Prints each message as one JSON line.
+fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
+    echo_with(node, topic, args, |m: M| {
+        println!("{}", serde_json::to_string(&m)?);
+        Ok(())
+    })
+}
+
+/// Prints each image without its pixels and, with `--save`, writes it as
+/// PNG (each new frame replaces the last).
+fn echo_images(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
+    echo_with(node, topic, args, |mut m: pqm_msgs::sensor_msgs::Image| {
+        let data = std::mem::take(&mut m.data);
+        let mut line = serde_json::to_value(&m)?;
+        line["data"] = serde_json::Value::Null;
+        line["data_bytes"] = data.len().into();
+        println!("{line}");
+        if let Some(path) = &args.save {
+            let (w, h) = (m.width as usize, m.height as usize);
+            if m.encoding != "rgb8" || m.step as usize != 3 * w || data.len() != 3 * w * h {
+                bail!(
+                    "cannot save this image: encoding `{}`, step {}, {} bytes for {w}x{h} (expected rgb8, step {}, {} bytes)",
+                    m.encoding,
+                    m.step,
+                    data.len(),
+                    3 * w,
+                    3 * w * h
+                );
+            }
+            crate::frames::write_png(path, m.width, m.height, &data)?;
+            eprintln!("saved {}x{} frame to {}", m.width, m.height, path.display());
+        }
+        Ok(())
+    })
+}
+
 pub fn echo(args: EchoArgs) -> Result<()> {
     let topic = topics::find(&args.topic).ok_or_else(|| {
         anyhow!(
@@ -231,6 +280,12 @@ pub fn echo(args: EchoArgs) -> Result<()> {
                 .join(", ")
         )
     })?;
+    if args.save.is_some() && topic.type_name != "sensor_msgs/Image" {
+        bail!(
+            "--save writes camera images: it takes camera/image_raw, not {}",
+            topic.name
+        );
+    }
     let mut node = client(
         "pqm_echo",
         args.domain_id,
@@ -247,6 +302,8 @@ pub fn echo(args: EchoArgs) -> Result<()> {
         "pqm_msgs/WeightsChunk" => echo_as::<msg::WeightsChunk>(&mut node, topic, &args),
         "rosgraph_msgs/Clock" => echo_as::<rosgraph_msgs::Clock>(&mut node, topic, &args),
         "sensor_msgs/JointState" => echo_as::<sensor_msgs::JointState>(&mut node, topic, &args),
+        "sensor_msgs/Image" => echo_images(&mut node, topic, &args),
+        "sensor_msgs/CameraInfo" => echo_as::<sensor_msgs::CameraInfo>(&mut node, topic, &args),
         "diagnostic_msgs/DiagnosticArray" => {
             echo_as::<diagnostic_msgs::DiagnosticArray>(&mut node, topic, &args)
         }

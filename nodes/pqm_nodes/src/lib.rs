@@ -4,6 +4,7 @@
 //! logic, each a thin adapter between topics and `pqm_core` / `pqm_envs`.
 
 pub mod aimer_node;
+pub mod camera;
 pub mod goal_policy;
 pub mod model;
 pub mod node;

@@ -14,14 +14,16 @@
 //!   `mode: serve` takes goals from `pqm/goal` (its own task only) and
 //!   pursues each from a fresh scene (or from where the arm is, with
 //!   `reset_on_goal: false`).
-//! - `/clock` carries simulation time, `joint_states` the joints.
+//! - `/clock` carries simulation time, `joint_states` the joints; with
+//!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
+//!   rendered view of the scene ([`crate::camera`]).
 
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy};
 use crate::node::{take_timeout, BadParameter, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::{anyhow, Context, Result};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM};
 use pqm_envs::{Action as EnvAction, GoalEnv};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::diagnostic_msgs::level;
@@ -65,8 +67,8 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
             ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
-        ], goal_params()].concat(),
-        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::DIAGNOSTICS],
+        ], goal_params(), crate::camera::params()].concat(),
+        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
     }
 }
 
@@ -128,6 +130,8 @@ struct Sim {
     mark: Option<(Instant, u64)>,
     /// Whether the last step held still for want of an action.
     holding: bool,
+    /// The camera, when `camera_hz` > 0.
+    camera: Option<crate::camera::Camera>,
 }
 
 impl Sim {
@@ -152,13 +156,17 @@ impl Sim {
         });
     }
 
-    /// `/clock` and `/joint_states` of the state just published. They go
-    /// out once that state's action is in (or the episode ended), not
-    /// beside the state: each publication occupies this participant's event
-    /// loop, and there they delayed the state on its way to the nodes that
-    /// act on it (docs/BENCHMARKS.md, the ping-pong micro-benchmark).
-    fn publish_extras(&self, env: &FetchEnv) {
+    /// `/clock` and `/joint_states` of the state just published, and the
+    /// camera's frame when one is due. They go out once that state's action
+    /// is in (or the episode ended), not beside the state: each publication
+    /// occupies this participant's event loop, and there they delayed the
+    /// state on its way to the nodes that act on it (docs/BENCHMARKS.md, the
+    /// ping-pong micro-benchmark).
+    fn publish_extras(&mut self, env: &FetchEnv) {
         let stamp = sim_time(env);
+        if let Some(camera) = &mut self.camera {
+            camera.offer(env, stamp.clone());
+        }
         let _ = self.clock_pub.publish(Clock {
             clock: stamp.clone(),
         });
@@ -327,9 +335,6 @@ impl Sim {
     }
 }
 
-/// Fetch's action size: gripper x, y, z and the fingers.
-const ACTION_DIM: usize = 4;
-
 fn sim_time(env: &FetchEnv) -> Time {
     Time::from_nanos((env.time() * 1e9) as u64)
 }
@@ -411,6 +416,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         steady_latencies: Vec::new(),
         mark: None,
         holding: false,
+        camera: crate::camera::Camera::start(&mut node, task, &assets)?,
     };
     let action_sub = node.subscription::<Action>(&topics::ACTION)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;

@@ -97,6 +97,20 @@ pub const JOINT_STATES: TopicSpec = TopicSpec {
     reader: reliable(16),
     about: "fetch_sim -> robot_state_publisher, rviz: arm and gripper joints",
 };
+pub const CAMERA_IMAGE: TopicSpec = TopicSpec {
+    name: "camera/image_raw",
+    type_name: "sensor_msgs/Image",
+    writer: reliable(2),
+    reader: reliable(2),
+    about: "fetch_sim (camera_hz > 0) -> rviz2, image viewers, `pqm echo --save`: the scene rendered by MuJoCo (rgb8)",
+};
+pub const CAMERA_INFO: TopicSpec = TopicSpec {
+    name: "camera/camera_info",
+    type_name: "sensor_msgs/CameraInfo",
+    writer: reliable(2),
+    reader: reliable(2),
+    about: "fetch_sim (camera_hz > 0): the camera's intrinsics, one per image, same stamp",
+};
 pub const DIAGNOSTICS: TopicSpec = TopicSpec {
     name: "/diagnostics",
     type_name: "diagnostic_msgs/DiagnosticArray",
@@ -106,7 +120,7 @@ pub const DIAGNOSTICS: TopicSpec = TopicSpec {
 };
 
 /// Every topic of the suite.
-pub const ALL: [&TopicSpec; 9] = [
+pub const ALL: [&TopicSpec; 11] = [
     &GOAL,
     &STATE,
     &TARGET,
@@ -115,6 +129,8 @@ pub const ALL: [&TopicSpec; 9] = [
     &WEIGHTS,
     &CLOCK,
     &JOINT_STATES,
+    &CAMERA_IMAGE,
+    &CAMERA_INFO,
     &DIAGNOSTICS,
 ];
 

@@ -13,6 +13,8 @@
 //! anything that follows, and the parity test shows identical trajectories);
 //! then the observation.
 
+#[cfg(feature = "render")]
+pub mod render;
 mod sim;
 
 use crate::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
@@ -27,6 +29,8 @@ pub const EPISODE_STEPS: usize = 50;
 /// Distance to the goal below which an episode is a success (m).
 pub const DISTANCE_THRESHOLD: f64 = 0.05;
 const N_SUBSTEPS: usize = 20;
+/// Action size of every Fetch task: gripper dx, dy, dz and the fingers.
+pub const ACTION_DIM: usize = 4;
 
 /// Which Fetch task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -132,6 +136,11 @@ impl FetchTask {
                 initial_qpos: with_object(0.405, [1.25, 0.53, 0.4]),
             },
         }
+    }
+
+    /// The task's MJCF file in the asset folder's `fetch/`.
+    pub fn model_file(self) -> &'static str {
+        self.params().xml
     }
 
     /// Observation size: 25, or 10 for Reach.
@@ -622,21 +631,34 @@ impl FetchEnv {
         Ok(self.observe(None))
     }
 
-    /// One control step with a 4-float action (dx, dy, dz, gripper).
+    /// One control step with a float64 action (dx, dy, dz, gripper),
+    /// clipped and scaled in float64 as gymnasium-robotics does a float64
+    /// array.
     pub fn step_f64(&mut self, action: &[f64]) -> Result<FetchStep, EnvError> {
-        if action.len() != 4 {
-            return Err(EnvError::WrongLength {
-                field: "action",
-                got: action.len(),
-                expected: 4,
-            });
-        }
-        if action.iter().any(|a| !a.is_finite()) {
-            return Err(EnvError::NonFinite { field: "action" });
-        }
-        let a: [f64; 4] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
-        let pos = [a[0] * 0.05, a[1] * 0.05, a[2] * 0.05];
-        let grip = if self.p.block_gripper { 0.0 } else { a[3] };
+        check_action(action.len(), action.iter().all(|a| a.is_finite()))?;
+        let a: [f64; ACTION_DIM] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
+        self.apply(std::array::from_fn(|i| a[i] * 0.05), a[3])
+    }
+
+    /// One control step with a float32 action, as gymnasium-robotics steps
+    /// the float32 array a PyTorch policy (or `/pqm/action`) gives it: the
+    /// clip (`np.clip` against the float32 action space) and the position
+    /// scaling (`pos_ctrl *= 0.05` on the float32 array) happen in float32;
+    /// only then do the values meet the float64 mocap and controls.
+    pub fn step_f32(&mut self, action: &[f32]) -> Result<FetchStep, EnvError> {
+        check_action(action.len(), action.iter().all(|a| a.is_finite()))?;
+        let a: [f32; ACTION_DIM] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
+        self.apply(
+            std::array::from_fn(|i| f64::from(a[i] * 0.05f32)),
+            f64::from(a[3]),
+        )
+    }
+
+    /// The step shared by both precisions: `pos` (already scaled, m) moves
+    /// the mocap, `fingers` drives the gripper actuators (none when the
+    /// gripper is blocked).
+    fn apply(&mut self, pos: [f64; 3], fingers: f64) -> Result<FetchStep, EnvError> {
+        let grip = if self.p.block_gripper { 0.0 } else { fingers };
         // ctrl_set_action: the gripper part of the action.
         for (i, &(bias, joint)) in self.actuators.iter().enumerate().take(2) {
             let value = if bias == 0 {
@@ -839,7 +861,7 @@ impl GoalEnv for FetchEnv {
     }
 
     fn action_space(&self) -> ActionSpace {
-        ActionSpace::Continuous(4)
+        ActionSpace::Continuous(ACTION_DIM)
     }
 
     fn task(&self) -> &Task {
@@ -877,8 +899,7 @@ impl GoalEnv for FetchEnv {
                 expected: 4,
             });
         };
-        let a: Vec<f64> = a.iter().map(|&x| f64::from(x)).collect();
-        let s = self.step_f64(&a)?;
+        let s = self.step_f32(a)?;
         Ok(Step {
             state: to_f32(&s.observation),
             success: s.is_success,
@@ -896,6 +917,21 @@ impl GoalEnv for FetchEnv {
             .sum();
         f64::from(d.sqrt()) < DISTANCE_THRESHOLD
     }
+}
+
+/// Refuses an action of the wrong size or with non-finite values.
+fn check_action(len: usize, finite: bool) -> Result<(), EnvError> {
+    if len != ACTION_DIM {
+        return Err(EnvError::WrongLength {
+            field: "action",
+            got: len,
+            expected: ACTION_DIM,
+        });
+    }
+    if !finite {
+        return Err(EnvError::NonFinite { field: "action" });
+    }
+    Ok(())
 }
 
 fn to_f32(v: &[f64]) -> Vec<f32> {

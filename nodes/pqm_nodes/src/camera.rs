@@ -1,0 +1,171 @@
+//! `fetch_sim`'s camera: `sensor_msgs/Image` (`rgb8`) on
+//! `camera/image_raw` and `sensor_msgs/CameraInfo` on `camera/camera_info`,
+//! drawn by MuJoCo's renderer on a thread of its own.
+//!
+//! The control loop only offers the physical state (a copy of qpos, qvel
+//! and mocap) when a frame is due; the camera thread renders and publishes.
+//! While it is still busy with the last frame the offer is dropped and
+//! counted (`camera_frames_skipped`), so rendering can never delay a
+//! control step. With `camera_hz: 0` no thread and no renderer exist.
+
+use crate::node::{BadParameter, Health, RosNode};
+use crate::params::{ParamSpec, Params, Range};
+use crate::topics;
+use anyhow::{anyhow, Result};
+use pqm_envs::fetch::render::{CameraChoice, FetchRenderer, Intrinsics, MAX_SIDE};
+use pqm_envs::fetch::{FetchEnv, FetchState, FetchTask};
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::sensor_msgs::{CameraInfo, Image, RegionOfInterest};
+use pqm_msgs::std_msgs::Header;
+use ros2_client::ParameterValue as V;
+use std::path::Path;
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The camera's frame in `/tf` and in its messages' headers.
+pub const FRAME_ID: &str = "camera";
+
+/// The camera's parameters (part of `fetch_sim`'s).
+pub fn params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::new("camera_hz", V::Double(0.0), Range::Double(0.0, 60.0), "frames per second on camera/image_raw and camera/camera_info, rendered on their own thread (0: off, no renderer made; the suite's serving launch turns it on)"),
+        ParamSpec::new("camera_width", V::Integer(320), Range::Int(1, i64::from(MAX_SIDE)), "camera image width in pixels"),
+        ParamSpec::new("camera_height", V::Integer(240), Range::Int(1, i64::from(MAX_SIDE)), "camera image height in pixels"),
+        ParamSpec::new("camera_name", V::String(String::new()), Range::Any, "a camera of the MuJoCo model (e.g. head_camera_rgb); empty: a fixed view of the table, the arm and the goal"),
+    ]
+}
+
+/// What the control loop hands the camera thread.
+struct Shot {
+    state: FetchState,
+    stamp: Time,
+}
+
+/// The running camera, as the control loop sees it.
+pub struct Camera {
+    shots: SyncSender<Shot>,
+    period: Duration,
+    last: Option<Instant>,
+    health: Arc<Health>,
+}
+
+impl Camera {
+    /// Starts the camera thread if `camera_hz` > 0: the renderer is made
+    /// there (its OpenGL context belongs to that thread), and a failure to
+    /// make it — no GL driver, an unknown camera — stops start-up with the
+    /// reason. `None` when the camera is off.
+    pub fn start(node: &mut RosNode, task: FetchTask, assets: &Path) -> Result<Option<Self>> {
+        let p: Params = node.params.clone();
+        let hz = p.f64("camera_hz");
+        if hz <= 0.0 {
+            return Ok(None);
+        }
+        let (width, height) = (p.i64("camera_width") as u32, p.i64("camera_height") as u32);
+        let choice = CameraChoice::parse(p.str("camera_name"));
+        let image_pub = node.publisher::<Image>(&topics::CAMERA_IMAGE)?;
+        let info_pub = node.publisher::<CameraInfo>(&topics::CAMERA_INFO)?;
+        let health = node.health.clone();
+        let (shots, inbox) = sync_channel::<Shot>(1);
+        let (ready_tx, ready) = sync_channel::<Result<(), String>>(1);
+        let assets = assets.to_path_buf();
+        let thread_health = health.clone();
+        std::thread::Builder::new()
+            .name("camera".into())
+            .spawn(move || {
+                let mut renderer = match FetchRenderer::new(task, &assets, width, height, &choice) {
+                    Ok(r) => {
+                        let _ = ready_tx.send(Ok(()));
+                        r
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e.to_string()));
+                        return;
+                    }
+                };
+                for shot in inbox {
+                    match renderer.render(&shot.state, None) {
+                        Ok(frame) => {
+                            let header = Header::new(shot.stamp, FRAME_ID);
+                            let info =
+                                camera_info(header.clone(), width, height, renderer.intrinsics());
+                            let _ = image_pub.publish(Image {
+                                header,
+                                height,
+                                width,
+                                encoding: "rgb8".into(),
+                                is_bigendian: 0,
+                                step: width * 3,
+                                data: frame.rgb,
+                            });
+                            let _ = info_pub.publish(info);
+                            thread_health.count("camera_frames", 1);
+                        }
+                        Err(e) => thread_health
+                            .warn("camera_errors", format_args!("camera frame not drawn: {e}")),
+                    }
+                }
+            })?;
+        match ready.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(reason)) => {
+                return Err(BadParameter(format!("camera (camera_hz = {hz}): {reason}")).into())
+            }
+            Err(_) => {
+                return Err(anyhow!(
+                    "the camera thread ended before its renderer was made"
+                ))
+            }
+        }
+        tracing::info!(target: "pqm", hz, width, height, camera = p.str("camera_name"), "camera on");
+        Ok(Some(Self {
+            shots,
+            period: Duration::from_secs_f64(1.0 / hz),
+            last: None,
+            health,
+        }))
+    }
+
+    /// Offers the scene of `env` as a frame stamped `stamp`, if one is due;
+    /// dropped (and counted) while the last one is still being drawn.
+    pub fn offer(&mut self, env: &FetchEnv, stamp: Time) {
+        if self.last.is_some_and(|at| at.elapsed() < self.period) {
+            return;
+        }
+        self.last = Some(Instant::now());
+        match self.shots.try_send(Shot {
+            state: env.state(),
+            stamp,
+        }) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => self.health.count("camera_frames_skipped", 1),
+            Err(TrySendError::Disconnected(_)) => self
+                .health
+                .warn("camera_errors", "the camera thread has ended"),
+        }
+    }
+}
+
+/// `CameraInfo` of an ideal pinhole camera (no distortion) with `k`'s
+/// intrinsics; zeros before the first frame.
+fn camera_info(header: Header, width: u32, height: u32, k: Option<Intrinsics>) -> CameraInfo {
+    let Intrinsics { fx, fy, cx, cy } = k.unwrap_or(Intrinsics {
+        fx: 0.0,
+        fy: 0.0,
+        cx: 0.0,
+        cy: 0.0,
+    });
+    CameraInfo {
+        header,
+        height,
+        width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+        roi: RegionOfInterest::default(),
+    }
+}
