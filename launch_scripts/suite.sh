@@ -36,15 +36,20 @@ Options:
                            (free there: the control CPU keeps to itself)
   --aimer-cpus LIST        pin the aimers to these CPUs instead (with
                            --control-cpus)
+  --camera-hz HZ           fetch_sim's camera rate (camera/image_raw,
+                           camera/camera_info; default 10 with --serve, 0
+                           when training); with --control-cpus its rendering
+                           thread runs on the other CPUs
   -h, --help               this text
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
+camera_hz="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
     --serve) serve=1; shift ;;
+    --camera-hz) camera_hz="$2"; shift 2 ;;
     --weights) weights="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
     --params) extra="$2"; shift 2 ;;
@@ -77,12 +82,12 @@ if [ "$serve" = 1 ]; then
   weights="${weights:-$root/checkpoints/${task}-pqm}"
   [ -f "$weights/model/weights.safetensors" ] || { echo "suite.sh: no checkpoint at $weights (expected model/weights.safetensors)" >&2; exit 2; }
   set_common=(-p "env:=$task" -p "weights:=$weights")
-  sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1)
+  sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1 -p "camera_hz:=${camera_hz:-10.0}")
   # Serving holds the gripper still once the goal holds (pqm_node hold_at_goal).
   pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02 -p hold_at_goal:=true)
 else
   set_common=(-p "env:=$task")
-  sim_args=(-p mode:=training -p "clock_mode:=$clock")
+  sim_args=(-p mode:=training -p "clock_mode:=$clock" -p "camera_hz:=${camera_hz:-0.0}")
   # Lanes (params/suite.yaml) run episodes side by side in lockstep only.
   [ "$clock" = realtime ] && sim_args+=(-p lanes:=1)
   pqm_args=()
@@ -104,7 +109,7 @@ if [ -n "$control_cpus" ]; then
   for c in $(seq 0 $(($(nproc) - 1))); do
     [[ ",$control_cpus," == *",$c,"* ]] || rest="${rest:+$rest,}$c"
   done
-  [ -n "$rest" ] && trainer_pin=(-p "cpu_affinity:=[$rest]")
+  [ -n "$rest" ] && trainer_pin=(-p "cpu_affinity:=[$rest]") && sim_args+=(-p "camera_cpu_affinity:=[$rest]")
   aimer_pin=("${control_pin[@]}")
   [ "$serve" = 1 ] && [ -n "$rest" ] && aimer_pin=("${trainer_pin[@]}")
   if [ -n "$aimer_cpus" ]; then

@@ -19,6 +19,12 @@ fetch_sim:
     lanes: 1                  # integer, 1..16: lockstep training: episodes side by side, each on its own simulation (one lane's DDS round trip overlaps another's physics); >1 needs mode training, clock_mode lockstep, policy external
     fault_every: 0            # integer, 0..: fault injection for drills: every n-th episode's 10th step made unstable (0: off)
     assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)
+    # The camera (sensor_msgs/Image on camera/image_raw, CameraInfo on camera/camera_info):
+    camera_hz: 0.0            # double, 0..60: frames per second, rendered on their own thread (0: off, no renderer made)
+    camera_width: 320         # integer, 1..4096: image width in pixels
+    camera_height: 240        # integer, 1..4096: image height in pixels
+    camera_name: ""           # string: a camera of the MuJoCo model (e.g. head_camera_rgb); "" = a fixed view of the table, the arm and the goal
+    camera_cpu_affinity: []   # integer[], 0..1023 each: CPUs of the rendering thread ([] = the node's cpu_affinity); always default scheduling at nice 10
     # Serve mode's goal checks, the same as the aimers' (set them in `/**`
     # of a suite file so both agree):
     workspace_min: [1.0, 0.3, 0.35]  # double[3]: lowest reachable goal (m)

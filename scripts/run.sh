@@ -2,7 +2,8 @@
 # The README's main command: the node suite on one machine (fetch_sim in
 # real time, pqm_node, the push aimer) serving the repository's trained
 # FetchPush checkpoint; sends one goal on /pqm/goal, prints the arm's
-# progress to it, then stops every node.
+# progress to it, saves what fetch_sim's camera saw as
+# runs/demo-<time>/episode.gif, then stops every node.
 #
 # Usage: scripts/run.sh [X Y Z]   (the goal for the puck, metres; default 1.25 0.80 0.42)
 # Environment: ROS_DOMAIN_ID (default: a free-looking one in 100..199),
@@ -28,10 +29,21 @@ for _ in $(seq 100); do
   sleep 0.2
 done
 echo "goal for push: ${goal[*]} (domain $domain, logs in $run)"
+# The camera's frames of the episode, kept until the goal is followed.
+./target/release/pqm echo camera/image_raw --domain-id "$domain" --gif "$run/episode.gif" --timeout 60 >/dev/null 2>"$run/camera.err" &
+camera=$!
 set +e
 ./target/release/pqm goal push "${goal[@]}" --domain-id "$domain" --follow --every 5 --timeout 30
 status=$?
+sleep 1
+kill -INT "$camera" 2>/dev/null
+wait "$camera"
 set -e
+if [ -s "$run/episode.gif" ]; then
+  echo "run.sh: the camera's view of the episode: $run/episode.gif"
+else
+  echo "run.sh: no camera frames were saved ($(tail -n 1 "$run/camera.err" 2>/dev/null))"
+fi
 case $status in
   0) echo "run.sh: the arm pushed the puck to the goal" ;;
   *) echo "run.sh: the suite served the goal, but the puck did not reach it (see above; docs/RESULTS.md has the checkpoint's success rate)" ;;

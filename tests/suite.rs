@@ -694,3 +694,148 @@ fn a_simulator_runs_episodes_side_by_side_each_to_its_own_goal() {
         "{log}"
     );
 }
+
+/// fetch_sim's camera while serving: `sensor_msgs/Image` frames (rgb8,
+/// `step == 3 * width`, `width * height * 3` bytes) with a `CameraInfo` of
+/// the same stamp, stamped on the simulator's clock; off by default, when
+/// it creates no renderer and publishes no frame; a bad camera stops
+/// start-up naming the model's cameras.
+#[test]
+fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
+    use pqm_msgs::sensor_msgs::{CameraInfo, Image};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 90;
+    let mut peer = peer(domain);
+    let images = peer
+        .subscription::<Image>(&pqm_nodes::topics::CAMERA_IMAGE)
+        .unwrap();
+    let infos = peer
+        .subscription::<CameraInfo>(&pqm_nodes::topics::CAMERA_INFO)
+        .unwrap();
+    let clock = peer
+        .subscription::<pqm_msgs::rosgraph_msgs::Clock>(&pqm_nodes::topics::CLOCK)
+        .unwrap();
+    let goals = peer
+        .publisher::<pqm_msgs::msg::Goal>(&pqm_nodes::topics::GOAL)
+        .unwrap();
+    let serve = |label: &str, extra: &[&str]| {
+        let mut args = vec![
+            "-p",
+            "env:=fetch-push",
+            "-p",
+            "mode:=serve",
+            "-p",
+            "clock_mode:=realtime",
+            "-p",
+            "policy:=zero",
+            "-p",
+            "episode_len:=1000",
+        ];
+        args.extend_from_slice(extra);
+        Proc::start(SIM, domain, d, label, &args)
+    };
+    let mut sim = serve(
+        "sim",
+        &[
+            "-p",
+            "camera_hz:=10.0",
+            "-p",
+            "camera_width:=200",
+            "-p",
+            "camera_height:=150",
+        ],
+    );
+    await_reader(&peer, &goals);
+    goals
+        .publish(pqm_msgs::msg::Goal {
+            stamp: pqm_msgs::builtin_interfaces::Time::now(),
+            task: "push".into(),
+            values: vec![1.3, 0.75, 0.42],
+        })
+        .unwrap();
+    let (mut frames, mut info_stamps, mut clock_stamps) = (Vec::new(), Vec::new(), Vec::new());
+    let started = Instant::now();
+    while frames.len() < 5 && started.elapsed() < Duration::from_secs(60) {
+        while let Ok(Some((m, _))) = images.take() {
+            frames.push(m);
+        }
+        while let Ok(Some((m, _))) = infos.take() {
+            info_stamps.push((m.header.stamp.as_nanos(), m));
+        }
+        while let Ok(Some((c, _))) = clock.take() {
+            clock_stamps.push(c.clock.as_nanos());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    while let Ok(Some((m, _))) = infos.take() {
+        info_stamps.push((m.header.stamp.as_nanos(), m));
+    }
+    while let Ok(Some((c, _))) = clock.take() {
+        clock_stamps.push(c.clock.as_nanos());
+    }
+    let log = sim.log();
+    sim.stop();
+    assert!(frames.len() >= 5, "{} frames in 60 s\n{log}", frames.len());
+    for f in &frames {
+        assert_eq!((f.width, f.height, f.encoding.as_str()), (200, 150, "rgb8"));
+        assert_eq!(f.step, 3 * f.width);
+        assert_eq!(f.data.len(), (f.width * f.height * 3) as usize);
+        assert_eq!(f.header.frame_id, "camera");
+        assert!(f.data.iter().any(|&v| v != f.data[0]), "a blank frame");
+        let stamp = f.header.stamp.as_nanos();
+        assert!(
+            clock_stamps.contains(&stamp),
+            "frame stamp {stamp} is not a /clock time ({} clock samples)",
+            clock_stamps.len()
+        );
+        let (_, info) = info_stamps
+            .iter()
+            .find(|(s, _)| *s == stamp)
+            .unwrap_or_else(|| panic!("no camera_info stamped {stamp}"));
+        assert_eq!((info.width, info.height), (200, 150));
+        assert!(
+            info.k[0] > 0.0 && (info.k[2] - 100.0).abs() < 1.0 && (info.k[5] - 75.0).abs() < 1.0,
+            "{:?}",
+            info.k
+        );
+    }
+    assert!(log.contains("camera on"), "{log}");
+
+    // Off (the default): no renderer, no frame.
+    let mut quiet = serve("quiet", &[]);
+    goals
+        .publish(pqm_msgs::msg::Goal {
+            stamp: pqm_msgs::builtin_interfaces::Time::now(),
+            task: "push".into(),
+            values: vec![1.25, 0.8, 0.42],
+        })
+        .unwrap();
+    let started = Instant::now();
+    let mut stepped = false;
+    while started.elapsed() < Duration::from_secs(4) {
+        assert!(
+            images.take().unwrap().is_none(),
+            "a frame with the camera off"
+        );
+        stepped |= clock.take().unwrap().is_some();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = quiet.log();
+    quiet.stop();
+    assert!(stepped, "the quiet simulator never stepped\n{log}");
+    assert!(!log.contains("camera on"), "{log}");
+
+    let mut bad = serve(
+        "bad",
+        &["-p", "camera_hz:=5.0", "-p", "camera_name:=ceiling"],
+    );
+    let status = bad.wait(Duration::from_secs(30)).expect("exits");
+    let log = bad.log();
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains("unknown camera `ceiling`") && log.contains("head_camera_rgb"),
+        "{log}"
+    );
+}

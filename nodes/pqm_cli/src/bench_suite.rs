@@ -63,6 +63,14 @@ pub struct SuiteArgs {
     /// themselves while the aimer answers goals beside them.
     #[arg(long, value_delimiter = ',')]
     pub aimer_cpu_affinity: Vec<usize>,
+    /// fetch_sim's camera rate (frames per second of wall time, rendered
+    /// on their own thread; 0: off), to measure what it costs the control
+    /// loop.
+    #[arg(long, default_value_t = 0.0)]
+    pub camera_hz: f64,
+    /// CPUs of the camera's rendering thread (default: fetch_sim's).
+    #[arg(long, value_delimiter = ',')]
+    pub camera_cpu_affinity: Vec<usize>,
 }
 
 /// The `cpu_affinity:=[..]` override for a list of CPUs; `None` for none.
@@ -183,6 +191,13 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         let _ = child.wait();
     };
     let episodes = format!("max_episodes:={}", args.episodes + 1);
+    let camera_hz = format!("camera_hz:={:?}", args.camera_hz);
+    let camera_cpus = affinity_param(&args.camera_cpu_affinity)
+        .map(|a| format!("camera_{a}"))
+        .unwrap_or_else(|| "camera_cpu_affinity:=[]".into());
+    if args.camera_hz > 0.0 {
+        println!("fetch_sim's camera: {camera_hz}, {camera_cpus}");
+    }
     let mut aimer = spawn(
         "aimer_node",
         &["-p", &weights, "-p", &env_param, "-p", &task_param],
@@ -225,6 +240,10 @@ pub fn run(args: SuiteArgs) -> Result<()> {
                 &episodes,
                 "-p",
                 &lanes_param,
+                "-p",
+                &camera_hz,
+                "-p",
+                &camera_cpus,
             ],
         )?;
         let status = sim.wait()?;
@@ -247,6 +266,13 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             "nodes, lockstep, {lanes} lane(s), pqm_node on {mode}: {r:.0} steps/s = {:.2} x in-process",
             r / in_process
         );
+        if let Some(line) = log.lines().rev().find(|l| l.contains("camera summary")) {
+            let frames = line
+                .split_whitespace()
+                .filter(|w| w.starts_with("camera_frames"))
+                .collect::<Vec<_>>();
+            println!("  camera: {}", frames.join(" "));
+        }
         // With several lanes an action may also wait while another lane steps.
         println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
         // Each episode's first action also waits for the aimer's answer to

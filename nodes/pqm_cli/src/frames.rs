@@ -30,6 +30,11 @@ impl GifWriter {
     /// A GIF of `width` x `height` frames, one every `every` control steps,
     /// looping.
     pub fn new(width: u32, height: u32, every: usize) -> Result<Self> {
+        Self::with_delay(width, height, (STEP_CENTISECONDS * every) as u64)
+    }
+
+    /// A looping GIF whose frames last `centiseconds` each.
+    pub fn with_delay(width: u32, height: u32, centiseconds: u64) -> Result<Self> {
         let (w, h) = (
             u16::try_from(width).context("a GIF frame is at most 65535 pixels wide")?,
             u16::try_from(height).context("a GIF frame is at most 65535 pixels high")?,
@@ -39,7 +44,7 @@ impl GifWriter {
         Ok(Self {
             width: w,
             height: h,
-            delay: (STEP_CENTISECONDS * every).min(usize::from(u16::MAX)) as u16,
+            delay: centiseconds.min(u64::from(u16::MAX)) as u16,
             encoder,
             frames: 0,
         })

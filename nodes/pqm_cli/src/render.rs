@@ -64,13 +64,16 @@ pub struct RenderArgs {
     pub assets: Option<PathBuf>,
 }
 
+/// Every step of a played episode: the physical state (to draw) and the
+/// observation (for the aimer and the metric).
+type Recorded = Vec<(FetchState, Vec<f32>)>;
+
 /// A [`FetchEnv`] that keeps the physical state after its reset and after
 /// every step, so an episode played by [`pqm_core::eval::greedy_episodes`]
 /// can be drawn afterwards.
 struct Recorder<'a> {
     env: &'a mut FetchEnv,
-    /// `(physical state, observation)` of every step of the episode.
-    steps: Vec<(FetchState, Vec<f32>)>,
+    steps: Recorded,
 }
 
 impl GoalEnv for Recorder<'_> {
@@ -108,6 +111,9 @@ impl GoalEnv for Recorder<'_> {
 #[derive(Debug, Serialize)]
 struct EpisodeReport {
     index: usize,
+    /// The goal, and the goal coordinates of the first state.
+    goal: Vec<f32>,
+    start: Vec<f32>,
     success: bool,
     first_reached: Option<usize>,
     steps: usize,
@@ -202,6 +208,108 @@ fn caption(step: usize, a: &Annotated) -> String {
     }
 }
 
+/// Time spent drawing and encoding, and frames drawn.
+#[derive(Debug, Default)]
+struct Timings {
+    render: Duration,
+    encode: Duration,
+    frames: usize,
+}
+
+/// What draws played episodes into files.
+struct Painter<'a> {
+    args: &'a RenderArgs,
+    agent: &'a dyn ContinuousAgent,
+    renderer: FetchRenderer,
+    indices: Vec<usize>,
+    draw_target: bool,
+    timings: Timings,
+}
+
+impl Painter<'_> {
+    /// Draws a played episode (`steps` as recorded, `outcome` as played)
+    /// as `episode-<index>.gif` and `.png`.
+    fn draw(
+        &mut self,
+        index: usize,
+        steps: &Recorded,
+        outcome: &pqm_core::eval::EpisodeOutcome,
+    ) -> Result<EpisodeReport> {
+        let (args, task) = (self.args, self.renderer.task());
+        let last = steps.len() - 1;
+        let gif_steps = drawn_steps(last, args.every);
+        let sheet_steps = drawn_steps(last, args.sheet_every);
+        let mut gif = GifWriter::new(args.width, args.height, args.every)?;
+        let mut sheet = ContactSheet::new(args.width, args.height, sheet_steps.len());
+        let mut final_distance = 0.0;
+        let drawn: std::collections::BTreeSet<usize> =
+            gif_steps.iter().chain(&sheet_steps).copied().collect();
+        for t in drawn {
+            let (state, observation) = &steps[t];
+            let a = annotate(
+                self.agent,
+                task,
+                &self.indices,
+                observation,
+                &outcome.goal,
+                self.draw_target,
+            )?;
+            let at = Instant::now();
+            let frame = self.renderer.render(state, a.marks.as_ref())?;
+            self.timings.render += at.elapsed();
+            self.timings.frames += 1;
+            let at = Instant::now();
+            if gif_steps.contains(&t) {
+                gif.push(&frame.rgb)?;
+            }
+            if sheet_steps.contains(&t) {
+                sheet.push(Tile {
+                    rgb: &frame.rgb,
+                    caption: caption(t, &a),
+                    success: a.distance_m < pqm_envs::fetch::DISTANCE_THRESHOLD,
+                })?;
+            }
+            self.timings.encode += at.elapsed();
+            final_distance = a.distance_m;
+        }
+        let at = Instant::now();
+        let (gif_name, sheet_name) = (
+            format!("episode-{index}.gif"),
+            format!("episode-{index}.png"),
+        );
+        gif.save(&args.out.join(&gif_name))?;
+        sheet.save(&args.out.join(&sheet_name))?;
+        self.timings.encode += at.elapsed();
+        Ok(EpisodeReport {
+            index,
+            start: self.indices.iter().map(|&i| outcome.start[i]).collect(),
+            goal: outcome.goal.clone(),
+            success: outcome.success,
+            first_reached: outcome.first_reached,
+            steps: last,
+            gif: gif_name,
+            gif_frames: gif_steps.len(),
+            sheet: sheet_name,
+            sheet_tiles: sheet_steps.len(),
+            final_distance_m: final_distance,
+        })
+    }
+}
+
+/// Plays one greedy episode, keeping every step's state.
+fn play(
+    agent: &dyn ContinuousAgent,
+    env: &mut FetchEnv,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Recorded, pqm_core::eval::EpisodeOutcome)> {
+    let mut recorder = Recorder {
+        env,
+        steps: Vec::new(),
+    };
+    let outcome = pqm_core::eval::greedy_episodes(agent, &mut recorder, 1, false, rng)?.remove(0);
+    Ok((recorder.steps, outcome))
+}
+
 pub fn run(args: RenderArgs) -> Result<()> {
     crate::set_compute_threads(1);
     if args.episodes == 0 {
@@ -217,12 +325,8 @@ pub fn run(args: RenderArgs) -> Result<()> {
         mut env,
         agent,
     } = open_fetch_run(&args.run, args.env.as_deref(), args.assets.as_deref())?;
-    let task = env.fetch_task();
-    let indices = env.task().indices.clone();
-    // DDPG has no aimer, hence no target to draw.
-    let draw_target = !args.no_target && trained.algo != pqm_core::agent::Algo::Ddpg;
-    let mut renderer = FetchRenderer::new(
-        task,
+    let renderer = FetchRenderer::new(
+        env.fetch_task(),
         &find_assets(args.assets.as_deref())?,
         args.width,
         args.height,
@@ -230,14 +334,21 @@ pub fn run(args: RenderArgs) -> Result<()> {
     )?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot make {}", args.out.display()))?;
+    let mut painter = Painter {
+        args: &args,
+        agent: agent.as_ref(),
+        renderer,
+        indices: env.task().indices.clone(),
+        // DDPG has no aimer, hence no target to draw.
+        draw_target: !args.no_target && trained.algo != pqm_core::agent::Algo::Ddpg,
+        timings: Timings::default(),
+    };
     let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
         indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len} episodes {eta}")
             .expect("valid template"),
     );
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let (mut render_time, mut encode_time) = (Duration::ZERO, Duration::ZERO);
-    let (mut frames_rendered, mut played) = (0usize, 0usize);
-    let mut reports = Vec::new();
+    let (mut played, mut reports) = (0usize, Vec::new());
     while reports.len() < args.episodes {
         if played >= args.episodes * 20 {
             bail!(
@@ -247,77 +358,15 @@ pub fn run(args: RenderArgs) -> Result<()> {
             );
         }
         played += 1;
-        let mut recorder = Recorder {
-            env: &mut env,
-            steps: Vec::new(),
-        };
-        let outcome =
-            pqm_core::eval::greedy_episodes(agent.as_ref(), &mut recorder, 1, false, &mut rng)?
-                .remove(0);
-        let steps = recorder.steps;
+        let (steps, outcome) = play(agent.as_ref(), &mut env, &mut rng)?;
         if args.only_successful && !outcome.success {
             continue;
         }
-        let index = reports.len();
-        let last = steps.len() - 1;
-        let gif_steps = drawn_steps(last, args.every);
-        let sheet_steps = drawn_steps(last, args.sheet_every);
-        let mut gif = GifWriter::new(args.width, args.height, args.every)?;
-        let mut sheet = ContactSheet::new(args.width, args.height, sheet_steps.len());
-        let mut final_distance = 0.0;
-        for t in gif_steps
-            .iter()
-            .chain(&sheet_steps)
-            .copied()
-            .collect::<std::collections::BTreeSet<_>>()
-        {
-            let (state, observation) = &steps[t];
-            let a = annotate(
-                agent.as_ref(),
-                task,
-                &indices,
-                observation,
-                &outcome.goal,
-                draw_target,
-            )?;
-            let at = Instant::now();
-            let frame = renderer.render(state, a.marks.as_ref())?;
-            render_time += at.elapsed();
-            frames_rendered += 1;
-            let at = Instant::now();
-            if gif_steps.contains(&t) {
-                gif.push(&frame.rgb)?;
-            }
-            if sheet_steps.contains(&t) {
-                sheet.push(Tile {
-                    rgb: &frame.rgb,
-                    caption: caption(t, &a),
-                    success: a.distance_m < pqm_envs::fetch::DISTANCE_THRESHOLD,
-                })?;
-            }
-            encode_time += at.elapsed();
-            final_distance = a.distance_m;
-        }
+        reports.push(painter.draw(reports.len(), &steps, &outcome)?);
         bar.inc(1);
-        let at = Instant::now();
-        let gif_name = format!("episode-{index}.gif");
-        let sheet_name = format!("episode-{index}.png");
-        gif.save(&args.out.join(&gif_name))?;
-        sheet.save(&args.out.join(&sheet_name))?;
-        encode_time += at.elapsed();
-        reports.push(EpisodeReport {
-            index,
-            success: outcome.success,
-            first_reached: outcome.first_reached,
-            steps: last,
-            gif: gif_name,
-            gif_frames: gif_steps.len(),
-            sheet: sheet_name,
-            sheet_tiles: sheet_steps.len(),
-            final_distance_m: final_distance,
-        });
     }
     bar.finish_and_clear();
+    let t = &painter.timings;
     let report = Report {
         run: args.run.display().to_string(),
         env: env_name,
@@ -330,14 +379,14 @@ pub fn run(args: RenderArgs) -> Result<()> {
         } else {
             args.camera.clone()
         },
-        target_drawn: draw_target,
+        target_drawn: painter.draw_target,
         every: args.every,
         sheet_every: args.sheet_every,
         episodes_played: played,
-        frames_rendered,
-        render_s: render_time.as_secs_f64(),
-        encode_s: encode_time.as_secs_f64(),
-        render_fps: frames_rendered as f64 / render_time.as_secs_f64().max(1e-9),
+        frames_rendered: t.frames,
+        render_s: t.render.as_secs_f64(),
+        encode_s: t.encode.as_secs_f64(),
+        render_fps: t.frames as f64 / t.render.as_secs_f64().max(1e-9),
         wall_s: started.elapsed().as_secs_f64(),
         episodes: reports,
     };

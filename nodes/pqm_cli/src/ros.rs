@@ -53,6 +53,11 @@ pub struct EchoArgs {
     /// camera/image_raw only: write the latest frame to this PNG file.
     #[arg(long)]
     pub save: Option<std::path::PathBuf>,
+    /// camera/image_raw only: write every frame received, until --count,
+    /// --timeout without a frame, or Ctrl-C, to this animated GIF (frames
+    /// last as long as the stamps between them say).
+    #[arg(long)]
+    pub gif: Option<std::path::PathBuf>,
     /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     pub domain_id: Option<u16>,
@@ -240,10 +245,12 @@ fn echo_as<M: Message>(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -
     })
 }
 
-/// Prints each image without its pixels and, with `--save`, writes it as
-/// PNG (each new frame replaces the last).
+/// Prints each image without its pixels; with `--save`, writes it as PNG
+/// (each new frame replaces the last); with `--gif`, keeps it for the GIF
+/// written at the end.
 fn echo_images(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result<()> {
-    echo_with(node, topic, args, |mut m: pqm_msgs::sensor_msgs::Image| {
+    let mut kept: Vec<pqm_msgs::sensor_msgs::Image> = Vec::new();
+    let taken = echo_with(node, topic, args, |mut m: pqm_msgs::sensor_msgs::Image| {
         let data = std::mem::take(&mut m.data);
         let mut line = serde_json::to_value(&m)?;
         line["data"] = serde_json::Value::Null;
@@ -264,8 +271,55 @@ fn echo_images(node: &mut RosNode, topic: &TopicSpec, args: &EchoArgs) -> Result
             crate::frames::write_png(path, m.width, m.height, &data)?;
             eprintln!("saved {}x{} frame to {}", m.width, m.height, path.display());
         }
+        if args.gif.is_some() {
+            m.data = data;
+            kept.push(m);
+        }
         Ok(())
-    })
+    });
+    match (&args.gif, kept.is_empty()) {
+        (Some(path), false) => {
+            write_gif(path, &kept)?;
+            eprintln!("wrote {} frames to {}", kept.len(), path.display());
+            Ok(())
+        }
+        _ => taken,
+    }
+}
+
+/// Camera frames as an animated GIF, each frame lasting the median time
+/// between the frames' stamps.
+fn write_gif(path: &std::path::Path, frames: &[pqm_msgs::sensor_msgs::Image]) -> Result<()> {
+    let first = &frames[0];
+    let mut gaps: Vec<u64> = frames
+        .windows(2)
+        .map(|w| {
+            w[1].header
+                .stamp
+                .as_nanos()
+                .saturating_sub(w[0].header.stamp.as_nanos())
+        })
+        .filter(|&g| g > 0)
+        .collect();
+    gaps.sort_unstable();
+    let centiseconds = gaps
+        .get(gaps.len() / 2)
+        .map_or(10, |&g| (g / 10_000_000).max(2));
+    let mut gif = crate::frames::GifWriter::with_delay(first.width, first.height, centiseconds)?;
+    for f in frames {
+        if (f.width, f.height) != (first.width, first.height) || f.encoding != "rgb8" {
+            bail!(
+                "camera frames changed size or encoding: {}x{} {} after {}x{} rgb8",
+                f.width,
+                f.height,
+                f.encoding,
+                first.width,
+                first.height
+            );
+        }
+        gif.push(&f.data)?;
+    }
+    gif.save(path)
 }
 
 pub fn echo(args: EchoArgs) -> Result<()> {
@@ -280,9 +334,9 @@ pub fn echo(args: EchoArgs) -> Result<()> {
                 .join(", ")
         )
     })?;
-    if args.save.is_some() && topic.type_name != "sensor_msgs/Image" {
+    if (args.save.is_some() || args.gif.is_some()) && topic.type_name != "sensor_msgs/Image" {
         bail!(
-            "--save writes camera images: it takes camera/image_raw, not {}",
+            "--save and --gif write camera images: they take camera/image_raw, not {}",
             topic.name
         );
     }

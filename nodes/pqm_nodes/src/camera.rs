@@ -33,6 +33,7 @@ pub fn params() -> Vec<ParamSpec> {
         ParamSpec::new("camera_width", V::Integer(320), Range::Int(1, i64::from(MAX_SIDE)), "camera image width in pixels"),
         ParamSpec::new("camera_height", V::Integer(240), Range::Int(1, i64::from(MAX_SIDE)), "camera image height in pixels"),
         ParamSpec::new("camera_name", V::String(String::new()), Range::Any, "a camera of the MuJoCo model (e.g. head_camera_rgb); empty: a fixed view of the table, the arm and the goal"),
+        ParamSpec::new("camera_cpu_affinity", V::IntegerArray(vec![]), Range::Int(0, 1023), "CPUs of the camera's rendering thread ([] = the node's cpu_affinity); it always runs at default scheduling, nice 10, below the control loop"),
     ]
 }
 
@@ -63,6 +64,11 @@ impl Camera {
         }
         let (width, height) = (p.i64("camera_width") as u32, p.i64("camera_height") as u32);
         let choice = CameraChoice::parse(p.str("camera_name"));
+        let cpus: Vec<usize> = p
+            .i64s("camera_cpu_affinity")
+            .iter()
+            .map(|&c| c as usize)
+            .collect();
         let image_pub = node.publisher::<Image>(&topics::CAMERA_IMAGE)?;
         let info_pub = node.publisher::<CameraInfo>(&topics::CAMERA_INFO)?;
         let health = node.health.clone();
@@ -73,6 +79,15 @@ impl Camera {
         std::thread::Builder::new()
             .name("camera".into())
             .spawn(move || {
+                crate::scheduling::run_in_background();
+                if !cpus.is_empty() {
+                    if let Err(e) =
+                        crate::scheduling::pin_current_thread_for("camera_cpu_affinity", &cpus)
+                    {
+                        let _ = ready_tx.send(Err(e.to_string()));
+                        return;
+                    }
+                }
                 let mut renderer = match FetchRenderer::new(task, &assets, width, height, &choice) {
                     Ok(r) => {
                         let _ = ready_tx.send(Ok(()));

@@ -111,14 +111,20 @@ fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
 /// does not grant (absent, offline, outside the cpuset) is an error naming
 /// it, and the thread keeps its previous CPUs.
 pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
+    pin_current_thread_for("cpu_affinity", cpus)
+}
+
+/// [`pin_current_thread`] for the CPUs of parameter `param` (named in
+/// the errors).
+pub fn pin_current_thread_for(param: &str, cpus: &[usize]) -> Result<()> {
     let max = libc::CPU_SETSIZE as usize;
     if let Some(bad) = cpus.iter().find(|&&c| c >= max) {
-        bail!("parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is beyond the {max} CPUs the OS can address");
+        bail!("parameter `{param}` = {cpus:?} is not allowed: CPU {bad} is beyond the {max} CPUs the OS can address");
     }
     let before = allowed_cpus();
     if let Err(e) = set_affinity(cpus) {
         bail!(
-            "parameter `cpu_affinity` = {cpus:?} is not allowed: the OS refused it ({e}); none of these CPUs is one this process may use"
+            "parameter `{param}` = {cpus:?} is not allowed: the OS refused it ({e}); none of these CPUs is one this process may use"
         );
     }
     // The kernel silently drops the CPUs outside the cpuset: read back.
@@ -126,10 +132,24 @@ pub fn pin_current_thread(cpus: &[usize]) -> Result<()> {
     if let Some(bad) = cpus.iter().find(|c| !granted.contains(c)) {
         let _ = set_affinity(&before);
         bail!(
-            "parameter `cpu_affinity` = {cpus:?} is not allowed: CPU {bad} is not one this process may use (granted of those: {granted:?})"
+            "parameter `{param}` = {cpus:?} is not allowed: CPU {bad} is not one this process may use (granted of those: {granted:?})"
         );
     }
     Ok(())
+}
+
+/// Makes the calling thread a background one: default scheduling (not the
+/// node's SCHED_FIFO, which threads inherit) at nice 10, so that on a
+/// shared CPU it yields to the control loop. Lowering needs no privilege.
+pub fn run_in_background() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain system calls on the calling thread (tid from gettid)
+    // with valid arguments; failures leave the thread as it was.
+    unsafe {
+        let _ = libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
 }
 
 fn set_fifo(priority: i32) -> std::io::Result<()> {

@@ -331,6 +331,9 @@ impl Sim {
             let (all, steady) = (&mut self.latencies, &mut self.steady_latencies);
             tracing::info!(target: "pqm", steps = self.steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(all, 0.5)), latency_p99_us = format!("{:.0}", q(all, 0.99)), latency_max_us = format!("{:.0}", q(all, 1.0)), steady_p50_us = format!("{:.0}", q(steady, 0.5)), steady_p99_us = format!("{:.0}", q(steady, 0.99)), steady_max_us = format!("{:.0}", q(steady, 1.0)), "state-to-action summary");
         }
+        if self.camera.is_some() {
+            tracing::info!(target: "pqm", camera_frames = self.health.counter("camera_frames"), camera_frames_skipped = self.health.counter("camera_frames_skipped"), "camera summary");
+        }
         tracing::info!(target: "pqm", episodes = self.count, transitions_published = self.seq, steps = self.steps_run, wall_s = format!("{wall:.1}"), "stopping");
     }
 }
