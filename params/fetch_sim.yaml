@@ -24,7 +24,7 @@ fetch_sim:
     camera_width: 320         # integer, 1..4096: image width in pixels
     camera_height: 240        # integer, 1..4096: image height in pixels
     camera_name: ""           # string: a camera of the MuJoCo model (e.g. head_camera_rgb); "" = a fixed view of the table, the arm and the goal
-    camera_cpu_affinity: []   # integer[], 0..1023 each: CPUs of the rendering thread ([] = the node's cpu_affinity); always default scheduling at nice 10
+    camera_cpu_affinity: []   # integer[], 0..1023 each: CPUs of the rendering thread ([] = the node's cpu_affinity); always SCHED_IDLE, below every other thread
     # Serve mode's goal checks, the same as the aimers' (set them in `/**`
     # of a suite file so both agree):
     workspace_min: [1.0, 0.3, 0.35]  # double[3]: lowest reachable goal (m)

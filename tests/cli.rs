@@ -814,3 +814,105 @@ fn replay_steps_float32_actions_as_gymnasium_does() {
         "{err}"
     );
 }
+
+/// `pqm echo camera/image_raw --save / --gif` against a serving fetch_sim
+/// with its camera on (the node binaries are built beside `pqm`).
+#[test]
+fn echo_saves_the_camera_frame_as_png_and_gif() {
+    let bin = Path::new(env!("CARGO_BIN_EXE_pqm")).parent().unwrap();
+    let sim_bin = bin.join("fetch_sim");
+    assert!(
+        sim_bin.exists(),
+        "{} is missing: cargo build -p pqm_nodes (cargo test --workspace builds it)",
+        sim_bin.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let domain = "91";
+    let mut sim = Command::new(&sim_bin)
+        .args([
+            "--ros-args",
+            "-p",
+            "env:=fetch-push",
+            "-p",
+            "mode:=serve",
+            "-p",
+            "clock_mode:=realtime",
+            "-p",
+            "policy:=zero",
+            "-p",
+            "episode_len:=1000",
+            "-p",
+            "camera_hz:=8.0",
+            "-p",
+            "camera_width:=120",
+            "-p",
+            "camera_height:=90",
+        ])
+        .env("ROS_DOMAIN_ID", domain)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The goal is latched (transient local): the simulator takes it even
+    // though no aimer answers (`pqm goal` then gives up waiting).
+    let _ = pqm(&[
+        "goal",
+        "push",
+        "1.3",
+        "0.75",
+        "0.42",
+        "--domain-id",
+        domain,
+        "--timeout",
+        "3",
+    ]);
+    let png = dir.path().join("frame.png");
+    let gif = dir.path().join("frames.gif");
+    let saved = pqm(&[
+        "echo",
+        "camera/image_raw",
+        "--domain-id",
+        domain,
+        "--save",
+        png.to_str().unwrap(),
+        "--timeout",
+        "30",
+    ]);
+    let many = pqm(&[
+        "echo",
+        "camera/image_raw",
+        "--domain-id",
+        domain,
+        "--gif",
+        gif.to_str().unwrap(),
+        "--count",
+        "4",
+        "--timeout",
+        "30",
+    ]);
+    let _ = sim.kill();
+    let _ = sim.wait();
+    assert!(
+        saved.status.success(),
+        "{}",
+        String::from_utf8_lossy(&saved.stderr)
+    );
+    let line: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&saved.stdout)
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(line["data_bytes"], 120 * 90 * 3);
+    assert_eq!(line["encoding"], "rgb8");
+    assert_eq!(png_size(&png), (120, 90));
+    assert!(
+        many.status.success(),
+        "{}",
+        String::from_utf8_lossy(&many.stderr)
+    );
+    assert_eq!(gif_frames(&gif), 4);
+    let err = fails(&["echo", "joint_states", "--save", "x.png", "--count", "1"]);
+    assert!(err.contains("camera/image_raw"), "{err}");
+}

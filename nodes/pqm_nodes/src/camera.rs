@@ -33,7 +33,7 @@ pub fn params() -> Vec<ParamSpec> {
         ParamSpec::new("camera_width", V::Integer(320), Range::Int(1, i64::from(MAX_SIDE)), "camera image width in pixels"),
         ParamSpec::new("camera_height", V::Integer(240), Range::Int(1, i64::from(MAX_SIDE)), "camera image height in pixels"),
         ParamSpec::new("camera_name", V::String(String::new()), Range::Any, "a camera of the MuJoCo model (e.g. head_camera_rgb); empty: a fixed view of the table, the arm and the goal"),
-        ParamSpec::new("camera_cpu_affinity", V::IntegerArray(vec![]), Range::Int(0, 1023), "CPUs of the camera's rendering thread ([] = the node's cpu_affinity); it always runs at default scheduling, nice 10, below the control loop"),
+        ParamSpec::new("camera_cpu_affinity", V::IntegerArray(vec![]), Range::Int(0, 1023), "CPUs of the camera's rendering thread ([] = the node's cpu_affinity); it always runs as SCHED_IDLE, below every other thread"),
     ]
 }
 

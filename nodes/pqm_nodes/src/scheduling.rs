@@ -138,18 +138,16 @@ pub fn pin_current_thread_for(param: &str, cpus: &[usize]) -> Result<()> {
     Ok(())
 }
 
-/// Makes the calling thread a background one: default scheduling (not the
-/// node's SCHED_FIFO, which threads inherit) at nice 10, so that on a
-/// shared CPU it yields to the control loop. Lowering needs no privilege.
+/// Makes the calling thread a background one: `SCHED_IDLE` (not the
+/// node's SCHED_FIFO, which threads inherit), which the threads it starts
+/// afterwards inherit too, so that on a shared CPU every other thread of
+/// normal priority preempts it at once on waking up (nice 10 was not
+/// enough: the aimer waited up to a time slice, docs/BENCHMARKS.md).
+/// Lowering needs no privilege; a failure leaves the thread as it was.
 pub fn run_in_background() {
     let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain system calls on the calling thread (tid from gettid)
-    // with valid arguments; failures leave the thread as it was.
-    unsafe {
-        let _ = libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
-    }
+    // SAFETY: plain system call on the calling thread with a valid param.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
 }
 
 fn set_fifo(priority: i32) -> std::io::Result<()> {
