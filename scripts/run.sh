@@ -35,7 +35,7 @@ camera=$!
 set +e
 ./target/release/pqm goal push "${goal[@]}" --domain-id "$domain" --follow --every 5 --timeout 30
 status=$?
-sleep 1
+sleep 2  # the camera keeps the arm holding the goal a moment longer
 kill -INT "$camera" 2>/dev/null
 wait "$camera"
 set -e
