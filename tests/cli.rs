@@ -260,9 +260,9 @@ fn bad_input_gets_errors_that_name_the_problem() {
     );
 }
 
-#[test]
-fn replay_reproduces_the_python_reference_and_rejects_bad_files() {
-    let dir = tempfile::tempdir().unwrap();
+/// Runs gymnasium-robotics' reference (tests/python/fetch_reference.py)
+/// into `dir` with `args` and reads back its trajectory file `file`.
+fn python_reference(dir: &Path, args: &[&str], file: &str) -> serde_json::Value {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let python = root.join(".deps/venv/bin/python");
     assert!(
@@ -271,15 +271,22 @@ fn replay_reproduces_the_python_reference_and_rejects_bad_files() {
     );
     let status = Command::new(&python)
         .arg(root.join("tests/python/fetch_reference.py"))
-        .arg(dir.path())
-        .args(["--steps", "60", "--seeds", "4"])
+        .arg(dir)
+        .args(args)
         .status()
         .unwrap();
     assert!(status.success());
-    let rec: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("fetch-pick-and-place-seed4.json")).unwrap(),
-    )
-    .unwrap();
+    serde_json::from_str(&std::fs::read_to_string(dir.join(file)).unwrap()).unwrap()
+}
+
+#[test]
+fn replay_reproduces_the_python_reference_and_rejects_bad_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = python_reference(
+        dir.path(),
+        &["--steps", "60", "--seeds", "4"],
+        "fetch-pick-and-place-seed4.json",
+    );
     let state = dir.path().join("state.json");
     let actions = dir.path().join("actions.json");
     std::fs::write(&state, rec["state"].to_string()).unwrap();
@@ -732,18 +739,11 @@ fn render_without_a_gl_driver_says_what_to_install() {
 #[test]
 fn replay_steps_float32_actions_as_gymnasium_does() {
     let dir = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let status = Command::new(root.join(".deps/venv/bin/python"))
-        .arg(root.join("tests/python/fetch_reference.py"))
-        .arg(dir.path())
-        .args(["--steps", "40", "--seeds", "5", "--dtypes", "float32"])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let rec: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("fetch-push-seed5-float32.json")).unwrap(),
-    )
-    .unwrap();
+    let rec = python_reference(
+        dir.path(),
+        &["--steps", "40", "--seeds", "5", "--dtypes", "float32"],
+        "fetch-push-seed5-float32.json",
+    );
     let state = dir.path().join("state.json");
     std::fs::write(&state, rec["state"].to_string()).unwrap();
     let bare = dir.path().join("bare.json");
