@@ -839,3 +839,88 @@ fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
         "{log}"
     );
 }
+
+/// fetch_sim's camera as ROS 2 image tools on rmw_cyclonedds see it: a
+/// Cyclone DDS peer decodes the fragmented `sensor_msgs/Image` samples and
+/// their `CameraInfo` with types written from the upstream definitions.
+#[test]
+fn a_cyclone_dds_peer_decodes_the_camera_images() {
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    assert!(
+        Path::new(&python).exists(),
+        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let domain = 92;
+    let mut sim = Proc::start(
+        SIM,
+        domain,
+        dir.path(),
+        "sim",
+        &[
+            "-p",
+            "env:=fetch-push",
+            "-p",
+            "mode:=serve",
+            "-p",
+            "clock_mode:=realtime",
+            "-p",
+            "policy:=zero",
+            "-p",
+            "episode_len:=1000",
+            "-p",
+            "camera_hz:=10.0",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let out = Command::new(&python)
+        .args([
+            &format!("{ROOT}/tests/python/cyclone_camera.py"),
+            &domain.to_string(),
+            "3",
+            "--timeout",
+            "60",
+        ])
+        .output()
+        .unwrap();
+    let log = sim.log();
+    sim.stop();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cyclone camera peer: {stdout}\n{}\nsim:\n{log}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let infos = summary["infos"].as_array().unwrap();
+    let last_info = infos
+        .iter()
+        .filter_map(|i| i["stamp_ns"].as_u64())
+        .max()
+        .unwrap();
+    for image in summary["images"].as_array().unwrap() {
+        assert_eq!(image["encoding"], "rgb8");
+        assert_eq!(
+            (image["width"].as_u64(), image["height"].as_u64()),
+            (Some(320), Some(240))
+        );
+        assert_eq!(image["step"], 960);
+        assert_eq!(image["bytes"], 320 * 240 * 3);
+        assert_eq!(image["frame_id"], "camera");
+        assert!(image["distinct_values"].as_u64().unwrap() > 5, "{image}");
+        // Each image's camera_info follows it; the last image taken may be
+        // ahead of its info.
+        assert!(
+            image["stamp_ns"].as_u64().unwrap() > last_info
+                || infos.iter().any(|i| i["stamp_ns"] == image["stamp_ns"]),
+            "no camera_info with the stamp of {image}"
+        );
+    }
+    // The default view's fovy is 45 degrees: fy = 120 / tan(22.5 deg).
+    let k = infos[0]["k"].as_array().unwrap();
+    let fy = k[4].as_f64().unwrap();
+    assert!(
+        (fy - 120.0 / 22.5f64.to_radians().tan()).abs() < 0.5,
+        "{k:?}"
+    );
+}
