@@ -803,28 +803,48 @@ fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
     }
     assert!(log.contains("camera on"), "{log}");
 
-    // Off (the default): no renderer, no frame.
+    // Off (the default): no renderer, no frame. The quiet simulator also
+    // gets the latched first goal when it joins; each new goal ends the
+    // episode and is pursued next (it keeps stepping after every goal).
     let mut quiet = serve("quiet", &[]);
-    goals
-        .publish(pqm_msgs::msg::Goal {
-            stamp: pqm_msgs::builtin_interfaces::Time::now(),
-            task: "push".into(),
-            values: vec![1.25, 0.8, 0.42],
-        })
-        .unwrap();
-    let started = Instant::now();
-    let mut stepped = false;
-    while started.elapsed() < Duration::from_secs(4) {
-        assert!(
-            images.take().unwrap().is_none(),
-            "a frame with the camera off"
-        );
-        stepped |= clock.take().unwrap().is_some();
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let goal = |values: Vec<f64>| {
+        goals
+            .publish(pqm_msgs::msg::Goal {
+                stamp: pqm_msgs::builtin_interfaces::Time::now(),
+                task: "push".into(),
+                values,
+            })
+            .unwrap()
+    };
+    // Steps heard on /clock (and no image) within `limit`.
+    let steps_within = |limit: Duration| -> usize {
+        let started = Instant::now();
+        let mut steps = 0;
+        while started.elapsed() < limit {
+            assert!(
+                images.take().unwrap().is_none(),
+                "a frame with the camera off"
+            );
+            while let Ok(Some(_)) = clock.take() {
+                steps += 1;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        steps
+    };
+    goal(vec![1.25, 0.8, 0.42]);
+    let first = steps_within(Duration::from_secs(4));
+    goal(vec![1.35, 0.7, 0.42]);
+    steps_within(Duration::from_millis(500));
+    let after_new_goal = steps_within(Duration::from_secs(1));
     let log = quiet.log();
     quiet.stop();
-    assert!(stepped, "the quiet simulator never stepped\n{log}");
+    assert!(first > 0, "the quiet simulator never stepped\n{log}");
+    assert!(
+        after_new_goal > 5,
+        "{after_new_goal} steps in the second after a new goal: it was dropped\n{log}"
+    );
+    assert!(log.contains("new goal: ending episode"), "{log}");
     assert!(!log.contains("camera on"), "{log}");
 
     let mut bad = serve(

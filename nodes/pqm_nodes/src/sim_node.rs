@@ -448,26 +448,34 @@ pub fn run(mut node: RosNode) -> Result<()> {
     }
 
     let mut user_goal: Option<Vec<f32>> = None;
+    // Serving: a goal that replaced the one being pursued, pursued next.
+    let mut next_goal: Option<Vec<f32>> = None;
     'episodes: while node.running() && (max_episodes == 0 || sim.count < max_episodes) {
         // Start an episode.
         let (state, goal): (Vec<f32>, Vec<f32>) = if training {
             sim.reset(&mut env, &mut rng)
         } else {
-            // Serve: wait for a goal of our task.
-            let g = loop {
-                if !node.running() {
-                    break 'episodes;
-                }
-                match take_timeout(&goal_sub, Duration::from_millis(100)) {
-                    Some(Ok((g, _))) => {
-                        if let Some(v) = judge_one(&g, &goals, &health) {
-                            break v;
+            // Serve: the goal that ended the last episode, or wait for a
+            // goal of our task.
+            let g = if let Some(g) = next_goal.take() {
+                g
+            } else {
+                loop {
+                    if !node.running() {
+                        break 'episodes;
+                    }
+                    match take_timeout(&goal_sub, Duration::from_millis(100)) {
+                        Some(Ok((g, _))) => {
+                            if let Some(v) = judge_one(&g, &goals, &health) {
+                                break v;
+                            }
                         }
+                        Some(Err(e)) => {
+                            health
+                                .warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
+                        }
+                        _ => {}
                     }
-                    Some(Err(e)) => {
-                        health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
-                    }
-                    _ => {}
                 }
             };
             if p.bool("reset_on_goal") || sim.count == 0 {
@@ -492,7 +500,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 while let Ok(Some((g, _))) = goal_sub.take() {
                     match judge_one(&g, &goals, &health) {
                         Some(v) if Some(&v) != user_goal.as_ref() => {
-                            user_goal = Some(v);
+                            next_goal = Some(v);
                             tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
                             finish(&mut ep, &sim.indices, &mut sim.stats, &health)?;
                             continue 'episodes;
