@@ -277,11 +277,6 @@ impl FetchRenderer {
         camera_names(self.data.model())
     }
 
-    /// Frame size.
-    pub fn size(&self) -> (u32, u32) {
-        (self.width, self.height)
-    }
-
     /// Puts the scene in `state`: positions, velocities, mocap, time, and
     /// the goal site at the state's goal; then the kinematics.
     fn set_state(&mut self, state: &FetchState) -> Result<(), RenderError> {
