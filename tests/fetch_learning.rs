@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 
 fn reach_factory() -> EnvFactory {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
-    Box::new(move || Ok(Box::new(FetchEnv::new(FetchTask::Reach, &assets)?) as Box<dyn GoalEnv>))
+    Box::new(move |_| Ok(Box::new(FetchEnv::new(FetchTask::Reach, &assets)?) as Box<dyn GoalEnv>))
 }
 
 /// Small networks and short epochs: 10 cycles of 2 episodes and 40 steps.
@@ -282,7 +282,7 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     let shares = Arc::new(Mutex::new(Vec::new()));
     let recorded = shares.clone();
-    let factory: EnvFactory = Box::new(move || {
+    let factory: EnvFactory = Box::new(move |_| {
         Ok(Box::new(Recording {
             inner: FetchEnv::new(FetchTask::PickAndPlace, &assets)?,
             shares: recorded.clone(),
@@ -374,7 +374,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     let factory_for = |task: FetchTask| -> EnvFactory {
         let assets = assets.clone();
-        Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>))
+        Box::new(move |_| Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>))
     };
     let tiny = |env: &str, algo: Algo| {
         let mut c = ContinuousTrainConfig::fetch(env, algo, 3, 1);
@@ -450,4 +450,110 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     let mut push = ContinuousTrainer::new(c, &push_factory, &Device::Cpu).unwrap();
     let err = push.transfer_from(ddpg_dir.path()).unwrap_err().to_string();
     assert!(err.contains("weights.safetensors"), "{err}");
+}
+
+/// The arm of pick-and-place taking the goals of each task of a run.
+fn arm_factory() -> EnvFactory {
+    let assets = find_assets(None).expect("run ./scripts/setup.sh");
+    Box::new(move |space| {
+        let space = space.expect("a multi-task run names each lane's goal space");
+        let env = FetchEnv::with_goal_space(FetchTask::PickAndPlace, space.clone(), &assets)?;
+        Ok(Box::new(env) as Box<dyn GoalEnv>)
+    })
+}
+
+/// One arm, one metric, an aimer per task: each task is tested on its own
+/// goals, its aimer has its own goal normaliser, and the run resumes
+/// exactly with a replay buffer per task.
+#[test]
+fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 3, 2);
+    c.tasks = ["reach", "push"]
+        .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
+        .to_vec();
+    c.cycles_per_epoch = 2;
+    c.opt_steps_per_cycle = 4;
+    c.test_episodes = 3;
+    c.pqm.hidden = vec![32, 32];
+    c.pqm.aimer_hidden = vec![32];
+    let factory = arm_factory();
+    let mut whole = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+    assert_eq!(whole.task_names(), ["reach", "push"]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+    whole.run_epoch().unwrap();
+    first.run_epoch().unwrap();
+    first.save(dir.path()).unwrap();
+    drop(first);
+    whole.run_epoch().unwrap();
+    let mut second = ContinuousTrainer::resume(
+        dir.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .unwrap();
+    second.run_epoch().unwrap();
+    // 2 tasks x 2 cycles x 2 episodes x 50 steps per epoch.
+    assert_eq!(whole.steps(), (800, 16));
+    assert_eq!(second.steps(), whole.steps());
+    assert_eq!(fingerprint(&second), fingerprint(&whole));
+    let tasks: Vec<(usize, String)> = whole
+        .task_records()
+        .iter()
+        .map(|r| (r.epoch, r.task.clone()))
+        .collect();
+    assert_eq!(
+        tasks,
+        [(1, "reach"), (1, "push"), (2, "reach"), (2, "push")].map(|(e, t)| (e, t.to_string()))
+    );
+    assert_eq!(second.task_records(), whole.task_records());
+    let r = whole.records()[1];
+    let mean = (whole.task_records()[2].success_rate + whole.task_records()[3].success_rate) / 2.0;
+    assert_eq!(r.success_rate, mean);
+    // Reach's goals are gripper positions, push's the object's: two goal
+    // normalisers, saved apart, and each task's aimer and normaliser served.
+    let names: Vec<String> = whole
+        .agent()
+        .weights()
+        .unwrap()
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    for key in [
+        "aimer@reach.0.weight",
+        "aimer@push.0.weight",
+        "goal_norm.sum",
+        "goal_norm@push.sum",
+    ] {
+        assert!(
+            names.iter().any(|n| n == key),
+            "{key} missing from {names:?}"
+        );
+    }
+    second.save(dir.path()).unwrap();
+    let config = pqm_core::continuous::trainer::read_run_config(dir.path()).unwrap();
+    assert_eq!(config.tasks, c.tasks);
+    let map = pqm_core::checkpoint::load_tensors(
+        &dir.path().join("model/weights.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let push = pqm_core::continuous::pqm::aimer_for(&map, "push").unwrap();
+    let mean_of = |m: &pqm_core::checkpoint::TensorMap, k: &str| {
+        m[k].flatten_all().unwrap().to_vec1::<f64>().unwrap()
+    };
+    assert_eq!(
+        mean_of(&push, "goal_norm.sum"),
+        mean_of(&map, "goal_norm@push.sum")
+    );
+    let reach = pqm_core::continuous::pqm::aimer_for(&map, "reach").unwrap();
+    assert_eq!(
+        mean_of(&reach, "goal_norm.sum"),
+        mean_of(&map, "goal_norm.sum")
+    );
+    assert_ne!(
+        mean_of(&reach, "goal_norm.sum"),
+        mean_of(&push, "goal_norm.sum")
+    );
 }

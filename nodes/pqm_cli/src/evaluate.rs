@@ -21,6 +21,11 @@ pub struct EvaluateArgs {
     /// A PQM trained with several tasks' aimers uses this task's aimer.
     #[arg(long)]
     pub env: Option<String>,
+    /// Of a run on one arm serving several tasks (`pqm train --tasks`), the
+    /// task whose goals the episodes draw and whose aimer acts (required
+    /// there; the error lists the run's tasks).
+    #[arg(long)]
+    pub task: Option<String>,
     /// Number of greedy test episodes (no exploration).
     #[arg(long, default_value_t = 200)]
     pub episodes: usize,
@@ -55,8 +60,22 @@ pub struct FetchRun {
 
 /// Opens `run` (PQM or DDPG) on `env` (default: the environment it
 /// trained on; one of its own environments only).
-pub fn open_fetch_run(run: &Path, env: Option<&str>, assets: Option<&Path>) -> Result<FetchRun> {
+pub fn open_fetch_run(
+    run: &Path,
+    env: Option<&str>,
+    task: Option<&str>,
+    assets: Option<&Path>,
+) -> Result<FetchRun> {
     let trained = pqm_core::continuous::trainer::read_run_config(run)?;
+    if !trained.tasks.is_empty() {
+        return open_multitask_run(run, trained, env, task, assets);
+    }
+    if let Some(task) = task {
+        bail!(
+            "--task {task}: run {} serves one task (its environment's); --task picks a task of a run trained with --tasks",
+            run.display()
+        );
+    }
     let env_name = env.map_or(trained.env.clone(), str::to_string);
     let task = FetchTask::parse(&env_name)?;
     let tasks = pqm_nodes::model::trained_envs(&trained);
@@ -86,6 +105,57 @@ pub fn open_fetch_run(run: &Path, env: Option<&str>, assets: Option<&Path>) -> R
     })
 }
 
+/// [`open_fetch_run`] for a run on one arm serving several tasks: the arm
+/// taking `task`'s goals, and that task's aimer.
+fn open_multitask_run(
+    run: &Path,
+    trained: pqm_core::continuous::ContinuousTrainConfig,
+    env: Option<&str>,
+    task: Option<&str>,
+    assets: Option<&Path>,
+) -> Result<FetchRun> {
+    let names: Vec<&str> = trained.tasks.iter().map(|s| s.name.as_str()).collect();
+    let Some(task) = task else {
+        bail!(
+            "run {} serves the tasks {}: say which with --task",
+            run.display(),
+            names.join(", ")
+        );
+    };
+    let Some(space) = trained.tasks.iter().find(|s| s.name == task) else {
+        bail!(
+            "--task {task}: run {} serves {}, not {task}",
+            run.display(),
+            names.join(", ")
+        );
+    };
+    if let Some(e) = env.filter(|e| *e != trained.env) {
+        bail!(
+            "--env {e}: run {} is an arm of {}",
+            run.display(),
+            trained.env
+        );
+    }
+    let model = FetchTask::parse(&trained.env)?;
+    let env = FetchEnv::with_goal_space(model, space.clone(), &find_assets(assets)?)?;
+    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &trained.env)?;
+    let agent = pqm_core::continuous::trainer::load_run_agent(
+        run,
+        &trained,
+        task,
+        shape,
+        &env.task().indices,
+        &candle_core::Device::Cpu,
+    )
+    .with_context(|| format!("cannot load run {} for task {task}", run.display()))?;
+    Ok(FetchRun {
+        env_name: format!("{} ({task})", trained.env),
+        trained,
+        env,
+        agent,
+    })
+}
+
 pub fn run(args: EvaluateArgs) -> Result<()> {
     crate::set_compute_threads(1);
     if args.episodes == 0 {
@@ -96,7 +166,12 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         env_name,
         mut env,
         agent,
-    } = open_fetch_run(&args.run, args.env.as_deref(), args.assets.as_deref())?;
+    } = open_fetch_run(
+        &args.run,
+        args.env.as_deref(),
+        args.task.as_deref(),
+        args.assets.as_deref(),
+    )?;
     let indices = env.task().indices.clone();
     let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
         indicatif::ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} episodes {eta}")

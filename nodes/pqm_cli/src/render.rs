@@ -26,6 +26,9 @@ pub struct RenderArgs {
     /// Environment to play (default: the one the run trained on).
     #[arg(long)]
     pub env: Option<String>,
+    /// Of a run serving several tasks (`pqm train --tasks`), the task to play.
+    #[arg(long)]
+    pub task: Option<String>,
     /// Episodes to draw.
     #[arg(long, default_value_t = 2)]
     pub episodes: usize,
@@ -324,7 +327,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
         env_name,
         mut env,
         agent,
-    } = open_fetch_run(&args.run, args.env.as_deref(), args.assets.as_deref())?;
+    } = open_fetch_run(
+        &args.run,
+        args.env.as_deref(),
+        args.task.as_deref(),
+        args.assets.as_deref(),
+    )?;
     let renderer = FetchRenderer::new(
         env.fetch_task(),
         &find_assets(args.assets.as_deref())?,

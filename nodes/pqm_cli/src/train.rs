@@ -77,6 +77,23 @@ pub struct TrainArgs {
     /// with the source's --hidden sizes.
     #[arg(long, value_name = "RUN_DIR")]
     pub transfer_from: Option<PathBuf>,
+    /// Fetch PQM, one arm serving several tasks: the tasks, each with its
+    /// own aimer on the one metric and actor (e.g. `reach,push,pick_and_place`
+    /// on `--env fetch-pick-and-place`, gripper free). Built-in names are
+    /// `reach`, `push`, `slide`, `pick_and_place`; others come from
+    /// --task-file. Every cycle runs --episodes-per-cycle episodes of each.
+    #[arg(long, value_delimiter = ',', value_name = "TASK,...")]
+    pub tasks: Option<Vec<String>>,
+    /// Fetch PQM with --tasks: a YAML list of task definitions (name,
+    /// coordinates, region, tolerance: see params/tasks.yaml) that --tasks
+    /// may name beside the built-in ones.
+    #[arg(long, value_name = "FILE", requires = "tasks")]
+    pub task_file: Option<PathBuf>,
+    /// Fetch PQM with --tasks and --transfer-from: start TASK's aimer from
+    /// the source run's SOURCE_TASK aimer (repeatable; a single-task
+    /// source's aimer is its environment's task, e.g. `pick_and_place`).
+    #[arg(long, value_name = "TASK=SOURCE_TASK", requires = "transfer_from")]
+    pub aimer_from: Vec<String>,
     /// Epsilon of the epsilon-greedy exploration during training episodes.
     #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]
     pub epsilon: f64,

@@ -25,6 +25,8 @@ struct FetchJob {
     epochs: usize,
     /// Transfer: the PQM run whose metric and actor this one starts from.
     transfer: Option<PathBuf>,
+    /// Aimers taken from the transfer source, `(task, source_task)`.
+    aimer_from: Vec<(String, String)>,
 }
 
 enum Start {
@@ -62,8 +64,31 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
         .expect("clap requires --out or --resume");
     // The trainer sets the training aid (grasped starts) from the run's
     // configuration, so a resumed run keeps its own.
-    let factory: EnvFactory =
-        Box::new(move || Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>));
+    let factory: EnvFactory = Box::new(move |space| {
+        let env = match space {
+            None => FetchEnv::new(task, &assets)?,
+            Some(space) => FetchEnv::with_goal_space(task, space.clone(), &assets)?,
+        };
+        Ok(Box::new(env) as Box<dyn GoalEnv>)
+    });
+    let tasks = match &args.tasks {
+        Some(names) if args.resume.is_none() => {
+            if !matches!(args.algo, crate::train::AlgoArg::Pqm) {
+                bail!("--tasks needs --algo pqm: one aimer per task on one metric");
+            }
+            resolve_tasks(names, args.task_file.as_deref())?
+        }
+        Some(_) => bail!("--tasks cannot change with --resume: the run keeps its tasks"),
+        None => Vec::new(),
+    };
+    let aimer_from = args
+        .aimer_from
+        .iter()
+        .map(|pair| match pair.split_once('=') {
+            Some((t, s)) if !t.is_empty() && !s.is_empty() => Ok((t.to_string(), s.to_string())),
+            _ => bail!("--aimer-from {pair}: expected TASK=SOURCE_TASK, e.g. push=pick_and_place"),
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut jobs = Vec::new();
     for &seed in &seeds {
         let out = if multi {
@@ -90,6 +115,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 }),
                 epochs: args.epochs.unwrap_or(0),
                 transfer: None,
+                aimer_from: Vec::new(),
             }
         } else {
             let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
@@ -99,6 +125,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.moved_share = args.moved_share;
             config.moved_min_motion = args.moved_min_motion;
             config.grasped_start_share = args.grasped_start.unwrap_or(0.0);
+            config.tasks = tasks.clone();
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
             }
@@ -140,6 +167,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 start: Start::New(Box::new(config)),
                 epochs,
                 transfer,
+                aimer_from: aimer_from.clone(),
             }
         };
         jobs.push(job);
@@ -189,7 +217,7 @@ fn train_one(
             let mut trainer = ContinuousTrainer::new((**config).clone(), factory, device)?;
             if let Some(source) = &job.transfer {
                 trainer
-                    .transfer_from(source)
+                    .transfer_with_aimers(source, &job.aimer_from)
                     .with_context(|| format!("--transfer-from {}", source.display()))?;
                 tracing::info!(run = %job.label, from = %source.display(), "metric and actor transferred");
             }
@@ -225,6 +253,18 @@ fn train_one(
         bar.set_message(format!("{} success {:.2}", job.label, rec.success_rate));
         bar.inc(1);
         write_csv(&job.out.join("curve.csv"), trainer.records())?;
+        if !trainer.task_records().is_empty() {
+            write_task_csv(&job.out.join("task_curve.csv"), trainer.task_records())?;
+            let last: Vec<String> = trainer
+                .task_records()
+                .iter()
+                .rev()
+                .take(trainer.task_names().len())
+                .rev()
+                .map(|t| format!("{} {:.2}", t.task, t.success_rate))
+                .collect();
+            tracing::info!(run = %job.label, epoch = rec.epoch, tasks = %last.join(", "), "task success");
+        }
         trainer.save(&job.out)?;
     }
     let records = trainer.records().to_vec();
@@ -242,4 +282,60 @@ fn train_one(
         );
     }
     Ok(records)
+}
+
+/// The goal spaces `--tasks` names: built-in ones, or those of `--task-file`
+/// (which may redefine a built-in name). The error names the unknown task.
+fn resolve_tasks(
+    names: &[String],
+    task_file: Option<&std::path::Path>,
+) -> Result<Vec<pqm_envs::GoalSpace>> {
+    let defined = match task_file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("--task-file {}: cannot read it", path.display()))?;
+            pqm_envs::goal_space::parse_goal_spaces(&text, true)
+                .with_context(|| format!("--task-file {}", path.display()))?
+        }
+        None => Vec::new(),
+    };
+    let spaces = names
+        .iter()
+        .map(|name| {
+            defined
+                .iter()
+                .find(|s| &s.name == name)
+                .cloned()
+                .or_else(|| pqm_envs::GoalSpace::builtin(name))
+                .with_context(|| {
+                    let mut known: Vec<String> = pqm_envs::GoalSpace::BUILTIN
+                        .iter()
+                        .map(|s| s.to_string())
+                        .collect();
+                    known.extend(defined.iter().map(|s| s.name.clone()));
+                    format!(
+                        "--tasks: unknown task `{name}` (known: {})",
+                        known.join(", ")
+                    )
+                })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    pqm_envs::goal_space::check_goal_spaces(&spaces, true).context("--tasks")?;
+    Ok(spaces)
+}
+
+/// Writes the per-task test success of a multi-task run as CSV.
+fn write_task_csv(
+    path: &std::path::Path,
+    records: &[pqm_core::continuous::trainer::TaskRecord],
+) -> Result<()> {
+    let mut s = String::from("epoch,task,success_rate,median_time_to_goal\n");
+    for r in records {
+        s.push_str(&format!(
+            "{},{},{:.4},{:.2}\n",
+            r.epoch, r.task, r.success_rate, r.median_time_to_goal
+        ));
+    }
+    pqm_core::checkpoint::write_atomic(path, s.as_bytes())?;
+    Ok(())
 }

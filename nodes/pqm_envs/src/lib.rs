@@ -8,9 +8,11 @@
 pub mod bitflip;
 #[cfg(feature = "fetch")]
 pub mod fetch;
+pub mod goal_space;
 pub mod task;
 
 pub use bitflip::BitFlip;
+pub use goal_space::GoalSpace;
 pub use task::Task;
 
 use rand_chacha::ChaCha8Rng;

@@ -31,6 +31,10 @@ impl Mlps {
     }
 }
 
+fn no_task(k: usize) -> crate::CoreError {
+    crate::CoreError::Config(format!("no task {k}: this learner serves one task"))
+}
+
 /// A goal-conditioned learner over continuous actions in `[-1, 1]^n`.
 pub trait ContinuousAgent: Send {
     /// Deterministic actions for rows of states and goals, flat (`n * action_dim`).
@@ -49,6 +53,36 @@ pub trait ContinuousAgent: Send {
     fn observe(&mut self, episode: &Episode);
     /// One optimisation step (no target-network update).
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses>;
+    /// Task `k`'s policy, for learners with one aimer per task (task 0 is
+    /// [`Self::act`]; a single-task learner has no other).
+    fn act_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        match k {
+            0 => self.act(states, goals),
+            _ => Err(no_task(k)),
+        }
+    }
+    /// [`Self::observe`] for an episode of task `k`.
+    fn observe_task(&mut self, k: usize, episode: &Episode) -> Result<()> {
+        match k {
+            0 => {
+                self.observe(episode);
+                Ok(())
+            }
+            _ => Err(no_task(k)),
+        }
+    }
+    /// [`Self::train_step`] on task `k`'s replay.
+    fn train_task_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        match k {
+            0 => self.train_step(buffer, rng),
+            _ => Err(no_task(k)),
+        }
+    }
     /// Polyak update of the target networks (after every cycle).
     fn update_targets(&mut self) -> Result<()>;
     /// Every network and normaliser, as named tensors.
@@ -60,6 +94,16 @@ pub trait ContinuousAgent: Send {
     /// keeping this learner's aimers; nothing changes on error.
     fn load_metric(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
         Err("only a PQM learner has a metric and actor to transfer".into())
+    }
+    /// Starts task `k`'s aimer and goal normaliser from single-aimer
+    /// weights (`aimer.*`, `goal_norm.*`), for learners with aimers.
+    fn load_task_aimer(&mut self, _k: usize, _map: &TensorMap) -> std::result::Result<(), String> {
+        Err("only a PQM learner has aimers".into())
+    }
+    /// Starts task `k`'s goal normaliser afresh (after a transfer whose
+    /// statistics are another task's), for learners with aimers.
+    fn reset_task_goal_norm(&mut self, k: usize) -> Result<()> {
+        Err(no_task(k))
     }
     /// Every optimiser's moments and step count, as named tensors (resume).
     fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>>;

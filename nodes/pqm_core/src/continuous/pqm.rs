@@ -20,7 +20,10 @@
 use super::inference::PqmInference;
 use super::{ContinuousAgent, Mlps};
 use crate::agent::StepLosses;
-use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
+use crate::checkpoint::{
+    input_normalizer_tensors, load_input_normalizers, load_normalizer, normalizer_tensors,
+    TensorMap,
+};
 use crate::dense::DenseMlp;
 use crate::discrete::matrix;
 use crate::mlp::{load_all, named_all, Mlp};
@@ -109,6 +112,21 @@ struct TaskAimer {
     task: String,
     net: Mlp,
     opt: Adam,
+    /// The task's own goal coordinates and goal normaliser (saved as
+    /// `goal_norm@<task>`), when they differ from the first aimer's; `None`:
+    /// the first aimer's, shared (tasks on the same coordinates).
+    goal: Option<TaskGoal>,
+}
+
+/// Goal coordinates of a task and the normaliser of its goals.
+struct TaskGoal {
+    indices: Vec<usize>,
+    norm: Normalizer,
+}
+
+/// Checkpoint prefix of a named task's goal normaliser (`goal_norm@reach`).
+pub fn goal_norm_prefix(task: &str) -> String {
+    format!("goal_norm@{task}")
 }
 
 /// Checkpoint prefix of a named task's aimer (`aimer@push`); the first
@@ -136,13 +154,25 @@ pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, 
         ));
     }
     let own = format!("{}.", aimer_prefix(task));
+    let own_goal = format!("{}.", goal_norm_prefix(task));
+    let has_own_goal = map.keys().any(|k| k.starts_with(&own_goal));
+    let replaced = |k: &str| {
+        k.starts_with("aimer.")
+            || k.starts_with("aimer@")
+            || k.starts_with("goal_norm@")
+            || (has_own_goal && k.starts_with("goal_norm."))
+    };
     Ok(map
         .iter()
-        .filter(|(k, _)| !k.starts_with("aimer.") && !k.starts_with("aimer@"))
+        .filter(|(k, _)| !replaced(k))
         .map(|(k, v)| (k.clone(), v.clone()))
         .chain(map.iter().filter_map(|(k, v)| {
             k.strip_prefix(&own)
                 .map(|rest| (format!("aimer.{rest}"), v.clone()))
+                .or_else(|| {
+                    k.strip_prefix(&own_goal)
+                        .map(|rest| (format!("goal_norm.{rest}"), v.clone()))
+                })
         }))
         .collect())
 }
@@ -235,14 +265,46 @@ impl ContinuousPqm {
     /// sharing critic, actor and normalisers; it is trained by
     /// [`ContinuousPqm::train_task_step`] with its index.
     pub fn add_aimer(&mut self, task: &str, rng: &mut ChaCha8Rng) -> Result<usize> {
+        self.push_aimer(task, None, rng)
+    }
+
+    /// Adds a fresh aimer for a task whose goals constrain the state
+    /// coordinates `indices` (its own goal normaliser), sharing critic,
+    /// actor and the state normaliser: one metric serving tasks of
+    /// different goal spaces. Returns its index.
+    pub fn add_aimer_on(
+        &mut self,
+        task: &str,
+        indices: Vec<usize>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<usize> {
+        if indices.is_empty() || indices.iter().any(|&i| i >= self.state_dim) {
+            return Err(crate::CoreError::Config(format!(
+                "task `{task}`: goal coordinates {indices:?} do not fit states of {} coordinates",
+                self.state_dim
+            )));
+        }
+        let norm = Normalizer::new(indices.len());
+        self.push_aimer(task, Some(TaskGoal { indices, norm }), rng)
+    }
+
+    fn push_aimer(
+        &mut self,
+        task: &str,
+        goal: Option<TaskGoal>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<usize> {
         if self.aimer_tasks().iter().any(|t| t == task) {
             return Err(crate::CoreError::Config(format!(
                 "task `{task}` has an aimer already"
             )));
         }
+        let dg = goal
+            .as_ref()
+            .map_or(self.goal_indices.len(), |g| g.indices.len());
         let net = Mlp::new(
             &Mlps::sizes(
-                self.state_dim + self.goal_indices.len(),
+                self.state_dim + dg,
                 &self.config.aimer_hidden,
                 self.state_dim,
             ),
@@ -254,8 +316,87 @@ impl ContinuousPqm {
             task: task.to_string(),
             net,
             opt,
+            goal,
         });
         Ok(self.extra.len())
+    }
+
+    /// Aimer `k`'s goal coordinates and goal normaliser.
+    fn goal_of(&self, k: usize) -> (&[usize], &Normalizer) {
+        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_ref()) {
+            Some(g) => (&g.indices, &g.norm),
+            None => (&self.goal_indices, &self.goal_norm),
+        }
+    }
+
+    /// Updates the state normaliser and task `k`'s goal normaliser with a
+    /// finished episode of that task.
+    pub fn observe_task(&mut self, k: usize, episode: &Episode) {
+        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
+            Some(g) => observe_episode(&mut self.state_norm, &mut g.norm, episode, &g.indices),
+            None => observe_episode(
+                &mut self.state_norm,
+                &mut self.goal_norm,
+                episode,
+                &self.goal_indices,
+            ),
+        }
+    }
+
+    /// Starts task `k`'s goal normaliser afresh (a task whose aimer was not
+    /// taken over in a transfer: the transferred statistics are of another
+    /// task's goals).
+    pub fn reset_goal_norm(&mut self, k: usize) {
+        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
+            Some(g) => g.norm = Normalizer::new(g.indices.len()),
+            None => self.goal_norm = Normalizer::new(self.goal_indices.len()),
+        }
+    }
+
+    /// Takes aimer `k` and its goal normaliser from the single-aimer
+    /// weights `map` (`aimer.*`, `goal_norm.*`: see [`aimer_for`]), e.g.
+    /// another run's aimer for a task of the same goal coordinates;
+    /// nothing changes on error.
+    pub fn load_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
+        let (indices, norm) = self.goal_of(k);
+        let mut norm = norm.clone();
+        let dg = indices.len();
+        crate::checkpoint::load_normalizer(map, "goal_norm", &mut norm)?;
+        if norm.dim() != dg {
+            return Err(format!(
+                "the goal normaliser has {} coordinates, the task {dg}",
+                norm.dim()
+            ));
+        }
+        load_all(map, &[(self.aimer_net(k), "aimer")])?;
+        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
+            Some(g) => g.norm = norm,
+            None => self.goal_norm = norm,
+        }
+        Ok(())
+    }
+
+    /// The aimer's target states for task `k` (raw units, flat).
+    pub fn aim_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        self.check_task(k)?;
+        let s = self.norm_states(states)?;
+        let h = self.aim_norm_with(k, &s, goals)?;
+        let (mean, std) = self.stats()?;
+        Ok(h.broadcast_mul(&std)?
+            .broadcast_add(&mean)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// The policy `a(s, h_k(s, g))` of task `k`.
+    pub fn act_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        self.check_task(k)?;
+        let s = self.norm_states(states)?;
+        let h = self.aim_norm_with(k, &s, goals)?;
+        Ok(Self::pre(&self.actor, &s, &h, true)?
+            .tanh()?
+            .flatten_all()?
+            .to_vec1()?)
     }
 
     /// The named tasks, first aimer first (empty for an unnamed single task).
@@ -265,6 +406,16 @@ impl ContinuousPqm {
             .cloned()
             .chain(self.extra.iter().map(|a| a.task.clone()))
             .collect()
+    }
+
+    fn check_task(&self, k: usize) -> Result<()> {
+        if k > self.extra.len() {
+            return Err(crate::CoreError::Config(format!(
+                "no aimer {k}: this agent has {}",
+                self.extra.len() + 1
+            )));
+        }
+        Ok(())
     }
 
     /// Aimer `k` (0: the first).
@@ -285,12 +436,7 @@ impl ContinuousPqm {
         buffer: &ReplayBuffer,
         rng: &mut ChaCha8Rng,
     ) -> Result<StepLosses> {
-        if k > self.extra.len() {
-            return Err(crate::CoreError::Config(format!(
-                "no aimer {k}: this agent has {}",
-                self.extra.len() + 1
-            )));
-        }
+        self.check_task(k)?;
         let (value, _) = self.metric_step(k, buffer, rng)?;
         let aimer = self.aimer_step(k, buffer, rng)?;
         Ok(StepLosses { value, aimer })
@@ -338,23 +484,14 @@ impl ContinuousPqm {
 
     /// Aimer `k`'s targets, normalised.
     fn aim_norm_with(&self, k: usize, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
-        let g = matrix(
-            &self.goal_norm.normalize(goals),
-            self.goal_indices.len(),
-            &self.device,
-        )?;
+        let (indices, norm) = self.goal_of(k);
+        let g = matrix(&norm.normalize(goals), indices.len(), &self.device)?;
         Ok(self.aimer_net(k).forward(&Tensor::cat(&[s, &g], 1)?)?)
     }
 
     /// The aimer's target states in raw units, flat.
     pub fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        let s = self.norm_states(states)?;
-        let h = self.aim_norm(&s, goals)?;
-        let (mean, std) = self.stats()?;
-        Ok(h.broadcast_mul(&std)?
-            .broadcast_add(&mean)?
-            .flatten_all()?
-            .to_vec1()?)
+        self.aim_task(0, states, goals)
     }
 
     /// `f(s, s', a(s, s'))`: the estimated steps from each `s` to its `s'`.
@@ -482,11 +619,8 @@ impl ContinuousPqm {
     fn goal_batch_targets(&self, k: usize) -> Result<(Tensor, Tensor)> {
         let gb = &self.goal_batch;
         let s = self.norm_states(&gb.states)?;
-        let g = matrix(
-            &self.goal_norm.normalize(&gb.goals),
-            self.goal_indices.len(),
-            &self.device,
-        )?;
+        let (indices, norm) = self.goal_of(k);
+        let g = matrix(&norm.normalize(&gb.goals), indices.len(), &self.device)?;
         let h = self
             .aimer_net(k)
             .forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
@@ -511,7 +645,8 @@ impl ContinuousPqm {
 
     fn aimer_step(&mut self, k: usize, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<f32> {
         let b = self.config.batch_size;
-        let dg = self.goal_indices.len();
+        let indices = self.goal_of(k).0.to_vec();
+        let dg = indices.len();
         buffer.sample_goal(b, rng, &mut self.goal_batch);
         let s = self.norm_states(&self.goal_batch.states)?;
         let goals = self.goal_batch.goals.clone();
@@ -521,10 +656,7 @@ impl ContinuousPqm {
         let (mean, std) = self.stats()?;
         let raw = h.broadcast_mul(&std)?.broadcast_add(&mean)?;
         let idx = Tensor::from_vec(
-            self.goal_indices
-                .iter()
-                .map(|&i| i as u32)
-                .collect::<Vec<_>>(),
+            indices.iter().map(|&i| i as u32).collect::<Vec<_>>(),
             dg,
             &self.device,
         )?;
@@ -603,16 +735,42 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn observe(&mut self, episode: &Episode) {
-        observe_episode(
-            &mut self.state_norm,
-            &mut self.goal_norm,
-            episode,
-            &self.goal_indices,
-        );
+        self.observe_task(0, episode);
     }
 
     fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
         self.train_task_step(0, buffer, rng)
+    }
+
+    fn act_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        self.check_task(k)?;
+        ContinuousPqm::act_task(self, k, states, goals)
+    }
+
+    fn observe_task(&mut self, k: usize, episode: &Episode) -> Result<()> {
+        self.check_task(k)?;
+        ContinuousPqm::observe_task(self, k, episode);
+        Ok(())
+    }
+
+    fn train_task_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        ContinuousPqm::train_task_step(self, k, buffer, rng)
+    }
+
+    fn load_task_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
+        self.check_task(k).map_err(|e| e.to_string())?;
+        self.load_aimer(k, map)
+    }
+
+    fn reset_task_goal_norm(&mut self, k: usize) -> Result<()> {
+        self.check_task(k)?;
+        self.reset_goal_norm(k);
+        Ok(())
     }
 
     fn update_targets(&mut self) -> Result<()> {
@@ -629,6 +787,11 @@ impl ContinuousAgent for ContinuousPqm {
             out.extend(self.aimer.named_tensors(&aimer_prefix(task)));
         }
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
+        for a in &self.extra {
+            if let Some(g) = &a.goal {
+                out.extend(normalizer_tensors(&g.norm, &goal_norm_prefix(&a.task))?);
+            }
+        }
         Ok(out)
     }
 
@@ -655,8 +818,22 @@ impl ContinuousAgent for ContinuousPqm {
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        let mut task_norms = Vec::new();
+        for a in &self.extra {
+            if let Some(g) = &a.goal {
+                let mut norm = g.norm.clone();
+                load_normalizer(map, &goal_norm_prefix(&a.task), &mut norm)?;
+                task_norms.push(norm);
+            }
+        }
         load_all(map, &borrowed(&self.nets()))?;
         (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
+        let mut norms = task_norms.into_iter();
+        for a in &mut self.extra {
+            if let Some(g) = a.goal.as_mut() {
+                g.norm = norms.next().expect("one per task with its own goals");
+            }
+        }
         Ok(())
     }
 

@@ -21,7 +21,7 @@ use crate::curve::{median_time_to_goal, EpochRecord};
 use crate::replay::{Episode, MovedPriority, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
 use candle_core::Device;
-use pqm_envs::{Action, ActionSpace, GoalEnv};
+use pqm_envs::{Action, ActionSpace, GoalEnv, GoalSpace};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -82,10 +82,21 @@ pub struct ContinuousTrainConfig {
     /// `env`'s state layout and goal coordinates.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_tasks: Vec<String>,
+    /// PQM on one arm serving several tasks: the goal spaces (first aimer
+    /// first), each with its own aimer, goal normaliser, environments and
+    /// replay on the shared critic and actor. Each cycle runs
+    /// `episodes_per_cycle` episodes of every task; optimisation steps go
+    /// to the tasks in turn; each epoch tests every task. Empty: the
+    /// environment's own task alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tasks: Vec<GoalSpace>,
     /// PQM transfer: the run folder whose metric and actor this run
     /// started from (a record; the weights are taken once, at the start).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transferred_from: Option<String>,
+    /// Aimers taken over with the transfer, `task=source_task` (a record).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub transferred_aimers: Vec<String>,
     /// Learning-rate steps taken when the run was resumed
     /// ([`ResumeOverrides::lr`]), oldest first: the run trained with the
     /// algorithm's `adam.lr` as first configured until the first step's
@@ -139,7 +150,9 @@ impl ContinuousTrainConfig {
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),
+            tasks: Vec::new(),
             transferred_from: None,
+            transferred_aimers: Vec::new(),
             lr_steps: Vec::new(),
         }
     }
@@ -206,6 +219,16 @@ impl ContinuousTrainConfig {
                 );
             }
         }
+        if !self.tasks.is_empty() {
+            pqm_envs::goal_space::check_goal_spaces(&self.tasks, true)
+                .map_err(|e| CoreError::Config(e.to_string()))?;
+            if self.algo != Algo::Pqm || !self.extra_tasks.is_empty() {
+                return Err(CoreError::Config(
+                    "`tasks` (one arm, one aimer per task) needs `algo` = pqm and no `extra_tasks`"
+                        .into(),
+                ));
+            }
+        }
         if self.algo == Algo::Dqn {
             return Err(CoreError::Config(
                 "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
@@ -223,15 +246,44 @@ fn default_moved_min_motion() -> f32 {
     0.05
 }
 
-/// Builds one environment instance.
-pub type EnvFactory = Box<dyn Fn() -> Result<Box<dyn GoalEnv>> + Send + Sync>;
+/// Builds one environment instance: of its own task (`None`), or of the
+/// arm taking the goals of a given goal space (multi-task runs).
+pub type EnvFactory = Box<dyn Fn(Option<&GoalSpace>) -> Result<Box<dyn GoalEnv>> + Send + Sync>;
+
+/// The environments and replay buffer of one task of a run.
+struct Lane {
+    /// The task's name (`None`: the environment's own, single task).
+    task: Option<String>,
+    envs: Vec<Box<dyn GoalEnv>>,
+    buffer: ReplayBuffer,
+}
+
+impl Lane {
+    /// The resume-file prefix of the lane's replay.
+    fn replay_prefix(&self) -> String {
+        match &self.task {
+            None => "replay".into(),
+            Some(t) => format!("replay@{t}"),
+        }
+    }
+}
+
+/// Success on one task's test episodes after an epoch (multi-task runs;
+/// the epoch's `success_rate` is their mean).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskRecord {
+    pub epoch: usize,
+    pub task: String,
+    pub success_rate: f64,
+    pub median_time_to_goal: f64,
+}
 
 /// One continuous-control run in progress.
 pub struct ContinuousTrainer {
     config: ContinuousTrainConfig,
-    envs: Vec<Box<dyn GoalEnv>>,
+    /// One per task (one alone for a single-task run).
+    lanes: Vec<Lane>,
     agent: Box<dyn ContinuousAgent>,
-    buffer: ReplayBuffer,
     rng: ChaCha8Rng,
     test_rng: ChaCha8Rng,
     action_dim: usize,
@@ -243,6 +295,7 @@ pub struct ContinuousTrainer {
     wall_before: f64,
     started: Instant,
     records: Vec<EpochRecord>,
+    task_records: Vec<TaskRecord>,
 }
 
 /// Counters and RNG streams of a run: the resume file's metadata (the
@@ -259,6 +312,8 @@ struct ResumeMeta {
     rng: ChaCha8Rng,
     test_rng: ChaCha8Rng,
     records: Vec<EpochRecord>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    task_records: Vec<TaskRecord>,
 }
 
 /// Metadata key of the resume file.
@@ -377,6 +432,34 @@ pub fn build_agent(
     })
 }
 
+/// The PQM of a run on one arm serving `config.tasks`: one critic and
+/// actor, one aimer per task on its own goal coordinates (the first task's
+/// is the first aimer).
+pub fn build_multitask_pqm(
+    config: &ContinuousTrainConfig,
+    shape: ReplayShape,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<ContinuousPqm> {
+    let first = config
+        .tasks
+        .first()
+        .ok_or_else(|| CoreError::Config("`tasks` is empty".into()))?;
+    let mut pqm = ContinuousPqm::new(
+        shape.state_dim,
+        shape.action_dim,
+        first.obs_indices(),
+        config.pqm.clone(),
+        rng,
+        device,
+    )?;
+    pqm.name_task(&first.name);
+    for space in &config.tasks[1..] {
+        pqm.add_aimer_on(&space.name, space.obs_indices(), rng)?;
+    }
+    Ok(pqm)
+}
+
 /// What exact resume needs of a learner and its replay buffers: networks
 /// and normalisers, optimiser moments, and each buffer's stored episodes
 /// under its prefix (`replay`; the online trainer has one per task).
@@ -422,26 +505,54 @@ impl ContinuousTrainer {
         device: &Device,
     ) -> Result<Self> {
         config.validate()?;
-        let envs = (0..config.episodes_per_cycle.max(config.test_episodes))
-            .map(|_| {
-                let mut env = make_env()?;
-                env.set_grasped_start_share(config.grasped_start_share)?;
-                Ok(env)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let probe = &envs[0];
+        let spaces: Vec<Option<&GoalSpace>> = if config.tasks.is_empty() {
+            vec![None]
+        } else {
+            config.tasks.iter().map(Some).collect()
+        };
+        let n_envs = config.episodes_per_cycle.max(config.test_episodes);
+        let mut lane_envs = Vec::with_capacity(spaces.len());
+        for space in &spaces {
+            let envs = (0..n_envs)
+                .map(|_| {
+                    let mut env = make_env(*space)?;
+                    env.set_grasped_start_share(config.grasped_start_share)?;
+                    Ok(env)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            lane_envs.push(envs);
+        }
+        let probe = &lane_envs[0][0];
         let shape = continuous_shape(probe.as_ref(), &config.env)?;
         let action_dim = shape.action_dim;
         let indices = probe.task().indices.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let test_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7e57_7e57_7e57_7e57);
-        let agent = build_agent(&config, shape, &indices, &mut rng, device)?;
-        let buffer = config.replay_buffer(shape, indices);
+        let agent = if config.tasks.is_empty() {
+            build_agent(&config, shape, &indices, &mut rng, device)?
+        } else {
+            Box::new(build_multitask_pqm(&config, shape, &mut rng, device)?)
+        };
+        let lanes = lane_envs
+            .into_iter()
+            .zip(&spaces)
+            .map(|(envs, space)| {
+                let indices = envs[0].task().indices.clone();
+                let shape = ReplayShape {
+                    goal_dim: indices.len(),
+                    ..shape
+                };
+                Lane {
+                    task: space.map(|s| s.name.clone()),
+                    buffer: config.replay_buffer(shape, indices),
+                    envs,
+                }
+            })
+            .collect();
         Ok(Self {
             config,
-            envs,
+            lanes,
             agent,
-            buffer,
             rng,
             test_rng,
             action_dim,
@@ -452,6 +563,7 @@ impl ContinuousTrainer {
             wall_before: 0.0,
             started: Instant::now(),
             records: Vec::new(),
+            task_records: Vec::new(),
         })
     }
 
@@ -507,12 +619,13 @@ impl ContinuousTrainer {
                 reason,
             })
         };
-        load_resume_tensors(
-            trainer.agent.as_mut(),
-            &mut [("replay", &mut trainer.buffer)],
-            &map,
-        )
-        .map_err(mismatch)?;
+        let prefixes: Vec<String> = trainer.lanes.iter().map(Lane::replay_prefix).collect();
+        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = prefixes
+            .iter()
+            .map(String::as_str)
+            .zip(trainer.lanes.iter_mut().map(|l| &mut l.buffer))
+            .collect();
+        load_resume_tensors(trainer.agent.as_mut(), &mut buffers, &map).map_err(mismatch)?;
         trainer.rng = meta.rng;
         trainer.test_rng = meta.test_rng;
         trainer.epoch = meta.epoch;
@@ -521,6 +634,7 @@ impl ContinuousTrainer {
         trainer.dropped_episodes = meta.dropped_episodes;
         trainer.wall_before = meta.wall_s;
         trainer.records = meta.records;
+        trainer.task_records = meta.task_records;
         Ok(trainer)
     }
 
@@ -530,6 +644,19 @@ impl ContinuousTrainer {
     /// stays fresh and everything is then trained as usual. Refused once
     /// the run has trained, and when the networks do not fit.
     pub fn transfer_from(&mut self, source: &Path) -> Result<()> {
+        self.transfer_with_aimers(source, &[])
+    }
+
+    /// [`Self::transfer_from`] for a run of several tasks, also taking
+    /// aimers: each `(task, source_task)` pair starts this run's `task`
+    /// aimer (and its goal normaliser) from the source's `source_task`
+    /// aimer (a single-task source's aimer is its environment's task). The
+    /// other tasks' goal normalisers start afresh.
+    pub fn transfer_with_aimers(
+        &mut self,
+        source: &Path,
+        aimers: &[(String, String)],
+    ) -> Result<()> {
         if self.epoch > 0 || self.opt_steps > 0 {
             return Err(CoreError::Config(
                 "transfer applies to a fresh run, before its first epoch".into(),
@@ -537,14 +664,51 @@ impl ContinuousTrainer {
         }
         let path = source.join("model").join("weights.safetensors");
         let map = crate::checkpoint::load_tensors(&path, &Device::Cpu)?;
-        self.agent.load_metric(&map).map_err(|reason| {
+        let mismatch = |reason| {
             CoreError::from(CheckpointError::Mismatch {
                 path: path.clone(),
                 reason,
             })
-        })?;
+        };
+        self.agent.load_metric(&map).map_err(mismatch)?;
+        if !self.config.tasks.is_empty() {
+            for k in 0..self.lanes.len() {
+                self.agent.reset_task_goal_norm(k)?;
+            }
+        }
+        for (task, source_task) in aimers {
+            let k = self.task_index(task)?;
+            let single = super::pqm::aimer_for(&map, source_task).map_err(mismatch)?;
+            self.agent.load_task_aimer(k, &single).map_err(mismatch)?;
+            self.config
+                .transferred_aimers
+                .push(format!("{task}={source_task}"));
+        }
         self.config.transferred_from = Some(source.display().to_string());
         Ok(())
+    }
+
+    /// The index of a task of this run; the error lists the run's tasks.
+    fn task_index(&self, task: &str) -> Result<usize> {
+        self.lanes
+            .iter()
+            .position(|l| l.task.as_deref() == Some(task))
+            .ok_or_else(|| {
+                CoreError::Config(format!(
+                    "no task `{task}` in this run (its tasks: {})",
+                    self.task_names().join(", ")
+                ))
+            })
+    }
+
+    /// The run's task names, first aimer first (empty for a single task).
+    pub fn task_names(&self) -> Vec<String> {
+        self.lanes.iter().filter_map(|l| l.task.clone()).collect()
+    }
+
+    /// Per task, its success after each epoch (multi-task runs).
+    pub fn task_records(&self) -> &[TaskRecord] {
+        &self.task_records
     }
 
     /// Epochs completed.
@@ -578,17 +742,20 @@ impl ContinuousTrainer {
         self.dropped_episodes
     }
 
-    /// Runs `n` episodes side by side. Returns per episode the first step
-    /// the goal was reached, whether it was reached at the last step, and
-    /// the episode (`None` when the simulation became unstable).
+    /// Runs `n` episodes of task `lane` side by side. Returns per episode
+    /// the first step the goal was reached, whether it was reached at the
+    /// last step, and the episode (`None` when the simulation became
+    /// unstable).
     #[allow(clippy::type_complexity)]
     fn rollouts(
         &mut self,
+        lane: usize,
         n: usize,
         test: bool,
     ) -> Result<Vec<(Option<usize>, bool, Option<Episode>)>> {
-        let t_len = self.envs[0].episode_len();
-        let d = self.envs[0].state_dim();
+        let envs = &mut self.lanes[lane].envs;
+        let t_len = envs[0].episode_len();
+        let d = envs[0].state_dim();
         let da = self.action_dim;
         let (random_eps, noise_eps) = if test {
             (0.0, 0.0)
@@ -600,7 +767,7 @@ impl ContinuousTrainer {
         let mut states = Vec::with_capacity(n * d);
         let mut goals = Vec::new();
         let mut out = Vec::with_capacity(n);
-        for env in self.envs[..n].iter_mut() {
+        for env in envs[..n].iter_mut() {
             let rng = if test {
                 &mut self.test_rng
             } else {
@@ -627,8 +794,8 @@ impl ContinuousTrainer {
             ));
         }
         for t in 0..t_len {
-            let policy = self.agent.act(&states, &goals)?;
-            for (i, env) in self.envs[..n].iter_mut().enumerate() {
+            let policy = self.agent.act_task(lane, &states, &goals)?;
+            for (i, env) in envs[..n].iter_mut().enumerate() {
                 let rng = if test {
                     &mut self.test_rng
                 } else {
@@ -668,34 +835,73 @@ impl ContinuousTrainer {
         Ok(out)
     }
 
-    /// Greedy success rate (at the last step) and median time to goal.
-    pub fn evaluate(&mut self) -> Result<(f64, f64)> {
+    /// Greedy success rate (at the last step) and median time to goal of
+    /// task `lane`.
+    fn evaluate_lane(&mut self, lane: usize) -> Result<(f64, f64)> {
         let n = self.config.test_episodes;
-        let t_len = self.envs[0].episode_len();
-        let results = self.rollouts(n, true)?;
+        let t_len = self.lanes[lane].envs[0].episode_len();
+        let results = self.rollouts(lane, n, true)?;
         let success = results.iter().filter(|r| r.1).count() as f64 / n as f64;
         let median = median_time_to_goal(results.iter().map(|r| r.0), t_len);
         Ok((success, median))
     }
 
-    /// One epoch.
-    pub fn run_epoch(&mut self) -> Result<EpochRecord> {
-        let (mut value, mut aimer, mut k) = (0.0, 0.0, 0usize);
-        for _ in 0..self.config.cycles_per_epoch {
-            for (_, _, ep) in self.rollouts(self.config.episodes_per_cycle, false)? {
+    /// Greedy success rate (at the last step) and median time to goal; of
+    /// several tasks, their means, each task's recorded as a
+    /// [`TaskRecord`] of the coming epoch.
+    pub fn evaluate(&mut self) -> Result<(f64, f64)> {
+        if self.lanes.len() == 1 {
+            return self.evaluate_lane(0);
+        }
+        let (mut success, mut median) = (0.0, 0.0);
+        for k in 0..self.lanes.len() {
+            let (s, m) = self.evaluate_lane(k)?;
+            self.task_records.push(TaskRecord {
+                epoch: self.epoch + 1,
+                task: self.lanes[k].task.clone().unwrap_or_default(),
+                success_rate: s,
+                median_time_to_goal: m,
+            });
+            success += s;
+            median += m;
+        }
+        let n = self.lanes.len() as f64;
+        Ok((success / n, median / n))
+    }
+
+    /// One cycle's episodes: `episodes_per_cycle` of every task, stored
+    /// in the task's replay and observed by the learner.
+    fn collect_cycle(&mut self) -> Result<()> {
+        for k in 0..self.lanes.len() {
+            for (_, _, ep) in self.rollouts(k, self.config.episodes_per_cycle, false)? {
                 match ep {
                     Some(ep) => {
-                        self.buffer.push(&ep);
-                        self.agent.observe(&ep);
+                        self.lanes[k].buffer.push(&ep);
+                        self.agent.observe_task(k, &ep)?;
                     }
                     None => self.dropped_episodes += 1,
                 }
             }
-            if self.buffer.episodes() == 0 {
+        }
+        Ok(())
+    }
+
+    /// One epoch.
+    pub fn run_epoch(&mut self) -> Result<EpochRecord> {
+        let (mut value, mut aimer, mut k) = (0.0, 0.0, 0usize);
+        let n_lanes = self.lanes.len();
+        for _ in 0..self.config.cycles_per_epoch {
+            self.collect_cycle()?;
+            if self.lanes.iter().all(|l| l.buffer.episodes() == 0) {
                 continue;
             }
-            for _ in 0..self.config.opt_steps_per_cycle {
-                let l = self.agent.train_step(&self.buffer, &mut self.rng)?;
+            for step in 0..self.config.opt_steps_per_cycle {
+                let lane = step % n_lanes;
+                if self.lanes[lane].buffer.episodes() == 0 {
+                    continue;
+                }
+                let buffer = &self.lanes[lane].buffer;
+                let l = self.agent.train_task_step(lane, buffer, &mut self.rng)?;
                 value += f64::from(l.value);
                 aimer += f64::from(l.aimer);
                 k += 1;
@@ -705,12 +911,15 @@ impl ContinuousTrainer {
         }
         let (success_rate, median_time_to_goal) = self.evaluate()?;
         self.epoch += 1;
-        tracing::debug!(
-            epoch = self.epoch,
-            episodes = self.buffer.episodes(),
-            moved = self.buffer.count_moved(self.config.moved_min_motion),
-            "replay: stored episodes, and those whose goal coordinates moved"
-        );
+        for lane in &self.lanes {
+            tracing::debug!(
+                epoch = self.epoch,
+                task = lane.task.as_deref().unwrap_or(&self.config.env),
+                episodes = lane.buffer.episodes(),
+                moved = lane.buffer.count_moved(self.config.moved_min_motion),
+                "replay: stored episodes, and those whose goal coordinates moved"
+            );
+        }
         let k = k.max(1) as f64;
         let record = EpochRecord {
             epoch: self.epoch,
@@ -739,7 +948,13 @@ impl ContinuousTrainer {
     pub fn save(&self, run: &Path) -> Result<()> {
         let dir = run.join("model");
         let weights = self.agent.weights()?;
-        let resume = resume_tensors(self.agent.as_ref(), &[("replay", &self.buffer)])?;
+        let prefixes: Vec<String> = self.lanes.iter().map(Lane::replay_prefix).collect();
+        let buffers: Vec<(&str, &ReplayBuffer)> = prefixes
+            .iter()
+            .map(String::as_str)
+            .zip(self.lanes.iter().map(|l| &l.buffer))
+            .collect();
+        let resume = resume_tensors(self.agent.as_ref(), &buffers)?;
         let meta = ResumeMeta {
             format: RESUME_FORMAT,
             config: self.config.clone(),
@@ -751,6 +966,7 @@ impl ContinuousTrainer {
             rng: self.rng.clone(),
             test_rng: self.test_rng.clone(),
             records: self.records.clone(),
+            task_records: self.task_records.clone(),
         };
         let json = serde_json::to_string(&meta).map_err(|e| CoreError::Config(e.to_string()))?;
         save_tensors_with_metadata(

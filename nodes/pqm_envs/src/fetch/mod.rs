@@ -17,6 +17,7 @@
 pub mod render;
 mod sim;
 
+pub use crate::goal_space::{Coordinate, GoalHeight, GoalRegion, GoalSpace};
 use crate::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -96,10 +97,7 @@ impl FetchTask {
                 has_object: false,
                 block_gripper: true,
                 gripper_extra_height: 0.2,
-                target_in_the_air: true,
-                target_offset: [0.0; 3],
                 obj_range: 0.15,
-                target_range: 0.15,
                 initial_qpos: arm(0.4049),
             },
             Self::Push => Params {
@@ -107,10 +105,7 @@ impl FetchTask {
                 has_object: true,
                 block_gripper: true,
                 gripper_extra_height: 0.0,
-                target_in_the_air: false,
-                target_offset: [0.0; 3],
                 obj_range: 0.15,
-                target_range: 0.15,
                 initial_qpos: with_object(0.405, [1.25, 0.53, 0.4]),
             },
             Self::Slide => Params {
@@ -118,10 +113,7 @@ impl FetchTask {
                 has_object: true,
                 block_gripper: true,
                 gripper_extra_height: -0.02,
-                target_in_the_air: false,
-                target_offset: [0.4, 0.0, 0.0],
                 obj_range: 0.1,
-                target_range: 0.3,
                 initial_qpos: with_object(0.05, [1.7, 1.1, 0.41]),
             },
             Self::PickAndPlace => Params {
@@ -129,10 +121,7 @@ impl FetchTask {
                 has_object: true,
                 block_gripper: false,
                 gripper_extra_height: 0.2,
-                target_in_the_air: true,
-                target_offset: [0.0; 3],
                 obj_range: 0.15,
-                target_range: 0.15,
                 initial_qpos: with_object(0.405, [1.25, 0.53, 0.4]),
             },
         }
@@ -155,11 +144,18 @@ impl FetchTask {
     /// The observation coordinates a goal constrains: the object position
     /// `obs[3..6]`, or the gripper position `obs[0..3]` for Reach.
     pub fn goal_indices(self) -> Vec<usize> {
-        if self == Self::Reach {
-            vec![0, 1, 2]
-        } else {
-            vec![3, 4, 5]
-        }
+        self.goal_space().obs_indices()
+    }
+
+    /// The task's name as a goal space on the arm (`reach`, `push`,
+    /// `slide`, `pick_and_place`): what multi-task checkpoints and goals call it.
+    pub fn space_name(self) -> &'static str {
+        GoalSpace::BUILTIN[self as usize]
+    }
+
+    /// The built-in goal space of the task (gymnasium-robotics' sampling).
+    pub fn goal_space(self) -> GoalSpace {
+        GoalSpace::builtin(self.space_name()).expect("a built-in goal space per task")
     }
 }
 
@@ -168,10 +164,7 @@ struct Params {
     has_object: bool,
     block_gripper: bool,
     gripper_extra_height: f64,
-    target_in_the_air: bool,
-    target_offset: [f64; 3],
     obj_range: f64,
-    target_range: f64,
     initial_qpos: Vec<(&'static str, Vec<f64>)>,
 }
 
@@ -250,6 +243,8 @@ pub struct FetchStep {
 /// One Fetch environment.
 pub struct FetchEnv {
     task: FetchTask,
+    /// What goals constrain and where they are drawn.
+    space: GoalSpace,
     goal_task: Task,
     p: Params,
     sim: Sim,
@@ -297,7 +292,23 @@ impl FetchEnv {
     /// Loads the task's model from `assets` (see [`find_assets`]) and runs
     /// gymnasium-robotics' `_env_setup`.
     pub fn new(task: FetchTask, assets: &Path) -> Result<Self, EnvError> {
+        let mut env = Self::with_goal_space(task, task.goal_space(), assets)?;
+        env.goal_task.name = task.name().into();
+        Ok(env)
+    }
+
+    /// The arm of `model`'s task (its MJCF model, gripper and object)
+    /// taking the goals of `space`: one arm serving several tasks (on the
+    /// pick-and-place model, gripper free). The space is checked against
+    /// the model (an object coordinate needs an object).
+    pub fn with_goal_space(
+        model: FetchTask,
+        space: GoalSpace,
+        assets: &Path,
+    ) -> Result<Self, EnvError> {
+        let task = model;
         let p = task.params();
+        space.validate(p.has_object)?;
         let sim = Sim::load(&assets.join("fetch").join(p.xml))?;
         let grip_site = sim.id(Obj::Site, "robot0:grip")?;
         let (object_site, object_qpos) = if p.has_object {
@@ -347,9 +358,10 @@ impl FetchEnv {
         }
         let actuators = sim.actuators();
         let (nq, nv) = sim.dims();
-        let goal_task = Task::new(task.name(), task.goal_indices(), task.obs_dim())?;
+        let goal_task = Task::new(&space.name, space.obs_indices(), task.obs_dim())?;
         let mut env = Self {
             task,
+            space,
             goal_task,
             p,
             sim,
@@ -428,9 +440,24 @@ impl FetchEnv {
         self.reward_type = reward_type;
     }
 
-    /// The task.
+    /// The task whose model this is.
     pub fn fetch_task(&self) -> FetchTask {
         self.task
+    }
+
+    /// The goal space goals are drawn from and judged on.
+    pub fn goal_space(&self) -> &GoalSpace {
+        &self.space
+    }
+
+    /// Takes the goals of another task from now on (the arm and the goal
+    /// point stay as they are): one arm serving several tasks. The space
+    /// is checked against the model; nothing changes on error.
+    pub fn set_goal_space(&mut self, space: GoalSpace) -> Result<(), EnvError> {
+        space.validate(self.object_site.is_some())?;
+        self.goal_task = Task::new(&space.name, space.obs_indices(), self.task.obs_dim())?;
+        self.space = space;
+        Ok(())
     }
 
     /// `(nq, nv)` of the model.
@@ -471,20 +498,9 @@ impl FetchEnv {
             self.sim.qpos_mut()[q..q + 2].copy_from_slice(&xy);
         }
         self.sim.forward();
-        let r = self.p.target_range;
-        let mut goal = [0.0; 3];
-        for (i, gi) in goal.iter_mut().enumerate() {
-            *gi = g[i] + rng.random_range(-r..r);
-        }
-        if self.p.has_object {
-            for (gi, off) in goal.iter_mut().zip(self.p.target_offset) {
-                *gi += off;
-            }
-            goal[2] = self.height_offset;
-            if self.p.target_in_the_air && rng.random_bool(0.5) {
-                goal[2] += rng.random_range(0.0..0.45);
-            }
-        }
+        let goal = self
+            .space
+            .sample_point(self.initial_gripper_xpos, self.height_offset, rng);
         self.goal = goal;
         self.steps = 0;
         self.observe(None)
@@ -764,7 +780,7 @@ impl FetchEnv {
         ];
         let mut obs = Vec::with_capacity(self.task.obs_dim());
         obs.extend_from_slice(&grip_pos);
-        let achieved = if let Some(o) = self.object_site {
+        if let Some(o) = self.object_site {
             let object_pos = self.site_xpos(o);
             let mat = &self.sim.site_xmat()[9 * o..9 * o + 9];
             let rot = mat2euler(mat);
@@ -778,29 +794,29 @@ impl FetchEnv {
             obs.extend_from_slice(&rot);
             obs.extend(object_velp);
             obs.extend(object_velr);
-            object_pos
         } else {
             obs.extend_from_slice(&gripper_state);
-            grip_pos
-        };
+        }
         obs.extend_from_slice(&grip_velp);
         obs.extend_from_slice(&gripper_vel);
+        let achieved = self.space.achieved(&obs);
+        let desired = self.space.goal_of(self.goal);
         let d = achieved
             .iter()
-            .zip(&self.goal)
+            .zip(&desired)
             .map(|(a, g)| (a - g) * (a - g))
             .sum::<f64>()
             .sqrt();
         FetchStep {
             observation: obs,
-            achieved_goal: achieved.to_vec(),
-            desired_goal: self.goal.to_vec(),
+            achieved_goal: achieved,
+            desired_goal: desired,
             reward: match self.reward_type {
-                RewardType::Sparse if d > DISTANCE_THRESHOLD => -1.0,
+                RewardType::Sparse if d > self.space.tolerance => -1.0,
                 RewardType::Sparse => 0.0,
                 RewardType::Dense => -d,
             },
-            is_success: d < DISTANCE_THRESHOLD,
+            is_success: d < self.space.tolerance,
             qpos: self.sim.qpos().to_vec(),
             unstable,
         }
@@ -915,7 +931,7 @@ impl GoalEnv for FetchEnv {
             .zip(goal)
             .map(|(&i, g)| (state[i] - g).powi(2))
             .sum();
-        f64::from(d.sqrt()) < DISTANCE_THRESHOLD
+        f64::from(d.sqrt()) < self.space.tolerance
     }
 }
 
@@ -986,6 +1002,72 @@ mod tests {
             .unwrap();
         assert_eq!(plain.observation, grasped.observation);
         assert!(e.set_grasped_start_share(1.5).is_err());
+    }
+
+    fn arm(space: &str) -> FetchEnv {
+        let assets = find_assets(None).expect("run ./scripts/setup.sh");
+        let space = GoalSpace::builtin(space).unwrap();
+        FetchEnv::with_goal_space(FetchTask::PickAndPlace, space, &assets).unwrap()
+    }
+
+    #[test]
+    fn the_arm_taking_pick_and_place_goals_is_fetch_pick_and_place() {
+        let (mut plain, mut one_arm) = (env(FetchTask::PickAndPlace), arm("pick_and_place"));
+        let mut r1 = ChaCha8Rng::seed_from_u64(5);
+        let mut r2 = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..3 {
+            assert_eq!(plain.reset_f64(&mut r1), one_arm.reset_f64(&mut r2));
+            for t in 0..10 {
+                let a = [0.3, -0.2, 0.1 * t as f64 - 0.5, 0.4];
+                assert_eq!(plain.step_f64(&a).unwrap(), one_arm.step_f64(&a).unwrap());
+            }
+        }
+    }
+
+    #[test]
+    fn a_goal_is_judged_on_its_own_task_coordinates() {
+        let mut reach = arm("reach");
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let first = reach.reset_f64(&mut rng);
+        assert_eq!(first.observation.len(), 25, "the arm keeps its object");
+        assert_eq!(first.achieved_goal, first.observation[0..3]);
+        // The goal point on the gripper: reached for reach, not for
+        // pick-and-place (the object lies at least 10 cm away).
+        let mut state = reach.state();
+        state.goal = first.observation[0..3].to_vec();
+        let at = reach.set_state(&state).unwrap();
+        assert!(at.is_success && at.desired_goal == at.achieved_goal);
+        reach
+            .set_goal_space(GoalSpace::builtin("pick_and_place").unwrap())
+            .unwrap();
+        let now = reach.set_state(&state).unwrap();
+        assert!(!now.is_success, "the object is not at the gripper");
+        assert_eq!(now.achieved_goal, now.observation[3..6]);
+        let s: Vec<f32> = now.observation.iter().map(|&x| x as f32).collect();
+        let g: Vec<f32> = now.observation[3..6].iter().map(|&x| x as f32).collect();
+        assert!(reach.is_success(&s, &g));
+        // A task of one coordinate: the object's height alone.
+        let lift = GoalSpace {
+            name: "lift".into(),
+            coordinates: vec![Coordinate::ObjectZ],
+            region: GoalSpace::builtin("pick_and_place").unwrap().region,
+            tolerance: 0.02,
+        };
+        reach.set_goal_space(lift).unwrap();
+        let mut table = reach.state();
+        table.goal = vec![0.0, 0.0, now.observation[5]];
+        let on = reach.set_state(&table).unwrap();
+        assert!(on.is_success && on.desired_goal.len() == 1, "{on:?}");
+        // Reach's model has no object: an object task is refused.
+        let e = FetchEnv::with_goal_space(
+            FetchTask::Reach,
+            GoalSpace::builtin("push").unwrap(),
+            &find_assets(None).unwrap(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("no object"), "{e}");
     }
 
     #[test]
