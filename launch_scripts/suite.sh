@@ -15,6 +15,12 @@ Options:
   --task fetch-reach|fetch-push   the simulated task (default fetch-reach)
   --serve                  serve a trained checkpoint in real time, no trainer
                            (default checkpoint: checkpoints/<task>-pqm)
+  --tasks LIST             with --serve: one arm serving several tasks, e.g.
+                           reach,push,pick_and_place: fetch_sim on the
+                           pick-and-place model takes the goals of each, one
+                           aimer_node per task answers its own on the one
+                           metric (default checkpoint:
+                           checkpoints/fetch-multitask-pqm)
   --weights DIR            the checkpoint run folder to serve
   --domain-id N            DDS domain (default: $ROS_DOMAIN_ID, else 0)
   --params FILE            an extra params file, applied after the defaults
@@ -44,11 +50,12 @@ Options:
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-camera_hz="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
+camera_hz="" tasks="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
     --serve) serve=1; shift ;;
+    --tasks) tasks="$2"; shift 2 ;;
     --camera-hz) camera_hz="$2"; shift 2 ;;
     --weights) weights="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
@@ -68,6 +75,16 @@ done
 if [ "${#also[@]}" -gt 0 ] && [ "$serve" = 1 ]; then
   echo "suite.sh: --also-task is for training (serve one task per suite)" >&2; exit 2
 fi
+served=()
+if [ -n "$tasks" ]; then
+  [ "$serve" = 1 ] || { echo "suite.sh: --tasks serves one arm (add --serve); training runs one task per simulator (--also-task)" >&2; exit 2; }
+  IFS=, read -r -a served <<<"$tasks"
+  for t in "${served[@]}"; do
+    case "$t" in reach|push|slide|pick_and_place) ;; *) echo "suite.sh: --tasks: unknown task $t (expected reach, push, slide, pick_and_place)" >&2; exit 2 ;; esac
+  done
+  task=fetch-pick-and-place
+  weights="${weights:-$root/checkpoints/fetch-multitask-pqm}"
+fi
 short="${task#fetch-}"; short="${short//-/_}"
 bin="${PQM_BIN_DIR:-$root/target/release}"
 for b in fetch_sim pqm_node aimer_node trainer_node; do
@@ -83,6 +100,9 @@ if [ "$serve" = 1 ]; then
   [ -f "$weights/model/weights.safetensors" ] || { echo "suite.sh: no checkpoint at $weights (expected model/weights.safetensors)" >&2; exit 2; }
   set_common=(-p "env:=$task" -p "weights:=$weights")
   sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1 -p "camera_hz:=${camera_hz:-10.0}")
+  if [ "${#served[@]}" -gt 0 ]; then
+    list="${served[*]}"; sim_args+=(-p "tasks:=[${list// /, }]")
+  fi
   # Serving holds the gripper still once the goal holds (pqm_node hold_at_goal).
   pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02 -p hold_at_goal:=true)
 else
@@ -138,7 +158,9 @@ if [ "$serve" = 0 ]; then
   start trainer trainer_node -r __node:=trainer_node "${set_common[@]}" -p "checkpoint_dir:=$run/trainer" -p "tasks:=[$tasks]"
 fi
 start pqm pqm_node -r __node:=pqm_node "${set_common[@]}" "${pqm_args[@]}"
-start "aimer_$short" aimer_node -r "__node:=aimer_$short" "${set_common[@]}" -p "task:=$short"
+for s in "${served[@]:-$short}"; do
+  start "aimer_$s" aimer_node -r "__node:=aimer_$s" "${set_common[@]}" -p "task:=$s"
+done
 # Further tasks: their own namespace, transitions and weights shared.
 for t in "${also[@]}"; do
   s="${t#fetch-}"; s="${s//-/_}"

@@ -14,6 +14,7 @@ fetch_sim:
     seed: 1                   # integer, 0..: seed of resets and goals
     policy: external          # string, external (pqm/action) | random | zero (no policy node)
     reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
+    tasks: []                 # string array of reach|push|slide|pick_and_place: serve, one arm of `env` taking the goals of these tasks (one aimer_node each; others refused and counted); []: the env's own task
     sim_id: ""                # string: identity on transitions (default: node name and pid)
     stats_file: ""            # string: CSV of finished episodes ("" = none)
     lanes: 1                  # integer, 1..16: lockstep training: episodes side by side, each on its own simulation (one lane's DDS round trip overlaps another's physics); >1 needs mode training, clock_mode lockstep, policy external

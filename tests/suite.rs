@@ -944,3 +944,138 @@ fn a_cyclone_dds_peer_decodes_the_camera_images() {
         "{k:?}"
     );
 }
+
+/// One arm serving two tasks: `fetch_sim` on the pick-and-place model with
+/// `tasks:=[reach, push]` takes a reach goal and then a push goal; each
+/// episode's states carry that task's goal and achieved coordinates (the
+/// gripper's, then the object's), each is answered by its own task's aimer
+/// only, and a goal of a task the arm does not serve is refused and counted.
+#[test]
+fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
+    use pqm_msgs::msg::{Goal, State, Target};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 93;
+    let arm = ["-p", "env:=fetch-pick-and-place"];
+    let mut node_args = TINY.to_vec();
+    node_args.extend(arm);
+    let _pqm = Proc::start(PQM, domain, d, "pqm", &node_args);
+    let _aimers: Vec<Proc> = ["reach", "push"]
+        .iter()
+        .map(|task| {
+            let (t, n) = (format!("task:={task}"), format!("__node:=aimer_{task}"));
+            let mut args = node_args.clone();
+            args.extend(["-p", &t, "-r", &n]);
+            Proc::start(AIMER, domain, d, &format!("aimer_{task}"), &args)
+        })
+        .collect();
+    let mut peer = peer(domain);
+    let goals = peer.publisher::<Goal>(&pqm_nodes::topics::GOAL).unwrap();
+    let states = peer
+        .subscription::<State>(&pqm_nodes::topics::STATE)
+        .unwrap();
+    let targets = peer
+        .subscription::<Target>(&pqm_nodes::topics::TARGET)
+        .unwrap();
+    let diag = diagnostics(&mut peer);
+    let stats = d.join("episodes.csv");
+    let stats_arg = format!("stats_file:={}", stats.display());
+    let mut sim = Proc::start(
+        SIM,
+        domain,
+        d,
+        "sim",
+        &[
+            arm[0],
+            arm[1],
+            "-p",
+            "mode:=serve",
+            "-p",
+            "tasks:=[reach, push]",
+            "-p",
+            "episode_len:=20",
+            "-p",
+            "max_episodes:=2",
+            "-p",
+            "action_timeout_s:=5.0",
+            "-p",
+            &stats_arg,
+        ],
+    );
+    await_reader(&peer, &goals);
+    std::thread::sleep(Duration::from_secs(2));
+    let send = |task: &str, values: Vec<f64>| {
+        goals
+            .publish(Goal {
+                stamp: pqm_msgs::builtin_interfaces::Time::now(),
+                task: task.into(),
+                values,
+            })
+            .unwrap();
+    };
+    let (reach_goal, push_goal) = (vec![1.3, 0.75, 0.6], vec![1.25, 0.8, 0.42]);
+    send("pick_and_place", vec![1.3, 0.7, 0.6]);
+    send("reach", reach_goal.clone());
+    let (mut seen_states, mut seen_targets) = (Vec::new(), Vec::new());
+    let mut diagnostics = Diagnostics::default();
+    let started = Instant::now();
+    let mut pushed = false;
+    while sim.alive() && started.elapsed() < Duration::from_secs(120) {
+        while let Ok(Some((s, _))) = states.take() {
+            seen_states.push(s);
+        }
+        while let Ok(Some((t, _))) = targets.take() {
+            seen_targets.push(t);
+        }
+        diagnostics.update(&diag);
+        // The push goal once the reach episode is under way.
+        if !pushed && seen_targets.iter().any(|t| t.task == "reach") {
+            send("push", push_goal.clone());
+            pushed = true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let status = sim.wait(Duration::from_secs(10));
+    let log = sim.log();
+    assert_eq!(status.map(|s| s.success()), Some(true), "{log}");
+    let as_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    let (reach32, push32) = (as_f32(&reach_goal), as_f32(&push_goal));
+    // The states of each episode name its goal; the achieved coordinates
+    // are the gripper's for reach, the object's for push.
+    let of = |g: &Vec<f32>| {
+        seen_states
+            .iter()
+            .filter(|s| s.desired_goal == *g)
+            .collect::<Vec<_>>()
+    };
+    let (reach_states, push_states) = (of(&reach32), of(&push32));
+    assert!(!reach_states.is_empty() && !push_states.is_empty(), "{log}");
+    assert!(reach_states
+        .iter()
+        .all(|s| s.achieved_goal == s.observation[0..3]));
+    assert!(push_states
+        .iter()
+        .all(|s| s.achieved_goal == s.observation[3..6]));
+    // Each goal's states are answered by its own task's aimer, and only by it.
+    for t in &seen_targets {
+        let expected = if t.goal == reach32 { "reach" } else { "push" };
+        assert_eq!(
+            t.task, expected,
+            "a target of {:?} from aimer {}",
+            t.goal, t.task
+        );
+    }
+    for task in ["reach", "push"] {
+        assert!(
+            seen_targets.iter().any(|t| t.task == task),
+            "no {task} target"
+        );
+    }
+    let rows = std::fs::read_to_string(&stats).unwrap();
+    assert_eq!(rows.lines().count(), 3, "two episodes: {rows}");
+    assert!(
+        diagnostics.get("fetch_sim", "goals_unknown_task") >= 1,
+        "the pick-and-place goal was refused and counted\n{log}"
+    );
+    assert!(log.contains("unknown task `pick_and_place`"), "{log}");
+}

@@ -33,6 +33,10 @@ pub struct AccuracyArgs {
     /// Fetch: folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
+    /// Fetch, a run serving several tasks (`pqm train --tasks`): the task
+    /// whose episodes and aimer are measured (default RUN/metric_accuracy_<task>_episodes).
+    #[arg(long)]
+    pub task: Option<String>,
     /// Seed of the pair sampler.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -92,13 +96,12 @@ fn fetch_env_of(run: &Path) -> Option<String> {
 fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
     let task = FetchTask::parse(env_name)?;
-    let model = pqm_nodes::model::Model::load(
-        &args.run,
-        task,
-        Some(&pqm_nodes::sim_node::task_of_env(env_name)),
-    )
-    .with_context(|| format!("cannot load run {}", args.run.display()))?;
-    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    let own = pqm_nodes::sim_node::task_of_env(env_name);
+    let aimer = args.task.clone().unwrap_or(own);
+    let model = pqm_nodes::model::Model::load(&args.run, task, Some(&aimer))
+        .with_context(|| format!("cannot load run {}", args.run.display()))?;
+    let space = model.goal_space().clone();
+    let mut env = FetchEnv::with_goal_space(task, space, &find_assets(args.assets.as_deref())?)?;
     let episodes = args.samples.unwrap_or(200);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let outcomes =
@@ -110,15 +113,15 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
             args.run.display()
         );
     }
-    let prefix = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.run.join("metric_accuracy_episodes"));
+    let prefix = args.out.clone().unwrap_or_else(|| match &args.task {
+        Some(t) => args.run.join(format!("metric_accuracy_{t}_episodes")),
+        None => args.run.join("metric_accuracy_episodes"),
+    });
     let (csv, png) = (prefix.with_extension("csv"), prefix.with_extension("png"));
     write_csv(&csv, &rows)?;
     plot::accuracy(
         &png,
-        &format!("metric accuracy, {env_name}"),
+        &format!("metric accuracy, {env_name} ({aimer})"),
         plot::STEPS_AXES,
         &[("successful test episodes".to_string(), rows.clone())],
     )?;

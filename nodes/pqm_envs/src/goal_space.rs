@@ -315,6 +315,22 @@ impl GoalSpace {
         self.coordinates.iter().map(|c| point[c.axis()]).collect()
     }
 
+    /// A goal point standing for `goal` (the values of this space's
+    /// coordinates): `base` with each coordinate's axis set to its value
+    /// (the first value where two coordinates share an axis). What a goal
+    /// received as values becomes in the simulation (where it is drawn).
+    pub fn point_of(&self, goal: &[f64], base: [f64; 3]) -> [f64; 3] {
+        let mut p = base;
+        let mut set = [false; 3];
+        for (c, &v) in self.coordinates.iter().zip(goal) {
+            if !set[c.axis()] {
+                p[c.axis()] = v;
+                set[c.axis()] = true;
+            }
+        }
+        p
+    }
+
     /// The achieved goal of an observation.
     pub fn achieved(&self, obs: &[f64]) -> Vec<f64> {
         self.coordinates
@@ -405,6 +421,7 @@ mod tests {
         let spaces = parse_goal_spaces(yaml, true).unwrap();
         assert_eq!(spaces[0].obs_indices(), [5]);
         assert_eq!(spaces[0].goal_of([1.0, 2.0, 3.0]), [3.0]);
+        assert_eq!(spaces[0].point_of(&[0.7], [1.0, 2.0, 3.0]), [1.0, 2.0, 0.7]);
         assert_eq!(spaces[0].tolerance, 0.03);
         let obs: Vec<f64> = (0..25).map(f64::from).collect();
         assert_eq!(spaces[0].achieved(&obs), [5.0]);

@@ -6,7 +6,7 @@
 //! task's goals) or, for a state that names none, at the newest goal; a
 //! new goal is answered at once for the newest state that names none.
 
-use crate::goal_policy::{goal_params, judge_one, GoalPolicy, TASKS};
+use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask, TASKS};
 use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
@@ -102,7 +102,7 @@ impl Goals {
         health: &Health,
     ) -> bool {
         match g {
-            Ok(g) => judge_one(&g, policy, health).is_some_and(|v| self.accept(v)),
+            Ok(g) => judge_one(&g, policy, health).is_some_and(|(_, v)| self.accept(v)),
             Err(e) => {
                 health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
                 false
@@ -126,8 +126,11 @@ impl Goals {
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let mut model = Model::from_params(&p, Some(p.str("task")))?;
-    let (d, _, dg) = model.agent().dims();
-    let policy = GoalPolicy::from_params(&p, p.str("task"), dg);
+    let (d, _, _) = model.agent().dims();
+    let own = vec![ServedTask::of(model.goal_space())];
+    let others = GoalPolicy::builtin_others(&own);
+    let policy = GoalPolicy::from_params(&p, own, others);
+    let task_name = model.goal_space().name.clone();
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
@@ -144,7 +147,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let steps = model.fast().estimate(&s.observation, &h)[0];
         let _ = target_pub.publish(Target {
             header: Header::new(Time::now(), "world"),
-            task: policy.task.clone(),
+            task: task_name.clone(),
             goal: g.clone(),
             episode: s.episode,
             step: s.step,
@@ -153,7 +156,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         });
         health.count("targets", 1);
     };
-    tracing::info!(target: "pqm", task = %policy.task, weights_version = model.version, "aiming");
+    tracing::info!(target: "pqm", task = %task_name, weights_version = model.version, "aiming");
     while node.running() {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         let mut fresh = goals.take(&goal_sub, &policy, &health);

@@ -4,11 +4,12 @@
 
 use crate::node::Health;
 use crate::params::{ParamSpec, Params, Range};
+use pqm_envs::GoalSpace;
 use pqm_msgs::msg::Goal;
 use ros2_client::ParameterValue as V;
 
 /// The tasks goals may name (the Fetch tasks, as `task_of_env` names them).
-pub const TASKS: [&str; 4] = ["reach", "push", "slide", "pick_and_place"];
+pub const TASKS: [&str; 4] = GoalSpace::BUILTIN;
 
 /// The parameters of [`GoalPolicy`], declared by every node that takes goals.
 pub fn goal_params() -> Vec<ParamSpec> {
@@ -40,11 +41,33 @@ pub fn goal_params() -> Vec<ParamSpec> {
     ]
 }
 
+/// A task whose goals a node takes: its name and, per goal value, the
+/// axis (0 x, 1 y, 2 z) of the workspace bound that applies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServedTask {
+    pub name: String,
+    pub axes: Vec<usize>,
+}
+
+impl ServedTask {
+    /// The task of a goal space.
+    pub fn of(space: &GoalSpace) -> Self {
+        Self {
+            name: space.name.clone(),
+            axes: space.coordinates.iter().map(|c| c.axis()).collect(),
+        }
+    }
+}
+
 /// Goal checks of an aimer or a serving simulator.
 #[derive(Debug, Clone)]
 pub struct GoalPolicy {
-    pub task: String,
-    pub dim: usize,
+    /// The tasks whose goals this node takes (an aimer: its own; a
+    /// simulator: those its arm serves).
+    pub tasks: Vec<ServedTask>,
+    /// Tasks of other nodes: their goals are ignored (and counted), where
+    /// a goal of any other task is refused as unknown.
+    pub others: Vec<String>,
     pub min: Vec<f64>,
     pub max: Vec<f64>,
     pub clamp: bool,
@@ -56,55 +79,81 @@ pub struct GoalPolicy {
 pub enum GoalVerdict {
     /// Another task's goal: not ours to answer.
     OtherTask,
-    /// A task no aimer can serve (the reason names it).
+    /// A task no node here serves (the reason names it).
     UnknownTask(String),
-    Accept(Vec<f32>),
+    /// A goal of served task `task` (an index into [`GoalPolicy::tasks`]).
+    Accept {
+        task: usize,
+        values: Vec<f32>,
+    },
     /// Accepted after clamping into the workspace (the warning says how).
-    Clamped(Vec<f32>, String),
+    Clamped {
+        task: usize,
+        values: Vec<f32>,
+        why: String,
+    },
     Reject(String),
 }
 
 impl GoalPolicy {
     /// Checks a goal: task, size, finiteness, workspace.
     pub fn judge(&self, g: &Goal) -> GoalVerdict {
-        if g.task != self.task {
-            if TASKS.contains(&g.task.as_str()) {
+        let Some(k) = self.tasks.iter().position(|t| t.name == g.task) else {
+            if self.others.contains(&g.task) {
                 return GoalVerdict::OtherTask;
             }
+            let known: Vec<&str> = self
+                .tasks
+                .iter()
+                .map(|t| t.name.as_str())
+                .chain(self.others.iter().map(String::as_str))
+                .collect();
             return GoalVerdict::UnknownTask(format!(
                 "goal rejected: unknown task `{}` (tasks: {})",
                 g.task.escape_debug(),
-                TASKS.join(", ")
+                known.join(", ")
             ));
-        }
+        };
+        let task = &self.tasks[k];
         let n = g.values.len();
-        if n > self.max_values || n != self.dim {
+        if n > self.max_values || n != task.axes.len() {
             return GoalVerdict::Reject(format!(
                 "goal for `{}` has {n} values, expected {}",
-                self.task, self.dim
+                task.name,
+                task.axes.len()
             ));
         }
         if let Some(i) = g.values.iter().position(|v| !v.is_finite()) {
             return GoalVerdict::Reject(format!(
                 "goal for `{}`: value {i} is {}",
-                self.task, g.values[i]
+                task.name, g.values[i]
             ));
         }
+        let (lo, hi): (Vec<f64>, Vec<f64>) = task
+            .axes
+            .iter()
+            .map(|&a| (self.min[a], self.max[a]))
+            .unzip();
         let outside: Vec<usize> = (0..n)
-            .filter(|&i| g.values[i] < self.min[i] || g.values[i] > self.max[i])
+            .filter(|&i| g.values[i] < lo[i] || g.values[i] > hi[i])
             .collect();
         if outside.is_empty() {
-            return GoalVerdict::Accept(g.values.iter().map(|&v| v as f32).collect());
+            let values = g.values.iter().map(|&v| v as f32).collect();
+            return GoalVerdict::Accept { task: k, values };
         }
         let why = format!(
-            "goal {:?} for `{}` is outside the workspace {:?}..{:?} (coordinates {outside:?})",
-            g.values, self.task, self.min, self.max
+            "goal {:?} for `{}` is outside the workspace {lo:?}..{hi:?} (values {outside:?})",
+            g.values, task.name
         );
         if self.clamp {
-            let v = (0..n)
-                .map(|i| g.values[i].clamp(self.min[i], self.max[i]) as f32)
+            let values = (0..n)
+                .map(|i| g.values[i].clamp(lo[i], hi[i]) as f32)
                 .collect();
-            GoalVerdict::Clamped(v, why)
+            GoalVerdict::Clamped {
+                task: k,
+                values,
+                why,
+            }
         } else {
             GoalVerdict::Reject(why)
         }
@@ -112,22 +161,33 @@ impl GoalPolicy {
 }
 
 impl GoalPolicy {
-    /// The policy a node's [`goal_params`] describe, for goals of `task`
-    /// with `dim` values.
-    pub fn from_params(p: &Params, task: &str, dim: usize) -> Self {
+    /// The policy a node's [`goal_params`] describe, for goals of `tasks`
+    /// (other tasks' goals being those of `others`).
+    pub fn from_params(p: &Params, tasks: Vec<ServedTask>, others: Vec<String>) -> Self {
         Self {
-            task: task.to_string(),
-            dim,
+            tasks,
+            others,
             min: p.f64s("workspace_min").to_vec(),
             max: p.f64s("workspace_max").to_vec(),
             clamp: p.str("out_of_workspace") == "clamp",
             max_values: p.i64("max_goal_values") as usize,
         }
     }
+
+    /// The built-in tasks this policy does not serve (what a node serving
+    /// `tasks` ignores as another node's).
+    pub fn builtin_others(tasks: &[ServedTask]) -> Vec<String> {
+        TASKS
+            .iter()
+            .filter(|t| !tasks.iter().any(|s| s.name == **t))
+            .map(|t| t.to_string())
+            .collect()
+    }
 }
 
-/// Judges one goal, counting and logging what happened; the goal to use.
-pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<Vec<f32>> {
+/// Judges one goal, counting and logging what happened; the served task's
+/// index and the goal to use.
+pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<(usize, Vec<f32>)> {
     match policy.judge(g) {
         GoalVerdict::OtherTask => {
             health.count("goals_other_task", 1);
@@ -137,13 +197,16 @@ pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<Vec<f
             health.warn("goals_unknown_task", why);
             None
         }
-        GoalVerdict::Accept(v) => {
+        GoalVerdict::Accept { task, values } => {
             health.count("goals_accepted", 1);
-            Some(v)
+            Some((task, values))
         }
-        GoalVerdict::Clamped(v, why) => {
-            health.warn("goals_clamped", format_args!("{why}: clamped to {v:?}"));
-            Some(v)
+        GoalVerdict::Clamped { task, values, why } => {
+            health.warn(
+                "goals_clamped",
+                format_args!("{why}: clamped to {values:?}"),
+            );
+            Some((task, values))
         }
         GoalVerdict::Reject(why) => {
             health.warn("goals_rejected", format_args!("goal rejected: {why}"));
@@ -157,15 +220,28 @@ mod tests {
     use super::*;
     use pqm_msgs::builtin_interfaces::Time;
 
-    fn policy(clamp: bool) -> GoalPolicy {
+    fn served(names: &[&str]) -> Vec<ServedTask> {
+        names
+            .iter()
+            .map(|n| ServedTask::of(&GoalSpace::builtin(n).unwrap()))
+            .collect()
+    }
+
+    fn policy_for(tasks: Vec<ServedTask>, others: Vec<String>, clamp: bool) -> GoalPolicy {
         GoalPolicy {
-            task: "push".into(),
-            dim: 3,
+            tasks,
+            others,
             min: vec![1.0, 0.3, 0.35],
             max: vec![1.7, 1.2, 1.0],
             clamp,
             max_values: 64,
         }
+    }
+
+    fn policy(clamp: bool) -> GoalPolicy {
+        let tasks = served(&["push"]);
+        let others = GoalPolicy::builtin_others(&tasks);
+        policy_for(tasks, others, clamp)
     }
 
     fn goal(task: &str, values: Vec<f64>) -> Goal {
@@ -189,7 +265,10 @@ mod tests {
         }
         assert_eq!(
             p.judge(&goal("push", vec![1.3, 0.75, 0.42])),
-            GoalVerdict::Accept(vec![1.3, 0.75, 0.42])
+            GoalVerdict::Accept {
+                task: 0,
+                values: vec![1.3, 0.75, 0.42]
+            }
         );
         for (values, needle) in [
             (vec![1.3, 0.75], "2 values"),
@@ -205,8 +284,46 @@ mod tests {
             }
         }
         match policy(true).judge(&goal("push", vec![5.0, 0.75, 0.42])) {
-            GoalVerdict::Clamped(v, _) => assert_eq!(v, vec![1.7, 0.75, 0.42]),
+            GoalVerdict::Clamped { values, .. } => assert_eq!(values, vec![1.7, 0.75, 0.42]),
             other => panic!("expected clamping, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn an_arm_serving_several_tasks_routes_each_goal_to_its_task_and_refuses_the_rest() {
+        let mut tasks = served(&["reach", "pick_and_place"]);
+        // A task of the object's height alone: one value, bounded as z.
+        tasks.push(ServedTask {
+            name: "lift".into(),
+            axes: vec![2],
+        });
+        let arm = policy_for(tasks, Vec::new(), false);
+        assert!(matches!(
+            arm.judge(&goal("pick_and_place", vec![1.3, 0.75, 0.6])),
+            GoalVerdict::Accept { task: 1, .. }
+        ));
+        assert!(matches!(
+            arm.judge(&goal("reach", vec![1.3, 0.75, 0.6])),
+            GoalVerdict::Accept { task: 0, .. }
+        ));
+        assert_eq!(
+            arm.judge(&goal("lift", vec![0.6])),
+            GoalVerdict::Accept {
+                task: 2,
+                values: vec![0.6]
+            }
+        );
+        // 0.2 m is below the workspace's lowest z (0.35), though above its lowest y.
+        assert!(matches!(
+            arm.judge(&goal("lift", vec![0.2])),
+            GoalVerdict::Reject(_)
+        ));
+        // The arm is the only one: a task it does not serve is refused.
+        match arm.judge(&goal("push", vec![1.3, 0.75, 0.42])) {
+            GoalVerdict::UnknownTask(why) => {
+                assert!(why.contains("`push`") && why.contains("lift"), "{why}")
+            }
+            other => panic!("expected an unserved task, got {other:?}"),
         }
     }
 }

@@ -11,7 +11,8 @@ use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
 use pqm_core::continuous::inference::PqmInference;
 use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
-use pqm_envs::fetch::FetchTask;
+use pqm_envs::fetch::{FetchTask, ACTION_DIM};
+use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::WeightsChunk;
 use pqm_msgs::std_msgs::Header;
@@ -51,6 +52,32 @@ pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec
         .collect()
 }
 
+/// The goal space of the aimer a node serving `aimer_task` (`None`:
+/// `pqm_node`, which needs the actor only) loads of a run: of a run on one
+/// arm serving several tasks, that task's (the first for `None`); else the
+/// built-in space of that task, or of the environment's.
+pub fn served_space(
+    config: &pqm_core::continuous::ContinuousTrainConfig,
+    task: FetchTask,
+    aimer_task: Option<&str>,
+) -> std::result::Result<GoalSpace, String> {
+    if config.tasks.is_empty() {
+        return Ok(aimer_task
+            .and_then(GoalSpace::builtin)
+            .unwrap_or_else(|| task.goal_space()));
+    }
+    let names: Vec<&str> = config.tasks.iter().map(|s| s.name.as_str()).collect();
+    match aimer_task {
+        None => Ok(config.tasks[0].clone()),
+        Some(t) => config
+            .tasks
+            .iter()
+            .find(|s| s.name == t)
+            .cloned()
+            .ok_or_else(|| format!("the run serves {}, not `{t}`", names.join(", "))),
+    }
+}
+
 /// A served continuous PQM and the version of its weights.
 pub struct Model {
     /// Read through [`Model::agent`]: weights change only through this
@@ -63,6 +90,8 @@ pub struct Model {
     /// An aimer_node's task: of weights with an aimer per task, its own is
     /// the one loaded (see [`aimer_for`]).
     pub aimer_task: Option<String>,
+    /// The goal space of the loaded aimer: its goal coordinates.
+    space: GoalSpace,
 }
 
 impl Model {
@@ -72,13 +101,21 @@ impl Model {
         &self.agent
     }
 
+    /// The goal space the loaded aimer answers goals of.
+    pub fn goal_space(&self) -> &GoalSpace {
+        &self.space
+    }
+
     /// From the node's parameters: the `weights` run folder, or fresh
     /// networks; `aimer_task` for an aimer_node.
     pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
         let task = FetchTask::parse(p.str("env")).map_err(|e| anyhow!("{e}"))?;
         let weights = p.str("weights");
         let mut model = if weights.is_empty() {
-            Self::fresh(task, pqm_config(p), p.i64("seed") as u64)?
+            let space = aimer_task
+                .and_then(GoalSpace::builtin)
+                .unwrap_or_else(|| task.goal_space());
+            Self::fresh_on(task, space, pqm_config(p), p.i64("seed") as u64)?
         } else {
             Self::load(Path::new(weights), task, aimer_task)?
         };
@@ -88,11 +125,21 @@ impl Model {
 
     /// Fresh networks for `task`.
     pub fn fresh(task: FetchTask, config: ContinuousPqmConfig, seed: u64) -> Result<Self> {
+        Self::fresh_on(task, task.goal_space(), config, seed)
+    }
+
+    /// Fresh networks for the arm of `task` with an aimer of `space`.
+    pub fn fresh_on(
+        task: FetchTask,
+        space: GoalSpace,
+        config: ContinuousPqmConfig,
+        seed: u64,
+    ) -> Result<Self> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let agent = ContinuousPqm::new(
             task.obs_dim(),
-            4,
-            task.goal_indices(),
+            ACTION_DIM,
+            space.obs_indices(),
             config,
             &mut rng,
             &Device::Cpu,
@@ -102,6 +149,7 @@ impl Model {
             agent,
             version: 0,
             aimer_task: None,
+            space,
         })
     }
 
@@ -119,7 +167,9 @@ impl Model {
                 task.name()
             );
         }
-        let mut model = Self::fresh(task, config.pqm.clone(), config.seed)?;
+        let space = served_space(&config, task, aimer_task)
+            .map_err(|e| anyhow!("weights: {}: {e}", run.display()))?;
+        let mut model = Self::fresh_on(task, space, config.pqm.clone(), config.seed)?;
         let path = run.join("model").join("weights.safetensors");
         let mut map = load_tensors(&path, &Device::Cpu)?;
         if let Some(t) = aimer_task {

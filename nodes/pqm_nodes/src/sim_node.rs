@@ -18,13 +18,13 @@
 //!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
 //!   rendered view of the scene ([`crate::camera`]).
 
-use crate::goal_policy::{goal_params, judge_one, GoalPolicy};
+use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::node::{take_timeout, BadParameter, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::{anyhow, Context, Result};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM};
-use pqm_envs::{Action as EnvAction, GoalEnv};
+use pqm_envs::{Action as EnvAction, GoalEnv, GoalSpace};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::diagnostic_msgs::level;
 use pqm_msgs::msg::{Action, Goal, State, TransitionBatch};
@@ -62,6 +62,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
             ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
             ParamSpec::new("reset_on_goal", V::Boolean(true), Range::Any, "serve: a new goal starts from a fresh scene"),
+            ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "serve: the tasks whose goals the one arm of `env` takes (each answered by its own aimer_node; e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free); a goal of any other task is refused and counted; empty: the env's own task, other tasks' goals being other simulators'"),
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
             ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
@@ -338,6 +339,39 @@ impl Sim {
     }
 }
 
+/// The goal spaces the arm serves (`tasks`, or the env's own task) and the
+/// goal checks for them: the same as the aimers', so both accept, clamp or
+/// refuse the same goals. An arm of several tasks is the only one: goals of
+/// other tasks are refused; a single-task simulator leaves the other
+/// built-in tasks to other simulators.
+fn served_goals(
+    p: &crate::params::Params,
+    task: FetchTask,
+) -> Result<(Vec<GoalSpace>, GoalPolicy)> {
+    let names = p.strs("tasks");
+    let spaces: Vec<GoalSpace> = if names.is_empty() {
+        vec![task.goal_space()]
+    } else {
+        names
+            .iter()
+            .map(|n| GoalSpace::builtin(n).expect("`tasks` holds built-in names (its range)"))
+            .collect()
+    };
+    pqm_envs::goal_space::check_goal_spaces(&spaces, task.obs_dim() > 10).map_err(|e| {
+        BadParameter(format!(
+            "parameter `tasks` = {names:?} on env {}: {e}",
+            task.name()
+        ))
+    })?;
+    let served: Vec<ServedTask> = spaces.iter().map(ServedTask::of).collect();
+    let others = if names.is_empty() {
+        GoalPolicy::builtin_others(&served)
+    } else {
+        Vec::new()
+    };
+    Ok((spaces, GoalPolicy::from_params(p, served, others)))
+}
+
 fn sim_time(env: &FetchEnv) -> Time {
     Time::from_nanos((env.time() * 1e9) as u64)
 }
@@ -347,10 +381,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let env_name = p.str("env").to_string();
     let task = FetchTask::parse(&env_name).map_err(|e| anyhow!("{e}"))?;
-    let task_name = task_of_env(&env_name);
-    // Serving: the same goal checks as the aimers, so both accept, clamp or
-    // refuse the same goals.
-    let goals = GoalPolicy::from_params(&p, &task_name, task.goal_indices().len());
+    let (spaces, goals) = served_goals(&p, task)?;
+    let task_name = spaces[0].name.clone();
     let assets =
         find_assets((!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))))
             .map_err(|e| anyhow!("{e}"))?;
@@ -367,8 +399,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
         .into());
     }
     let grasped = p.f64("grasped_start_share");
+    if spaces.len() > 1 && training {
+        return Err(BadParameter(
+            "parameter `tasks`: an arm serving several tasks needs mode:=serve (training runs one task per simulator)".into(),
+        )
+        .into());
+    }
+    let first_space = spaces[0].clone();
     let new_env = || -> Result<FetchEnv> {
-        let mut env = FetchEnv::new(task, &assets).map_err(|e| anyhow!("{e}"))?;
+        let mut env = FetchEnv::with_goal_space(task, first_space.clone(), &assets)
+            .map_err(|e| anyhow!("{e}"))?;
         env.set_grasped_start_share(grasped)
             .map_err(|e| anyhow!("{e}"))?;
         Ok(env)
@@ -447,9 +487,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
         return Ok(());
     }
 
-    let mut user_goal: Option<Vec<f32>> = None;
+    let mut user_goal: Option<(usize, Vec<f32>)> = None;
     // Serving: a goal that replaced the one being pursued, pursued next.
-    let mut next_goal: Option<Vec<f32>> = None;
+    let mut next_goal: Option<(usize, Vec<f32>)> = None;
     'episodes: while node.running() && (max_episodes == 0 || sim.count < max_episodes) {
         // Start an episode.
         let (state, goal): (Vec<f32>, Vec<f32>) = if training {
@@ -478,13 +518,21 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     }
                 }
             };
+            let (k, g) = g;
+            if env.goal_space().name != spaces[k].name {
+                env.set_goal_space(spaces[k].clone())
+                    .map_err(|e| anyhow!("{e}"))?;
+                sim.indices = spaces[k].obs_indices();
+                sim.task_name = spaces[k].name.clone();
+            }
             if p.bool("reset_on_goal") || sim.count == 0 {
                 env.reset(&mut rng);
             }
             let mut s = env.state();
-            s.goal = g.iter().map(|&x| f64::from(x)).collect();
+            let values: Vec<f64> = g.iter().map(|&x| f64::from(x)).collect();
+            s.goal = spaces[k].point_of(&values, env.goal()).to_vec();
             let now = env.set_state(&s).map_err(|e| anyhow!("{e}"))?;
-            user_goal = Some(g.clone());
+            user_goal = Some((k, g.clone()));
             (now.observation.iter().map(|&x| x as f32).collect(), g)
         };
         let mut ep = sim.begin(&env, state, goal);
