@@ -2,7 +2,8 @@
 aimer_node:
   ros__parameters:
     env: fetch-reach          # string, a Fetch task name: sets the state size
-    task: reach               # string, reach | push | slide | pick_and_place: the goals it answers
+    task: reach               # string: the task whose goals it answers: reach | push | slide | pick_and_place, or one of task_file (a one-arm run without its aimer: the run's metric and a fresh aimer, awaiting a trainer_node new_task's weights)
+    task_file: ""             # string: YAML task definitions (params/tasks.yaml) that task may name
     weights: ""               # string: run folder ("" = fresh, updated from pqm/weights)
     hidden: [512, 512, 512]   # integer[]: critic/actor hidden layers (fresh networks)
     aimer_hidden: [256, 256, 256]  # integer[]: aimer hidden layers (fresh networks)

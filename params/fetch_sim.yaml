@@ -14,7 +14,8 @@ fetch_sim:
     seed: 1                   # integer, 0..: seed of resets and goals
     policy: external          # string, external (pqm/action) | random | zero (no policy node)
     reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
-    tasks: []                 # string array of reach|push|slide|pick_and_place: serve, one arm of `env` taking the goals of these tasks (one aimer_node each; others refused and counted); []: the env's own task
+    tasks: []                 # string array: the tasks the one arm of `env` takes goals of, by name (built-in reach|push|slide|pick_and_place, or task_file's); serve: one aimer_node each, others refused and counted; training: one task; []: the env's own task
+    task_file: ""             # string: YAML task definitions (params/tasks.yaml) that `tasks` may name
     sim_id: ""                # string: identity on transitions (default: node name and pid)
     stats_file: ""            # string: CSV of finished episodes ("" = none)
     lanes: 1                  # integer, 1..16: lockstep training: episodes side by side, each on its own simulation (one lane's DDS round trip overlaps another's physics); >1 needs mode training, clock_mode lockstep, policy external

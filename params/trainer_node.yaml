@@ -15,6 +15,9 @@ trainer_node:
     checkpoint_period_s: 30.0 # double, 0.1..86400: seconds between checkpoints
     episode_len: 50           # integer: steps per episode of the feeding simulators
     tasks: []                 # string[], each of reach | push | slide | pick_and_place: further tasks with their own aimer and replay (their sims: env fetch-<task>, the same state layout as env)
+    new_task: ""              # string: a new task on the one arm of init_weights (built-in or of task_file): only its aimer trains, on the frozen metric and actor, from transitions naming it (fetch_sim tasks:=[NAME]); "" = train everything
+    init_weights: ""          # string: with new_task, the one-arm run folder (pqm train --tasks) to start from
+    task_file: ""             # string: YAML task definitions (params/tasks.yaml) that new_task may name
     moved_share: 0.0          # double, 0..1: share of each batch from episodes whose object moved (0 = uniform, the paper; push: 0.5)
     moved_min_motion: 0.05    # double, 0..10: metres an episode's object must move to count as moved
     # The runner's scheduling settings (every node):

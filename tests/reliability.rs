@@ -385,6 +385,7 @@ fn batch(sim: &str, seq: u64, t: usize) -> TransitionBatch {
         seq,
         episode: seq,
         env: "fetch-reach".into(),
+        task: String::new(),
         state_dim: d as u32,
         action_dim: 4,
         states: (0..(t + 1) * d).map(|i| (i % 7) as f32 * 0.1).collect(),

@@ -1079,3 +1079,156 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
     );
     assert!(log.contains("unknown task `pick_and_place`"), "{log}");
 }
+
+/// A small one-arm run of reach and push (one epoch of tiny networks),
+/// written to `dir` as `pqm train --tasks reach,push` would.
+fn tiny_one_arm_run(dir: &Path) {
+    use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+    let assets = find_assets(None).expect("run ./scripts/setup.sh");
+    let factory: pqm_core::continuous::trainer::EnvFactory = Box::new(move |space| {
+        let space = space.expect("a lane per task").clone();
+        let env = FetchEnv::with_goal_space(FetchTask::PickAndPlace, space, &assets)?;
+        Ok(Box::new(env) as Box<dyn pqm_envs::GoalEnv>)
+    });
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", pqm_core::Algo::Pqm, 5, 1);
+    c.tasks = ["reach", "push"]
+        .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
+        .to_vec();
+    (
+        c.cycles_per_epoch,
+        c.episodes_per_cycle,
+        c.opt_steps_per_cycle,
+        c.test_episodes,
+    ) = (2, 1, 4, 1);
+    c.pqm.hidden = vec![32];
+    c.pqm.aimer_hidden = vec![32];
+    let mut t = ContinuousTrainer::new(c, &factory, &candle_core::Device::Cpu).unwrap();
+    t.run_epoch().unwrap();
+    t.save(dir).unwrap();
+}
+
+/// A new task online (issue: one arm, one metric, every task): `lift`,
+/// defined only in params/tasks.yaml, goes live beside a one-arm run of
+/// reach and push. Its simulator's transitions name it; trainer_node
+/// `new_task:=lift` trains its aimer alone on the run's frozen metric and
+/// actor (critic, actor, their targets, the state normaliser and the other
+/// aimers stay bit-identical); the lift aimer_node starts from the run's
+/// metric with a fresh aimer and swaps in the trainer's weights.
+#[test]
+fn a_new_task_learns_its_aimer_online_on_a_frozen_metric() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 94;
+    let init = d.join("init");
+    tiny_one_arm_run(&init);
+    let tasks_file = format!("task_file:={ROOT}/params/tasks.yaml");
+    let init_arg = format!("init_weights:={}", init.display());
+    let weights_arg = format!("weights:={}", init.display());
+    let ckpt = d.join("trainer");
+    let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
+    let arm = ["-p", "env:=fetch-pick-and-place"];
+    let mut trainer_args = vec![
+        "-p",
+        "new_task:=lift",
+        "-p",
+        &init_arg,
+        "-p",
+        &tasks_file,
+        "-p",
+        &ckpt_arg,
+        "-p",
+        "opt_steps_per_episode:=5",
+        "-p",
+        "publish_period_s:=0.3",
+        "-p",
+        "batch_size:=32",
+    ];
+    trainer_args.extend(arm);
+    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
+    let mut aimer_args = vec!["-p", "task:=lift", "-p", &tasks_file, "-p", &weights_arg];
+    aimer_args.extend(arm);
+    let mut aimer = Proc::start(AIMER, domain, d, "aimer_lift", &aimer_args);
+    std::thread::sleep(Duration::from_secs(2));
+    let mut sim_args = vec![
+        "-p",
+        "tasks:=[lift]",
+        "-p",
+        &tasks_file,
+        "-p",
+        "policy:=random",
+        "-p",
+        "clock_mode:=realtime",
+        "-p",
+        "rate_hz:=500.0",
+        "-p",
+        "max_episodes:=6",
+        "-p",
+        "test_every:=0",
+    ];
+    sim_args.extend(arm);
+    let mut sim = Proc::start(SIM, domain, d, "sim", &sim_args);
+    let status = sim.wait(Duration::from_secs(120));
+    assert_eq!(status.map(|s| s.success()), Some(true), "{}", sim.log());
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(trainer.stop().map(|s| s.success()), Some(true));
+    let log = trainer.log();
+    assert!(
+        log.contains("received=6") && log.contains("lost=0"),
+        "{log}"
+    );
+    assert!(log.contains("opt_steps=30"), "6 episodes x 5 steps: {log}");
+    let alog = aimer.log();
+    aimer.stop();
+    assert!(
+        alog.contains("a new task") && alog.contains("weights swapped"),
+        "{alog}"
+    );
+    // The metric, the actor and the other tasks' aimers are the run's, bit
+    // for bit; the new aimer and its goal normaliser are there, trained.
+    let load = |run: &Path| {
+        pqm_core::checkpoint::load_tensors(
+            &run.join("model/weights.safetensors"),
+            &candle_core::Device::Cpu,
+        )
+        .unwrap()
+    };
+    let (before, after) = (load(&init), load(&ckpt));
+    let bits = |m: &pqm_core::checkpoint::TensorMap, k: &str| -> Vec<u64> {
+        let t = m[k].to_dtype(candle_core::DType::F64).unwrap();
+        t.flatten_all()
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect()
+    };
+    let mut shared = 0;
+    for k in before.keys() {
+        assert_eq!(bits(&before, k), bits(&after, k), "{k} changed");
+        shared += 1;
+    }
+    assert!(before.contains_key("critic.0.weight") && before.contains_key("aimer@push.0.weight"));
+    assert!(shared > 20, "{shared} tensors compared");
+    let count = bits(&after, "goal_norm@lift.count");
+    assert_eq!(
+        f64::from_bits(count[0]),
+        6.0 * 51.0 + 6.0,
+        "6 episodes' goals observed"
+    );
+    let config = pqm_core::continuous::trainer::read_run_config(&ckpt).unwrap();
+    let names: Vec<&str> = config.tasks.iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["reach", "push", "lift"]);
+    // A bad start: new_task without the run it learns on.
+    let mut bad = Proc::start(
+        TRAINER,
+        domain,
+        d,
+        "bad",
+        &["-p", "new_task:=lift", arm[0], arm[1]],
+    );
+    let status = bad.wait(Duration::from_secs(30)).expect("exits");
+    assert_eq!(status.code(), Some(2), "{}", bad.log());
+    assert!(bad.log().contains("init_weights"), "{}", bad.log());
+}

@@ -7,6 +7,9 @@ uint64 seq
 uint64 episode
 # Environment name (fetch-reach, fetch-push, ...) and sizes.
 string env
+# The task whose goal the episode pursued, when the simulator's arm serves
+# tasks by name (`tasks`); empty: the environment's own task.
+string task
 uint32 state_dim
 uint32 action_dim
 # (T + 1) * state_dim states, T * action_dim actions, the episode's goal.

@@ -297,6 +297,7 @@ pub mod msg {
             seq: u64,
             episode: u64,
             env: String,
+            task: String,
             state_dim: u32,
             action_dim: u32,
             states: Vec<f32>,

@@ -6,7 +6,7 @@
 //! task's goals) or, for a state that names none, at the newest goal; a
 //! new goal is answered at once for the newest state that names none.
 
-use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask, TASKS};
+use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
@@ -26,8 +26,14 @@ pub fn spec() -> NodeSpec {
     params.push(ParamSpec::new(
         "task",
         V::String("reach".into()),
-        Range::OneOf(&TASKS),
-        "the task whose goals this aimer answers",
+        Range::Any,
+        "the task whose goals this aimer answers: built-in (reach, push, slide, pick_and_place) or defined in task_file; of a one-arm run (`pqm train --tasks`) without an aimer for it, the run's metric and a fresh aimer, awaiting a trainer_node new_task's weights",
+    ));
+    params.push(ParamSpec::new(
+        "task_file",
+        V::String(String::new()),
+        Range::Any,
+        "YAML task definitions (params/tasks.yaml) that `task` may name",
     ));
     params.extend(goal_params());
     NodeSpec {
@@ -128,7 +134,18 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut model = Model::from_params(&p, Some(p.str("task")))?;
     let (d, _, _) = model.agent().dims();
     let own = vec![ServedTask::of(model.goal_space())];
-    let others = GoalPolicy::builtin_others(&own);
+    let mut others = GoalPolicy::builtin_others(&own);
+    if !p.str("task_file").is_empty() {
+        // The file's tasks are other aimers' too (read at start-up above).
+        let text = std::fs::read_to_string(p.str("task_file"))?;
+        let defined = pqm_envs::goal_space::parse_goal_spaces(&text, true)?;
+        others.extend(
+            defined
+                .into_iter()
+                .map(|s| s.name)
+                .filter(|n| *n != own[0].name),
+        );
+    }
     let policy = GoalPolicy::from_params(&p, own, others);
     let task_name = model.goal_space().name.clone();
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;

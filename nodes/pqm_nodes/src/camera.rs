@@ -79,7 +79,6 @@ impl Camera {
         std::thread::Builder::new()
             .name("camera".into())
             .spawn(move || {
-                crate::scheduling::run_in_background();
                 if !cpus.is_empty() {
                     if let Err(e) =
                         crate::scheduling::pin_current_thread_for("camera_cpu_affinity", &cpus)
@@ -88,8 +87,12 @@ impl Camera {
                         return;
                     }
                 }
+                // Set up at normal priority (start-up waits for it: as an
+                // idle-class thread it could wait for idle CPUs for
+                // minutes on a busy machine), then render in the background.
                 let mut renderer = match FetchRenderer::new(task, &assets, width, height, &choice) {
                     Ok(r) => {
+                        crate::scheduling::run_in_background();
                         let _ = ready_tx.send(Ok(()));
                         r
                     }

@@ -108,18 +108,67 @@ impl Model {
 
     /// From the node's parameters: the `weights` run folder, or fresh
     /// networks; `aimer_task` for an aimer_node.
+    ///
+    /// An aimer_node's task may be one the run has no aimer for (a task of
+    /// `task_file`, learned online by a trainer_node `new_task`): it then
+    /// starts with the run's metric and actor and a fresh aimer, at version
+    /// 0, so the trainer's first weights replace it.
     pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
         let task = FetchTask::parse(p.str("env")).map_err(|e| anyhow!("{e}"))?;
         let weights = p.str("weights");
+        let own_space = || -> Result<GoalSpace> {
+            match aimer_task {
+                Some(t) => Ok(crate::sim_node::resolve_spaces(
+                    &[t.to_string()],
+                    p.str("task_file"),
+                    task.obs_dim() > 10,
+                )?
+                .remove(0)),
+                None => Ok(task.goal_space()),
+            }
+        };
         let mut model = if weights.is_empty() {
-            let space = aimer_task
-                .and_then(GoalSpace::builtin)
-                .unwrap_or_else(|| task.goal_space());
-            Self::fresh_on(task, space, pqm_config(p), p.i64("seed") as u64)?
+            Self::fresh_on(task, own_space()?, pqm_config(p), p.i64("seed") as u64)?
         } else {
-            Self::load(Path::new(weights), task, aimer_task)?
+            let run = Path::new(weights);
+            let config = pqm_core::continuous::trainer::read_run_config(run)
+                .map_err(|e| anyhow!("weights: {e}"))?;
+            let new = aimer_task
+                .filter(|t| !config.tasks.is_empty() && !config.tasks.iter().any(|s| s.name == *t));
+            match new {
+                Some(_) => Self::with_new_aimer(run, &config, task, own_space()?)?,
+                None => Self::load(run, task, aimer_task)?,
+            }
         };
         model.aimer_task = aimer_task.map(str::to_string);
+        Ok(model)
+    }
+
+    /// The metric and actor of the one-arm run `run` with a fresh aimer of
+    /// `space` (a task the run has none for), at version 0.
+    fn with_new_aimer(
+        run: &Path,
+        config: &pqm_core::continuous::ContinuousTrainConfig,
+        task: FetchTask,
+        space: GoalSpace,
+    ) -> Result<Self> {
+        if config.env != task.name() {
+            anyhow::bail!(
+                "weights: {} is an arm of {}, this node runs {}",
+                run.display(),
+                config.env,
+                task.name()
+            );
+        }
+        let mut model = Self::fresh_on(task, space, config.pqm.clone(), config.seed)?;
+        let path = run.join("model").join("weights.safetensors");
+        let map = load_tensors(&path, &Device::Cpu)?;
+        model
+            .agent
+            .load_shared(&map)
+            .map_err(|e| anyhow!("weights: {}: {e}", path.display()))?;
+        model.fast = model.agent.inference();
+        tracing::info!(target: "pqm", run = %run.display(), task = %model.space.name, "a new task: the run's metric and actor, a fresh aimer (awaiting the trainer's weights)");
         Ok(model)
     }
 

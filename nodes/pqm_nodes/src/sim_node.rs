@@ -62,7 +62,8 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
             ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
             ParamSpec::new("reset_on_goal", V::Boolean(true), Range::Any, "serve: a new goal starts from a fresh scene"),
-            ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "serve: the tasks whose goals the one arm of `env` takes (each answered by its own aimer_node; e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free); a goal of any other task is refused and counted; empty: the env's own task, other tasks' goals being other simulators'"),
+            ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::Any, "the tasks whose goals the one arm of `env` takes, by name: built-in (reach, push, slide, pick_and_place) or defined in task_file; serve: each answered by its own aimer_node (e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free), a goal of any other task refused and counted; training: one task, whose goals it draws (its transitions name it); empty: the env's own task, other tasks' goals being other simulators'"),
+            ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML list of task definitions (name, coordinates, region, tolerance: params/tasks.yaml) that `tasks` may name beside the built-in ones"),
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
             ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
@@ -108,6 +109,9 @@ struct Sim {
     training: bool,
     env_name: String,
     task_name: String,
+    /// Whether the arm serves tasks by name (`tasks`): transitions name
+    /// the episode's task.
+    named_tasks: bool,
     sim_id: String,
     episode_len: u32,
     test_every: u64,
@@ -283,6 +287,11 @@ impl Sim {
                 seq: self.seq,
                 episode: ep.id,
                 env: self.env_name.clone(),
+                task: if self.named_tasks {
+                    self.task_name.clone()
+                } else {
+                    String::new()
+                },
                 state_dim: ep.state.len() as u32,
                 action_dim: ACTION_DIM as u32,
                 states: std::mem::take(&mut ep.states),
@@ -352,10 +361,7 @@ fn served_goals(
     let spaces: Vec<GoalSpace> = if names.is_empty() {
         vec![task.goal_space()]
     } else {
-        names
-            .iter()
-            .map(|n| GoalSpace::builtin(n).expect("`tasks` holds built-in names (its range)"))
-            .collect()
+        resolve_spaces(names, p.str("task_file"), task.obs_dim() > 10)?
     };
     pqm_envs::goal_space::check_goal_spaces(&spaces, task.obs_dim() > 10).map_err(|e| {
         BadParameter(format!(
@@ -370,6 +376,49 @@ fn served_goals(
         Vec::new()
     };
     Ok((spaces, GoalPolicy::from_params(p, served, others)))
+}
+
+/// The goal spaces `names` name: those of the task file (`task_file`, may
+/// be empty), else the built-in ones; an unknown name, or a bad file, stops
+/// start-up naming the parameter.
+pub fn resolve_spaces(
+    names: &[String],
+    task_file: &str,
+    has_object: bool,
+) -> Result<Vec<GoalSpace>> {
+    let defined = if task_file.is_empty() {
+        Vec::new()
+    } else {
+        let text = std::fs::read_to_string(task_file).map_err(|e| {
+            BadParameter(format!(
+                "parameter `task_file` = {task_file}: cannot read it: {e}"
+            ))
+        })?;
+        pqm_envs::goal_space::parse_goal_spaces(&text, has_object)
+            .map_err(|e| BadParameter(format!("parameter `task_file` = {task_file}: {e}")))?
+    };
+    names
+        .iter()
+        .map(|n| {
+            defined
+                .iter()
+                .find(|s| &s.name == n)
+                .cloned()
+                .or_else(|| GoalSpace::builtin(n))
+                .ok_or_else(|| {
+                    let known: Vec<&str> = GoalSpace::BUILTIN
+                        .iter()
+                        .copied()
+                        .chain(defined.iter().map(|s| s.name.as_str()))
+                        .collect();
+                    BadParameter(format!(
+                        "parameter `tasks`: unknown task `{n}` (known: {}; others are defined in task_file)",
+                        known.join(", ")
+                    ))
+                    .into()
+                })
+        })
+        .collect()
 }
 
 fn sim_time(env: &FetchEnv) -> Time {
@@ -442,6 +491,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         training,
         env_name: env_name.clone(),
         task_name: task_name.clone(),
+        named_tasks: !p.strs("tasks").is_empty(),
         sim_id: sim_id.clone(),
         episode_len: p.i64("episode_len") as u32,
         test_every: p.i64("test_every") as u64,

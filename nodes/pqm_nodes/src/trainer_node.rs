@@ -26,7 +26,8 @@ use crate::topics;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use pqm_core::checkpoint::{
-    load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
+    load_tensors, load_tensors_with_metadata, save_tensors, save_tensors_with_metadata,
+    write_atomic,
 };
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
@@ -59,6 +60,9 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("moved_share", V::Double(0.0), Range::Double(0.0, 1.0), "share of each batch drawn from episodes whose object moved more than moved_min_motion (0: uniform, as the paper; push: 0.5, see docs/RESULTS.md)"),
         ParamSpec::new("moved_min_motion", V::Double(0.05), Range::Double(0.0, 10.0), "metres an episode's object must move to count for moved_share"),
         ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
+        ParamSpec::new("new_task", V::String(String::new()), Range::Any, "a new task on the one arm of `init_weights` (a run of several tasks, `pqm train --tasks`): built-in or defined in task_file; only its aimer is trained, on the run's frozen metric and actor (critic, actor, their targets, the state normaliser and the other aimers never change), from the transitions that name it (fetch_sim tasks:=[NAME]); empty: train everything"),
+        ParamSpec::new("init_weights", V::String(String::new()), Range::Any, "with new_task: the run folder whose metric, actor and aimers the trainer starts from"),
+        ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML task definitions (params/tasks.yaml) that new_task may name"),
     ]);
     NodeSpec {
         name: "trainer_node",
@@ -179,6 +183,10 @@ const RESUME_PREVIOUS: &str = "resume.previous.safetensors";
 struct TaskReplay {
     /// The simulators' `env` (`fetch-push`).
     env: String,
+    /// The task the transitions name (`new_task`), or empty: the env's own.
+    task: String,
+    /// The agent's aimer for these episodes.
+    aimer: usize,
     buffer: ReplayBuffer,
 }
 
@@ -199,6 +207,8 @@ pub fn env_of_task(task: &str) -> String {
 
 struct Trainer {
     config: ContinuousTrainConfig,
+    /// `new_task`: only that task's aimer trains; the metric is frozen.
+    frozen_metric: bool,
     agent: ContinuousPqm,
     /// The env's own task first, then `tasks`.
     tasks: Vec<TaskReplay>,
@@ -305,6 +315,7 @@ impl Trainer {
         if meta.config.pqm != self.config.pqm
             || meta.config.env != self.config.env
             || meta.config.extra_tasks != self.config.extra_tasks
+            || meta.config.tasks != self.config.tasks
         {
             anyhow::bail!(
                 "{}: checkpoint is for {} (further tasks {:?}) with {:?}, parameters say {} (tasks {:?}) with {:?}",
@@ -353,6 +364,126 @@ fn report(health: &Health, t: &Trainer) {
     }
 }
 
+/// "fetch-push, fetch-pick-and-place task `lift`": what a trainer's lanes take.
+fn lanes_text(envs: &[String], names: &[String]) -> String {
+    envs.iter()
+        .zip(names)
+        .map(|(e, t)| {
+            if t.is_empty() {
+                e.clone()
+            } else {
+                format!("{e} task `{t}`")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The learner and replay lanes of a trainer of every network: the env's
+/// own task, then `tasks` (tasks of the same state layout and goal
+/// coordinates), each with its aimer.
+fn all_task_learner(
+    config: &ContinuousTrainConfig,
+    task: FetchTask,
+    shape: ReplayShape,
+    rng: &mut ChaCha8Rng,
+) -> Result<(ContinuousPqm, Vec<TaskReplay>)> {
+    let env = config.env.clone();
+    let mut agent = ContinuousPqm::new(
+        shape.state_dim,
+        shape.action_dim,
+        task.goal_indices(),
+        config.pqm.clone(),
+        rng,
+        &Device::Cpu,
+    )?;
+    // Named aimers: an aimer_node of another task refuses these weights.
+    agent.name_task(&crate::sim_node::task_of_env(&env));
+    let replay = |env: &str, aimer: usize| TaskReplay {
+        env: env.to_string(),
+        task: String::new(),
+        aimer,
+        buffer: config.replay_buffer(shape, task.goal_indices()),
+    };
+    let mut tasks = vec![replay(&env, 0)];
+    for extra in &config.extra_tasks {
+        let other = FetchTask::parse(&env_of_task(extra)).map_err(|e| anyhow!("{e}"))?;
+        if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
+            anyhow::bail!(
+                "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
+                other.obs_dim(),
+                other.goal_indices(),
+                task.obs_dim(),
+                task.goal_indices()
+            );
+        }
+        if tasks.iter().any(|t| t.env == other.name()) {
+            anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
+        }
+        let k = agent.add_aimer(extra, rng)?;
+        tasks.push(replay(other.name(), k));
+    }
+    Ok((agent, tasks))
+}
+
+/// The learner of `new_task`: the one-arm run `init_weights` (its
+/// configuration, metric, actor and aimers) with an aimer added for the
+/// new task, and one replay lane, for the transitions that name it.
+fn new_task_learner(
+    p: &crate::params::Params,
+    shape: ReplayShape,
+    rng: &mut ChaCha8Rng,
+) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<TaskReplay>)> {
+    let bad = |msg: String| anyhow::Error::from(crate::node::BadParameter(msg));
+    let (name, init) = (p.str("new_task"), p.str("init_weights"));
+    if init.is_empty() {
+        return Err(bad(format!("parameter `new_task` = {name} needs `init_weights`: the run whose frozen metric the new aimer learns on")));
+    }
+    let run = Path::new(init);
+    let mut config = pqm_core::continuous::trainer::read_run_config(run)
+        .map_err(|e| bad(format!("parameter `init_weights` = {init}: {e}")))?;
+    if config.tasks.is_empty() || config.env != p.str("env") {
+        return Err(bad(format!(
+            "parameter `init_weights` = {init}: a run of one arm serving several tasks on env {} is needed (`pqm train --tasks`); it is a run of {}",
+            p.str("env"),
+            config.env
+        )));
+    }
+    let space =
+        crate::sim_node::resolve_spaces(&[name.to_string()], p.str("task_file"), true)?.remove(0);
+    if config.tasks.iter().any(|t| t.name == space.name) {
+        return Err(bad(format!(
+            "parameter `new_task` = {name}: run {init} has an aimer for it already"
+        )));
+    }
+    config.tasks.push(space.clone());
+    config.pqm.batch_size = p.i64("batch_size") as usize;
+    config.buffer_size = p.i64("buffer_size") as usize;
+    let shape = ReplayShape {
+        state_dim: shape.state_dim,
+        goal_dim: space.coordinates.len(),
+        ..shape
+    };
+    let mut agent =
+        pqm_core::continuous::trainer::build_multitask_pqm(&config, shape, rng, &Device::Cpu)?;
+    let path = run.join("model").join("weights.safetensors");
+    let map = load_tensors(&path, &Device::Cpu)?;
+    let refused = |e: String| anyhow!("init_weights {}: {e}", path.display());
+    agent.load_shared(&map).map_err(refused)?;
+    for (k, t) in config.tasks[..config.tasks.len() - 1].iter().enumerate() {
+        let own = pqm_core::continuous::pqm::aimer_for(&map, &t.name).map_err(refused)?;
+        agent.load_task_aimer(k, &own).map_err(refused)?;
+    }
+    let aimer = agent.task_index(&space.name).expect("added above");
+    let lane = TaskReplay {
+        env: config.env.clone(),
+        task: space.name.clone(),
+        aimer,
+        buffer: config.replay_buffer(shape, space.obs_indices()),
+    };
+    Ok((config, agent, vec![lane]))
+}
+
 /// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
@@ -373,41 +504,21 @@ pub fn run(mut node: RosNode) -> Result<()> {
     };
     config.extra_tasks = p.strs("tasks").to_vec();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut agent = ContinuousPqm::new(
-        shape.state_dim,
-        shape.action_dim,
-        task.goal_indices(),
-        config.pqm.clone(),
-        &mut rng,
-        &Device::Cpu,
-    )?;
-    // Named aimers: an aimer_node of another task refuses these weights.
-    agent.name_task(&crate::sim_node::task_of_env(&env));
-    let replay = |env: &str| TaskReplay {
-        env: env.to_string(),
-        buffer: config.replay_buffer(shape, task.goal_indices()),
+    let frozen_metric = !p.str("new_task").is_empty();
+    let (config, agent, tasks) = if frozen_metric {
+        new_task_learner(&p, shape, &mut rng)?
+    } else {
+        let (agent, tasks) = all_task_learner(&config, task, shape, &mut rng)?;
+        (config, agent, tasks)
     };
-    let mut tasks = vec![replay(&env)];
-    for extra in &config.extra_tasks {
-        let other = FetchTask::parse(&env_of_task(extra)).map_err(|e| anyhow!("{e}"))?;
-        if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
-            anyhow::bail!(
-                "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
-                other.obs_dim(),
-                other.goal_indices(),
-                task.obs_dim(),
-                task.goal_indices()
-            );
-        }
-        if tasks.iter().any(|t| t.env == other.name()) {
-            anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
-        }
-        agent.add_aimer(extra, &mut rng)?;
-        tasks.push(replay(other.name()));
-    }
+    let shape = ReplayShape {
+        goal_dim: tasks[0].buffer.shape().goal_dim,
+        ..shape
+    };
     let dir = PathBuf::from(p.str("checkpoint_dir"));
     let mut t = Trainer {
         config,
+        frozen_metric,
         agent,
         tasks,
         rng,
@@ -434,7 +545,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut owed = 0u64;
     let mut published_at = u64::MAX;
     let envs: Vec<String> = t.tasks.iter().map(|r| r.env.clone()).collect();
-    tracing::info!(target: "pqm", envs = ?envs, dir = %dir.display(), "training");
+    let names: Vec<String> = t.tasks.iter().map(|r| r.task.clone()).collect();
+    tracing::info!(target: "pqm", envs = ?envs, tasks = ?names, frozen_metric, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
         let wait = if owed > 0 {
@@ -445,16 +557,20 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let mut first = take_timeout(&trans_sub, wait);
         while let Some(r) = first.take().or_else(|| trans_sub.take().transpose()) {
             match r {
-                Ok((b, _)) => match envs
-                    .iter()
-                    .position(|e| *e == b.env)
+                Ok((b, _)) => match (0..envs.len())
+                    .position(|k| envs[k] == b.env && names[k] == b.task)
                     .ok_or_else(|| {
                         format!(
-                            "batch {} from {} is for {}, this trainer trains {}",
+                            "batch {} from {} is for {}{}, this trainer trains {}",
                             b.seq,
                             b.sim_id,
                             b.env,
-                            envs.join(", ")
+                            if b.task.is_empty() {
+                                String::new()
+                            } else {
+                                format!(" task `{}`", b.task)
+                            },
+                            lanes_text(&envs, &names)
                         )
                     })
                     .and_then(|k| check_batch(&b, &envs[k], shape).map(|()| k))
@@ -475,10 +591,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             goal: b.goal,
                         };
                         t.tasks[k].buffer.push(&ep);
-                        t.agent.observe(&ep);
+                        let aimer = t.tasks[k].aimer;
+                        if t.frozen_metric {
+                            t.agent.observe_goals(aimer, &ep)?;
+                        } else {
+                            t.agent.observe(&ep);
+                        }
                         t.episodes += 1;
                         owed += per_episode;
-                        if t.episodes.is_multiple_of(per_cycle) {
+                        if t.episodes.is_multiple_of(per_cycle) && !t.frozen_metric {
                             t.agent.update_targets()?;
                         }
                     }
@@ -501,7 +622,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
             let Some(&k) = ready.get(t.opt_steps as usize % ready.len().max(1)) else {
                 break;
             };
-            t.agent.train_task_step(k, &t.tasks[k].buffer, &mut t.rng)?;
+            let (aimer, buffer) = (t.tasks[k].aimer, &t.tasks[k].buffer);
+            if t.frozen_metric {
+                t.agent.train_aimer_step(aimer, buffer, &mut t.rng)?;
+            } else {
+                t.agent.train_task_step(aimer, buffer, &mut t.rng)?;
+            }
             t.opt_steps += 1;
         }
         owed -= slice;
@@ -571,6 +697,7 @@ mod tests {
         let good = TransitionBatch {
             sim_id: "s".into(),
             env: "fetch-reach".into(),
+            task: String::new(),
             state_dim: 2,
             action_dim: 1,
             states: vec![0.0; 6],

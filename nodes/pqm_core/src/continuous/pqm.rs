@@ -376,6 +376,62 @@ impl ContinuousPqm {
         Ok(())
     }
 
+    /// One optimisation step of task `k`'s aimer alone on that task's
+    /// replay: critic, actor, their targets and the other aimers do not
+    /// move (a new task learned on a frozen metric). Returns its loss.
+    pub fn train_aimer_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<f32> {
+        self.check_task(k)?;
+        self.aimer_step(k, buffer, rng)
+    }
+
+    /// Updates task `k`'s goal normaliser alone with an episode of that
+    /// task (the state normaliser, an input of the frozen metric, stays).
+    pub fn observe_goals(&mut self, k: usize, episode: &Episode) -> Result<()> {
+        self.check_task(k)?;
+        let d = self.state_dim;
+        let (indices, norm) = match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
+            Some(g) => (g.indices.clone(), &mut g.norm),
+            None => (self.goal_indices.clone(), &mut self.goal_norm),
+        };
+        let goals: Vec<f32> = episode
+            .states
+            .chunks_exact(d)
+            .flat_map(|s| indices.iter().map(move |&i| s[i]))
+            .chain(episode.goal.iter().copied())
+            .collect();
+        norm.update(&goals);
+        Ok(())
+    }
+
+    /// Takes the task-agnostic part of `map` (critic, actor, their target
+    /// networks, the state normaliser), leaving every aimer and goal
+    /// normaliser; nothing changes on error.
+    pub fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        let mut state_norm = self.state_norm.clone();
+        load_normalizer(map, "state_norm", &mut state_norm)?;
+        load_all(
+            map,
+            &[
+                (&self.critic, "critic"),
+                (&self.actor, "actor"),
+                (&self.critic_target, "critic_target"),
+                (&self.actor_target, "actor_target"),
+            ],
+        )?;
+        self.state_norm = state_norm;
+        Ok(())
+    }
+
+    /// The index of the named task's aimer.
+    pub fn task_index(&self, task: &str) -> Option<usize> {
+        self.aimer_tasks().iter().position(|t| t == task)
+    }
+
     /// The aimer's target states for task `k` (raw units, flat).
     pub fn aim_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
         self.check_task(k)?;
