@@ -21,6 +21,16 @@ Options:
                            aimer_node per task answers its own on the one
                            metric (default checkpoint:
                            checkpoints/fetch-multitask-pqm)
+  --learn-task NAME        with --tasks: a new task goes live on the arm (one
+                           of --task-file, e.g. lift): a training fetch_sim,
+                           pqm_node and aimer in namespace /learn_NAME feed
+                           trainer_node new_task:=NAME, which trains its
+                           aimer alone on the served metric; the served arm
+                           takes NAME's goals too, answered once the
+                           trainer's weights arrive. Test episodes are
+                           logged to RUN/learn_NAME_episodes.csv
+  --task-file FILE         task definitions for --learn-task (default
+                           params/tasks.yaml)
   --weights DIR            the checkpoint run folder to serve
   --domain-id N            DDS domain (default: $ROS_DOMAIN_ID, else 0)
   --params FILE            an extra params file, applied after the defaults
@@ -50,12 +60,14 @@ Options:
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-camera_hz="" tasks="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
+camera_hz="" tasks="" learn="" task_file="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
     --serve) serve=1; shift ;;
     --tasks) tasks="$2"; shift 2 ;;
+    --learn-task) learn="$2"; shift 2 ;;
+    --task-file) task_file="$2"; shift 2 ;;
     --camera-hz) camera_hz="$2"; shift 2 ;;
     --weights) weights="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
@@ -80,10 +92,16 @@ if [ -n "$tasks" ]; then
   [ "$serve" = 1 ] || { echo "suite.sh: --tasks serves one arm (add --serve); training runs one task per simulator (--also-task)" >&2; exit 2; }
   IFS=, read -r -a served <<<"$tasks"
   for t in "${served[@]}"; do
-    case "$t" in reach|push|slide|pick_and_place) ;; *) echo "suite.sh: --tasks: unknown task $t (expected reach, push, slide, pick_and_place)" >&2; exit 2 ;; esac
+    case "$t" in reach|push|slide|pick_and_place) ;; *) echo "suite.sh: --tasks: unknown task $t (expected reach, push, slide, pick_and_place; a task of a task file goes live with --learn-task)" >&2; exit 2 ;; esac
   done
   task=fetch-pick-and-place
   weights="${weights:-$root/checkpoints/fetch-multitask-pqm}"
+fi
+if [ -n "$learn" ]; then
+  [ "${#served[@]}" -gt 0 ] || { echo "suite.sh: --learn-task goes with --serve --tasks (a new task on the one arm)" >&2; exit 2; }
+  [[ "$learn" =~ ^[A-Za-z0-9_]+$ ]] || { echo "suite.sh: --learn-task $learn: expected a task name (letters, digits, _)" >&2; exit 2; }
+  task_file="$(cd "$(dirname "${task_file:-$root/params/tasks.yaml}")" && pwd)/$(basename "${task_file:-$root/params/tasks.yaml}")"
+  [ -f "$task_file" ] || { echo "suite.sh: --task-file $task_file does not exist" >&2; exit 2; }
 fi
 short="${task#fetch-}"; short="${short//-/_}"
 bin="${PQM_BIN_DIR:-$root/target/release}"
@@ -101,7 +119,8 @@ if [ "$serve" = 1 ]; then
   set_common=(-p "env:=$task" -p "weights:=$weights")
   sim_args=(-p mode:=serve -p clock_mode:=realtime -p lanes:=1 -p "camera_hz:=${camera_hz:-10.0}")
   if [ "${#served[@]}" -gt 0 ]; then
-    list="${served[*]}"; sim_args+=(-p "tasks:=[${list// /, }]")
+    all=("${served[@]}"); [ -n "$learn" ] && all+=("$learn") && sim_args+=(-p "task_file:=$task_file")
+    list="${all[*]}"; sim_args+=(-p "tasks:=[${list// /, }]")
   fi
   # Serving holds the gripper still once the goal holds (pqm_node hold_at_goal).
   pqm_args=(-p max_target_lag_steps:=5 -p target_wait_s:=0.02 -p hold_at_goal:=true)
@@ -161,6 +180,16 @@ start pqm pqm_node -r __node:=pqm_node "${set_common[@]}" "${pqm_args[@]}"
 for s in "${served[@]:-$short}"; do
   start "aimer_$s" aimer_node -r "__node:=aimer_$s" "${set_common[@]}" -p "task:=$s"
 done
+if [ -n "$learn" ]; then
+  # The new task: its aimer on the served arm, and a training arm of its own
+  # (namespace /learn_NAME) whose transitions reach the one trainer.
+  tf=(-p "task_file:=$task_file")
+  start "aimer_$learn" aimer_node -r "__node:=aimer_$learn" "${set_common[@]}" -p "task:=$learn" "${tf[@]}"
+  start trainer trainer_node -r __node:=trainer_node -p "env:=$task" -p "new_task:=$learn" -p "init_weights:=$weights" "${tf[@]}" -p "checkpoint_dir:=$run/trainer_$learn"
+  ns=(-r "__ns:=/learn_$learn" -r pqm/transitions:=/pqm/transitions -r pqm/weights:=/pqm/weights)
+  start "learn_pqm" pqm_node "${ns[@]}" -r __node:=pqm_node "${set_common[@]}"
+  start "learn_aimer" aimer_node "${ns[@]}" -r "__node:=aimer_$learn" "${set_common[@]}" -p "task:=$learn" "${tf[@]}"
+fi
 # Further tasks: their own namespace, transitions and weights shared.
 for t in "${also[@]}"; do
   s="${t#fetch-}"; s="${s//-/_}"
@@ -170,6 +199,9 @@ for t in "${also[@]}"; do
 done
 sleep 1
 start sim fetch_sim -r __node:=fetch_sim -p "env:=$task" "${sim_args[@]}"
+if [ -n "$learn" ]; then
+  start "learn_sim" fetch_sim "${ns[@]}" -r __node:=fetch_sim -p "env:=$task" -p mode:=training -p clock_mode:=lockstep -p lanes:=1 -p camera_hz:=0.0 -p "tasks:=[$learn]" "${tf[@]}" -p test_every:=5 -p "stats_file:=$run/learn_${learn}_episodes.csv" -p "sim_id:=learn_$learn"
+fi
 for t in "${also[@]}"; do
   s="${t#fetch-}"; s="${s//-/_}"
   start "sim_$s" fetch_sim -r "__ns:=/$s" -r pqm/transitions:=/pqm/transitions -r pqm/weights:=/pqm/weights -r __node:=fetch_sim -p "env:=$t" "${sim_args[@]}" -p "sim_id:=$s"

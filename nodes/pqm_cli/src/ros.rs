@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, Args)]
 pub struct GoalArgs {
-    /// Task: reach, push, slide or pick_and_place.
+    /// Task: reach, push, slide, pick_and_place, or one the suite defines in
+    /// a task file (e.g. `lift`, `carry` of params/tasks.yaml).
     pub task: String,
     /// Target values of the task's goal coordinates (Fetch: x y z in metres).
     #[arg(allow_negative_numbers = true, num_args = 1..)]

@@ -524,7 +524,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
         rng,
         episodes: 0,
         opt_steps: 0,
-        version: 0,
+        // A new task's trainer continues the run's weights, which the
+        // nodes serving it hold as version 1: its first weights are 2.
+        version: u64::from(frozen_metric),
         seq: SeqBook::default(),
         dir: dir.clone(),
     };
