@@ -916,3 +916,96 @@ fn echo_saves_the_camera_frame_as_png_and_gif() {
     let err = fails(&["echo", "joint_states", "--save", "x.png", "--count", "1"]);
     assert!(err.contains("camera/image_raw"), "{err}");
 }
+
+#[test]
+fn bad_task_lists_and_definitions_stop_a_multi_task_run_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--env",
+            "fetch-pick-and-place",
+            "--algo",
+            "pqm",
+            "--epochs",
+            "1",
+            "--out",
+            out,
+        ];
+        args.extend(extra);
+        fails(&args)
+    };
+    let e = train(&["--tasks", "reach,teleport"]);
+    assert!(
+        e.contains("unknown task `teleport`") && e.contains("pick_and_place"),
+        "{e}"
+    );
+    let e = train(&["--tasks", "reach,reach"]);
+    assert!(e.contains("defined twice"), "{e}");
+    let file = dir.path().join("tasks.yaml");
+    std::fs::write(
+        &file,
+        "- name: lift\n  coordinates: [object_height]\n  region: {half_width: 0.1, height: table}\n",
+    )
+    .unwrap();
+    let e = train(&["--tasks", "lift", "--task-file", file.to_str().unwrap()]);
+    assert!(
+        e.contains("object_height") && e.contains("tasks.yaml"),
+        "{e}"
+    );
+    std::fs::write(
+        &file,
+        "- name: lift\n  coordinates: [object_z]\n  region: {half_width: 0.1, height: table}\n  tolerance: 0\n",
+    )
+    .unwrap();
+    let e = train(&["--tasks", "lift", "--task-file", file.to_str().unwrap()]);
+    assert!(
+        e.contains("`tolerance`") && e.contains("task `lift`"),
+        "{e}"
+    );
+    let e = fails(&[
+        "train",
+        "--env",
+        "fetch-pick-and-place",
+        "--algo",
+        "ddpg",
+        "--tasks",
+        "reach,push",
+        "--out",
+        out,
+    ]);
+    assert!(e.contains("--tasks needs --algo pqm"), "{e}");
+    let src = format!(
+        "{}/../../checkpoints/fetch-pick-and-place-pqm-epoch96",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let e = train(&[
+        "--tasks",
+        "reach,push",
+        "--transfer-from",
+        &src,
+        "--aimer-from",
+        "push",
+    ]);
+    assert!(e.contains("TASK=SOURCE_TASK"), "{e}");
+    // A single-task run has no tasks to pick from.
+    let e = fails(&[
+        "evaluate",
+        "--run",
+        &src,
+        "--task",
+        "push",
+        "--episodes",
+        "1",
+    ]);
+    assert!(
+        e.contains("--task push") && e.contains("serves one task"),
+        "{e}"
+    );
+    assert!(
+        !Path::new(out).join("model").exists(),
+        "nothing was trained"
+    );
+}

@@ -226,8 +226,10 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     );
     // Pick-and-place: goals this far above the object's start need it
     // lifted; the others can be met by pushing it along the table.
+    // (Object goals only: a reach goal's height is the gripper's.)
+    let object_goal = indices == [3, 4, 5];
     let lifted = |o: &&pqm_core::eval::EpisodeOutcome| {
-        indices.len() == 3 && o.goal[2] - o.start[indices[2]] > AIR_GOAL_M
+        object_goal && o.goal[2] - o.start[indices[2]] > AIR_GOAL_M
     };
     let air: Vec<_> = outcomes.iter().filter(lifted).collect();
     if !air.is_empty() {
