@@ -299,27 +299,7 @@ fn resolve_tasks(
         }
         None => Vec::new(),
     };
-    let spaces = names
-        .iter()
-        .map(|name| {
-            defined
-                .iter()
-                .find(|s| &s.name == name)
-                .cloned()
-                .or_else(|| pqm_envs::GoalSpace::builtin(name))
-                .with_context(|| {
-                    let mut known: Vec<String> = pqm_envs::GoalSpace::BUILTIN
-                        .iter()
-                        .map(|s| s.to_string())
-                        .collect();
-                    known.extend(defined.iter().map(|s| s.name.clone()));
-                    format!(
-                        "--tasks: unknown task `{name}` (known: {})",
-                        known.join(", ")
-                    )
-                })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let spaces = pqm_envs::goal_space::resolve(names, &defined).context("--tasks")?;
     pqm_envs::goal_space::check_goal_spaces(&spaces, true).context("--tasks")?;
     Ok(spaces)
 }

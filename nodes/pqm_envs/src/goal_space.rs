@@ -354,6 +354,32 @@ pub fn parse_goal_spaces(yaml: &str, has_object: bool) -> Result<Vec<GoalSpace>,
     Ok(spaces)
 }
 
+/// The goal spaces `names` name: those `defined` (a task file's), else the
+/// built-in ones; the error names an unknown task and lists the known.
+pub fn resolve(names: &[String], defined: &[GoalSpace]) -> Result<Vec<GoalSpace>, EnvError> {
+    names
+        .iter()
+        .map(|name| {
+            defined
+                .iter()
+                .find(|s| &s.name == name)
+                .cloned()
+                .or_else(|| GoalSpace::builtin(name))
+                .ok_or_else(|| {
+                    let known: Vec<&str> = GoalSpace::BUILTIN
+                        .iter()
+                        .copied()
+                        .chain(defined.iter().map(|s| s.name.as_str()))
+                        .collect();
+                    EnvError::UnknownGoalSpace {
+                        name: name.clone(),
+                        valid: known.join(", "),
+                    }
+                })
+        })
+        .collect()
+}
+
 /// Checks a list of goal spaces: each valid, at least one, names distinct.
 pub fn check_goal_spaces(spaces: &[GoalSpace], has_object: bool) -> Result<(), EnvError> {
     if spaces.is_empty() {

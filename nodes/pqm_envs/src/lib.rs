@@ -23,6 +23,8 @@ use rand_chacha::ChaCha8Rng;
 pub enum EnvError {
     #[error("unknown task `{name}`: expected one of {valid} or an explicit comma-separated list of coordinate indices such as `0,1,2`")]
     UnknownTask { name: String, valid: String },
+    #[error("unknown task `{name}` (known: {valid})")]
+    UnknownGoalSpace { name: String, valid: String },
     #[error("task coordinate {index} is out of range: the state has {dim} coordinates (valid indices 0..={max})", max = dim - 1)]
     IndexOutOfRange { index: usize, dim: usize },
     #[error("task `{name}` lists coordinate {index} twice")]

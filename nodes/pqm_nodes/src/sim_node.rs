@@ -397,28 +397,12 @@ pub fn resolve_spaces(
         pqm_envs::goal_space::parse_goal_spaces(&text, has_object)
             .map_err(|e| BadParameter(format!("parameter `task_file` = {task_file}: {e}")))?
     };
-    names
-        .iter()
-        .map(|n| {
-            defined
-                .iter()
-                .find(|s| &s.name == n)
-                .cloned()
-                .or_else(|| GoalSpace::builtin(n))
-                .ok_or_else(|| {
-                    let known: Vec<&str> = GoalSpace::BUILTIN
-                        .iter()
-                        .copied()
-                        .chain(defined.iter().map(|s| s.name.as_str()))
-                        .collect();
-                    BadParameter(format!(
-                        "parameter `tasks`: unknown task `{n}` (known: {}; others are defined in task_file)",
-                        known.join(", ")
-                    ))
-                    .into()
-                })
-        })
-        .collect()
+    pqm_envs::goal_space::resolve(names, &defined).map_err(|e| {
+        BadParameter(format!(
+            "parameter `tasks`: {e} (others are defined in task_file)"
+        ))
+        .into()
+    })
 }
 
 fn sim_time(env: &FetchEnv) -> Time {

@@ -894,18 +894,10 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
-        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(
-            map,
-            &[
-                (&self.critic, "critic"),
-                (&self.actor, "actor"),
-                (&self.critic_target, "critic_target"),
-                (&self.actor_target, "actor_target"),
-            ],
-        )?;
-        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
+        let mut goal_norm = self.goal_norm.clone();
+        load_normalizer(map, "goal_norm", &mut goal_norm)?;
+        self.load_shared(map)?;
+        self.goal_norm = goal_norm;
         Ok(())
     }
 }
