@@ -1009,3 +1009,74 @@ fn bad_task_lists_and_definitions_stop_a_multi_task_run_naming_the_field() {
         "nothing was trained"
     );
 }
+
+#[test]
+fn a_multi_task_checkpoint_is_evaluated_task_by_task_on_one_arm() {
+    let run = format!(
+        "{}/../../checkpoints/fetch-multitask-pqm",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let e = fails(&["evaluate", "--run", &run, "--episodes", "1"]);
+    assert!(
+        e.contains("reach, push, pick_and_place") && e.contains("--task"),
+        "{e}"
+    );
+    let e = fails(&[
+        "evaluate",
+        "--run",
+        &run,
+        "--task",
+        "lift",
+        "--episodes",
+        "1",
+    ]);
+    assert!(e.contains("not lift"), "{e}");
+    let rate = |out: &str| -> f64 {
+        let last = out.lines().last().unwrap();
+        last.strip_prefix("success_rate=").unwrap().parse().unwrap()
+    };
+    // Reach goals are the gripper's: each task's goals, its own aimer.
+    let reach = ok(&[
+        "evaluate",
+        "--run",
+        &run,
+        "--task",
+        "reach",
+        "--episodes",
+        "20",
+        "--seed",
+        "9",
+    ]);
+    assert!(rate(&reach) >= 0.8, "{reach}");
+    assert!(
+        reach.contains("(reach)") && !reach.contains("above the object"),
+        "{reach}"
+    );
+    let push = ok(&[
+        "evaluate",
+        "--run",
+        &run,
+        "--task",
+        "push",
+        "--episodes",
+        "20",
+        "--seed",
+        "9",
+    ]);
+    assert!(rate(&push) >= 0.6, "{push}");
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = dir.path().join("acc");
+    let out = ok(&[
+        "metric-accuracy",
+        "--run",
+        &run,
+        "--task",
+        "push",
+        "--samples",
+        "20",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert!(out.contains("steps_taken"), "{out}");
+    assert!(is_png(&prefix.with_extension("png")));
+}
