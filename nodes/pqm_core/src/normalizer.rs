@@ -139,9 +139,20 @@ pub fn observe_episode(
     goal_indices: &[usize],
 ) {
     state.update(&episode.states);
+    observe_goals(goal, episode, state.dim(), goal_indices);
+}
+
+/// Updates the goal normaliser alone with an episode's achieved goals (its
+/// states' `goal_indices` coordinates, states of `state_dim`) and its goal.
+pub fn observe_goals(
+    goal: &mut Normalizer,
+    episode: &crate::replay::Episode,
+    state_dim: usize,
+    goal_indices: &[usize],
+) {
     let goals: Vec<f32> = episode
         .states
-        .chunks_exact(state.dim())
+        .chunks_exact(state_dim)
         .flat_map(|s| goal_indices.iter().map(move |&i| s[i]))
         .chain(episode.goal.iter().copied())
         .collect();

@@ -27,7 +27,7 @@ use crate::checkpoint::{
 use crate::dense::DenseMlp;
 use crate::discrete::matrix;
 use crate::mlp::{load_all, named_all, Mlp};
-use crate::normalizer::{observe_episode, Normalizer};
+use crate::normalizer::{observe_goals, Normalizer};
 use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, MetricBatch, OtherTargets, ReplayBuffer};
 use crate::Result;
@@ -329,28 +329,29 @@ impl ContinuousPqm {
         }
     }
 
+    /// Aimer `k`'s goal coordinates and its goal normaliser, to update.
+    fn goal_of_mut(&mut self, k: usize) -> (&[usize], &mut Normalizer) {
+        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
+            Some(g) => (&g.indices, &mut g.norm),
+            None => (&self.goal_indices, &mut self.goal_norm),
+        }
+    }
+
     /// Updates the state normaliser and task `k`'s goal normaliser with a
     /// finished episode of that task.
     pub fn observe_task(&mut self, k: usize, episode: &Episode) {
-        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
-            Some(g) => observe_episode(&mut self.state_norm, &mut g.norm, episode, &g.indices),
-            None => observe_episode(
-                &mut self.state_norm,
-                &mut self.goal_norm,
-                episode,
-                &self.goal_indices,
-            ),
-        }
+        self.state_norm.update(&episode.states);
+        let d = self.state_dim;
+        let (indices, norm) = self.goal_of_mut(k);
+        observe_goals(norm, episode, d, indices);
     }
 
     /// Starts task `k`'s goal normaliser afresh (a task whose aimer was not
     /// taken over in a transfer: the transferred statistics are of another
     /// task's goals).
     pub fn reset_goal_norm(&mut self, k: usize) {
-        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
-            Some(g) => g.norm = Normalizer::new(g.indices.len()),
-            None => self.goal_norm = Normalizer::new(self.goal_indices.len()),
-        }
+        let (indices, norm) = self.goal_of_mut(k);
+        *norm = Normalizer::new(indices.len());
     }
 
     /// Takes aimer `k` and its goal normaliser from the single-aimer
@@ -369,10 +370,7 @@ impl ContinuousPqm {
             ));
         }
         load_all(map, &[(self.aimer_net(k), "aimer")])?;
-        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
-            Some(g) => g.norm = norm,
-            None => self.goal_norm = norm,
-        }
+        *self.goal_of_mut(k).1 = norm;
         Ok(())
     }
 
@@ -394,17 +392,8 @@ impl ContinuousPqm {
     pub fn observe_goals(&mut self, k: usize, episode: &Episode) -> Result<()> {
         self.check_task(k)?;
         let d = self.state_dim;
-        let (indices, norm) = match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
-            Some(g) => (g.indices.clone(), &mut g.norm),
-            None => (self.goal_indices.clone(), &mut self.goal_norm),
-        };
-        let goals: Vec<f32> = episode
-            .states
-            .chunks_exact(d)
-            .flat_map(|s| indices.iter().map(move |&i| s[i]))
-            .chain(episode.goal.iter().copied())
-            .collect();
-        norm.update(&goals);
+        let (indices, norm) = self.goal_of_mut(k);
+        observe_goals(norm, episode, d, indices);
         Ok(())
     }
 
