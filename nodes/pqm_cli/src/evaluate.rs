@@ -87,16 +87,28 @@ pub fn open_fetch_run(
         );
     }
     let env = FetchEnv::new(task, &find_assets(assets)?)?;
-    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &env_name)?;
+    let aimer = pqm_nodes::sim_node::task_of_env(&env_name);
+    load_on(run, trained, env, env_name, &aimer)
+}
+
+/// `run`'s agent with `aimer_task`'s aimer, for episodes of `env`.
+fn load_on(
+    run: &Path,
+    trained: pqm_core::continuous::ContinuousTrainConfig,
+    env: FetchEnv,
+    env_name: String,
+    aimer_task: &str,
+) -> Result<FetchRun> {
+    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &trained.env)?;
     let agent = pqm_core::continuous::trainer::load_run_agent(
         run,
         &trained,
-        &pqm_nodes::sim_node::task_of_env(&env_name),
+        aimer_task,
         shape,
         &env.task().indices,
         &candle_core::Device::Cpu,
     )
-    .with_context(|| format!("cannot load run {}", run.display()))?;
+    .with_context(|| format!("cannot load run {} ({aimer_task})", run.display()))?;
     Ok(FetchRun {
         trained,
         env_name,
@@ -138,22 +150,8 @@ fn open_multitask_run(
     }
     let model = FetchTask::parse(&trained.env)?;
     let env = FetchEnv::with_goal_space(model, space.clone(), &find_assets(assets)?)?;
-    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &trained.env)?;
-    let agent = pqm_core::continuous::trainer::load_run_agent(
-        run,
-        &trained,
-        task,
-        shape,
-        &env.task().indices,
-        &candle_core::Device::Cpu,
-    )
-    .with_context(|| format!("cannot load run {} for task {task}", run.display()))?;
-    Ok(FetchRun {
-        env_name: format!("{} ({task})", trained.env),
-        trained,
-        env,
-        agent,
-    })
+    let env_name = format!("{} ({task})", trained.env);
+    load_on(run, trained, env, env_name, task)
 }
 
 pub fn run(args: EvaluateArgs) -> Result<()> {
