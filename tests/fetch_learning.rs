@@ -197,7 +197,11 @@ fn a_resumed_run_can_step_its_learning_rate() {
         let resume = |lr: Option<f64>| {
             ContinuousTrainer::resume(
                 dir.path(),
-                ResumeOverrides { epochs: None, lr },
+                ResumeOverrides {
+                    epochs: None,
+                    lr,
+                    ..Default::default()
+                },
                 &factory,
                 &Device::Cpu,
             )
@@ -556,4 +560,60 @@ fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
         mean_of(&reach, "goal_norm.sum"),
         mean_of(&push, "goal_norm.sum")
     );
+}
+
+/// A new task on a trained metric, in one process (`--freeze-metric`):
+/// its aimer and goal normaliser learn, while the critic, the actor, their
+/// targets and the state normaliser stay the source's bit for bit.
+#[test]
+fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 5, 1);
+    c.tasks = vec![pqm_envs::GoalSpace::builtin("reach").unwrap()];
+    c.cycles_per_epoch = 2;
+    c.opt_steps_per_cycle = 4;
+    c.test_episodes = 2;
+    c.pqm.hidden = vec![32, 32];
+    c.pqm.aimer_hidden = vec![32];
+    let factory = arm_factory();
+    let source_dir = tempfile::tempdir().unwrap();
+    let mut source = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+    source.run_epoch().unwrap();
+    source.save(source_dir.path()).unwrap();
+    let mut new = c.clone();
+    new.seed = 6;
+    new.tasks = vec![pqm_envs::GoalSpace::builtin("push").unwrap()];
+    new.frozen_metric = true;
+    let mut run = ContinuousTrainer::new(new, &factory, &Device::Cpu).unwrap();
+    run.transfer_from(source_dir.path()).unwrap();
+    let before: std::collections::HashMap<String, Vec<u32>> =
+        fingerprint(&run).into_iter().collect();
+    run.run_epoch().unwrap();
+    assert_eq!(run.steps(), (200, 8));
+    let after: std::collections::HashMap<String, Vec<u32>> =
+        fingerprint(&run).into_iter().collect();
+    let shared = [
+        "critic.",
+        "actor.",
+        "critic_target.",
+        "actor_target.",
+        "state_norm.",
+    ];
+    let source_weights: std::collections::HashMap<String, Vec<u32>> =
+        fingerprint(&source).into_iter().collect();
+    let mut checked = 0;
+    for (name, v) in &after {
+        if shared.iter().any(|p| name.starts_with(p)) {
+            assert_eq!(Some(v), before.get(name), "{name} changed");
+            assert_eq!(
+                Some(v),
+                source_weights.get(name),
+                "{name} is not the source's"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 10, "only {checked} shared tensors");
+    for key in ["aimer.0.weight", "goal_norm.sum"] {
+        assert_ne!(after.get(key), before.get(key), "{key} did not learn");
+    }
 }

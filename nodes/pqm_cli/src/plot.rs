@@ -239,6 +239,26 @@ pub fn band_curves(
     draw_panels(path, title, &curve_panels(series, time_axis_max(series)))
 }
 
+/// Success rate against wall time, one line per series of
+/// `(seconds, success rate)` points (figure 6 against the clock).
+pub fn wall_curves(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
+    let panel = Panel {
+        caption: "success rate".into(),
+        x_label: "wall time (s)",
+        y_label: "success rate (greedy test episodes)",
+        y_range: (0.0, 1.05),
+        bands: series
+            .iter()
+            .map(|(label, points)| Band {
+                label: label.clone(),
+                points: points.iter().map(|&(t, s)| (t, s, 0.0)).collect(),
+            })
+            .collect(),
+        diagonal: false,
+    };
+    draw_panels(path, title, &[panel])
+}
+
 /// Axis labels of an accuracy plot: bit-flip's (figure 4) or Fetch's (figure 7).
 pub const HAMMING_AXES: (&str, &str) = ("true distance (Hamming)", "min_a f(s, s', a)");
 pub const STEPS_AXES: (&str, &str) = ("steps taken", "f(s, s', a(s, s')) at the start");

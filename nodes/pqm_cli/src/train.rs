@@ -94,6 +94,20 @@ pub struct TrainArgs {
     /// source's aimer is its environment's task, e.g. `pick_and_place`).
     #[arg(long, value_name = "TASK=SOURCE_TASK", requires = "transfer_from")]
     pub aimer_from: Vec<String>,
+    /// Fetch PQM with several tasks: TASK takes N turns of every round of
+    /// optimisation steps, the tasks not named one (repeatable or
+    /// comma-separated; e.g. `pick_and_place=6,push=3`: of a cycle's 40
+    /// steps reach gets 4, push 12, pick-and-place 24). With --resume, a
+    /// step from the run's next epoch on, recorded in config.yaml
+    /// (`task_turns`).
+    #[arg(long, value_name = "TASK=N", value_delimiter = ',')]
+    pub task_turns: Vec<String>,
+    /// Fetch PQM with --tasks and --transfer-from: train the aimers alone
+    /// on the source's metric and actor, which never change (a new task
+    /// learnt on a trained metric, as `trainer_node new_task` does online;
+    /// compare with the same tasks from scratch).
+    #[arg(long, requires_all = ["tasks", "transfer_from"])]
+    pub freeze_metric: bool,
     /// Epsilon of the epsilon-greedy exploration during training episodes.
     #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]
     pub epsilon: f64,

@@ -89,6 +89,14 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             _ => bail!("--aimer-from {pair}: expected TASK=SOURCE_TASK, e.g. push=pick_and_place"),
         })
         .collect::<Result<Vec<_>>>()?;
+    let task_turns = args
+        .task_turns
+        .iter()
+        .map(|pair| match pair.split_once('=').map(|(t, n)| (t, n.parse::<u32>())) {
+            Some((t, Ok(n))) if !t.is_empty() => Ok((t.to_string(), n)),
+            _ => bail!("--task-turns {pair}: expected TASK=N with N a whole number, e.g. pick_and_place=6"),
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut jobs = Vec::new();
     for &seed in &seeds {
         let out = if multi {
@@ -112,6 +120,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
                 start: Start::Resume(ResumeOverrides {
                     epochs: args.epochs,
                     lr: args.lr,
+                    task_turns: (!task_turns.is_empty()).then(|| task_turns.clone()),
                 }),
                 epochs: args.epochs.unwrap_or(0),
                 transfer: None,
@@ -126,6 +135,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             config.moved_min_motion = args.moved_min_motion;
             config.grasped_start_share = args.grasped_start.unwrap_or(0.0);
             config.tasks = tasks.clone();
+            config.frozen_metric = args.freeze_metric;
             if let Some(pqm) = &pqm_config {
                 config.pqm = pqm.clone();
             }
@@ -159,6 +169,9 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             }
             if let Some(h) = &args.aimer_hidden {
                 config.pqm.aimer_hidden = h.clone();
+            }
+            if !task_turns.is_empty() {
+                config.set_task_turns(1, &task_turns)?;
             }
             config.validate()?;
             FetchJob {
@@ -224,10 +237,13 @@ fn train_one(
             trainer
         }
         Start::Resume(overrides) => {
-            let trainer = ContinuousTrainer::resume(&job.out, *overrides, factory, device)
+            let trainer = ContinuousTrainer::resume(&job.out, overrides.clone(), factory, device)
                 .with_context(|| format!("cannot resume {}", job.out.display()))?;
             if let Some(lr) = overrides.lr {
                 tracing::info!(run = %job.label, from_epoch = trainer.epoch() + 1, lr, "learning rate stepped");
+            }
+            if let Some(turns) = trainer.config().task_turns.last() {
+                tracing::info!(run = %job.label, from_epoch = turns.from_epoch, turns = ?turns.turns, "optimisation turns per task");
             }
             trainer
         }

@@ -83,6 +83,21 @@ pub trait ContinuousAgent: Send {
             _ => Err(no_task(k)),
         }
     }
+    /// Task `k`'s aimer alone, one optimisation step on a frozen metric
+    /// and actor (a new task on a trained metric), for learners with aimers.
+    fn train_task_aimer_step(
+        &mut self,
+        k: usize,
+        _buffer: &ReplayBuffer,
+        _rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        Err(no_task(k))
+    }
+    /// Task `k`'s goal normaliser alone (the state normaliser, an input of
+    /// the frozen metric, stays), for learners with aimers.
+    fn observe_task_goals(&mut self, k: usize, _episode: &Episode) -> Result<()> {
+        Err(no_task(k))
+    }
     /// Polyak update of the target networks (after every cycle).
     fn update_targets(&mut self) -> Result<()>;
     /// Every network and normaliser, as named tensors.
@@ -93,6 +108,12 @@ pub trait ContinuousAgent: Send {
     /// (PQM: metric, actor, their targets and the input normalisers),
     /// keeping this learner's aimers; nothing changes on error.
     fn load_metric(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
+        Err("only a PQM learner has a metric and actor to transfer".into())
+    }
+    /// [`Self::load_metric`] without any goal normaliser (the critic, the
+    /// actor, their targets, the state normaliser): for a run of several
+    /// tasks, whose goals are not the source's.
+    fn load_shared(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
         Err("only a PQM learner has a metric and actor to transfer".into())
     }
     /// Starts task `k`'s aimer and goal normaliser from single-aimer

@@ -818,6 +818,20 @@ impl ContinuousAgent for ContinuousPqm {
         Ok(())
     }
 
+    fn train_task_aimer_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        let aimer = self.train_aimer_step(k, buffer, rng)?;
+        Ok(StepLosses { value: 0.0, aimer })
+    }
+
+    fn observe_task_goals(&mut self, k: usize, episode: &Episode) -> Result<()> {
+        self.observe_goals(k, episode)
+    }
+
     fn update_targets(&mut self) -> Result<()> {
         self.critic_target
             .polyak_from(&self.critic, self.config.polyak)?;
@@ -888,6 +902,10 @@ impl ContinuousAgent for ContinuousPqm {
         self.load_shared(map)?;
         self.goal_norm = goal_norm;
         Ok(())
+    }
+
+    fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        ContinuousPqm::load_shared(self, map)
     }
 }
 

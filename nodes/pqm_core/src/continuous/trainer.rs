@@ -97,12 +97,37 @@ pub struct ContinuousTrainConfig {
     /// Aimers taken over with the transfer, `task=source_task` (a record).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub transferred_aimers: Vec<String>,
+    /// PQM with `tasks`: train the aimers alone on the metric and actor as
+    /// they start (transferred, [`ContinuousTrainer::transfer_with_aimers`]):
+    /// the critic, actor, their targets and the state normaliser never
+    /// change; each task's goal normaliser follows its episodes. A new
+    /// task on a trained metric, in one process (the online trainer's
+    /// `new_task`).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub frozen_metric: bool,
     /// Learning-rate steps taken when the run was resumed
     /// ([`ResumeOverrides::lr`]), oldest first: the run trained with the
     /// algorithm's `adam.lr` as first configured until the first step's
     /// epoch. Empty: one rate throughout.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub lr_steps: Vec<LrStep>,
+    /// Several tasks: how each cycle's optimisation steps are shared among
+    /// them, oldest first (set at the start or stepped when the run is
+    /// resumed, [`ResumeOverrides::task_turns`]); the last one applies.
+    /// Empty: the tasks take one step each in turn.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub task_turns: Vec<TaskTurns>,
+}
+
+/// From `from_epoch` on, task `k` (in the order of
+/// [`ContinuousTrainConfig::tasks`]) takes `turns[k]` of every round of
+/// optimisation steps: with turns 1, 3, 6 a cycle's 40 steps go 4, 12, 24
+/// to the three tasks, interleaved.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TaskTurns {
+    /// The first epoch trained with these turns (1-based, as in the curve).
+    pub from_epoch: usize,
+    pub turns: Vec<u32>,
 }
 
 /// A change of learning rate in a resumed run.
@@ -116,7 +141,7 @@ pub struct LrStep {
 /// What [`ContinuousTrainer::resume`] may change in a run; the default
 /// changes nothing, so the resumed run takes exactly the uninterrupted one's
 /// steps.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct ResumeOverrides {
     /// The planned number of epochs.
     pub epochs: Option<usize>,
@@ -125,6 +150,10 @@ pub struct ResumeOverrides {
     /// optimiser moments carry over and the step is recorded in
     /// [`ContinuousTrainConfig::lr_steps`].
     pub lr: Option<f64>,
+    /// New optimisation turns for some tasks of a run of several (`(task,
+    /// turns)`; tasks not named keep one turn) from the next epoch on,
+    /// recorded in [`ContinuousTrainConfig::task_turns`].
+    pub task_turns: Option<Vec<(String, u32)>>,
 }
 
 impl ContinuousTrainConfig {
@@ -152,9 +181,65 @@ impl ContinuousTrainConfig {
             extra_tasks: Vec::new(),
             tasks: Vec::new(),
             transferred_from: None,
+            frozen_metric: false,
             transferred_aimers: Vec::new(),
             lr_steps: Vec::new(),
+            task_turns: Vec::new(),
         }
+    }
+
+    /// Shares the optimisation steps among the tasks from `from_epoch` on:
+    /// each named task takes its turns per round, the others one. Refused,
+    /// naming what is wrong, for a task the run lacks, a task named twice,
+    /// 0 turns, or a run of one task.
+    pub fn set_task_turns(&mut self, from_epoch: usize, named: &[(String, u32)]) -> Result<()> {
+        if self.tasks.len() < 2 {
+            return Err(CoreError::Config(
+                "task turns share the optimisation steps among several `tasks`; this run has one"
+                    .into(),
+            ));
+        }
+        let mut turns = vec![1u32; self.tasks.len()];
+        let mut seen = Vec::new();
+        for (name, n) in named {
+            let Some(k) = self.tasks.iter().position(|t| &t.name == name) else {
+                let known: Vec<&str> = self.tasks.iter().map(|t| t.name.as_str()).collect();
+                return Err(CoreError::Config(format!(
+                    "task turns: `{name}` is not a task of this run (tasks: {})",
+                    known.join(", ")
+                )));
+            };
+            if seen.contains(&k) {
+                return Err(CoreError::Config(format!(
+                    "task turns: `{name}` is named twice"
+                )));
+            }
+            if *n == 0 {
+                return Err(CoreError::Config(format!(
+                    "task turns: `{name}` = 0 would never train its aimer: allowed >= 1"
+                )));
+            }
+            seen.push(k);
+            turns[k] = *n;
+        }
+        self.task_turns.push(TaskTurns { from_epoch, turns });
+        Ok(())
+    }
+
+    /// The order in which one round of optimisation steps visits the
+    /// `lanes` tasks: every task once, then those with more turns again,
+    /// and so on (one turn each: `0, 1, .., lanes - 1`, the plain turn).
+    pub fn turn_order(&self, lanes: usize) -> Vec<usize> {
+        let turns = match self.task_turns.last() {
+            Some(t) if t.turns.len() == lanes => t.turns.clone(),
+            _ => vec![1; lanes],
+        };
+        let rounds = turns.iter().copied().max().unwrap_or(1);
+        let mut order = Vec::new();
+        for r in 0..rounds {
+            order.extend((0..lanes).filter(|&k| turns[k] > r));
+        }
+        order
     }
 
     /// The HER replay buffer this configuration describes (capacity,
@@ -229,6 +314,20 @@ impl ContinuousTrainConfig {
                 ));
             }
         }
+        if self.frozen_metric && self.tasks.is_empty() {
+            return Err(CoreError::Config(
+                "`frozen_metric` trains the aimers of `tasks` alone (pqm, `tasks` set); this run has no `tasks`".into(),
+            ));
+        }
+        for t in &self.task_turns {
+            if t.turns.len() != self.tasks.len() || t.turns.contains(&0) {
+                return bad(
+                    "task_turns.turns",
+                    format!("{:?} (from epoch {})", t.turns, t.from_epoch),
+                    "one number >= 1 per task of `tasks`",
+                );
+            }
+        }
         if self.algo == Algo::Dqn {
             return Err(CoreError::Config(
                 "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
@@ -236,6 +335,10 @@ impl ContinuousTrainConfig {
         }
         Ok(())
     }
+}
+
+fn is_false(x: &bool) -> bool {
+    !*x
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -612,6 +715,9 @@ impl ContinuousTrainer {
                 lr,
             });
         }
+        if let Some(named) = &overrides.task_turns {
+            config.set_task_turns(meta.epoch + 1, named)?;
+        }
         let mut trainer = Self::new(config, make_env, device)?;
         let mismatch = |reason: String| {
             CoreError::from(CheckpointError::Mismatch {
@@ -670,8 +776,12 @@ impl ContinuousTrainer {
                 reason,
             })
         };
-        self.agent.load_metric(&map).map_err(mismatch)?;
-        if !self.config.tasks.is_empty() {
+        if self.config.tasks.is_empty() {
+            self.agent.load_metric(&map).map_err(mismatch)?;
+        } else {
+            // The tasks' goals are not the source's: every goal
+            // normaliser starts afresh (or with its aimer, below).
+            self.agent.load_shared(&map).map_err(mismatch)?;
             for k in 0..self.lanes.len() {
                 self.agent.reset_task_goal_norm(k)?;
             }
@@ -877,7 +987,11 @@ impl ContinuousTrainer {
                 match ep {
                     Some(ep) => {
                         self.lanes[k].buffer.push(&ep);
-                        self.agent.observe_task(k, &ep)?;
+                        if self.config.frozen_metric {
+                            self.agent.observe_task_goals(k, &ep)?;
+                        } else {
+                            self.agent.observe_task(k, &ep)?;
+                        }
                     }
                     None => self.dropped_episodes += 1,
                 }
@@ -889,25 +1003,32 @@ impl ContinuousTrainer {
     /// One epoch.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
         let (mut value, mut aimer, mut k) = (0.0, 0.0, 0usize);
-        let n_lanes = self.lanes.len();
+        let order = self.config.turn_order(self.lanes.len());
         for _ in 0..self.config.cycles_per_epoch {
             self.collect_cycle()?;
             if self.lanes.iter().all(|l| l.buffer.episodes() == 0) {
                 continue;
             }
             for step in 0..self.config.opt_steps_per_cycle {
-                let lane = step % n_lanes;
+                let lane = order[step % order.len()];
                 if self.lanes[lane].buffer.episodes() == 0 {
                     continue;
                 }
                 let buffer = &self.lanes[lane].buffer;
-                let l = self.agent.train_task_step(lane, buffer, &mut self.rng)?;
+                let l = if self.config.frozen_metric {
+                    self.agent
+                        .train_task_aimer_step(lane, buffer, &mut self.rng)?
+                } else {
+                    self.agent.train_task_step(lane, buffer, &mut self.rng)?
+                };
                 value += f64::from(l.value);
                 aimer += f64::from(l.aimer);
                 k += 1;
                 self.opt_steps += 1;
             }
-            self.agent.update_targets()?;
+            if !self.config.frozen_metric {
+                self.agent.update_targets()?;
+            }
         }
         let (success_rate, median_time_to_goal) = self.evaluate()?;
         self.epoch += 1;
@@ -989,6 +1110,79 @@ impl ContinuousTrainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn three_tasks() -> ContinuousTrainConfig {
+        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 1, 1);
+        c.tasks = ["reach", "push", "pick_and_place"]
+            .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
+            .to_vec();
+        c
+    }
+
+    #[test]
+    fn task_turns_share_each_round_of_optimisation_steps_among_the_tasks() {
+        let mut c = three_tasks();
+        // No turns: one step each in turn, as before turns existed.
+        assert_eq!(c.turn_order(3), [0, 1, 2]);
+        c.set_task_turns(37, &[("pick_and_place".into(), 6), ("push".into(), 3)])
+            .unwrap();
+        let order = c.turn_order(3);
+        assert_eq!(order, [0, 1, 2, 1, 2, 1, 2, 2, 2, 2]);
+        // A cycle's 40 steps: 4, 12, 24.
+        let count = |k| (0..40).filter(|&i| order[i % order.len()] == k).count();
+        assert_eq!([count(0), count(1), count(2)], [4, 12, 24]);
+        assert_eq!(
+            c.task_turns,
+            [TaskTurns {
+                from_epoch: 37,
+                turns: vec![1, 3, 6]
+            }]
+        );
+        c.validate().unwrap();
+        // The last step applies; the earlier ones stay as the record.
+        c.set_task_turns(50, &[]).unwrap();
+        assert_eq!(c.turn_order(3), [0, 1, 2]);
+        assert_eq!(c.task_turns.len(), 2);
+    }
+
+    #[test]
+    fn bad_task_turns_are_refused_naming_what_is_wrong() {
+        let mut c = three_tasks();
+        let err = |c: &mut ContinuousTrainConfig, named: &[(&str, u32)]| {
+            let named: Vec<(String, u32)> =
+                named.iter().map(|(t, n)| (t.to_string(), *n)).collect();
+            c.set_task_turns(1, &named).unwrap_err().to_string()
+        };
+        let e = err(&mut c, &[("lift", 2)]);
+        assert!(
+            e.contains("`lift` is not a task of this run")
+                && e.contains("reach, push, pick_and_place"),
+            "{e}"
+        );
+        let e = err(&mut c, &[("push", 2), ("push", 3)]);
+        assert!(e.contains("`push` is named twice"), "{e}");
+        let e = err(&mut c, &[("push", 0)]);
+        assert!(e.contains("`push` = 0"), "{e}");
+        assert!(c.task_turns.is_empty());
+        let mut one = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        let e = err(&mut one, &[("push", 2)]);
+        assert!(e.contains("several `tasks`"), "{e}");
+        // A hand-edited configuration whose turns do not fit its tasks.
+        c.task_turns.push(TaskTurns {
+            from_epoch: 3,
+            turns: vec![1, 2],
+        });
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("task_turns.turns") && e.contains("one number >= 1 per task"),
+            "{e}"
+        );
+        c.task_turns.clear();
+        c.tasks.clear();
+        c.frozen_metric = true;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("`frozen_metric`"), "{e}");
+    }
 
     #[test]
     fn max_steps_must_be_a_finite_bound_of_at_least_one_step() {
