@@ -1,7 +1,7 @@
 //! Hardening of the node suite, through the topics: bad input is rejected
 //! with a log line naming what was wrong and a counter on `/diagnostics`
 //! while the node keeps serving; `kill -9` of any node loses only what
-//! the figures printed here say. Each test has its own DDS domain (65..=70, 76)
+//! the figures printed here say. Each test has its own DDS domain (65..=70, 76, 95)
 //! and prints its figures (`docs/RELIABILITY.md` records them).
 
 #[path = "common/mod.rs"]
@@ -386,12 +386,146 @@ fn batch(sim: &str, seq: u64, t: usize) -> TransitionBatch {
         episode: seq,
         env: "fetch-reach".into(),
         task: String::new(),
+        test: false,
+        success: false,
+        weights_version: 0,
         state_dim: d as u32,
         action_dim: 4,
         states: (0..(t + 1) * d).map(|i| (i % 7) as f32 * 0.1).collect(),
         actions: vec![0.5; t * 4],
         goal: vec![1.3, 0.75, 0.5],
     }
+}
+
+/// Greedy test episodes score the weights that drove them and are never
+/// trained on; with `hold_success`, a window of them at the threshold
+/// stops training on the weights they ran on: those are republished as
+/// the next version, training stops while episodes keep coming, and a
+/// restart keeps the hold.
+#[test]
+fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 95;
+    let t = 5;
+    let args = [
+        "-p",
+        "episode_len:=5",
+        "-p",
+        "opt_steps_per_episode:=2",
+        "-p",
+        "batch_size:=8",
+        "-p",
+        "publish_period_s:=0.2",
+        "-p",
+        "hold_success:=0.75",
+        "-p",
+        "hold_window:=4",
+    ];
+    let mut trainer = tiny_trainer(domain, d, &args);
+    let mut peer = peer(domain);
+    let pub_ = peer
+        .publisher::<TransitionBatch>(&topics::TRANSITIONS)
+        .unwrap();
+    let weights_sub = peer.subscription::<WeightsChunk>(&topics::WEIGHTS).unwrap();
+    let diag_sub = diagnostics(&mut peer);
+    let mut diag = Diagnostics::default();
+    assert!(diag.wait_for(&diag_sub, Duration::from_secs(20), |d| d
+        .level("trainer_node")
+        .is_some()));
+    await_reader(&peer, &pub_);
+    let mut assembler = pqm_nodes::model::Assembler::default();
+    let mut versions: Vec<(u64, Vec<u8>)> = Vec::new();
+    let mut take_weights = |versions: &mut Vec<(u64, Vec<u8>)>| {
+        while let Ok(Some((c, _))) = weights_sub.take() {
+            if let Ok(Some(v)) = assembler.push(c) {
+                versions.push(v);
+            }
+        }
+    };
+    let test_batch = |seq: u64, version: u64, success: bool| {
+        let mut b = batch("s", seq, t);
+        b.test = true;
+        b.success = success;
+        b.weights_version = version;
+        b
+    };
+    // Training episodes until a few versions are out.
+    let mut seq = 0;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while versions.len() < 3 && Instant::now() < deadline {
+        pub_.publish(batch("s", seq, t)).unwrap();
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(100));
+        take_weights(&mut versions);
+    }
+    assert!(versions.len() >= 3, "{versions:?}\n{}", trainer.log());
+    let tested = versions[versions.len() - 2].clone();
+    // Two of four (0.5): no hold; then three of the last four (0.75) on
+    // `tested`: hold. Test episodes are not trained on.
+    for success in [false, true, false, true, true] {
+        pub_.publish(test_batch(seq, tested.0, success)).unwrap();
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(60));
+    }
+    let held = |d: &Diagnostics| d.get("trainer_node", "held_version");
+    assert!(
+        diag.wait_for(&diag_sub, Duration::from_secs(10), |d| held(d) == tested.0),
+        "held {}:\n{}",
+        held(&diag),
+        trainer.log()
+    );
+    assert_eq!(diag.get("trainer_node", "test_episodes_received"), 5);
+    assert_eq!(diag.get("trainer_node", "test_success_percent"), 75);
+    let trained = diag.get("trainer_node", "episodes_trained_on");
+    assert_eq!(trained, seq - 5);
+    // The held weights come out again as the next version, byte for byte.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let latest = versions.last().unwrap().0;
+    while !versions.iter().any(|(v, _)| *v > latest) && Instant::now() < deadline {
+        take_weights(&mut versions);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let republished = versions
+        .iter()
+        .find(|(v, _)| *v > latest)
+        .expect("held weights republished");
+    assert_eq!(
+        republished.1, tested.1,
+        "the held weights are the tested version's"
+    );
+    // Held: episodes are stored, no more optimisation steps or versions.
+    let steps = diag.get("trainer_node", "opt_steps");
+    for _ in 0..5 {
+        pub_.publish(batch("s", seq, t)).unwrap();
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(diag.wait_for(&diag_sub, Duration::from_secs(10), |d| d
+        .get("trainer_node", "episodes_trained_on")
+        == trained + 5));
+    assert_eq!(diag.get("trainer_node", "opt_steps"), steps);
+    std::thread::sleep(Duration::from_millis(500));
+    let before = versions.len();
+    take_weights(&mut versions);
+    assert_eq!(versions.len(), before, "no version after the hold");
+    // A restart keeps the hold, and serves the held weights.
+    trainer.stop();
+    drop(trainer);
+    while let Ok(Some(_)) = diag_sub.take() {}
+    let mut diag = Diagnostics::default();
+    let _trainer = tiny_trainer(domain, d, &args);
+    assert!(
+        diag.wait_for(&diag_sub, Duration::from_secs(20), |d| held(d) == tested.0),
+        "the hold is lost on restart"
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let count = versions.len();
+    while versions.len() == count && Instant::now() < deadline {
+        take_weights(&mut versions);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(versions.last().map(|v| &v.1), Some(&tested.1));
 }
 
 /// Transitions with wrong sizes, NaN, out-of-range actions, another env,

@@ -10,6 +10,13 @@ string env
 # The task whose goal the episode pursued, when the simulator's arm serves
 # tasks by name (`tasks`); empty: the environment's own task.
 string task
+# A greedy test episode (no exploration; fetch_sim test_every): trainers
+# score it (trainer_node hold_success) and never train on it. Whether it
+# ended at its goal, and the weights version of the last action that drove
+# it (0: weights the serving nodes started with).
+bool test
+bool success
+uint64 weights_version
 uint32 state_dim
 uint32 action_dim
 # (T + 1) * state_dim states, T * action_dim actions, the episode's goal.

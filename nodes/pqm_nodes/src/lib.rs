@@ -6,6 +6,7 @@
 pub mod aimer_node;
 pub mod camera;
 pub mod goal_policy;
+pub mod hold;
 pub mod model;
 pub mod node;
 pub mod params;

@@ -10,7 +10,7 @@
 //! - `mode: training` resets every `episode_len` steps, samples a goal per
 //!   episode, publishes it on `pqm/goal`, and publishes each finished
 //!   episode on `pqm/transitions` (sequence-numbered); every `test_every`-th
-//!   episode is a greedy test episode (not published for training).
+//!   episode is a greedy test episode (published flagged `test`: scored, never trained on).
 //!   `mode: serve` takes goals from `pqm/goal` (its own task only) and
 //!   pursues each from a fresh scene (or from where the arm is, with
 //!   `reset_on_goal: false`).
@@ -84,6 +84,10 @@ struct Episode {
     state: Vec<f32>,
     started: Instant,
     reached: bool,
+    /// The weights version of the latest action applied (pqm_node swaps in
+    /// a trainer's weights with the aimers); a cell, so that checking an
+    /// action against its episode can note it.
+    weights_version: std::cell::Cell<u64>,
 }
 
 /// How a step ended.
@@ -216,6 +220,7 @@ impl Sim {
             state,
             started: Instant::now(),
             reached: false,
+            weights_version: std::cell::Cell::new(0),
         };
         if self.training {
             let _ = self.goal_pub.publish(Goal {
@@ -273,14 +278,16 @@ impl Sim {
     }
 
     /// Ends a finished episode: its record, and in training its
-    /// transitions on `pqm/transitions` (test episodes are not published).
+    /// transitions on `pqm/transitions` (test episodes flagged `test`,
+    /// with their outcome and weights version: trainers score them and
+    /// never train on them).
     fn end(&mut self, env: &FetchEnv, ep: &mut Episode, extras: bool) -> Result<()> {
         if extras {
             self.publish_extras(env);
         }
         finish(ep, &self.indices, &mut self.stats, &self.health)?;
         self.mark.get_or_insert((Instant::now(), self.steps_run));
-        if self.training && !ep.test {
+        if self.training {
             let msg = TransitionBatch {
                 header: Header::new(Time::now(), "world"),
                 sim_id: self.sim_id.clone(),
@@ -292,6 +299,9 @@ impl Sim {
                 } else {
                     String::new()
                 },
+                test: ep.test,
+                success: ep.reached,
+                weights_version: ep.weights_version.get(),
                 state_dim: ep.state.len() as u32,
                 action_dim: ACTION_DIM as u32,
                 states: std::mem::take(&mut ep.states),
@@ -779,6 +789,7 @@ fn check_action(a: &Action, ep: &Episode, health: &crate::node::Health) -> Optio
         );
         return None;
     }
+    ep.weights_version.set(a.weights_version);
     Some(a.action.iter().map(|x| x.clamp(-1.0, 1.0)).collect())
 }
 

@@ -15,10 +15,16 @@
 //! weights name each aimer (`aimer@<task>`), and every aimer_node takes
 //! its own task's.
 //!
+//! The simulators' greedy test episodes (flagged `test`) are never trained
+//! on; they score the weights that drove them, and with `hold_success`
+//! training stops once the last `hold_window` of them reach it, keeping
+//! and serving those weights ([`crate::hold`]).
+//!
 //! Transitions with the wrong sizes, non-finite values, duplicate or
 //! out-of-order sequence numbers are dropped and counted, never trained
 //! on; gaps in a simulator's sequence numbers are counted as lost.
 
+use crate::hold::{Hold, TestScore};
 use crate::model::{model_params, pqm_config, to_chunks, weights_bytes};
 use crate::node::{take_timeout, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
@@ -63,6 +69,8 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("new_task", V::String(String::new()), Range::Any, "a new task on the one arm of `init_weights` (a run of several tasks, `pqm train --tasks`): built-in or defined in task_file; only its aimer is trained, on the run's frozen metric and actor (critic, actor, their targets, the state normaliser and the other aimers never change), from the transitions that name it (fetch_sim tasks:=[NAME]); empty: train everything"),
         ParamSpec::new("init_weights", V::String(String::new()), Range::Any, "with new_task: the run folder whose metric, actor and aimers the trainer starts from"),
         ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML task definitions (params/tasks.yaml) that new_task may name"),
+        ParamSpec::new("hold_success", V::Double(0.0), Range::Double(0.0, 1.0), "early stopping on the test goals: once the success over the last hold_window test episodes reaches this, training stops and the weights those episodes ran on are kept and served (republished as a new version; a restart keeps the hold); 0: train on"),
+        ParamSpec::new("hold_window", V::Integer(20), Range::Int(1, 100_000), "test episodes the hold_success rate is taken over"),
     ]);
     NodeSpec {
         name: "trainer_node",
@@ -171,6 +179,9 @@ struct Meta {
     version: u64,
     seq: SeqBook,
     rng: ChaCha8Rng,
+    /// The weights version held (`hold_success`), once training stopped.
+    #[serde(default)]
+    held: Option<u64>,
 }
 
 const META_KEY: &str = "pqm.trainer_node";
@@ -218,6 +229,8 @@ struct Trainer {
     version: u64,
     seq: SeqBook,
     dir: PathBuf,
+    /// The test episodes' record (`hold_success`).
+    score: TestScore,
 }
 
 impl Trainer {
@@ -231,6 +244,7 @@ impl Trainer {
             version: self.version,
             seq: self.seq.clone(),
             rng: self.rng.clone(),
+            held: self.score.held(),
         };
         let json = serde_json::to_string(&meta)?;
         // The last checkpoint becomes the previous one: linked (or copied)
@@ -341,6 +355,9 @@ impl Trainer {
         self.version = meta.version;
         self.seq = meta.seq;
         self.rng = meta.rng;
+        if let Some(v) = meta.held {
+            self.score = TestScore::new(0.0, 1, Some(v));
+        }
         Ok(true)
     }
 }
@@ -353,6 +370,10 @@ fn report(health: &Health, t: &Trainer) {
     health.set("transitions_lost", t.seq.lost);
     health.set("transitions_duplicate", t.seq.duplicates);
     health.set("sim_restarts", t.seq.restarts);
+    health.set("held_version", t.score.held().unwrap_or(0));
+    if let Some(rate) = t.score.rate() {
+        health.set("test_success_percent", (rate * 100.0).round() as u64);
+    }
     health.set(
         "replay_episodes",
         t.tasks.iter().map(|r| r.buffer.episodes()).sum::<usize>(),
@@ -529,11 +550,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
         version: u64::from(frozen_metric),
         seq: SeqBook::default(),
         dir: dir.clone(),
+        score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize, None),
     };
     if p.bool("resume") {
         if let Some(path) = t.resume(&dir)? {
             let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
-            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, "resumed");
+            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
+            if t.score.held().is_none() {
+                t.score =
+                    TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize, None);
+            }
         }
     }
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
@@ -586,6 +612,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     Ok(_) if !t.seq.accept(&b.sim_id, b.seq, b.episode) => {
                         tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
                     }
+                    Ok(_) if b.test => {
+                        health.count("test_episodes_received", 1);
+                        if let Some(hold) = t.score.record(b.weights_version, b.success) {
+                            hold_weights(&mut t, &hold, &weights_pub)?;
+                            owed = 0;
+                            published_at = t.opt_steps;
+                        }
+                    }
                     Ok(k) => {
                         let ep = Episode {
                             states: b.states,
@@ -593,16 +627,20 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             goal: b.goal,
                         };
                         t.tasks[k].buffer.push(&ep);
-                        let aimer = t.tasks[k].aimer;
-                        if t.frozen_metric {
-                            t.agent.observe_goals(aimer, &ep)?;
-                        } else {
-                            t.agent.observe(&ep);
-                        }
                         t.episodes += 1;
-                        owed += per_episode;
-                        if t.episodes.is_multiple_of(per_cycle) && !t.frozen_metric {
-                            t.agent.update_targets()?;
+                        // Held weights stay as tested: normalisers and
+                        // targets included.
+                        if t.score.held().is_none() {
+                            let aimer = t.tasks[k].aimer;
+                            if t.frozen_metric {
+                                t.agent.observe_goals(aimer, &ep)?;
+                            } else {
+                                t.agent.observe(&ep);
+                            }
+                            owed += per_episode;
+                            if t.episodes.is_multiple_of(per_cycle) && !t.frozen_metric {
+                                t.agent.update_targets()?;
+                            }
                         }
                     }
                 },
@@ -637,14 +675,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         {
             t.version += 1;
             let bytes = weights_bytes(&t.agent)?;
-            for c in to_chunks(t.version, "pqm", &bytes) {
-                weights_pub
-                    .publish(c)
-                    .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
-            }
+            publish_weights(&weights_pub, t.version, &bytes)?;
+            tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
+            t.score.published(t.version, bytes);
             published_at = t.opt_steps;
             last_publish = Instant::now();
-            tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
         }
         if last_checkpoint.elapsed() >= checkpoint_every && t.episodes > 0 {
             t.save()?;
@@ -656,6 +691,40 @@ pub fn run(mut node: RosNode) -> Result<()> {
         t.save()?;
     }
     tracing::info!(target: "pqm", episodes = t.episodes, opt_steps = t.opt_steps, received = t.seq.received, lost = t.seq.lost, duplicates = t.seq.duplicates, "stopping");
+    Ok(())
+}
+
+/// Publishes one weights version in chunks.
+fn publish_weights(
+    weights_pub: &ros2_client::Publisher<WeightsChunk>,
+    version: u64,
+    bytes: &[u8],
+) -> Result<()> {
+    for c in to_chunks(version, "pqm", bytes) {
+        weights_pub
+            .publish(c)
+            .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
+    }
+    Ok(())
+}
+
+/// Stops training on the weights of `hold`: the learner takes them back,
+/// they are republished as the next version (the nodes hold a later one)
+/// and checkpointed, so a restart keeps them.
+fn hold_weights(
+    t: &mut Trainer,
+    hold: &Hold,
+    weights_pub: &ros2_client::Publisher<WeightsChunk>,
+) -> Result<()> {
+    let map = pqm_core::checkpoint::tensors_from_bytes(&hold.bytes, &Device::Cpu)
+        .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
+    t.agent
+        .load_weights(&map)
+        .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
+    t.version += 1;
+    publish_weights(weights_pub, t.version, &hold.bytes)?;
+    t.save()?;
+    tracing::info!(target: "pqm", tested_version = hold.version, published_as = t.version, success = hold.rate, "test goals reached: training stops, these weights are held");
     Ok(())
 }
 
