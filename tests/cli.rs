@@ -583,7 +583,7 @@ fn compare_draws_online_learning_against_wall_time() {
     .unwrap();
     // fetch_sim's stats_file: training episodes between the test ones;
     // test outcomes 0, 1, 1, 1 at 12, 22, 32, 42 s (the first episode at 2 s).
-    let mut csv = String::from("episode,test,success,final_distance,steps,wall_s\n");
+    let mut csv = String::from("episode,test,success,final_distance,steps,wall_s,ended_s\n");
     let rows = [
         (0, 1, 2),
         (1, 0, 12),
@@ -595,7 +595,7 @@ fn compare_draws_online_learning_against_wall_time() {
         (1, 1, 42),
     ];
     for (i, (test, success, wall)) in rows.iter().enumerate() {
-        csv.push_str(&format!("{i},{test},{success},0.1,50,{wall}\n"));
+        csv.push_str(&format!("{i},{test},{success},0.1,50,0.1,{wall}\n"));
     }
     let stats = dir.path().join("episodes.csv");
     std::fs::write(&stats, &csv).unwrap();
@@ -662,10 +662,10 @@ fn compare_draws_online_learning_against_wall_time() {
         "{err}"
     );
     let bad = dir.path().join("bad.csv");
-    std::fs::write(&bad, "episode,success,wall_s\n1,1,0.5\n").unwrap();
+    std::fs::write(&bad, "episode,success,ended_s\n1,1,0.5\n").unwrap();
     let err = wall(&format!("x={}", bad.display()), "1");
     assert!(err.contains("no `test` column"), "{err}");
-    std::fs::write(&bad, "episode,test,success,wall_s\n1,1,yes,0.5\n").unwrap();
+    std::fs::write(&bad, "episode,test,success,ended_s\n1,1,yes,0.5\n").unwrap();
     let err = wall(&format!("x={}", bad.display()), "1");
     assert!(err.contains("line 2: `success` is not a number"), "{err}");
 }

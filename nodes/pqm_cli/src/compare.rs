@@ -22,9 +22,10 @@ pub struct CompareArgs {
     pub runs: Vec<(String, Vec<PathBuf>)>,
     /// Online learning to draw against wall time, as LABEL=CSV: a
     /// simulator's episode file (`fetch_sim stats_file`; the columns
-    /// `test`, `success` and `wall_s` are read, in episode order). Drawn
-    /// as the success over the last --window test episodes, from the
-    /// file's first episode. Needs `--x wall`; repeat for each series.
+    /// `test`, `success` and `ended_s`, seconds from start-up to the
+    /// episode's end, are read, in episode order). Drawn as the success
+    /// over the last --window test episodes, from the file's first
+    /// episode's end. Needs `--x wall`; repeat for each series.
     #[arg(long, value_parser = parse_online, value_name = "LABEL=CSV")]
     pub online: Vec<(String, PathBuf)>,
     /// The x axis: `epoch`, or `wall` (seconds of training: each epoch at
@@ -231,12 +232,12 @@ fn read_online(path: &Path, window: usize) -> Result<Vec<(f64, f64)>> {
             .position(|h| h.trim() == name)
             .with_context(|| {
                 format!(
-                    "{}: no `{name}` column (an episode CSV has test, success and wall_s)",
+                    "{}: no `{name}` column (an episode CSV has test, success and ended_s)",
                     path.display()
                 )
             })
     };
-    let (test, success, wall) = (column("test")?, column("success")?, column("wall_s")?);
+    let (test, success, wall) = (column("test")?, column("success")?, column("ended_s")?);
     let mut start = None;
     let mut outcomes = Vec::new();
     let mut points = Vec::new();
@@ -254,7 +255,7 @@ fn read_online(path: &Path, window: usize) -> Result<Vec<(f64, f64)>> {
                     )
                 })
         };
-        let t = cell(wall, "wall_s")?;
+        let t = cell(wall, "ended_s")?;
         let t0 = *start.get_or_insert(t);
         if cell(test, "test")? != 0.0 {
             outcomes.push(cell(success, "success")? != 0.0);

@@ -65,7 +65,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::Any, "the tasks whose goals the one arm of `env` takes, by name: built-in (reach, push, slide, pick_and_place) or defined in task_file; serve: each answered by its own aimer_node (e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free), a goal of any other task refused and counted; training: one task, whose goals it draws (its transitions name it); empty: the env's own task, other tasks' goals being other simulators'"),
             ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML list of task definitions (name, coordinates, region, tolerance: params/tasks.yaml) that `tasks` may name beside the built-in ones"),
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
-            ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall s); empty: none"),
+            ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall_s: the episode's seconds, ended_s: seconds from start-up to its end); empty: none"),
             ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
             ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
@@ -120,7 +120,8 @@ struct Sim {
     episode_len: u32,
     test_every: u64,
     fault_every: u64,
-    stats: Option<std::fs::File>,
+    /// The `stats_file` and when it was opened.
+    stats: Option<(std::fs::File, Instant)>,
     /// Episode ids are unique across restarts: start time in ms, then a count.
     id_base: u64,
     /// Episodes started.
@@ -470,8 +471,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         path => {
             let mut f =
                 std::fs::File::create(path).with_context(|| format!("stats_file {path}"))?;
-            writeln!(f, "episode,test,success,final_distance,steps,wall_s")?;
-            Some(f)
+            writeln!(
+                f,
+                "episode,test,success,final_distance,steps,wall_s,ended_s"
+            )?;
+            Some((f, Instant::now()))
         }
     };
     let mut sim = Sim {
@@ -833,7 +837,7 @@ fn wait_action(
 fn finish(
     ep: &mut Episode,
     indices: &[usize],
-    stats: &mut Option<std::fs::File>,
+    stats: &mut Option<(std::fs::File, Instant)>,
     health: &crate::node::Health,
 ) -> Result<()> {
     let achieved: Vec<f32> = indices.iter().map(|&i| ep.state[i]).collect();
@@ -855,16 +859,17 @@ fn finish(
         );
     }
     tracing::info!(target: "pqm", episode = ep.id, test = ep.test, success = ep.reached, distance = format!("{dist:.3}"), steps = ep.step, "episode finished");
-    if let Some(f) = stats {
+    if let Some((f, opened)) = stats {
         writeln!(
             f,
-            "{},{},{},{:.4},{},{:.3}",
+            "{},{},{},{:.4},{},{:.3},{:.3}",
             ep.id,
             u8::from(ep.test),
             u8::from(ep.reached),
             dist,
             ep.step,
-            ep.started.elapsed().as_secs_f64()
+            ep.started.elapsed().as_secs_f64(),
+            opened.elapsed().as_secs_f64()
         )?;
         f.flush()?;
     }
