@@ -421,6 +421,8 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
         "hold_success:=0.75",
         "-p",
         "hold_window:=4",
+        "-p",
+        "lr:=0.0005",
     ];
     let mut trainer = tiny_trainer(domain, d, &args);
     let mut peer = peer(domain);
@@ -526,6 +528,9 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert_eq!(versions.last().map(|v| &v.1), Some(&tested.1));
+    // The rate set by `lr` is the learner's (and the checkpoint's).
+    let config = std::fs::read_to_string(d.join("trainer/model/config.yaml")).unwrap();
+    assert!(config.contains("lr: 0.0005"), "{config}");
 }
 
 /// Transitions with wrong sizes, NaN, out-of-range actions, another env,

@@ -69,6 +69,7 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("new_task", V::String(String::new()), Range::Any, "a new task on the one arm of `init_weights` (a run of several tasks, `pqm train --tasks`): built-in or defined in task_file; only its aimer is trained, on the run's frozen metric and actor (critic, actor, their targets, the state normaliser and the other aimers never change), from the transitions that name it (fetch_sim tasks:=[NAME]); empty: train everything"),
         ParamSpec::new("init_weights", V::String(String::new()), Range::Any, "with new_task: the run folder whose metric, actor and aimers the trainer starts from"),
         ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML task definitions (params/tasks.yaml) that new_task may name"),
+        ParamSpec::new("lr", V::Double(0.0), Range::Double(0.0, 1.0), "Adam learning rate of what trains (with new_task: the new aimer alone); 0: the configuration's own (1e-3, or init_weights' with new_task). Part of the checkpoint: a resumed trainer keeps its rate"),
         ParamSpec::new("hold_success", V::Double(0.0), Range::Double(0.0, 1.0), "early stopping on the test goals: once the success over the last hold_window test episodes reaches this, training stops and the weights those episodes ran on are kept and served (republished as a new version; a restart keeps the hold); 0: train on"),
         ParamSpec::new("hold_window", V::Integer(20), Range::Int(1, 100_000), "test episodes the hold_success rate is taken over"),
     ]);
@@ -478,6 +479,7 @@ fn new_task_learner(
         )));
     }
     config.tasks.push(space.clone());
+    set_lr(&mut config, p);
     config.pqm.batch_size = p.i64("batch_size") as usize;
     config.buffer_size = p.i64("buffer_size") as usize;
     let shape = ReplayShape {
@@ -505,6 +507,14 @@ fn new_task_learner(
     Ok((config, agent, vec![lane]))
 }
 
+/// The `lr` parameter, when set, as the learner's Adam rate.
+fn set_lr(config: &mut ContinuousTrainConfig, p: &crate::params::Params) {
+    let lr = p.f64("lr");
+    if lr > 0.0 {
+        config.pqm.adam.lr = lr;
+    }
+}
+
 /// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
@@ -517,6 +527,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     config.buffer_size = p.i64("buffer_size") as usize;
     config.moved_share = p.f64("moved_share");
     config.moved_min_motion = p.f64("moved_min_motion") as f32;
+    set_lr(&mut config, &p);
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
         action_dim: 4,
