@@ -1036,6 +1036,8 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
         std::thread::sleep(Duration::from_millis(5));
     }
     let status = sim.wait(Duration::from_secs(10));
+    // The simulator's last counts, published as it ends its run.
+    diagnostics.update(&diag);
     let log = sim.log();
     assert_eq!(status.map(|s| s.success()), Some(true), "{log}");
     let as_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();

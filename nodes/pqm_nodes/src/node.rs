@@ -69,6 +69,8 @@ impl NodeSpec {
 #[derive(Debug, Default)]
 pub struct Health {
     inner: Mutex<HealthState>,
+    /// Asks the diagnostics thread to publish now ([`Health::flush`]).
+    flush: std::sync::atomic::AtomicBool,
 }
 
 #[derive(Debug, Default)]
@@ -86,6 +88,13 @@ const LOG_BURST: f64 = 20.0;
 const LOG_RATE: f64 = 2.0;
 
 impl Health {
+    /// Asks for the counters to be published at once rather than at the
+    /// next period (within 100 ms): before a node ends its run, so the
+    /// last counts reach `/diagnostics`.
+    pub fn flush(&self) {
+        self.flush.store(true, Ordering::Relaxed);
+    }
+
     /// Adds `n` to a counter (created at 0).
     pub fn count(&self, name: &str, n: u64) {
         let mut s = self.inner.lock().expect("health");
@@ -528,19 +537,25 @@ impl RosNode {
         std::thread::Builder::new()
             .name("diagnostics".into())
             .spawn(move || {
-                while !stop.load(Ordering::Relaxed) {
-                    let msg = DiagnosticArray {
+                let publish = || {
+                    let _ = writer.publish(DiagnosticArray {
                         header: Header::new(pqm_msgs::builtin_interfaces::Time::now(), ""),
                         status: vec![health.snapshot(&name)],
-                    };
-                    let _ = writer.publish(msg);
+                    });
+                };
+                while !stop.load(Ordering::Relaxed) {
+                    publish();
                     for _ in 0..10 {
-                        if stop.load(Ordering::Relaxed) {
+                        if stop.load(Ordering::Relaxed)
+                            || health.flush.swap(false, Ordering::Relaxed)
+                        {
                             break;
                         }
                         std::thread::sleep(Duration::from_millis(100));
                     }
                 }
+                // The last counts, on the way out.
+                publish();
             })
             .context("diagnostics thread")?;
         Ok(())

@@ -332,6 +332,7 @@ impl Sim {
     /// moment to deliver the last samples.
     fn close(&mut self, wall: f64) {
         self.summary(wall);
+        self.health.flush();
         std::thread::sleep(Duration::from_millis(300));
     }
 
