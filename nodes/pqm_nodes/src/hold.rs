@@ -39,16 +39,21 @@ pub struct Hold {
 
 impl TestScore {
     /// A record that holds at `threshold` (0 < t <= 1; 0 turns holding
-    /// off) over `window` test episodes; `held` restores a hold from a
-    /// checkpoint.
-    pub fn new(threshold: f64, window: usize, held: Option<u64>) -> Self {
+    /// off) over `window` test episodes.
+    pub fn new(threshold: f64, window: usize) -> Self {
         Self {
             threshold,
             window: window.max(1),
             recent: VecDeque::new(),
             published: VecDeque::new(),
-            held,
+            held: None,
         }
+    }
+
+    /// Restores a hold from a checkpoint: `version` stays held.
+    pub fn restore_hold(&mut self, version: u64) {
+        self.held = Some(version);
+        self.published.clear();
     }
 
     /// The version held, if training has stopped.
@@ -108,7 +113,7 @@ mod tests {
 
     #[test]
     fn a_window_at_the_threshold_holds_the_newest_version_it_ran_on() {
-        let mut score = TestScore::new(0.75, 4, None);
+        let mut score = TestScore::new(0.75, 4);
         for v in 1..=5 {
             score.published(v, vec![v as u8]);
         }
@@ -134,18 +139,18 @@ mod tests {
 
     #[test]
     fn below_the_threshold_off_or_on_unknown_weights_training_goes_on() {
-        let mut below = TestScore::new(0.8, 2, None);
+        let mut below = TestScore::new(0.8, 2);
         below.published(1, vec![1]);
         assert_eq!(below.record(1, true), None);
         assert_eq!(below.record(1, false), None);
         assert_eq!(below.held(), None);
-        let mut off = TestScore::new(0.0, 1, None);
+        let mut off = TestScore::new(0.0, 1);
         off.published(1, vec![1]);
         assert_eq!(off.record(1, true), None);
         assert_eq!(off.rate(), Some(1.0));
         // Episodes driven by weights this trainer never published (its
         // start-up weights, version 0, or a version no longer kept).
-        let mut unknown = TestScore::new(0.5, 1, None);
+        let mut unknown = TestScore::new(0.5, 1);
         assert_eq!(unknown.record(0, true), None);
         for v in 1..=(KEPT_VERSIONS as u64 + 1) {
             unknown.published(v, vec![]);
@@ -153,7 +158,8 @@ mod tests {
         assert_eq!(unknown.record(1, true), None);
         assert!(unknown.record(2, true).is_some());
         // A hold restored from a checkpoint stays.
-        let mut restored = TestScore::new(0.5, 1, Some(7));
+        let mut restored = TestScore::new(0.5, 1);
+        restored.restore_hold(7);
         restored.published(8, vec![8]);
         assert_eq!(restored.record(8, true), None);
         assert_eq!(restored.held(), Some(7));

@@ -357,7 +357,7 @@ impl Trainer {
         self.seq = meta.seq;
         self.rng = meta.rng;
         if let Some(v) = meta.held {
-            self.score = TestScore::new(0.0, 1, Some(v));
+            self.score.restore_hold(v);
         }
         Ok(true)
     }
@@ -561,16 +561,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
         version: u64::from(frozen_metric),
         seq: SeqBook::default(),
         dir: dir.clone(),
-        score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize, None),
+        score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize),
     };
     if p.bool("resume") {
         if let Some(path) = t.resume(&dir)? {
             let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
             tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
-            if t.score.held().is_none() {
-                t.score =
-                    TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize, None);
-            }
         }
     }
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
