@@ -15,6 +15,44 @@
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+pub mod definitions;
+pub mod type_hash;
+
+/// Adds every Rust message type of this crate to `registry`.
+fn add_rust_types(registry: &mut type_hash::Registry) {
+    use crate::*;
+    registry.add::<builtin_interfaces::Time>();
+    registry.add::<builtin_interfaces::Duration>();
+    registry.add::<std_msgs::Header>();
+    registry.add::<std_msgs::ColorRGBA>();
+    registry.add::<rosgraph_msgs::Clock>();
+    registry.add::<geometry_msgs::Vector3>();
+    registry.add::<geometry_msgs::Point>();
+    registry.add::<geometry_msgs::Quaternion>();
+    registry.add::<geometry_msgs::Pose>();
+    registry.add::<geometry_msgs::Transform>();
+    registry.add::<geometry_msgs::TransformStamped>();
+    registry.add::<tf2_msgs::TFMessage>();
+    registry.add::<sensor_msgs::Image>();
+    registry.add::<sensor_msgs::CompressedImage>();
+    registry.add::<sensor_msgs::RegionOfInterest>();
+    registry.add::<sensor_msgs::CameraInfo>();
+    registry.add::<sensor_msgs::JointState>();
+    registry.add::<diagnostic_msgs::KeyValue>();
+    registry.add::<diagnostic_msgs::DiagnosticStatus>();
+    registry.add::<diagnostic_msgs::DiagnosticArray>();
+    registry.add::<visualization_msgs::UVCoordinate>();
+    registry.add::<visualization_msgs::MeshFile>();
+    registry.add::<visualization_msgs::Marker>();
+    registry.add::<visualization_msgs::MarkerArray>();
+    registry.add::<msg::Goal>();
+    registry.add::<msg::State>();
+    registry.add::<msg::Target>();
+    registry.add::<msg::Action>();
+    registry.add::<msg::TransitionBatch>();
+    registry.add::<msg::WeightsChunk>();
+}
+
 /// The ROS interface type of a Rust field type (`float32`, `string`,
 /// `std_msgs/Header`, `float32[]`, ...).
 pub trait RosType {
@@ -41,6 +79,20 @@ primitive!(
 impl<T: RosType> RosType for Vec<T> {
     fn ros_type() -> String {
         format!("{}[]", T::ros_type())
+    }
+}
+
+/// A `.msg` `byte` (IDL `octet`): one byte on the wire like `uint8`, but a
+/// type of its own in the type description (and so in the type hash).
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, serde::Deserialize,
+)]
+#[serde(transparent)]
+pub struct Byte(pub u8);
+
+impl RosType for Byte {
+    fn ros_type() -> String {
+        "byte".to_string()
     }
 }
 
@@ -106,6 +158,10 @@ pub mod builtin_interfaces {
         /// the simulation's start, on `/clock`).
         "builtin_interfaces" / Time { sec: i32, nanosec: u32 }
     );
+    crate::message!(
+        /// A span of time (a marker's lifetime; zero: for ever).
+        "builtin_interfaces" / Duration { sec: i32, nanosec: u32 }
+    );
 
     impl Time {
         /// From nanoseconds.
@@ -138,6 +194,10 @@ pub mod std_msgs {
         /// Stamp and frame of a message.
         "std_msgs" / Header { stamp: Time, frame_id: String }
     );
+    crate::message!(
+        /// A colour, each channel in [0, 1].
+        "std_msgs" / ColorRGBA { r: f32, g: f32, b: f32, a: f32 }
+    );
 
     impl Header {
         /// A header stamped `stamp` in `frame_id`.
@@ -159,6 +219,111 @@ pub mod rosgraph_msgs {
     );
 }
 
+pub mod geometry_msgs {
+    //! `geometry_msgs`: points, rotations, poses and transforms (`/tf`,
+    //! markers).
+    use crate::std_msgs::Header;
+    crate::message!(
+        /// A vector (metres).
+        "geometry_msgs" / Vector3 { x: f64, y: f64, z: f64 }
+    );
+    crate::message!(
+        /// A point (metres).
+        "geometry_msgs" / Point { x: f64, y: f64, z: f64 }
+    );
+    crate::message!(
+        /// A rotation as a unit quaternion.
+        "geometry_msgs" / Quaternion { x: f64, y: f64, z: f64, w: f64 }
+    );
+    crate::message!(
+        /// A position and orientation.
+        "geometry_msgs" / Pose { position: Point, orientation: Quaternion }
+    );
+    crate::message!(
+        /// A frame's placement in its parent.
+        "geometry_msgs" / Transform { translation: Vector3, rotation: Quaternion }
+    );
+    crate::message!(
+        /// `child_frame_id` in `header.frame_id` at `header.stamp`.
+        "geometry_msgs" / TransformStamped {
+            header: Header,
+            child_frame_id: String,
+            transform: Transform,
+        }
+    );
+
+    impl Quaternion {
+        /// No rotation.
+        pub const IDENTITY: Self = Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        };
+    }
+}
+
+pub mod tf2_msgs {
+    //! `tf2_msgs/TFMessage` (`/tf`, `/tf_static`).
+    use crate::geometry_msgs::TransformStamped;
+    crate::message!(
+        /// Transforms published together.
+        "tf2_msgs" / TFMessage { transforms: Vec<TransformStamped> }
+    );
+}
+
+pub mod visualization_msgs {
+    //! `visualization_msgs/MarkerArray` (`/pqm/markers`, for rviz2).
+    use crate::builtin_interfaces::Duration;
+    use crate::geometry_msgs::{Point, Pose, Vector3};
+    use crate::sensor_msgs::CompressedImage;
+    use crate::std_msgs::{ColorRGBA, Header};
+    crate::message!(
+        /// A texture coordinate.
+        "visualization_msgs" / UVCoordinate { u: f32, v: f32 }
+    );
+    crate::message!(
+        /// An embedded mesh file.
+        "visualization_msgs" / MeshFile { filename: String, data: Vec<u8> }
+    );
+    crate::message!(
+        /// A shape for rviz2 (`type`: 1 cube, 2 sphere, 3 cylinder, ...;
+        /// `action`: 0 add or modify, 2 delete, 3 delete all).
+        "visualization_msgs" / Marker {
+            header: Header,
+            ns: String,
+            id: i32,
+            r#type: i32,
+            action: i32,
+            pose: Pose,
+            scale: Vector3,
+            color: ColorRGBA,
+            lifetime: Duration,
+            frame_locked: bool,
+            points: Vec<Point>,
+            colors: Vec<ColorRGBA>,
+            texture_resource: String,
+            texture: CompressedImage,
+            uv_coordinates: Vec<UVCoordinate>,
+            text: String,
+            mesh_resource: String,
+            mesh_file: MeshFile,
+            mesh_use_embedded_materials: bool,
+        }
+    );
+    crate::message!(
+        /// Markers published together.
+        "visualization_msgs" / MarkerArray { markers: Vec<Marker> }
+    );
+
+    /// `Marker.type` values.
+    pub mod shape {
+        pub const CUBE: i32 = 1;
+        pub const SPHERE: i32 = 2;
+        pub const CYLINDER: i32 = 3;
+    }
+}
+
 pub mod sensor_msgs {
     //! `sensor_msgs/JointState` (`/joint_states`), `Image` and `CameraInfo`
     //! (`/camera/image_raw`, `/camera/camera_info`).
@@ -174,6 +339,10 @@ pub mod sensor_msgs {
             step: u32,
             data: Vec<u8>,
         }
+    );
+    crate::message!(
+        /// A compressed image (`format`: `jpeg`, `png`, ...).
+        "sensor_msgs" / CompressedImage { header: Header, format: String, data: Vec<u8> }
     );
     crate::message!(
         /// A sub-window of an image (all zeros: the whole image).
@@ -224,7 +393,7 @@ pub mod diagnostic_msgs {
     crate::message!(
         /// The health of one component (`level`: 0 OK, 1 WARN, 2 ERROR, 3 STALE).
         "diagnostic_msgs" / DiagnosticStatus {
-            level: u8,
+            level: crate::Byte,
             name: String,
             message: String,
             hardware_id: String,

@@ -145,7 +145,7 @@ impl Diagnostics {
         while let Some(Ok((a, _))) = take_timeout(sub, Duration::ZERO) {
             for s in a.status {
                 let values = s.values.into_iter().map(|kv| (kv.key, kv.value)).collect();
-                self.nodes.insert(s.name, (s.level, s.message, values));
+                self.nodes.insert(s.name, (s.level.0, s.message, values));
             }
         }
     }

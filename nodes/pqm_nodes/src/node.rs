@@ -13,7 +13,7 @@ use pqm_msgs::std_msgs::Header;
 use pqm_msgs::Message;
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    Subscription,
+    ServiceMapping, Subscription,
 };
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -164,7 +164,7 @@ impl Health {
             value: v.clone(),
         }));
         DiagnosticStatus {
-            level: s.level,
+            level: pqm_msgs::Byte(s.level),
             name: name.to_string(),
             message: if s.message.is_empty() {
                 "ok".into()
@@ -224,7 +224,8 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
             name: name.clone(),
             msg: text,
             file: meta.file().unwrap_or("").to_string(),
-            function: meta.target().to_string(),
+            // The module the event came from (tracing records no function).
+            function: meta.module_path().unwrap_or(meta.target()).to_string(),
             line: meta.line().unwrap_or(0),
         };
         if let Ok(w) = writer.try_lock() {
@@ -297,8 +298,22 @@ fn type_name<M: Message>() -> MessageTypeName {
 
 /// The DDS context's options: the domain, and the enclave's files when
 /// security is on.
+/// The request/reply layout of the parameter services for the RMW the
+/// other ROS 2 processes use: `RMW_IMPLEMENTATION=rmw_cyclonedds_cpp` gives
+/// Cyclone's (a `{guid, seq}` header before the payload), anything else or
+/// unset Fast DDS's, as ROS 2 itself picks its RMW.
+pub fn parameter_service_mapping(rmw_implementation: Option<&str>) -> ServiceMapping {
+    match rmw_implementation {
+        Some("rmw_cyclonedds_cpp") => ServiceMapping::Cyclone,
+        _ => ServiceMapping::Enhanced,
+    }
+}
+
 fn context_options(domain_id: u16, security: &Security) -> ContextOptions {
-    let options = ContextOptions::new().domain_id(domain_id);
+    // Every endpoint announces its type hash (REP 2011) in USER_DATA.
+    let options = ContextOptions::new()
+        .domain_id(domain_id)
+        .endpoint_user_data(pqm_msgs::type_hash::endpoint_user_data);
     match security {
         Security::Off => options,
         #[cfg(feature = "security")]
@@ -393,9 +408,13 @@ impl RosNode {
         if let Security::On { enclave, .. } = &security {
             tracing::info!(target: "pqm", enclave, "DDS Security on");
         }
+        // The one `/rosout` writer is the suite's own (below), so that
+        // `tracing` events reach it with their source.
+        let rmw = std::env::var("RMW_IMPLEMENTATION").ok();
         let mut options = NodeOptions::new()
-            .enable_rosout(true)
-            .start_parameter_services(true);
+            .enable_rosout(false)
+            .start_parameter_services(true)
+            .parameter_service_mapping(parameter_service_mapping(rmw.as_deref()));
         for (k, v) in params.values() {
             options = options.declare_parameter(k, v.clone());
         }
