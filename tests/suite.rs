@@ -369,6 +369,76 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
     }
 }
 
+/// The serving suite as ROS 2 tools on rmw_cyclonedds see it, with Eclipse
+/// Cyclone DDS as the peer (tests/python/ros2_conformance.py) and
+/// `RMW_IMPLEMENTATION=rmw_cyclonedds_cpp` for the nodes: the idle robot
+/// publishes state, `/joint_states` (URDF names), `/tf` and `/clock` before
+/// any goal, `/tf_static` its fixed frames; one type per topic, a type hash
+/// in every endpoint's USER_DATA, every endpoint in some node's
+/// `ros_discovery_info`; the parameter services answer list, get, set and
+/// describe in Cyclone's request layout; across two goals `/clock` and the
+/// state stamps never go back, each target carries its state's stamp,
+/// `/diagnostics`, `/rosout` and the markers carry simulation time, the
+/// second goal starts where the first left the arm; `~/reset` answers.
+#[test]
+fn ros2_tools_on_cyclone_see_one_clock_type_hashes_tf_markers_and_parameters() {
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    assert!(
+        Path::new(&python).exists(),
+        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
+    );
+    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let domain = 96;
+    let cyclone = [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")];
+    let pqm_args = [
+        "-p",
+        weights.as_str(),
+        "-p",
+        "max_target_lag_steps:=5",
+        "-p",
+        "target_wait_s:=0.02",
+    ];
+    let _pqm = Proc::start_env(PQM, domain, d, "pqm", &pqm_args, &cyclone);
+    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
+    let _aimer = Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, &cyclone);
+    let sim_args = [
+        "-p",
+        "mode:=serve",
+        "-p",
+        "clock_mode:=realtime",
+        "-p",
+        "episode_len:=100",
+    ];
+    let _sim = Proc::start_env(SIM, domain, d, "sim", &sim_args, &cyclone);
+    std::thread::sleep(Duration::from_secs(2));
+    let out = Command::new(&python)
+        .args([
+            &format!("{ROOT}/tests/python/ros2_conformance.py"),
+            &domain.to_string(),
+            "--timeout",
+            "80",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "conformance: {stdout}\n{}\nsim:\n{}\naimer:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        _sim.log(),
+        _aimer.log()
+    );
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(seen["failed"], serde_json::json!([]), "{seen}");
+    assert_eq!(
+        seen["nodes"],
+        serde_json::json!(["aimer_node", "fetch_sim", "pqm_node"])
+    );
+    eprintln!("{seen}");
+}
+
 /// The parameter services, called as `ros2 param get/set` would: values
 /// read back, a dynamic parameter changed, an out-of-range value and a
 /// read-only parameter refused with the reason.

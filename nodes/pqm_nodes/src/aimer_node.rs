@@ -11,11 +11,12 @@ use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::policy_node::{apply_weights, check_state};
+use crate::scene::{target_markers, MarkerPace};
 use crate::topics;
 use anyhow::Result;
-use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Goal, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
+use pqm_msgs::visualization_msgs::MarkerArray;
 use ros2_client::ParameterValue as V;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -44,6 +45,7 @@ pub fn spec() -> NodeSpec {
             &topics::GOAL,
             &topics::STATE,
             &topics::TARGET,
+            &topics::MARKERS,
             &topics::WEIGHTS,
             &topics::DIAGNOSTICS,
         ],
@@ -152,6 +154,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
     let target_pub = node.publisher::<Target>(&topics::TARGET)?;
+    let markers_pub = node.publisher::<MarkerArray>(&topics::MARKERS)?;
+    let marker_pace = std::cell::RefCell::new(MarkerPace::default());
     let health = node.health.clone();
     let mut asm = Assembler::default();
     let mut goals = Goals::default();
@@ -162,8 +166,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let aim = |s: &State, g: &Vec<f32>, model: &Model| {
         let h = model.fast().aim(&s.observation, g);
         let steps = model.fast().estimate(&s.observation, &h)[0];
+        let markers = if marker_pace.borrow_mut().due() {
+            target_markers(&task_name, &h, &s.header.stamp)
+        } else {
+            None
+        };
+        // The state's stamp: message_filters pair a target with its state.
         let _ = target_pub.publish(Target {
-            header: Header::new(Time::now(), "world"),
+            header: Header::new(s.header.stamp.clone(), "world"),
             task: task_name.clone(),
             goal: g.clone(),
             episode: s.episode,
@@ -172,6 +182,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
             steps_to_go: steps,
         });
         health.count("targets", 1);
+        if let Some(m) = markers {
+            let _ = markers_pub.publish(m);
+        }
     };
     tracing::info!(target: "pqm", task = %task_name, weights_version = model.version, "aiming");
     while node.running() {
@@ -199,6 +212,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         // The newest state of each episode (several lanes interleave theirs).
         let mut latest: Vec<State> = Vec::new();
         for s in states {
+            // Episode 0: an idle robot (no goal), nothing to aim for.
+            if s.episode == 0 {
+                health.count("idle_states", 1);
+                continue;
+            }
             if let Err(e) = check_state(&s, d) {
                 health.warn("states_rejected", format_args!("{e}"));
                 continue;

@@ -13,7 +13,7 @@ use pqm_msgs::std_msgs::Header;
 use pqm_msgs::Message;
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    ServiceMapping, Subscription,
+    ServiceMapping, Subscription, TimeSource,
 };
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -36,6 +36,7 @@ impl NodeSpec {
     /// ([`crate::scheduling::params`]: `cpu_affinity`, `thread_priority`).
     pub fn all_params(&self) -> Vec<ParamSpec> {
         let mut all = self.params.clone();
+        all.push(use_sim_time_param());
         all.extend(crate::scheduling::params());
         all
     }
@@ -177,6 +178,23 @@ impl Health {
     }
 }
 
+/// `use_sim_time`, ROS's parameter of every node: the suite's stamps carry
+/// the simulator's running time from `/clock` (fetch_sim: its own), or wall
+/// time when false.
+fn use_sim_time_param() -> ParamSpec {
+    ParamSpec::new(
+        "use_sim_time",
+        ros2_client::ParameterValue::Boolean(true),
+        crate::params::Range::Any,
+        "stamps (states, targets, actions, /tf, /diagnostics, /rosout) carry simulation time from /clock, which fetch_sim publishes; false: wall time",
+    )
+}
+
+/// A ROS time as a message stamp (times before the epoch read as 0).
+pub fn stamp_of(t: ros2_client::ROSTime) -> pqm_msgs::builtin_interfaces::Time {
+    pqm_msgs::builtin_interfaces::Time::from_nanos(u64::try_from(t.to_nanos()).unwrap_or(0))
+}
+
 /// A started node.
 pub struct RosNode {
     pub params: Params,
@@ -192,7 +210,7 @@ pub struct RosNode {
 
 /// The `/rosout` writer, set once the node exists (logs before that go to
 /// stderr only).
-static ROSOUT: OnceLock<(Mutex<Publisher<ros2_client::Log>>, String)> = OnceLock::new();
+static ROSOUT: OnceLock<(Mutex<Publisher<ros2_client::Log>>, String, TimeSource)> = OnceLock::new();
 
 /// Forwards this suite's `tracing` events (targets `pqm*`) to `/rosout`.
 struct RosoutLayer;
@@ -207,7 +225,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
         if !meta.target().starts_with("pqm") {
             return;
         }
-        let Some((writer, name)) = ROSOUT.get() else {
+        let Some((writer, name, clock)) = ROSOUT.get() else {
             return;
         };
         let mut text = String::new();
@@ -219,7 +237,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
             _ => ros2_client::Log::DEBUG,
         };
         let log = ros2_client::Log {
-            stamp: ros2_client::builtin_interfaces::Time::now(),
+            stamp: clock.now().into(),
             level,
             name: name.clone(),
             msg: text,
@@ -453,6 +471,7 @@ impl RosNode {
         let _ = ROSOUT.set((
             Mutex::new(rosout),
             fqn.trim_start_matches('/').replace('/', "."),
+            node.time_source(),
         ));
         let shutdown = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -530,6 +549,17 @@ impl RosNode {
         publisher.get_subscription_count(&self.node)
     }
 
+    /// The node's time as a stamp: the latest `/clock` with `use_sim_time`
+    /// (zero before the first), else wall time.
+    pub fn now(&self) -> pqm_msgs::builtin_interfaces::Time {
+        stamp_of(self.node.time_now())
+    }
+
+    /// Whether stamps carry simulation time (`use_sim_time`).
+    pub fn sim_time(&self) -> bool {
+        self.params.bool("use_sim_time")
+    }
+
     /// False once SIGINT or SIGTERM arrived.
     pub fn running(&self) -> bool {
         !self.shutdown.load(Ordering::Relaxed)
@@ -553,12 +583,13 @@ impl RosNode {
         let health = Arc::clone(&self.health);
         let stop = Arc::clone(&self.shutdown);
         let name = self.fqn().trim_start_matches('/').replace('/', ".");
+        let clock = self.node.time_source();
         std::thread::Builder::new()
             .name("diagnostics".into())
             .spawn(move || {
                 let publish = || {
                     let _ = writer.publish(DiagnosticArray {
-                        header: Header::new(pqm_msgs::builtin_interfaces::Time::now(), ""),
+                        header: Header::new(stamp_of(clock.now()), ""),
                         status: vec![health.snapshot(&name)],
                     });
                 };

@@ -14,7 +14,6 @@ use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::Result;
-use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Action, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
 use rand::{Rng, SeedableRng};
@@ -137,6 +136,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         }
     };
     let keep_state = |pending: &mut Vec<(State, Instant)>, s: State| {
+        // Episode 0: an idle robot (no goal), nothing to act on.
+        if s.episode == 0 {
+            health.count("idle_states", 1);
+            return;
+        }
         let before = pending.len();
         pending.retain(|(o, _)| o.episode != s.episode);
         health.count("states_skipped", (before - pending.len()) as u64);
@@ -221,8 +225,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
             let steps = model
                 .fast()
                 .estimate_action(&state.observation, &t.target_state, &a)[0];
+            // The state's stamp: the action answers that state.
             let _ = action_pub.publish(Action {
-                header: Header::new(Time::now(), "world"),
+                header: Header::new(state.header.stamp.clone(), "world"),
                 episode: state.episode,
                 step: state.step,
                 action: a,

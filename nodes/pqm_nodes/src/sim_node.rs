@@ -11,16 +11,23 @@
 //!   episode, publishes it on `pqm/goal`, and publishes each finished
 //!   episode on `pqm/transitions` (sequence-numbered); every `test_every`-th
 //!   episode is a greedy test episode (published flagged `test`: scored, never trained on).
-//!   `mode: serve` takes goals from `pqm/goal` (its own task only) and
-//!   pursues each from a fresh scene (or from where the arm is, with
-//!   `reset_on_goal: false`).
-//! - `/clock` carries simulation time, `joint_states` the joints; with
+//!   `mode: serve` is a live robot: from start-up it steps at `rate_hz`,
+//!   holding the arm still and publishing state (episode 0: no goal),
+//!   `/clock`, `joint_states` and `/tf`; a goal from `pqm/goal` (its own
+//!   tasks only) is pursued from where the arm is (or from a fresh scene,
+//!   with `reset_on_goal: true`); `~/reset` gives a new scene.
+//! - `/clock` carries the simulator's running time (never going back:
+//!   it continues across episodes and resets), and with `use_sim_time`
+//!   every stamp fetch_sim writes is that time (wall time otherwise);
+//!   `joint_states` the joints (URDF names), `/tf` and `/tf_static` the
+//!   frames, `pqm/markers` the goal and the object ([`crate::scene`]); with
 //!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
 //!   rendered view of the scene ([`crate::camera`]).
 
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::node::{take_timeout, BadParameter, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
+use crate::scene::SimClock;
 use crate::topics;
 use anyhow::{anyhow, Context, Result};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM};
@@ -61,7 +68,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("max_episodes", V::Integer(0), Range::Int(0, i64::MAX), "stop after this many episodes (0: run until SIGINT)"),
             ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
             ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
-            ParamSpec::new("reset_on_goal", V::Boolean(true), Range::Any, "serve: a new goal starts from a fresh scene"),
+            ParamSpec::new("reset_on_goal", V::Boolean(false), Range::Any, "serve: a new goal starts from a fresh scene (false: from where the arm and the object are, as on a real robot; `~/reset` gives a new scene)"),
             ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::Any, "the tasks whose goals the one arm of `env` takes, by name: built-in (reach, push, slide, pick_and_place) or defined in task_file; serve: each answered by its own aimer_node (e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free), a goal of any other task refused and counted; training: one task, whose goals it draws (its transitions name it); empty: the env's own task, other tasks' goals being other simulators'"),
             ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML list of task definitions (name, coordinates, region, tolerance: params/tasks.yaml) that `tasks` may name beside the built-in ones"),
             ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
@@ -70,7 +77,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
             ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
         ], goal_params(), crate::camera::params()].concat(),
-        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
+        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::TF, &topics::TF_STATIC, &topics::MARKERS, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
     }
 }
 
@@ -142,6 +149,16 @@ struct Sim {
     holding: bool,
     /// The camera, when `camera_hz` > 0.
     camera: Option<crate::camera::Camera>,
+    /// `/tf`, `/tf_static` and the markers.
+    scene: crate::scene::Scene,
+    /// The running simulated time (`/clock`).
+    clock: SimClock,
+    /// Whether stamps carry `clock` (`use_sim_time`) or wall time.
+    sim_time: bool,
+    /// The last action applied: an idle robot holds its fingers as they were.
+    last_action: Vec<f32>,
+    /// Steps taken while idle (the step of episode-0 states).
+    idle_steps: u32,
 }
 
 impl Sim {
@@ -153,10 +170,20 @@ impl Sim {
         }
     }
 
-    fn publish_state(&self, env: &FetchEnv, ep: &Episode) {
+    /// The stamp of what is published now: the running simulated time
+    /// with `use_sim_time`, else wall time.
+    fn stamp(&self) -> Time {
+        if self.sim_time {
+            self.clock.stamp()
+        } else {
+            Time::now()
+        }
+    }
+
+    fn publish_state(&self, ep: &Episode) {
         let achieved: Vec<f32> = self.indices.iter().map(|&i| ep.state[i]).collect();
         let _ = self.state_pub.publish(State {
-            header: Header::new(sim_time(env), "world"),
+            header: Header::new(self.stamp(), "world"),
             episode: ep.id,
             step: ep.step,
             observation: ep.state.clone(),
@@ -172,14 +199,15 @@ impl Sim {
     /// occupies this participant's event loop, and there they delayed the
     /// state on its way to the nodes that act on it (docs/BENCHMARKS.md, the
     /// ping-pong micro-benchmark).
-    fn publish_extras(&mut self, env: &FetchEnv) {
-        let stamp = sim_time(env);
+    fn publish_extras(&mut self, env: &FetchEnv, goal: Option<&[f32]>) {
+        let stamp = self.stamp();
         if let Some(camera) = &mut self.camera {
             camera.offer(env, stamp.clone());
         }
         let _ = self.clock_pub.publish(Clock {
-            clock: stamp.clone(),
+            clock: self.clock.stamp(),
         });
+        self.scene.publish(env, goal, &stamp);
         let js = env.joint_states();
         let _ = self.joints_pub.publish(JointState {
             header: Header::new(stamp, "world"),
@@ -208,7 +236,7 @@ impl Sim {
 
     /// Starts an episode from `state` towards `goal`: in training, announces
     /// the goal on `pqm/goal`; publishes the first state.
-    fn begin(&mut self, env: &FetchEnv, state: Vec<f32>, goal: Vec<f32>) -> Episode {
+    fn begin(&mut self, state: Vec<f32>, goal: Vec<f32>) -> Episode {
         self.count += 1;
         let test = self.is_test(self.count);
         let ep = Episode {
@@ -225,12 +253,12 @@ impl Sim {
         };
         if self.training {
             let _ = self.goal_pub.publish(Goal {
-                stamp: Time::now(),
+                stamp: self.stamp(),
                 task: self.task_name.clone(),
                 values: ep.goal.iter().map(|&x| f64::from(x)).collect(),
             });
         }
-        self.publish_state(env, &ep);
+        self.publish_state(&ep);
         ep
     }
 
@@ -244,7 +272,7 @@ impl Sim {
         extras: bool,
     ) -> Result<Stepped> {
         if extras {
-            self.publish_extras(env);
+            self.publish_extras(env, Some(&ep.goal));
         }
         // The episode's 1-based count, as its id holds it.
         let ordinal = ep.id - self.id_base;
@@ -259,6 +287,11 @@ impl Sim {
         let step = env
             .step(&EnvAction::Continuous(action.clone()))
             .map_err(|e| anyhow!("{e}"))?;
+        // The clock follows the simulation whose extras go out (lanes: the first).
+        if extras {
+            self.clock.advance(env.dt());
+        }
+        self.last_action.clone_from(&action);
         if let Some(reason) = step.unstable {
             self.health.count("unstable_episodes", 1);
             tracing::warn!(target: "pqm", episode = ep.id, step = ep.step, %reason, "simulation unstable: episode dropped, resetting");
@@ -270,7 +303,7 @@ impl Sim {
         ep.states.extend_from_slice(&ep.state);
         ep.actions.extend_from_slice(&action);
         self.steps_run += 1;
-        self.publish_state(env, ep);
+        self.publish_state(ep);
         Ok(if ep.step >= self.episode_len {
             Stepped::Done
         } else {
@@ -284,13 +317,13 @@ impl Sim {
     /// never train on them).
     fn end(&mut self, env: &FetchEnv, ep: &mut Episode, extras: bool) -> Result<()> {
         if extras {
-            self.publish_extras(env);
+            self.publish_extras(env, Some(&ep.goal));
         }
         finish(ep, &self.indices, &mut self.stats, &self.health)?;
         self.mark.get_or_insert((Instant::now(), self.steps_run));
         if self.training {
             let msg = TransitionBatch {
-                header: Header::new(Time::now(), "world"),
+                header: Header::new(self.stamp(), "world"),
                 sim_id: self.sim_id.clone(),
                 seq: self.seq,
                 episode: ep.id,
@@ -315,6 +348,37 @@ impl Sim {
             self.seq += 1;
             self.health.set("transitions_published", self.seq);
         }
+        Ok(())
+    }
+
+    /// A step of the idle robot (serving, no goal): the arm holds still
+    /// (fingers as last commanded) and the state goes out as episode 0,
+    /// with `/clock`, `joint_states` and `/tf`, as a robot driver's would.
+    fn idle_step(&mut self, env: &mut FetchEnv, rng: &mut ChaCha8Rng) -> Result<()> {
+        let hold = pqm_envs::fetch::hold_still(&self.last_action);
+        let step = env
+            .step(&EnvAction::Continuous(hold))
+            .map_err(|e| anyhow!("{e}"))?;
+        self.clock.advance(env.dt());
+        let observation = match step.unstable {
+            Some(reason) => {
+                self.health.count("unstable_episodes", 1);
+                tracing::warn!(target: "pqm", %reason, "simulation unstable while idle: new scene");
+                env.reset(rng).0
+            }
+            None => step.state,
+        };
+        self.idle_steps = self.idle_steps.wrapping_add(1);
+        let _ = self.state_pub.publish(State {
+            header: Header::new(self.stamp(), "world"),
+            episode: 0,
+            step: self.idle_steps,
+            achieved_goal: self.indices.iter().map(|&i| observation[i]).collect(),
+            observation,
+            desired_goal: Vec::new(),
+            explore: false,
+        });
+        self.publish_extras(env, None);
         Ok(())
     }
 
@@ -417,10 +481,6 @@ pub fn resolve_spaces(
     })
 }
 
-fn sim_time(env: &FetchEnv) -> Time {
-    Time::from_nanos((env.time() * 1e9) as u64)
-}
-
 /// Runs the node until SIGINT/SIGTERM or `max_episodes`.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
@@ -509,6 +569,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         mark: None,
         holding: false,
         camera: crate::camera::Camera::start(&mut node, task, &assets)?,
+        scene: crate::scene::Scene::start(&mut node, &env, &Time::default())?,
+        clock: SimClock::default(),
+        sim_time: node.sim_time(),
+        last_action: vec![0.0; ACTION_DIM],
+        idle_steps: 0,
     };
     let action_sub = node.subscription::<Action>(&topics::ACTION)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
@@ -539,6 +604,25 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut user_goal: Option<(usize, Vec<f32>)> = None;
     // Serving: a goal that replaced the one being pursued, pursued next.
     let mut next_goal: Option<(usize, Vec<f32>)> = None;
+    // Serving is a live robot: a scene from start-up, and `~/reset`.
+    let reset_service = if training {
+        None
+    } else {
+        env.reset(&mut rng);
+        Some(crate::reset_service::ResetService::start(&mut node)?)
+    };
+    let new_scene = |env: &mut FetchEnv, rng: &mut ChaCha8Rng| -> Result<String> {
+        let (state, _) = env.reset(rng);
+        let (_, object) = pqm_envs::fetch::frames::gripper_and_object(&state).unwrap_or_default();
+        tracing::info!(target: "pqm", ?object, "~/reset: new scene");
+        Ok(match object {
+            Some(o) => format!(
+                "new scene: object at ({:.3}, {:.3}, {:.3})",
+                o[0], o[1], o[2]
+            ),
+            None => "new scene".to_string(),
+        })
+    };
     'episodes: while node.running() && (max_episodes == 0 || sim.count < max_episodes) {
         // Start an episode.
         let (state, goal): (Vec<f32>, Vec<f32>) = if training {
@@ -549,11 +633,17 @@ pub fn run(mut node: RosNode) -> Result<()> {
             let g = if let Some(g) = next_goal.take() {
                 g
             } else {
+                // Idle: hold the arm still at rate_hz until a goal comes.
+                let mut next_tick = Instant::now();
                 loop {
                     if !node.running() {
                         break 'episodes;
                     }
-                    match take_timeout(&goal_sub, Duration::from_millis(100)) {
+                    if let Some(service) = &reset_service {
+                        service.serve(|| new_scene(&mut env, &mut rng));
+                    }
+                    let left = next_tick.saturating_duration_since(Instant::now());
+                    match take_timeout(&goal_sub, left.min(Duration::from_millis(100))) {
                         Some(Ok((g, _))) => {
                             if let Some(v) = judge_one(&g, &goals, &health) {
                                 break v;
@@ -565,6 +655,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         }
                         _ => {}
                     }
+                    if Instant::now() >= next_tick {
+                        sim.idle_step(&mut env, &mut rng)?;
+                        next_tick += period;
+                    }
                 }
             };
             let (k, g) = g;
@@ -574,7 +668,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 sim.indices = spaces[k].obs_indices();
                 sim.task_name = spaces[k].name.clone();
             }
-            if p.bool("reset_on_goal") || sim.count == 0 {
+            if p.bool("reset_on_goal") {
                 env.reset(&mut rng);
             }
             let mut s = env.state();
@@ -584,13 +678,20 @@ pub fn run(mut node: RosNode) -> Result<()> {
             user_goal = Some((k, g.clone()));
             (now.observation.iter().map(|&x| x as f32).collect(), g)
         };
-        let mut ep = sim.begin(&env, state, goal);
+        let mut ep = sim.begin(state, goal);
         let mut published_at = Instant::now();
         let mut last_action: Option<(Vec<f32>, Instant)> = None;
         let mut next_tick = Instant::now() + period;
         loop {
             if !node.running() {
                 break 'episodes;
+            }
+            // `~/reset` during an episode ends it: a new scene, then idle.
+            if let Some(service) = &reset_service {
+                if service.serve(|| new_scene(&mut env, &mut rng)) {
+                    finish(&mut ep, &sim.indices, &mut sim.stats, &health)?;
+                    continue 'episodes;
+                }
             }
             // A new user goal while serving replaces the current one.
             if !training {
@@ -700,7 +801,7 @@ fn run_lanes(
             break;
         }
         let (state, goal) = sim.reset(&mut env, rng);
-        let ep = sim.begin(&env, state, goal);
+        let ep = sim.begin(state, goal);
         lanes.push(Some(Lane {
             env,
             ep,
@@ -768,7 +869,7 @@ fn run_lanes(
             }
             if more(sim) {
                 let (state, goal) = sim.reset(&mut l.env, rng);
-                l.ep = sim.begin(&l.env, state, goal);
+                l.ep = sim.begin(state, goal);
                 l.published_at = Instant::now();
             } else {
                 *slot = None;

@@ -119,8 +119,32 @@ pub const DIAGNOSTICS: TopicSpec = TopicSpec {
     about: "every node, once a second: health, counters of rejected input",
 };
 
+pub const TF: TopicSpec = TopicSpec {
+    name: "/tf",
+    type_name: "tf2_msgs/TFMessage",
+    writer: reliable(100),
+    reader: reliable(100),
+    about: "fetch_sim -> tf2, rviz2: the gripper and the object in `world`, every step",
+};
+pub const TF_STATIC: TopicSpec = TopicSpec {
+    name: "/tf_static",
+    type_name: "tf2_msgs/TFMessage",
+    // As tf2_ros' static broadcaster: late joiners get the fixed frames.
+    writer: latched(1),
+    reader: latched(1),
+    about:
+        "fetch_sim -> tf2, rviz2: the fixed frames (the robot's base_link, the table) in `world`",
+};
+pub const MARKERS: TopicSpec = TopicSpec {
+    name: "pqm/markers",
+    type_name: "visualization_msgs/MarkerArray",
+    writer: reliable(4),
+    reader: reliable(4),
+    about: "fetch_sim (goal, object), aimer_node (its target: gripper and object where the target state puts them) -> rviz2, at most 10 Hz each",
+};
+
 /// Every topic of the suite.
-pub const ALL: [&TopicSpec; 11] = [
+pub const ALL: [&TopicSpec; 14] = [
     &GOAL,
     &STATE,
     &TARGET,
@@ -132,6 +156,9 @@ pub const ALL: [&TopicSpec; 11] = [
     &CAMERA_IMAGE,
     &CAMERA_INFO,
     &DIAGNOSTICS,
+    &TF,
+    &TF_STATIC,
+    &MARKERS,
 ];
 
 /// The topic whose name (as written or resolved under `/`) is `name`.

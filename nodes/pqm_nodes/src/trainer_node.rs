@@ -40,6 +40,7 @@ use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
+use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -622,7 +623,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     Ok(_) if b.test => {
                         health.count("test_episodes_received", 1);
                         if let Some(hold) = t.score.record(b.weights_version, b.success) {
-                            hold_weights(&mut t, &hold, &weights_pub)?;
+                            hold_weights(&mut t, &hold, &weights_pub, node.now())?;
                             owed = 0;
                             published_at = t.opt_steps;
                         }
@@ -682,7 +683,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         {
             t.version += 1;
             let bytes = weights_bytes(&t.agent)?;
-            publish_weights(&weights_pub, t.version, &bytes)?;
+            publish_weights(&weights_pub, t.version, &bytes, node.now())?;
             tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
             t.score.published(t.version, bytes);
             published_at = t.opt_steps;
@@ -701,13 +702,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
     Ok(())
 }
 
-/// Publishes one weights version in chunks.
+/// Publishes one weights version in chunks, stamped `stamp`.
 fn publish_weights(
     weights_pub: &ros2_client::Publisher<WeightsChunk>,
     version: u64,
     bytes: &[u8],
+    stamp: Time,
 ) -> Result<()> {
-    for c in to_chunks(version, "pqm", bytes) {
+    for mut c in to_chunks(version, "pqm", bytes) {
+        c.header.stamp = stamp.clone();
         weights_pub
             .publish(c)
             .map_err(|e| anyhow!("cannot publish weights: {e:?}"))?;
@@ -722,6 +725,7 @@ fn hold_weights(
     t: &mut Trainer,
     hold: &Hold,
     weights_pub: &ros2_client::Publisher<WeightsChunk>,
+    stamp: Time,
 ) -> Result<()> {
     let map = pqm_core::checkpoint::tensors_from_bytes(&hold.bytes, &Device::Cpu)
         .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
@@ -729,7 +733,7 @@ fn hold_weights(
         .load_weights(&map)
         .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
     t.version += 1;
-    publish_weights(weights_pub, t.version, &hold.bytes)?;
+    publish_weights(weights_pub, t.version, &hold.bytes, stamp)?;
     t.save()?;
     tracing::info!(target: "pqm", tested_version = hold.version, published_as = t.version, success = hold.rate, "test goals reached: training stops, these weights are held");
     Ok(())

@@ -14,6 +14,7 @@
 //! then the observation.
 
 #[cfg(feature = "render")]
+pub mod frames;
 pub mod render;
 mod sim;
 
@@ -570,8 +571,11 @@ impl FetchEnv {
         planar < 0.015 && (0.0..0.04).contains(&(g[2] - o[2])) && o[2] > self.height_offset + 0.01
     }
 
-    /// Name, position and velocity of every hinge and slide joint (arm,
-    /// torso, head, fingers): what `/joint_states` carries.
+    /// Name, position and velocity of the robot's joints (torso, head,
+    /// arm, fingers): what `/joint_states` carries, named as in the Fetch
+    /// robot's URDF (`shoulder_pan_joint`, ...: MuJoCo's `robot0:` prefix
+    /// dropped). The base's slide joints (`robot0:slide0..2`, which the
+    /// tasks never move) are left out, as is the object's free joint.
     pub fn joint_states(&self) -> Vec<(String, f64, f64)> {
         let (qpos, qvel) = (self.sim.qpos(), self.sim.qvel());
         self.sim
@@ -580,8 +584,10 @@ impl FetchEnv {
             .enumerate()
             .filter_map(|(j, name)| {
                 let (kind, qa, va) = self.sim.joint(j);
+                let urdf = name.strip_prefix("robot0:")?;
                 // mjJNT_SLIDE = 2, mjJNT_HINGE = 3.
-                (kind == 2 || kind == 3).then(|| (name, qpos[qa], qvel[va]))
+                let robot_joint = (kind == 2 || kind == 3) && !urdf.starts_with("slide");
+                robot_joint.then(|| (urdf.to_string(), qpos[qa], qvel[va]))
             })
             .collect()
     }

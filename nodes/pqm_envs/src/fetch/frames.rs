@@ -1,0 +1,167 @@
+//! Where the Fetch scene's parts are, as tf2 frames: what a simulator node
+//! publishes on `/tf` (the gripper and the object, moving) and `/tf_static`
+//! (the robot's base and the table, fixed), and where an observation puts
+//! the gripper and the object (for markers of a target state).
+
+use super::sim::Obj;
+use super::FetchEnv;
+
+/// A frame placed in its parent: `translation` in metres, `rotation` a
+/// unit quaternion `[x, y, z, w]` (tf2's order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub parent: &'static str,
+    pub child: &'static str,
+    pub translation: [f64; 3],
+    pub rotation: [f64; 4],
+}
+
+/// The frame every other is placed in.
+pub const WORLD: &str = "world";
+
+impl FetchEnv {
+    /// The moving frames in `world`: `gripper` (the grip site, as the
+    /// observation's gripper position, oriented as the gripper link) and,
+    /// in the object tasks, `object`.
+    pub fn moving_frames(&self) -> Vec<Frame> {
+        let mut frames = vec![self.frame("gripper", self.grip_site, "robot0:gripper_link")];
+        if let Some(site) = self.object_site {
+            frames.push(self.frame("object", site, "object0"));
+        }
+        frames
+    }
+
+    /// The fixed frames in `world`: `base_link` (the Fetch robot's base,
+    /// where a robot description's links hang from) and `table`.
+    pub fn fixed_frames(&self) -> Vec<Frame> {
+        [("base_link", "robot0:base_link"), ("table", "table0")]
+            .into_iter()
+            .filter_map(|(child, body)| {
+                let b = self.sim.id(Obj::Body, body).ok()?;
+                Some(Frame {
+                    parent: WORLD,
+                    child,
+                    translation: self.body_xpos(b),
+                    rotation: self.body_xquat(b),
+                })
+            })
+            .collect()
+    }
+
+    /// `child` at site `site`, oriented as body `body` (identity if the
+    /// model has no such body).
+    fn frame(&self, child: &'static str, site: usize, body: &str) -> Frame {
+        let rotation = self
+            .sim
+            .id(Obj::Body, body)
+            .map_or([0.0, 0.0, 0.0, 1.0], |b| self.body_xquat(b));
+        Frame {
+            parent: WORLD,
+            child,
+            translation: self.site_xpos(site),
+            rotation,
+        }
+    }
+
+    fn body_xpos(&self, body: usize) -> [f64; 3] {
+        let p = &self.sim.xpos()[3 * body..3 * body + 3];
+        [p[0], p[1], p[2]]
+    }
+
+    /// MuJoCo's `[w, x, y, z]` as tf2's `[x, y, z, w]`.
+    fn body_xquat(&self, body: usize) -> [f64; 4] {
+        let q = &self.sim.xquat()[4 * body..4 * body + 4];
+        [q[1], q[2], q[3], q[0]]
+    }
+}
+
+/// Where an observation (a state or an aimer's target state) puts the
+/// gripper and, when it has one (25 values), the object: the Fetch
+/// observation starts with the gripper's position, then the object's.
+pub fn gripper_and_object(observation: &[f32]) -> Option<([f32; 3], Option<[f32; 3]>)> {
+    let xyz = |i: usize| -> Option<[f32; 3]> {
+        Some([
+            *observation.get(i)?,
+            *observation.get(i + 1)?,
+            *observation.get(i + 2)?,
+        ])
+    };
+    let gripper = xyz(0)?;
+    let object = (observation.len() > 10).then(|| xyz(3)).flatten();
+    Some((gripper, object))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fetch::{find_assets, FetchTask};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn env(task: FetchTask) -> FetchEnv {
+        FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
+    }
+
+    #[test]
+    fn frames_are_where_the_observation_puts_gripper_and_object() {
+        let mut e = env(FetchTask::PickAndPlace);
+        let obs = e.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
+        let moving = e.moving_frames();
+        assert_eq!(
+            moving.iter().map(|f| f.child).collect::<Vec<_>>(),
+            ["gripper", "object"]
+        );
+        for (f, at) in moving.iter().zip([0, 3]) {
+            assert_eq!(f.parent, WORLD);
+            for k in 0..3 {
+                assert!(
+                    (f.translation[k] - obs[at + k]).abs() < 1e-9,
+                    "{f:?} vs {obs:?}"
+                );
+            }
+            let norm: f64 = f.rotation.iter().map(|q| q * q).sum();
+            assert!((norm - 1.0).abs() < 1e-6, "{f:?}");
+        }
+        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        let (g, o) = gripper_and_object(&obs32).unwrap();
+        assert_eq!((g[0], o.unwrap()[0]), (obs32[0], obs32[3]));
+        let fixed: Vec<&str> = e.fixed_frames().iter().map(|f| f.child).collect();
+        assert_eq!(fixed, ["base_link", "table"]);
+        // Reach has no object, and its observation (10 values) none either.
+        let mut r = env(FetchTask::Reach);
+        let obs = r.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
+        assert_eq!(r.moving_frames().len(), 1);
+        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        assert_eq!(gripper_and_object(&obs32).unwrap().1, None);
+        assert_eq!(gripper_and_object(&[1.0, 2.0]), None);
+    }
+
+    #[test]
+    fn joint_states_carry_the_fetch_urdf_joint_names() {
+        let e = env(FetchTask::Push);
+        let names: Vec<String> = e.joint_states().into_iter().map(|j| j.0).collect();
+        for urdf in [
+            "torso_lift_joint",
+            "head_pan_joint",
+            "head_tilt_joint",
+            "shoulder_pan_joint",
+            "shoulder_lift_joint",
+            "upperarm_roll_joint",
+            "elbow_flex_joint",
+            "forearm_roll_joint",
+            "wrist_flex_joint",
+            "wrist_roll_joint",
+            "r_gripper_finger_joint",
+            "l_gripper_finger_joint",
+        ] {
+            assert!(
+                names.iter().any(|n| n == urdf),
+                "{urdf} missing from {names:?}"
+            );
+        }
+        assert_eq!(names.len(), 12, "{names:?}");
+        assert!(names
+            .iter()
+            .all(|n| !n.contains(':') && !n.starts_with("slide")));
+    }
+}
