@@ -13,7 +13,7 @@ fetch_sim:
     max_episodes: 0           # integer, 0..: stop after this many episodes (0: until SIGINT)
     seed: 1                   # integer, 0..: seed of resets and goals
     policy: external          # string, external (pqm/action) | random | zero (no policy node)
-    reset_on_goal: true       # bool: serve mode starts each goal from a fresh scene
+    reset_on_goal: false      # bool: serve mode starts each goal from a fresh scene (false: from where the arm is; ~/reset gives a new scene)
     tasks: []                 # string array: the tasks the one arm of `env` takes goals of, by name (built-in reach|push|slide|pick_and_place, or task_file's); serve: one aimer_node each, others refused and counted; training: one task; []: the env's own task
     task_file: ""             # string: YAML task definitions (params/tasks.yaml) that `tasks` may name
     sim_id: ""                # string: identity on transitions (default: node name and pid)

@@ -885,8 +885,11 @@ fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
     let mut seen = None;
     while seen.is_none() && Instant::now() < deadline {
         goal_pub.publish(far.clone()).unwrap();
+        // Episode 0 is the idle robot, before the goal.
         if let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) {
-            seen = Some(s.desired_goal);
+            if s.episode != 0 {
+                seen = Some(s.desired_goal);
+            }
         }
     }
     assert_eq!(seen, Some(clamped), "the sim's goal:\n{}", sim.tail(20));
@@ -915,8 +918,12 @@ fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
     let mut taken = false;
     while !taken && Instant::now() < deadline {
         goal_pub.publish(next.clone()).unwrap();
-        while let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) {
-            taken |= s.desired_goal == vec![1.3f32, 0.8, 0.55];
+        // States keep coming (an idle robot publishes too): read for a while.
+        let until = Instant::now() + Duration::from_millis(500);
+        while !taken && Instant::now() < until {
+            if let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(100)) {
+                taken |= s.desired_goal == vec![1.3f32, 0.8, 0.55];
+            }
         }
     }
     assert!(taken, "no state for the next goal:\n{}", sim.tail(20));

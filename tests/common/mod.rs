@@ -40,15 +40,54 @@ impl Proc {
         ros_args: &[&str],
         env: &[(&str, &str)],
     ) -> Proc {
+        Self::start_via(&[], bin, domain, dir, label, ros_args, env)
+    }
+
+    /// [`Proc::start`] in network namespace `netns` (`ip netns exec`, which
+    /// execs the node: the child is the node itself).
+    pub fn start_in_netns(
+        netns: &str,
+        bin: &str,
+        domain: u16,
+        dir: &Path,
+        label: &str,
+        ros_args: &[&str],
+    ) -> Proc {
+        Self::start_via(
+            &["ip", "netns", "exec", netns],
+            bin,
+            domain,
+            dir,
+            label,
+            ros_args,
+            &[],
+        )
+    }
+
+    /// `launcher... bin --ros-args ROS_ARGS` (no launcher: `bin` itself).
+    fn start_via(
+        launcher: &[&str],
+        bin: &str,
+        domain: u16,
+        dir: &Path,
+        label: &str,
+        ros_args: &[&str],
+        env: &[(&str, &str)],
+    ) -> Proc {
         let log = dir.join(format!("{label}.log"));
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(&log)
             .unwrap();
-        let mut args = vec!["--ros-args".to_string()];
+        let mut args: Vec<String> = launcher.iter().skip(1).map(|s| s.to_string()).collect();
+        if !launcher.is_empty() {
+            args.push(bin.to_string());
+        }
+        args.push("--ros-args".to_string());
         args.extend(ros_args.iter().map(|s| s.to_string()));
-        let child = Command::new(bin)
+        let program = launcher.first().copied().unwrap_or(bin);
+        let child = Command::new(program)
             .args(&args)
             .env("ROS_DOMAIN_ID", domain.to_string())
             .envs(env.iter().copied())

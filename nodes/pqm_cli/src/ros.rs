@@ -45,7 +45,8 @@ pub struct GoalArgs {
 pub struct EchoArgs {
     /// Topic: pqm/goal, pqm/state, pqm/target, pqm/action, pqm/transitions,
     /// pqm/weights, /clock, joint_states, camera/image_raw,
-    /// camera/camera_info, /diagnostics. Images print without their pixels
+    /// camera/camera_info, /diagnostics, /tf, /tf_static, pqm/markers.
+    /// Images print without their pixels
     /// (`data_bytes` instead), as `ros2 topic echo --no-arr` does.
     pub topic: String,
     /// Stop after this many messages (default: until Ctrl-C; 1 with --save).
@@ -347,7 +348,9 @@ pub fn echo(args: EchoArgs) -> Result<()> {
         &args.namespace,
         args.enclave.as_deref(),
     )?;
-    use pqm_msgs::{diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs};
+    use pqm_msgs::{
+        diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs, tf2_msgs, visualization_msgs,
+    };
     match topic.type_name {
         "pqm_msgs/Goal" => echo_as::<msg::Goal>(&mut node, topic, &args),
         "pqm_msgs/State" => echo_as::<msg::State>(&mut node, topic, &args),
@@ -361,6 +364,10 @@ pub fn echo(args: EchoArgs) -> Result<()> {
         "sensor_msgs/CameraInfo" => echo_as::<sensor_msgs::CameraInfo>(&mut node, topic, &args),
         "diagnostic_msgs/DiagnosticArray" => {
             echo_as::<diagnostic_msgs::DiagnosticArray>(&mut node, topic, &args)
+        }
+        "tf2_msgs/TFMessage" => echo_as::<tf2_msgs::TFMessage>(&mut node, topic, &args),
+        "visualization_msgs/MarkerArray" => {
+            echo_as::<visualization_msgs::MarkerArray>(&mut node, topic, &args)
         }
         other => bail!("no decoder for {other}"),
     }
