@@ -260,6 +260,37 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
     );
 }
 
+/// pqm_node, the reach aimer and fetch_sim serving reach in real time on the
+/// repository's reach checkpoint (100 steps per goal), with `env` set for
+/// each, given two seconds to start.
+fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
+    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
+    let pqm_args = [
+        "-p",
+        weights.as_str(),
+        "-p",
+        "max_target_lag_steps:=5",
+        "-p",
+        "target_wait_s:=0.02",
+    ];
+    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
+    let sim_args = [
+        "-p",
+        "mode:=serve",
+        "-p",
+        "clock_mode:=realtime",
+        "-p",
+        "episode_len:=100",
+    ];
+    let nodes = [
+        Proc::start_env(PQM, domain, d, "pqm", &pqm_args, env),
+        Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, env),
+        Proc::start_env(SIM, domain, d, "sim", &sim_args, env),
+    ];
+    std::thread::sleep(Duration::from_secs(2));
+    nodes
+}
+
 /// Eclipse Cyclone DDS (PyPI `cyclonedds`, the DDS under rmw_cyclonedds) as
 /// the user: it publishes a goal on `rt/pqm/goal` as `pqm_msgs::msg::dds_::Goal_`,
 /// the aimer answers with a target for exactly that goal, the arm (serving
@@ -272,46 +303,10 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
         Path::new(&python).exists(),
         "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
     );
-    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 64;
-    let _pqm = Proc::start(
-        PQM,
-        domain,
-        d,
-        "pqm",
-        &[
-            "-p",
-            &weights,
-            "-p",
-            "max_target_lag_steps:=5",
-            "-p",
-            "target_wait_s:=0.02",
-        ],
-    );
-    let _aimer = Proc::start(
-        AIMER,
-        domain,
-        d,
-        "aimer",
-        &["-p", &weights, "-p", "task:=reach"],
-    );
-    let _sim = Proc::start(
-        SIM,
-        domain,
-        d,
-        "sim",
-        &[
-            "-p",
-            "mode:=serve",
-            "-p",
-            "clock_mode:=realtime",
-            "-p",
-            "episode_len:=100",
-        ],
-    );
-    std::thread::sleep(Duration::from_secs(2));
+    let [_pqm, _aimer, _sim] = serve_reach(domain, d, &[]);
     let out = Command::new(&python)
         .args([
             &format!("{ROOT}/tests/python/cyclone_peer.py"),
@@ -387,32 +382,11 @@ fn ros2_tools_on_cyclone_see_one_clock_type_hashes_tf_markers_and_parameters() {
         Path::new(&python).exists(),
         "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
     );
-    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = 96;
     let cyclone = [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")];
-    let pqm_args = [
-        "-p",
-        weights.as_str(),
-        "-p",
-        "max_target_lag_steps:=5",
-        "-p",
-        "target_wait_s:=0.02",
-    ];
-    let _pqm = Proc::start_env(PQM, domain, d, "pqm", &pqm_args, &cyclone);
-    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
-    let _aimer = Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, &cyclone);
-    let sim_args = [
-        "-p",
-        "mode:=serve",
-        "-p",
-        "clock_mode:=realtime",
-        "-p",
-        "episode_len:=100",
-    ];
-    let _sim = Proc::start_env(SIM, domain, d, "sim", &sim_args, &cyclone);
-    std::thread::sleep(Duration::from_secs(2));
+    let [_pqm, _aimer, _sim] = serve_reach(domain, d, &cyclone);
     let out = Command::new(&python)
         .args([
             &format!("{ROOT}/tests/python/ros2_conformance.py"),

@@ -29,14 +29,10 @@ import sys
 import time
 from dataclasses import dataclass
 
-os.environ.setdefault(
-    "CYCLONEDDS_URI",
-    "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name='lo'/></Interfaces>"
-    "<AllowMulticast>false</AllowMulticast></General><Discovery><Peers><Peer address='127.0.0.1'/>"
-    "</Peers><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>"
-    "</Discovery></Domain></CycloneDDS>",
-)
-
+sys.path.insert(0, os.path.dirname(__file__))
+# The suite's messages and those cyclone_peer already types (it also sets
+# CYCLONEDDS_URI for loopback, before cyclonedds is imported).
+from cyclone_peer import Clock, DiagnosticArray, Goal, Header, Log, State, Target, Time  # noqa: E402
 from cyclonedds.builtin import (  # noqa: E402
     BuiltinDataReader,
     BuiltinTopicDcpsPublication,
@@ -66,22 +62,12 @@ JAZZY_CLOCK_HASH = "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e4807
 # --- standard messages, as their upstream .msg files declare them ---------
 
 
-@dataclass
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
 
 @dataclass
 class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
     sec: int32
     nanosec: uint32
 
-
-@dataclass
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
 
 
 @dataclass
@@ -194,41 +180,9 @@ class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
     effort: sequence[float64]
 
 
-@dataclass
-class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
-    clock: Time
 
 
-@dataclass
-class Log(IdlStruct, typename="rcl_interfaces::msg::dds_::Log_"):
-    stamp: Time
-    level: uint8
-    name: str
-    msg: str
-    file: str
-    function: str
-    line: uint32
 
-
-@dataclass
-class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
-    key: str
-    value: str
-
-
-@dataclass
-class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
-    level: uint8  # `byte` upstream: the same one byte on the wire
-    name: str
-    message: str
-    hardware_id: str
-    values: sequence[KeyValue]
-
-
-@dataclass
-class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
-    header: Header
-    status: sequence[DiagnosticStatus]
 
 
 @dataclass
@@ -250,36 +204,8 @@ class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::Pa
     node_entities_info_seq: sequence[NodeEntitiesInfo]
 
 
-# --- the suite's messages (msgs/msg/*.msg) ---------------------------------
 
 
-@dataclass
-class Goal(IdlStruct, typename="pqm_msgs::msg::dds_::Goal_"):
-    stamp: Time
-    task: str
-    values: sequence[float64]
-
-
-@dataclass
-class State(IdlStruct, typename="pqm_msgs::msg::dds_::State_"):
-    header: Header
-    episode: uint64
-    step: uint32
-    observation: sequence[float32]
-    achieved_goal: sequence[float32]
-    desired_goal: sequence[float32]
-    explore: bool
-
-
-@dataclass
-class Target(IdlStruct, typename="pqm_msgs::msg::dds_::Target_"):
-    header: Header
-    task: str
-    goal: sequence[float32]
-    episode: uint64
-    step: uint32
-    target_state: sequence[float32]
-    steps_to_go: float32
 
 
 # --- parameter services and std_srvs/Trigger in rmw_cyclonedds' layout ----
