@@ -13,6 +13,7 @@ use pqm_envs::fetch::FetchTask;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Action, Goal, State, Target, TransitionBatch, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
+use pqm_nodes::counters::Counter;
 use pqm_nodes::model::{to_chunks, weights_bytes, Model};
 use pqm_nodes::node::take_timeout;
 use pqm_nodes::topics;
@@ -46,7 +47,7 @@ fn state(episode: u64, step: u32, dim: usize) -> State {
 fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_goal() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 65;
+    let domain = domain_id();
     let mut args = TINY.to_vec();
     args.extend(["-p", "env:=fetch-push", "-p", "task:=push"]);
     let mut aimer = Proc::start(AIMER, domain, d, "aimer", &args);
@@ -125,14 +126,14 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     );
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(30), |d| d
-            .get("aimer_node", "goals_rejected")
+            .get("aimer_node", Counter::GoalsRejected)
             >= 6),
         "{} goals rejected:\n{}",
-        diag.get("aimer_node", "goals_rejected"),
+        diag.get("aimer_node", Counter::GoalsRejected),
         aimer.log()
     );
-    assert_eq!(diag.get("aimer_node", "goals_unknown_task"), 1);
-    assert_eq!(diag.get("aimer_node", "goals_other_task"), 1);
+    assert_eq!(diag.get("aimer_node", Counter::GoalsUnknownTask), 1);
+    assert_eq!(diag.get("aimer_node", Counter::GoalsOtherTask), 1);
     let log = aimer.log();
     for needle in [
         "unknown task `teleport`",
@@ -145,7 +146,7 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     ] {
         assert!(log.contains(needle), "no log line with `{needle}`:\n{log}");
     }
-    let rejected = diag.get("aimer_node", "goals_rejected");
+    let rejected = diag.get("aimer_node", Counter::GoalsRejected);
     assert!(
         rejected == 6 || rejected == 7 && log.contains("has 1000000 values"),
         "{rejected} goals rejected:\n{log}"
@@ -160,8 +161,8 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     // The flood: 1 kHz for 10 s, every other goal invalid (NaN), states at 25 Hz.
     targets.clear();
     diag.update(&diag_sub);
-    let judged_before =
-        diag.get("aimer_node", "goals_accepted") + diag.get("aimer_node", "goals_rejected");
+    let judged_before = diag.get("aimer_node", Counter::GoalsAccepted)
+        + diag.get("aimer_node", Counter::GoalsRejected);
     let mut sent_valid = BTreeSet::new();
     let started = Instant::now();
     let (mut sent, mut k) = (0u64, 0u64);
@@ -225,8 +226,8 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     diag.update(&diag_sub);
     std::thread::sleep(Duration::from_millis(1200));
     diag.update(&diag_sub);
-    let accepted = diag.get("aimer_node", "goals_accepted");
-    let rejected = diag.get("aimer_node", "goals_rejected");
+    let accepted = diag.get("aimer_node", Counter::GoalsAccepted);
+    let rejected = diag.get("aimer_node", Counter::GoalsRejected);
     assert!(aimer.alive(), "the aimer died:\n{}", aimer.tail(30));
     eprintln!(
         "flood: {sent} goals in {flood_s:.1} s ({:.0} Hz, half invalid); aimer judged {} of them (accepted {accepted}, rejected {rejected} in all), answered {} targets during and after it; the goal after the flood answered in {:.1} ms",
@@ -246,7 +247,7 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
 fn weights_swap_without_dropping_a_step_and_bad_weights_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 66;
+    let domain = domain_id();
     let mut pqm = Proc::start(
         PQM,
         domain,
@@ -357,9 +358,9 @@ fn weights_swap_without_dropping_a_step_and_bad_weights_are_refused() {
     assert_eq!(versions[299], 2, "{versions:?}");
     assert_eq!(*versions.last().unwrap(), 8, "{versions:?}");
     assert!(diag.wait_for(&diag_sub, Duration::from_secs(5), |d| d
-        .get("pqm_node", "weights_refused")
+        .get("pqm_node", Counter::WeightsRefused)
         >= 6));
-    assert_eq!(diag.get("pqm_node", "weights_swapped"), 2);
+    assert_eq!(diag.get("pqm_node", Counter::WeightsSwapped), 2);
     let log = pqm.log();
     for needle in [
         "is corrupt",
@@ -406,7 +407,7 @@ fn batch(sim: &str, seq: u64, t: usize) -> TransitionBatch {
 fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 95;
+    let domain = domain_id();
     let t = 5;
     let args = [
         "-p",
@@ -470,16 +471,16 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
         seq += 1;
         std::thread::sleep(Duration::from_millis(60));
     }
-    let held = |d: &Diagnostics| d.get("trainer_node", "held_version");
+    let held = |d: &Diagnostics| d.get("trainer_node", Counter::HeldVersion);
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(10), |d| held(d) == tested.0),
         "held {}:\n{}",
         held(&diag),
         trainer.log()
     );
-    assert_eq!(diag.get("trainer_node", "test_episodes_received"), 5);
-    assert_eq!(diag.get("trainer_node", "test_success_percent"), 75);
-    let trained = diag.get("trainer_node", "episodes_trained_on");
+    assert_eq!(diag.get("trainer_node", Counter::TestEpisodesReceived), 5);
+    assert_eq!(diag.get("trainer_node", Counter::TestSuccessPercent), 75);
+    let trained = diag.get("trainer_node", Counter::EpisodesTrainedOn);
     assert_eq!(trained, seq - 5);
     // The held weights come out again as the next version, byte for byte.
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -497,16 +498,16 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
         "the held weights are the tested version's"
     );
     // Held: episodes are stored, no more optimisation steps or versions.
-    let steps = diag.get("trainer_node", "opt_steps");
+    let steps = diag.get("trainer_node", Counter::OptSteps);
     for _ in 0..5 {
         pub_.publish(batch("s", seq, t)).unwrap();
         seq += 1;
         std::thread::sleep(Duration::from_millis(100));
     }
     assert!(diag.wait_for(&diag_sub, Duration::from_secs(10), |d| d
-        .get("trainer_node", "episodes_trained_on")
+        .get("trainer_node", Counter::EpisodesTrainedOn)
         == trained + 5));
-    assert_eq!(diag.get("trainer_node", "opt_steps"), steps);
+    assert_eq!(diag.get("trainer_node", Counter::OptSteps), steps);
     std::thread::sleep(Duration::from_millis(500));
     let before = versions.len();
     take_weights(&mut versions);
@@ -540,7 +541,7 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
 fn bad_transitions_are_dropped_and_counted_never_trained_on() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 67;
+    let domain = domain_id();
     let t = 5;
     let mut trainer = tiny_trainer(
         domain,
@@ -592,21 +593,21 @@ fn bad_transitions_are_dropped_and_counted_never_trained_on() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let ok = diag.wait_for(&diag_sub, Duration::from_secs(10), |d| {
-        d.get("trainer_node", "episodes_trained_on") == 4
-            && d.get("trainer_node", "transitions_rejected") == 5
+        d.get("trainer_node", Counter::EpisodesTrainedOn) == 4
+            && d.get("trainer_node", Counter::TransitionsRejected) == 5
     });
-    let get = |k: &str| diag.get("trainer_node", k);
+    let get = |k: Counter| diag.get("trainer_node", k);
     assert!(
         ok,
         "trained on {} episodes, rejected {}:\n{}",
-        get("episodes_trained_on"),
-        get("transitions_rejected"),
+        get(Counter::EpisodesTrainedOn),
+        get(Counter::TransitionsRejected),
         trainer.log()
     );
-    assert_eq!(get("transitions_duplicate"), 2);
-    assert_eq!(get("transitions_lost"), 1);
-    assert_eq!(get("transitions_received"), 4);
-    assert_eq!(get("replay_episodes"), 4);
+    assert_eq!(get(Counter::TransitionsDuplicate), 2);
+    assert_eq!(get(Counter::TransitionsLost), 1);
+    assert_eq!(get(Counter::TransitionsReceived), 4);
+    assert_eq!(get(Counter::ReplayEpisodes), 4);
     let log = trainer.log();
     for needle in [
         "non-finite values",
@@ -628,7 +629,7 @@ fn bad_transitions_are_dropped_and_counted_never_trained_on() {
 fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_trained() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 68;
+    let domain = domain_id();
     let ckpt_dir = d.join("trainer");
     let ckpt = format!("checkpoint_dir:={}", ckpt_dir.display());
     let trainer_args = [
@@ -666,13 +667,13 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     let resume = ckpt_dir.join("model/resume.safetensors");
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(60), |d| d
-            .get("trainer_node", "episodes_trained_on")
+            .get("trainer_node", Counter::EpisodesTrainedOn)
             >= 30),
         "the trainer got no episodes:\n{}\n{}",
         trainer.tail(20),
         sim.tail(20)
     );
-    let at_kill = diag.get("trainer_node", "episodes_trained_on");
+    let at_kill = diag.get("trainer_node", Counter::EpisodesTrainedOn);
     trainer.kill9();
     // The checkpoint on disk is whole: it loads.
     let (_, meta) =
@@ -695,7 +696,7 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     diag.nodes.remove("trainer_node");
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(30), |d| d
-            .get("trainer_node", "episodes_trained_on")
+            .get("trainer_node", Counter::EpisodesTrainedOn)
             > in_previous + 10),
         "the restarted trainer does not train:\n{}",
         trainer.tail(20)
@@ -708,9 +709,9 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
         "{log}"
     );
     // Replay restored: the restarted trainer holds the checkpoint's episodes and more.
-    assert!(diag.get("trainer_node", "replay_episodes") > in_previous);
+    assert!(diag.get("trainer_node", Counter::ReplayEpisodes) > in_previous);
     // Episodes the sim published while the trainer was down are counted as lost.
-    let lost = diag.get("trainer_node", "transitions_lost");
+    let lost = diag.get("trainer_node", Counter::TransitionsLost);
     assert!(lost > 0, "a second without a trainer, yet nothing lost?");
 
     // kill -9 of the simulator: the trainer keeps its data and runs on.
@@ -720,14 +721,14 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     }
     sim.kill9();
     diag.update(&diag_sub);
-    let kept = diag.get("trainer_node", "replay_episodes");
+    let kept = diag.get("trainer_node", Counter::ReplayEpisodes);
     std::thread::sleep(Duration::from_millis(1500));
     diag.update(&diag_sub);
     assert!(trainer.alive(), "{}", trainer.tail(20));
-    assert!(diag.get("trainer_node", "replay_episodes") >= kept);
+    assert!(diag.get("trainer_node", Counter::ReplayEpisodes) >= kept);
     let mut sim = Proc::start(SIM, domain, d, "sim2", &sim_args);
     assert!(diag.wait_for(&diag_sub, Duration::from_secs(30), |d| d
-        .get("trainer_node", "replay_episodes")
+        .get("trainer_node", Counter::ReplayEpisodes)
         >= kept + 10));
     let mut second_ids = BTreeSet::new();
     while let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::ZERO) {
@@ -745,12 +746,12 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     std::thread::sleep(Duration::from_millis(500));
     diag.update(&diag_sub);
     let (received, lost, dup) = (
-        diag.get("trainer_node", "transitions_received"),
-        diag.get("trainer_node", "transitions_lost"),
-        diag.get("trainer_node", "transitions_duplicate"),
+        diag.get("trainer_node", Counter::TransitionsReceived),
+        diag.get("trainer_node", Counter::TransitionsLost),
+        diag.get("trainer_node", Counter::TransitionsDuplicate),
     );
     assert_eq!(
-        diag.get("trainer_node", "sim_restarts"),
+        diag.get("trainer_node", Counter::SimRestarts),
         1,
         "the restarted sim_a was not seen as a new stream"
     );
@@ -768,7 +769,7 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
 fn the_sim_holds_still_while_the_pqm_node_or_the_aimer_is_dead_and_control_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 69;
+    let domain = domain_id();
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let pqm_args = ["-p", weights.as_str()];
     let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
@@ -791,8 +792,8 @@ fn the_sim_holds_still_while_the_pqm_node_or_the_aimer_is_dead_and_control_resum
     let mut peer = peer(domain);
     let diag_sub = diagnostics(&mut peer);
     let mut diag = Diagnostics::default();
-    let held = |d: &Diagnostics| d.get("fetch_sim", "held_zero_steps");
-    let controlled = |d: &Diagnostics| d.get("fetch_sim", "controlled_steps");
+    let held = |d: &Diagnostics| d.get("fetch_sim", Counter::HeldZeroSteps);
+    let controlled = |d: &Diagnostics| d.get("fetch_sim", Counter::ControlledSteps);
     // Control established: steps driven by actions.
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(30), |d| controlled(d) > 50),
@@ -855,7 +856,7 @@ fn the_sim_holds_still_while_the_pqm_node_or_the_aimer_is_dead_and_control_resum
 fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 76;
+    let domain = domain_id();
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let clamp = ["-p", "out_of_workspace:=clamp"];
     let _pqm = Proc::start(PQM, domain, d, "pqm", &["-p", weights.as_str()]);
@@ -893,10 +894,10 @@ fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
         }
     }
     assert_eq!(seen, Some(clamped), "the sim's goal:\n{}", sim.tail(20));
-    let controlled = |d: &Diagnostics| d.get("fetch_sim", "controlled_steps");
+    let controlled = |d: &Diagnostics| d.get("fetch_sim", Counter::ControlledSteps);
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(30), |d| controlled(d) > 20
-            && d.get("fetch_sim", "goals_clamped") >= 1),
+            && d.get("fetch_sim", Counter::GoalsClamped) >= 1),
         "the pqm node does not act on the clamped goal: {} steps controlled\n{}",
         controlled(&diag),
         sim.tail(20)
@@ -906,7 +907,7 @@ fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
         .unwrap();
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(20), |d| d
-            .get("fetch_sim", "goals_rejected")
+            .get("fetch_sim", Counter::GoalsRejected)
             >= 1),
         "the sim did not refuse a NaN goal:\n{}",
         sim.tail(20)
@@ -936,7 +937,7 @@ fn the_serving_sim_and_the_aimer_clamp_or_refuse_the_same_goals() {
 fn unstable_episodes_are_dropped_before_the_trainer_sees_them() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 70;
+    let domain = domain_id();
     let mut trainer = tiny_trainer(domain, d, &["-p", "opt_steps_per_episode:=1"]);
     std::thread::sleep(Duration::from_secs(2));
     let mut sim = Proc::start(
@@ -1013,7 +1014,7 @@ fn sockets_of(pid: u32) -> Vec<(String, u16)> {
 fn nodes_open_no_port_beyond_dds() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 73u16;
+    let domain = domain_id();
     let mut nodes = vec![
         Proc::start(AIMER, domain, d, "aimer", &TINY),
         Proc::start(PQM, domain, d, "pqm", &TINY),
@@ -1058,7 +1059,7 @@ fn nodes_open_no_port_beyond_dds() {
 fn pqm_node_holds_the_gripper_still_at_the_goal_when_asked() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 77;
+    let domain = domain_id();
     let mut args = vec![
         "-p",
         "env:=fetch-reach",
@@ -1126,7 +1127,7 @@ fn pqm_node_holds_the_gripper_still_at_the_goal_when_asked() {
 fn a_training_simulator_starts_pick_and_place_episodes_with_the_block_held() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 82;
+    let domain = domain_id();
     let mut peer = peer(domain);
     let state_sub = peer.subscription::<State>(&topics::STATE).unwrap();
     let mut sim = Proc::start(

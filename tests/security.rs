@@ -7,17 +7,16 @@
 
 mod common;
 
-use common::{diagnostics, Diagnostics, Proc, AIMER, PQM, ROOT, SIM};
+use common::{diagnostics, domain_id, Diagnostics, Proc, AIMER, PQM, ROOT, SIM};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Goal, State, Target};
+use pqm_nodes::counters::Counter;
 use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
 use pqm_nodes::security::SecurityEnv;
 use pqm_nodes::topics;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-const DOMAIN: u16 = 74;
 
 fn keystore(dir: &Path, enclaves: &[&str]) {
     let out = Command::new(format!("{ROOT}/scripts/make_keystore.sh"))
@@ -42,7 +41,12 @@ fn secure_env(keystore: &Path) -> SecurityEnv {
 }
 
 /// An in-process participant with the identity `enclave` of `security`.
-fn client(name: &'static str, enclave: &str, security: &SecurityEnv) -> anyhow::Result<RosNode> {
+fn client(
+    name: &'static str,
+    domain: u16,
+    enclave: &str,
+    security: &SecurityEnv,
+) -> anyhow::Result<RosNode> {
     let spec = NodeSpec {
         name,
         about: "security test client",
@@ -53,7 +57,7 @@ fn client(name: &'static str, enclave: &str, security: &SecurityEnv) -> anyhow::
         .iter()
         .map(|s| s.to_string())
         .collect();
-    RosNode::start_with_security(&spec, &args, Some(DOMAIN), security)
+    RosNode::start_with_security(&spec, &args, Some(domain), security)
 }
 
 fn goal(values: [f64; 3]) -> Goal {
@@ -110,6 +114,7 @@ fn states_read(node: &mut RosNode, period: Duration) -> usize {
 
 #[test]
 fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals() {
+    let domain = domain_id();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let ks = d.join("keystore");
@@ -134,10 +139,10 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
     ];
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let mut nodes = vec![
-        Proc::start_env(PQM, DOMAIN, d, "pqm", &["-p", &weights], &env),
+        Proc::start_env(PQM, domain, d, "pqm", &["-p", &weights], &env),
         Proc::start_env(
             AIMER,
-            DOMAIN,
+            domain,
             d,
             "aimer",
             &[
@@ -152,7 +157,7 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
         ),
         Proc::start_env(
             SIM,
-            DOMAIN,
+            domain,
             d,
             "sim",
             &[
@@ -187,7 +192,7 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
 
     // The authorised operator: its goal is answered and it reads states.
     let secure = secure_env(&ks);
-    let mut operator = client("operator", "/operator", &secure).unwrap();
+    let mut operator = client("operator", domain, "/operator", &secure).unwrap();
     let targets = operator.subscription::<Target>(&topics::TARGET).unwrap();
     let goals = operator.publisher::<Goal>(&topics::GOAL).unwrap();
     let started = Instant::now();
@@ -216,13 +221,13 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
             diag.update(&diag_sub);
             std::thread::sleep(Duration::from_millis(50));
         }
-        diag.get("aimer_reach", "goals_accepted")
+        diag.get("aimer_reach", Counter::GoalsAccepted)
     };
     let before = accepted(&mut diag);
     assert!(before >= 1, "the aimer reports no accepted goal");
 
     // A read-only identity of the same CA reads, but may not write goals.
-    let mut observer = client("observer", "/observer", &secure).unwrap();
+    let mut observer = client("observer", domain, "/observer", &secure).unwrap();
     assert!(
         states_read(&mut observer, Duration::from_secs(10)) > 10,
         "the read-only observer reads no states"
@@ -238,7 +243,7 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
         ("rogue", secure_env(&rogue)),
     ];
     for (i, (label, sec)) in intruders.iter().enumerate() {
-        let mut intruder = client("intruder", "/operator", sec).unwrap();
+        let mut intruder = client("intruder", domain, "/operator", sec).unwrap();
         let n = states_read(&mut intruder, Duration::from_secs(6));
         assert_eq!(n, 0, "the {label} participant read {n} states");
         let values = [1.20, 0.70 + 0.02 * i as f64, 0.50];
@@ -292,6 +297,7 @@ fn without_valid_credentials_a_participant_neither_reads_states_nor_sends_goals(
 /// runs without security.
 #[test]
 fn enforce_refuses_a_node_without_credentials_and_permissive_warns() {
+    let domain = domain_id();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let ks = d.join("keystore");
@@ -299,7 +305,7 @@ fn enforce_refuses_a_node_without_credentials_and_permissive_warns() {
     let ks_s = ks.display().to_string();
     let mut enforce = Proc::start_env(
         PQM,
-        DOMAIN + 1,
+        domain,
         d,
         "enforce",
         &[],
@@ -320,7 +326,7 @@ fn enforce_refuses_a_node_without_credentials_and_permissive_warns() {
     );
     let mut permissive = Proc::start_env(
         PQM,
-        DOMAIN + 1,
+        domain,
         d,
         "permissive",
         &[],

@@ -6,6 +6,7 @@
 mod common;
 
 use common::*;
+use pqm_nodes::counters::Counter;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -56,7 +57,7 @@ const SMALL: [&str; 6] = [
 fn the_suite_learns_fetch_reach_online_from_scratch() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 61;
+    let domain = domain_id();
     let ckpt = d.join("trainer");
     let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
     let mut trainer_args = SMALL.to_vec();
@@ -136,7 +137,7 @@ fn the_suite_learns_fetch_reach_online_from_scratch() {
 fn two_simulators_feed_one_trainer_without_losing_a_transition() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 62;
+    let domain = domain_id();
     let mut trainer = tiny_trainer(domain, d, &["-p", "opt_steps_per_episode:=1"]);
     std::thread::sleep(Duration::from_secs(2));
     let mut sims: Vec<Proc> = [("a", "lockstep"), ("b", "realtime")]
@@ -305,7 +306,7 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
     );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 64;
+    let domain = domain_id();
     let [_pqm, _aimer, _sim] = serve_reach(domain, d, &[]);
     let out = Command::new(&python)
         .args([
@@ -384,7 +385,7 @@ fn ros2_tools_on_cyclone_see_one_clock_type_hashes_tf_markers_and_parameters() {
     );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 96;
+    let domain = domain_id();
     let cyclone = [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")];
     let [_pqm, _aimer, _sim] = serve_reach(domain, d, &cyclone);
     let out = Command::new(&python)
@@ -423,7 +424,7 @@ fn parameters_are_served_and_read_only_or_bad_values_are_refused() {
     };
     use ros2_client::{Name, Parameter, ParameterValue, ServiceMapping, ServiceTypeName};
     let dir = tempfile::tempdir().unwrap();
-    let domain = 72;
+    let domain = domain_id();
     let _pqm = Proc::start(
         PQM,
         domain,
@@ -524,7 +525,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     use pqm_nodes::model::Model;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 71;
+    let domain = domain_id();
     let ckpt = d.join("trainer");
     let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
     let mut trainer_args = TINY.to_vec();
@@ -650,7 +651,7 @@ fn a_simulator_runs_episodes_side_by_side_each_to_its_own_goal() {
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 81;
+    let domain = domain_id();
     let _pqm = Proc::start(PQM, domain, d, "pqm", &["-p", &weights]);
     let _aimer = Proc::start(
         AIMER,
@@ -749,7 +750,7 @@ fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
     use pqm_msgs::sensor_msgs::{CameraInfo, Image};
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 90;
+    let domain = domain_id();
     let mut peer = peer(domain);
     let images = peer
         .subscription::<Image>(&pqm_nodes::topics::CAMERA_IMAGE)
@@ -915,7 +916,7 @@ fn a_cyclone_dds_peer_decodes_the_camera_images() {
         "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
     );
     let dir = tempfile::tempdir().unwrap();
-    let domain = 92;
+    let domain = domain_id();
     let mut sim = Proc::start(
         SIM,
         domain,
@@ -999,7 +1000,7 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
     use pqm_msgs::msg::{Goal, State, Target};
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 93;
+    let domain = domain_id();
     let arm = ["-p", "env:=fetch-pick-and-place"];
     let mut node_args = TINY.to_vec();
     node_args.extend(arm);
@@ -1120,7 +1121,7 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
     let rows = std::fs::read_to_string(&stats).unwrap();
     assert_eq!(rows.lines().count(), 3, "two episodes: {rows}");
     assert!(
-        diagnostics.get("fetch_sim", "goals_unknown_task") >= 1,
+        diagnostics.get("fetch_sim", Counter::GoalsUnknownTask) >= 1,
         "the pick-and-place goal was refused and counted\n{log}"
     );
     assert!(log.contains("unknown task `pick_and_place`"), "{log}");
@@ -1165,7 +1166,7 @@ fn tiny_one_arm_run(dir: &Path) {
 fn a_new_task_learns_its_aimer_online_on_a_frozen_metric() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 94;
+    let domain = domain_id();
     let init = d.join("init");
     tiny_one_arm_run(&init);
     let tasks_file = format!("task_file:={ROOT}/params/tasks.yaml");
@@ -1290,7 +1291,8 @@ fn use_sim_time_picks_simulated_or_wall_time_for_every_stamp() {
     use pqm_msgs::rosgraph_msgs::Clock;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    for (domain, sim_time) in [(99u16, true), (100, false)] {
+    for sim_time in [true, false] {
+        let domain = domain_id();
         let mut peer = peer(domain);
         let states = peer
             .subscription::<State>(&pqm_nodes::topics::STATE)
@@ -1352,4 +1354,30 @@ fn use_sim_time_picks_simulated_or_wall_time_for_every_stamp() {
             assert!(state_stamps.iter().any(|t| clocks.contains(t)));
         }
     }
+}
+
+/// The test binaries' domain ranges do not overlap, stay below 102 (RTPS
+/// ports of higher domains are ephemeral ones) and miss the default domain
+/// and those of the CLI tests and the benchmark.
+#[test]
+fn each_test_binary_has_domain_ids_of_its_own() {
+    let binaries = ["suite", "reliability", "security", "two_hosts"];
+    let mut ids: Vec<u16> = binaries
+        .iter()
+        .flat_map(|b| {
+            let base = domain_range(b);
+            base..base + DOMAINS_PER_BINARY
+        })
+        .collect();
+    let n = ids.len();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), n, "overlapping ranges");
+    assert!(
+        ids.iter().all(|&d| d > 0 && d < 102 && d != 91 && d != 97),
+        "{ids:?}"
+    );
+    let (a, b) = (domain_id(), domain_id());
+    assert_ne!(a, b);
+    assert!((domain_range("suite")..domain_range("suite") + DOMAINS_PER_BINARY).contains(&a));
 }

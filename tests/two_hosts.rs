@@ -94,7 +94,7 @@ fn the_suite_trains_across_two_hosts_joined_by_a_link() {
     };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let domain = 98;
+    let domain = domain_id();
     let ckpt = format!("checkpoint_dir:={}", d.join("trainer").display());
     let mut trainer_args = TINY.to_vec();
     trainer_args.extend(["-p", ckpt.as_str(), "-p", "publish_period_s:=0.5"]);

@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 use pqm_msgs::diagnostic_msgs::DiagnosticArray;
+use pqm_nodes::counters::Counter;
 use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
 use pqm_nodes::topics;
 use ros2_client::Subscription;
@@ -16,6 +17,39 @@ pub const PQM: &str = env!("CARGO_BIN_EXE_pqm_node");
 pub const AIMER: &str = env!("CARGO_BIN_EXE_aimer_node");
 pub const TRAINER: &str = env!("CARGO_BIN_EXE_trainer_node");
 pub const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// A DDS domain id of its own for each call: DDS tests run side by side
+/// (the test threads of a binary) and must not hear each other. Each test
+/// binary draws from its own range ([`domain_range`]), so that a node still
+/// shutting down cannot reach the next binary's tests either.
+pub fn domain_id() -> u16 {
+    static NEXT: std::sync::atomic::AtomicU16 = std::sync::atomic::AtomicU16::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    assert!(
+        n < DOMAINS_PER_BINARY,
+        "more than {DOMAINS_PER_BINARY} DDS domains in test binary {}: widen tests/common's ranges",
+        env!("CARGO_CRATE_NAME")
+    );
+    domain_range(env!("CARGO_CRATE_NAME")) + n
+}
+
+/// Domain ids each test binary may use.
+pub const DOMAINS_PER_BINARY: u16 = 16;
+
+/// The first domain id of a test binary's range: suite 20-35, reliability
+/// 36-51, security 52-67, two_hosts 68-83. All below 102: the RTPS ports of
+/// higher domains (7400 + 250 x domain) fall in Linux's ephemeral range,
+/// where another socket may hold them (ROS 2 advises 0-101 on Linux for
+/// that reason); 0, the default domain, 91 (the CLI tests') and 97 (`pqm
+/// bench suite`'s) are left out.
+pub fn domain_range(binary: &str) -> u16 {
+    let order = ["suite", "reliability", "security", "two_hosts"];
+    let k = order
+        .iter()
+        .position(|b| *b == binary)
+        .unwrap_or_else(|| panic!("test binary {binary} has no domain range in tests/common"));
+    20 + DOMAINS_PER_BINARY * k as u16
+}
 
 /// A running node; SIGINT on drop, then SIGKILL if it lingers.
 pub struct Proc {
@@ -183,17 +217,27 @@ impl Diagnostics {
     pub fn update(&mut self, sub: &Subscription<DiagnosticArray>) {
         while let Some(Ok((a, _))) = take_timeout(sub, Duration::ZERO) {
             for s in a.status {
+                // Every key reported is a Counter the tests can ask for.
+                for kv in &s.values {
+                    assert!(
+                        Counter::parse(&kv.key).is_some(),
+                        "{} reports `{}` on /diagnostics, which is no Counter",
+                        s.name,
+                        kv.key
+                    );
+                }
                 let values = s.values.into_iter().map(|kv| (kv.key, kv.value)).collect();
                 self.nodes.insert(s.name, (s.level.0, s.message, values));
             }
         }
     }
 
-    /// A counter or value of `node` (0 when not reported).
-    pub fn get(&self, node: &str, key: &str) -> u64 {
+    /// A counter or value of `node` (0 when not reported yet: counters
+    /// appear with their first count).
+    pub fn get(&self, node: &str, key: Counter) -> u64 {
         self.nodes
             .get(node)
-            .and_then(|(_, _, v)| v.get(key))
+            .and_then(|(_, _, v)| v.get(key.as_str()))
             .and_then(|v| v.parse().ok())
             .unwrap_or(0)
     }

@@ -6,6 +6,7 @@
 //! task's goals) or, for a state that names none, at the newest goal; a
 //! new goal is answered at once for the newest state that names none.
 
+use crate::counters::Counter;
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
@@ -112,7 +113,10 @@ impl Goals {
         match g {
             Ok(g) => judge_one(&g, policy, health).is_some_and(|(_, v)| self.accept(v)),
             Err(e) => {
-                health.warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
+                health.warn(
+                    Counter::GoalsUndecodable,
+                    format_args!("undecodable goal: {e:?}"),
+                );
                 false
             }
         }
@@ -181,7 +185,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             target_state: h,
             steps_to_go: steps,
         });
-        health.count("targets", 1);
+        health.count(Counter::Targets, 1);
         if let Some(m) = markers {
             let _ = markers_pub.publish(m);
         }
@@ -196,7 +200,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         match take_either(&state_sub, &goal_sub, wait) {
             Some(Either::First(Ok(s))) => states.push(s),
             Some(Either::First(Err(e))) => health.warn(
-                "states_undecodable",
+                Counter::StatesUndecodable,
                 format_args!("undecodable state: {e:?}"),
             ),
             Some(Either::Second(g)) => fresh |= goals.judge(g, &policy, &health),
@@ -214,11 +218,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
         for s in states {
             // Episode 0: an idle robot (no goal), nothing to aim for.
             if s.episode == 0 {
-                health.count("idle_states", 1);
+                health.count(Counter::IdleStates, 1);
                 continue;
             }
             if let Err(e) = check_state(&s, d) {
-                health.warn("states_rejected", format_args!("{e}"));
+                health.warn(Counter::StatesRejected, format_args!("{e}"));
                 continue;
             }
             latest.retain(|o| o.episode != s.episode);
@@ -249,7 +253,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 false
             }
             None if since.elapsed() >= GOAL_GRACE => {
-                health.count("states_of_other_goals", 1);
+                health.count(Counter::StatesOfOtherGoals, 1);
                 false
             }
             None => true,

@@ -8,6 +8,7 @@
 //! counted (`camera_frames_skipped`), so rendering can never delay a
 //! control step. With `camera_hz: 0` no thread and no renderer exist.
 
+use crate::counters::Counter;
 use crate::node::{BadParameter, Health, RosNode};
 use crate::params::{ParamSpec, Params, Range};
 use crate::topics;
@@ -117,10 +118,12 @@ impl Camera {
                                 data: frame.rgb,
                             });
                             let _ = info_pub.publish(info);
-                            thread_health.count("camera_frames", 1);
+                            thread_health.count(Counter::CameraFrames, 1);
                         }
-                        Err(e) => thread_health
-                            .warn("camera_errors", format_args!("camera frame not drawn: {e}")),
+                        Err(e) => thread_health.warn(
+                            Counter::CameraErrors,
+                            format_args!("camera frame not drawn: {e}"),
+                        ),
                     }
                 }
             })?;
@@ -156,10 +159,10 @@ impl Camera {
             stamp,
         }) {
             Ok(()) => {}
-            Err(TrySendError::Full(_)) => self.health.count("camera_frames_skipped", 1),
+            Err(TrySendError::Full(_)) => self.health.count(Counter::CameraFramesSkipped, 1),
             Err(TrySendError::Disconnected(_)) => self
                 .health
-                .warn("camera_errors", "the camera thread has ended"),
+                .warn(Counter::CameraErrors, "the camera thread has ended"),
         }
     }
 }

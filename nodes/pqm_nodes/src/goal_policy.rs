@@ -2,6 +2,7 @@
 //! the simulator (so both accept, clamp or refuse the same goals): task,
 //! size, finiteness and the reachable workspace.
 
+use crate::counters::Counter;
 use crate::node::Health;
 use crate::params::{ParamSpec, Params, Range};
 use pqm_envs::GoalSpace;
@@ -190,26 +191,26 @@ impl GoalPolicy {
 pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<(usize, Vec<f32>)> {
     match policy.judge(g) {
         GoalVerdict::OtherTask => {
-            health.count("goals_other_task", 1);
+            health.count(Counter::GoalsOtherTask, 1);
             None
         }
         GoalVerdict::UnknownTask(why) => {
-            health.warn("goals_unknown_task", why);
+            health.warn(Counter::GoalsUnknownTask, why);
             None
         }
         GoalVerdict::Accept { task, values } => {
-            health.count("goals_accepted", 1);
+            health.count(Counter::GoalsAccepted, 1);
             Some((task, values))
         }
         GoalVerdict::Clamped { task, values, why } => {
             health.warn(
-                "goals_clamped",
+                Counter::GoalsClamped,
                 format_args!("{why}: clamped to {values:?}"),
             );
             Some((task, values))
         }
         GoalVerdict::Reject(why) => {
-            health.warn("goals_rejected", format_args!("goal rejected: {why}"));
+            health.warn(Counter::GoalsRejected, format_args!("goal rejected: {why}"));
             None
         }
     }

@@ -5,6 +5,7 @@
 
 pub mod aimer_node;
 pub mod camera;
+pub mod counters;
 pub mod goal_policy;
 pub mod hold;
 pub mod model;

@@ -3,6 +3,7 @@
 //! and `/rosout`, health on `/diagnostics`, clean shutdown on SIGINT and
 //! SIGTERM. A node's own code only creates its topics and runs its loop.
 
+use crate::counters::Counter;
 use crate::params::{ParamSources, ParamSpec, Params};
 use crate::ros_args::{domain_id_from_env, resolve_topic, RosArgs};
 use crate::security::{Security, SecurityEnv};
@@ -97,17 +98,18 @@ impl Health {
     }
 
     /// Adds `n` to a counter (created at 0).
-    pub fn count(&self, name: &str, n: u64) {
+    pub fn count(&self, counter: Counter, n: u64) {
         let mut s = self.inner.lock().expect("health");
-        *s.counters.entry(name.to_string()).or_default() += n;
+        *s.counters.entry(counter.as_str().to_string()).or_default() += n;
     }
 
     /// Counts one event (a refused input, a fault) under `counter` and logs
     /// `why` as a warning: every line up to a burst of 20, then 2 per second per
     /// counter, so that a flood of bad input cannot flood the logs; the
     /// next line logged says how many were left out.
-    pub fn warn(&self, counter: &str, why: impl std::fmt::Display) {
+    pub fn warn(&self, counter: Counter, why: impl std::fmt::Display) {
         let now = std::time::Instant::now();
+        let counter = counter.as_str();
         let mut s = self.inner.lock().expect("health");
         *s.counters.entry(counter.to_string()).or_default() += 1;
         let budget = s
@@ -132,15 +134,24 @@ impl Health {
     }
 
     /// A counter's value.
-    pub fn counter(&self, name: &str) -> u64 {
+    pub fn counter(&self, counter: Counter) -> u64 {
         let s = self.inner.lock().expect("health");
-        s.counters.get(name).copied().unwrap_or(0)
+        s.counters.get(counter.as_str()).copied().unwrap_or(0)
     }
 
     /// Sets a reported value.
-    pub fn set(&self, name: &str, value: impl ToString) {
+    pub fn set(&self, key: Counter, value: impl ToString) {
+        self.set_key(key.as_str().to_string(), value);
+    }
+
+    /// Sets a reported value of one task or env (`key@qualifier`).
+    pub fn set_at(&self, key: Counter, qualifier: &str, value: impl ToString) {
+        self.set_key(key.at(qualifier), value);
+    }
+
+    fn set_key(&self, key: String, value: impl ToString) {
         let mut s = self.inner.lock().expect("health");
-        s.values.insert(name.to_string(), value.to_string());
+        s.values.insert(key, value.to_string());
     }
 
     /// Sets level (`diagnostic_msgs::level`) and message.

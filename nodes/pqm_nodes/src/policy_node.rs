@@ -9,6 +9,7 @@
 //! `pqm/weights` are swapped in between two control steps, whole or not
 //! at all.
 
+use crate::counters::Counter;
 use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
@@ -55,7 +56,7 @@ pub fn apply_weights(
             Ok(None) => return,
             Err(e) => {
                 health.warn(
-                    "weights_undecodable",
+                    Counter::WeightsUndecodable,
                     format_args!("undecodable weights chunk: {e:?}"),
                 );
                 continue;
@@ -65,19 +66,19 @@ pub fn apply_weights(
             Ok(None) => {}
             Ok(Some((version, bytes))) => match model.apply(version, &bytes) {
                 Ok(()) => {
-                    health.count("weights_swapped", 1);
-                    health.set("weights_version", version);
+                    health.count(Counter::WeightsSwapped, 1);
+                    health.set(Counter::WeightsVersion, version);
                     tracing::info!(target: "pqm", version, "weights swapped");
                 }
                 Err(e) => {
                     health.warn(
-                        "weights_refused",
+                        Counter::WeightsRefused,
                         format_args!("{e}; keeping version {}", model.version),
                     );
                 }
             },
             Err(e) => {
-                health.warn("weights_refused", format_args!("{e}"));
+                health.warn(Counter::WeightsRefused, format_args!("{e}"));
             }
         }
     }
@@ -138,12 +139,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let keep_state = |pending: &mut Vec<(State, Instant)>, s: State| {
         // Episode 0: an idle robot (no goal), nothing to act on.
         if s.episode == 0 {
-            health.count("idle_states", 1);
+            health.count(Counter::IdleStates, 1);
             return;
         }
         let before = pending.len();
         pending.retain(|(o, _)| o.episode != s.episode);
-        health.count("states_skipped", (before - pending.len()) as u64);
+        health.count(Counter::StatesSkipped, (before - pending.len()) as u64);
         pending.push((s, Instant::now()));
     };
     tracing::info!(target: "pqm", weights_version = model.version, state_dim = d, "serving actions");
@@ -157,7 +158,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 Some(Ok((s, _))) => keep_state(&mut pending, s),
                 Some(Err(e)) => {
                     health.warn(
-                        "states_undecodable",
+                        Counter::StatesUndecodable,
                         format_args!("undecodable state: {e:?}"),
                     );
                 }
@@ -173,7 +174,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         while i < pending.len() {
             let (state, since) = &pending[i];
             if let Err(e) = check_state(state, d) {
-                health.warn("states_rejected", format_args!("{e}"));
+                health.warn(Counter::StatesRejected, format_args!("{e}"));
                 pending.remove(i);
                 continue;
             }
@@ -194,7 +195,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             };
             let Some(t) = chosen else {
                 if since.elapsed() >= wait {
-                    health.count("states_without_target", 1);
+                    health.count(Counter::StatesWithoutTarget, 1);
                     pending.remove(i);
                 } else {
                     waiting = true;
@@ -219,7 +220,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 && at_goal(&state, live_f64(&node, "goal_tolerance_m"))
             {
                 a = pqm_envs::fetch::hold_still(&a);
-                health.count("held_at_goal", 1);
+                health.count(Counter::HeldAtGoal, 1);
             }
             debug_assert_eq!(a.len(), da);
             let steps = model
@@ -234,7 +235,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 steps_to_go: steps,
                 weights_version: model.version,
             });
-            health.count("actions", 1);
+            health.count(Counter::Actions, 1);
         }
         // Wake for the awaited target, or another lane's state.
         if waiting {
@@ -243,7 +244,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 Some(Either::Second(Ok(s))) => keep_state(&mut pending, s),
                 Some(Either::First(Err(e)) | Either::Second(Err(e))) => {
                     health.warn(
-                        "samples_undecodable",
+                        Counter::SamplesUndecodable,
                         format_args!("undecodable sample: {e:?}"),
                     );
                 }

@@ -24,6 +24,7 @@
 //!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
 //!   rendered view of the scene ([`crate::camera`]).
 
+use crate::counters::Counter;
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::node::{take_timeout, BadParameter, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
@@ -293,7 +294,7 @@ impl Sim {
         }
         self.last_action.clone_from(&action);
         if let Some(reason) = step.unstable {
-            self.health.count("unstable_episodes", 1);
+            self.health.count(Counter::UnstableEpisodes, 1);
             tracing::warn!(target: "pqm", episode = ep.id, step = ep.step, %reason, "simulation unstable: episode dropped, resetting");
             return Ok(Stepped::Unstable);
         }
@@ -346,7 +347,7 @@ impl Sim {
                 .publish(msg)
                 .map_err(|e| anyhow!("cannot publish transitions: {e:?}"))?;
             self.seq += 1;
-            self.health.set("transitions_published", self.seq);
+            self.health.set(Counter::TransitionsPublished, self.seq);
         }
         Ok(())
     }
@@ -362,7 +363,7 @@ impl Sim {
         self.clock.advance(env.dt());
         let observation = match step.unstable {
             Some(reason) => {
-                self.health.count("unstable_episodes", 1);
+                self.health.count(Counter::UnstableEpisodes, 1);
                 tracing::warn!(target: "pqm", %reason, "simulation unstable while idle: new scene");
                 env.reset(rng).0
             }
@@ -385,7 +386,7 @@ impl Sim {
     /// A policy action drove a step: counts it and, after holding still,
     /// says that control is back.
     fn controlled(&mut self) {
-        self.health.count("controlled_steps", 1);
+        self.health.count(Counter::ControlledSteps, 1);
         if std::mem::take(&mut self.holding) {
             tracing::info!(target: "pqm", "actions again: control resumed");
             self.health.status(level::OK, "ok");
@@ -418,7 +419,7 @@ impl Sim {
             tracing::info!(target: "pqm", steps = self.steps_run, steps_per_s = format!("{:.1}", rate_steps as f64 / rate_wall), latency_p50_us = format!("{:.0}", q(all, 0.5)), latency_p99_us = format!("{:.0}", q(all, 0.99)), latency_max_us = format!("{:.0}", q(all, 1.0)), steady_p50_us = format!("{:.0}", q(steady, 0.5)), steady_p99_us = format!("{:.0}", q(steady, 0.99)), steady_max_us = format!("{:.0}", q(steady, 1.0)), "state-to-action summary");
         }
         if self.camera.is_some() {
-            tracing::info!(target: "pqm", camera_frames = self.health.counter("camera_frames"), camera_frames_skipped = self.health.counter("camera_frames_skipped"), "camera summary");
+            tracing::info!(target: "pqm", camera_frames = self.health.counter(Counter::CameraFrames), camera_frames_skipped = self.health.counter(Counter::CameraFramesSkipped), "camera summary");
         }
         tracing::info!(target: "pqm", episodes = self.count, transitions_published = self.seq, steps = self.steps_run, wall_s = format!("{wall:.1}"), "stopping");
     }
@@ -650,8 +651,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             }
                         }
                         Some(Err(e)) => {
-                            health
-                                .warn("goals_undecodable", format_args!("undecodable goal: {e:?}"));
+                            health.warn(
+                                Counter::GoalsUndecodable,
+                                format_args!("undecodable goal: {e:?}"),
+                            );
                         }
                         _ => {}
                     }
@@ -737,7 +740,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             a.clone()
                         }
                         _ => {
-                            health.count("held_zero_steps", 1);
+                            health.count(Counter::HeldZeroSteps, 1);
                             if !sim.holding {
                                 sim.holding = true;
                                 tracing::warn!(target: "pqm", "no action for {:.2} s: holding still (zero action)", timeout.as_secs_f64());
@@ -760,7 +763,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 if next_tick > now {
                     std::thread::sleep(next_tick - now);
                 } else {
-                    health.count("overruns", 1);
+                    health.count(Counter::Overruns, 1);
                 }
                 next_tick += period;
             }
@@ -835,11 +838,11 @@ fn run_lanes(
                             due.push((i, v));
                         }
                     }
-                    None => sim.health.count("actions_stale", 1),
+                    None => sim.health.count(Counter::ActionsStale, 1),
                 }
             }
             Some(Err(e)) => sim.health.warn(
-                "actions_undecodable",
+                Counter::ActionsUndecodable,
                 format_args!("undecodable action: {e:?}"),
             ),
             None => {}
@@ -847,7 +850,7 @@ fn run_lanes(
         for (i, slot) in lanes.iter().enumerate() {
             if let Some(l) = slot {
                 if l.published_at.elapsed() >= timeout && !due.iter().any(|(j, _)| *j == i) {
-                    sim.health.count("action_timeouts", 1);
+                    sim.health.count(Counter::ActionTimeouts, 1);
                     tracing::warn!(target: "pqm", episode = l.ep.id, step = l.ep.step, "no action within {:.2} s: applying zero", timeout.as_secs_f64());
                     sim.holding = true;
                     sim.health
@@ -882,14 +885,14 @@ fn run_lanes(
 /// An action for this episode's current step, checked (else `None`, counted).
 fn check_action(a: &Action, ep: &Episode, health: &crate::node::Health) -> Option<Vec<f32>> {
     if a.episode != ep.id {
-        health.count("actions_stale", 1);
+        health.count(Counter::ActionsStale, 1);
         return None;
     }
-    if a.action.len() != 4 || a.action.iter().any(|x| !x.is_finite()) {
+    if a.action.len() != ACTION_DIM || a.action.iter().any(|x| !x.is_finite()) {
         health.warn(
-            "actions_rejected",
+            Counter::ActionsRejected,
             format_args!(
-                "action rejected: expected 4 finite values, got {:?}",
+                "action rejected: expected {ACTION_DIM} finite values, got {:?}",
                 a.action
             ),
         );
@@ -914,7 +917,7 @@ fn wait_action(
             return None;
         }
         if left.is_zero() {
-            health.count("action_timeouts", 1);
+            health.count(Counter::ActionTimeouts, 1);
             tracing::warn!(target: "pqm", episode = ep.id, step = ep.step, "no action within {:.2} s: applying zero", timeout.as_secs_f64());
             return None;
         }
@@ -924,10 +927,10 @@ fn wait_action(
                     return Some(v);
                 }
             }
-            Some(Ok(_)) => health.count("actions_stale", 1),
+            Some(Ok(_)) => health.count(Counter::ActionsStale, 1),
             Some(Err(e)) => {
                 health.warn(
-                    "actions_undecodable",
+                    Counter::ActionsUndecodable,
                     format_args!("undecodable action: {e:?}"),
                 );
             }
@@ -949,13 +952,20 @@ fn finish(
         .map(|(a, g)| (a - g).powi(2))
         .sum::<f32>()
         .sqrt();
-    health.count(if ep.test { "test_episodes" } else { "episodes" }, 1);
+    health.count(
+        if ep.test {
+            Counter::TestEpisodes
+        } else {
+            Counter::Episodes
+        },
+        1,
+    );
     if ep.reached {
         health.count(
             if ep.test {
-                "test_successes"
+                Counter::TestSuccesses
             } else {
-                "successes"
+                Counter::Successes
             },
             1,
         );

@@ -24,6 +24,7 @@
 //! out-of-order sequence numbers are dropped and counted, never trained
 //! on; gaps in a simulator's sequence numbers are counted as lost.
 
+use crate::counters::Counter;
 use crate::hold::{Hold, TestScore};
 use crate::model::{model_params, pqm_config, to_chunks, weights_bytes};
 use crate::node::{take_timeout, Health, NodeSpec, RosNode};
@@ -365,24 +366,24 @@ impl Trainer {
 }
 
 fn report(health: &Health, t: &Trainer) {
-    health.set("episodes_trained_on", t.episodes);
-    health.set("opt_steps", t.opt_steps);
-    health.set("weights_version", t.version);
-    health.set("transitions_received", t.seq.received);
-    health.set("transitions_lost", t.seq.lost);
-    health.set("transitions_duplicate", t.seq.duplicates);
-    health.set("sim_restarts", t.seq.restarts);
-    health.set("held_version", t.score.held().unwrap_or(0));
+    health.set(Counter::EpisodesTrainedOn, t.episodes);
+    health.set(Counter::OptSteps, t.opt_steps);
+    health.set(Counter::WeightsVersion, t.version);
+    health.set(Counter::TransitionsReceived, t.seq.received);
+    health.set(Counter::TransitionsLost, t.seq.lost);
+    health.set(Counter::TransitionsDuplicate, t.seq.duplicates);
+    health.set(Counter::SimRestarts, t.seq.restarts);
+    health.set(Counter::HeldVersion, t.score.held().unwrap_or(0));
     if let Some(rate) = t.score.rate() {
-        health.set("test_success_percent", (rate * 100.0).round() as u64);
+        health.set(Counter::TestSuccessPercent, (rate * 100.0).round() as u64);
     }
     health.set(
-        "replay_episodes",
+        Counter::ReplayEpisodes,
         t.tasks.iter().map(|r| r.buffer.episodes()).sum::<usize>(),
     );
     if t.tasks.len() > 1 {
         for r in &t.tasks {
-            health.set(&format!("replay_episodes@{}", r.env), r.buffer.episodes());
+            health.set_at(Counter::ReplayEpisodes, &r.env, r.buffer.episodes());
         }
     }
 }
@@ -613,7 +614,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 {
                     Err(e) => {
                         health.warn(
-                            "transitions_rejected",
+                            Counter::TransitionsRejected,
                             format_args!("transitions dropped: {e}"),
                         );
                     }
@@ -621,7 +622,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                         tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
                     }
                     Ok(_) if b.test => {
-                        health.count("test_episodes_received", 1);
+                        health.count(Counter::TestEpisodesReceived, 1);
                         if let Some(hold) = t.score.record(b.weights_version, b.success) {
                             hold_weights(&mut t, &hold, &weights_pub, node.now())?;
                             owed = 0;
@@ -654,7 +655,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 },
                 Err(e) => {
                     health.warn(
-                        "transitions_undecodable",
+                        Counter::TransitionsUndecodable,
                         format_args!("undecodable transitions: {e:?}"),
                     );
                 }
