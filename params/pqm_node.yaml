@@ -14,5 +14,6 @@ pqm_node:
     hold_at_goal: false       # bool, dynamic: greedy states already at their goal get no gripper motion (fingers kept): the object stays (ours; suite.sh --serve sets true)
     goal_tolerance_m: 0.05    # double, 0..1, dynamic: hold_at_goal's distance between achieved and desired goal (Fetch's success threshold)
     # The runner's scheduling settings (every node):
+    use_sim_time: true        # bool: stamps carry the simulated time fetch_sim publishes on /clock (false: wall time)
     cpu_affinity: []          # integer[], 0..1023 each: CPUs every thread of the node may use ([] = any); docs/BENCHMARKS.md "CPU affinity"
     thread_priority: 0        # integer, 0..99: 0 = default scheduling, 1..99 = SCHED_FIFO at this priority (needs CAP_SYS_NICE; else a warning)
