@@ -482,20 +482,23 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
     assert_eq!(diag.get("trainer_node", Counter::TestSuccessPercent), 75);
     let trained = diag.get("trainer_node", Counter::EpisodesTrainedOn);
     assert_eq!(trained, seq - 5);
-    // The held weights come out again as the next version, byte for byte.
+    // The held weights come out again as the newest version, byte for
+    // byte (versions trained before the hold may come out before them).
     let deadline = Instant::now() + Duration::from_secs(10);
-    let latest = versions.last().unwrap().0;
-    while !versions.iter().any(|(v, _)| *v > latest) && Instant::now() < deadline {
+    let republished = |versions: &[(u64, Vec<u8>)]| {
+        versions
+            .last()
+            .is_some_and(|(v, bytes)| *v > tested.0 + 1 && *bytes == tested.1)
+    };
+    while !republished(&versions) && Instant::now() < deadline {
         take_weights(&mut versions);
         std::thread::sleep(Duration::from_millis(20));
     }
-    let republished = versions
-        .iter()
-        .find(|(v, _)| *v > latest)
-        .expect("held weights republished");
-    assert_eq!(
-        republished.1, tested.1,
-        "the held weights are the tested version's"
+    assert!(
+        republished(&versions),
+        "the held weights (version {}) did not come out again as the newest: versions {:?}",
+        tested.0,
+        versions.iter().map(|v| v.0).collect::<Vec<_>>()
     );
     // Held: episodes are stored, no more optimisation steps or versions.
     let steps = diag.get("trainer_node", Counter::OptSteps);
