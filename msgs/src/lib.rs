@@ -510,24 +510,10 @@ mod tests {
     use super::msg::*;
     use super::*;
 
-    /// Fields of a `.msg` file: `(name, type)`, comments and constants dropped.
-    fn parse_msg(text: &str) -> Vec<(String, String)> {
-        text.lines()
-            .map(|l| l.split('#').next().unwrap_or("").trim())
-            .filter(|l| !l.is_empty() && !l.contains('='))
-            .map(|l| {
-                let mut parts = l.split_whitespace();
-                let ty = parts.next().expect("type").to_string();
-                let name = parts.next().expect("field name").to_string();
-                (name, ty)
-            })
-            .collect()
-    }
-
     fn check<M: Message>() {
         let path = format!("{}/msg/{}.msg", env!("CARGO_MANIFEST_DIR"), M::NAME);
         let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-        let from_file = parse_msg(&text);
+        let from_file = type_hash::msg_fields(&text);
         let from_rust: Vec<(String, String)> = M::fields()
             .into_iter()
             .map(|(n, t)| (n.to_string(), t))
@@ -561,7 +547,7 @@ mod tests {
         for (ours, text) in upstream {
             let ours: Vec<(String, String)> =
                 ours.into_iter().map(|(n, t)| (n.to_string(), t)).collect();
-            assert_eq!(ours, parse_msg(text));
+            assert_eq!(ours, type_hash::msg_fields(text));
         }
     }
 
@@ -609,7 +595,7 @@ mod tests {
     fn the_parser_sees_a_changed_field() {
         // The comparison above is only as good as the parser: a renamed or
         // retyped field must show up.
-        let f = parse_msg("# c\nfloat32 x  # trailing\nint32 N=3\nstring[] names\n");
+        let f = type_hash::msg_fields("# c\nfloat32 x  # trailing\nint32 N=3\nstring[] names\n");
         assert_eq!(
             f,
             vec![

@@ -164,18 +164,13 @@ impl Registry {
     /// Adds a service `pkg/srv/Name` from its request and response fields,
     /// with the `_Request`, `_Response` and `_Event` types ROS generates.
     pub fn add_srv(&mut self, full_name: &str, request: &str, response: &str) {
-        let package = full_name.split('/').next().unwrap_or_default();
-        let requalify = |text: &str| {
-            msg_fields(text)
-                .into_iter()
-                .map(|(n, t)| (n, requalify_in(&t, package)))
-                .collect::<Vec<_>>()
-        };
         let req = format!("{full_name}_Request");
         let resp = format!("{full_name}_Response");
         let event = format!("{full_name}_Event");
-        self.add_fields(&req, requalify(request));
-        self.add_fields(&resp, requalify(response));
+        // Unqualified nested types are the package's messages, as for any
+        // type of the package (`parse_field_type`).
+        self.add_fields(&req, msg_fields(request));
+        self.add_fields(&resp, msg_fields(response));
         self.add_fields(
             &event,
             vec![
@@ -218,21 +213,14 @@ impl Registry {
         self.collect_referenced(full_name, full_name, &mut referenced)?;
         referenced.remove(full_name);
         let described = |name: &str| -> Result<String, TypeHashError> {
-            let package = name.split('/').next().unwrap_or_default();
-            let fields = &self.types[name];
-            let mut parts = Vec::with_capacity(fields.len());
-            for (field, ty) in fields {
-                let t =
-                    parse_field_type(ty, package).ok_or_else(|| TypeHashError::BadFieldType {
-                        owner: name.to_string(),
-                        field: field.clone(),
-                        ty: ty.clone(),
-                    })?;
-                parts.push(format!(
+            let parts: Vec<String> = self
+                .field_types(name, full_name)?
+                .into_iter()
+                .map(|(field, t)| format!(
                     "{{\"name\": \"{field}\", \"type\": {{\"type_id\": {}, \"capacity\": {}, \"string_capacity\": {}, \"nested_type_name\": \"{}\"}}}}",
                     t.type_id, t.capacity, t.string_capacity, t.nested_type_name
-                ));
-            }
+                ))
+                .collect();
             Ok(format!(
                 "{{\"type_name\": \"{name}\", \"fields\": [{}]}}",
                 parts.join(", ")
@@ -249,6 +237,32 @@ impl Registry {
         ))
     }
 
+    /// The fields of `name` with their parsed types (`root`: the type
+    /// whose hash needs them, for the error).
+    fn field_types<'a>(
+        &'a self,
+        name: &str,
+        root: &str,
+    ) -> Result<Vec<(&'a str, FieldType)>, TypeHashError> {
+        let fields = self
+            .types
+            .get(name)
+            .ok_or_else(|| TypeHashError::Unknown(name.to_string(), root.to_string()))?;
+        let package = name.split('/').next().unwrap_or_default();
+        fields
+            .iter()
+            .map(|(field, ty)| {
+                let t =
+                    parse_field_type(ty, package).ok_or_else(|| TypeHashError::BadFieldType {
+                        owner: name.to_string(),
+                        field: field.clone(),
+                        ty: ty.clone(),
+                    })?;
+                Ok((field.as_str(), t))
+            })
+            .collect()
+    }
+
     fn collect_referenced(
         &self,
         name: &str,
@@ -258,34 +272,12 @@ impl Registry {
         if !seen.insert(name.to_string()) {
             return Ok(());
         }
-        let fields = self
-            .types
-            .get(name)
-            .ok_or_else(|| TypeHashError::Unknown(name.to_string(), root.to_string()))?;
-        let package = name.split('/').next().unwrap_or_default();
-        for (field, ty) in fields {
-            let t = parse_field_type(ty, package).ok_or_else(|| TypeHashError::BadFieldType {
-                owner: name.to_string(),
-                field: field.clone(),
-                ty: ty.clone(),
-            })?;
+        for (_, t) in self.field_types(name, root)? {
             if !t.nested_type_name.is_empty() {
                 self.collect_referenced(&t.nested_type_name, root, seen)?;
             }
         }
         Ok(())
-    }
-}
-
-/// A field type of a `.srv` in `package`: an unqualified nested type is
-/// `package/msg/Name`.
-fn requalify_in(ty: &str, package: &str) -> String {
-    let base_end = ty.find(['[', '<']).unwrap_or(ty.len());
-    let (base, rest) = ty.split_at(base_end);
-    if base_type_id(base).is_some() || base.contains('/') {
-        ty.to_string()
-    } else {
-        format!("{package}/msg/{base}{rest}")
     }
 }
 
