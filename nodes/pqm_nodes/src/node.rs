@@ -217,6 +217,8 @@ pub struct RosNode {
     remaps: Vec<(String, String)>,
     shutdown: Arc<AtomicBool>,
     domain_id: u16,
+    /// The request layout of this node's services (`RMW_IMPLEMENTATION`).
+    service_mapping: ServiceMapping,
 }
 
 /// The `/rosout` writer, set once the node exists (logs before that go to
@@ -439,11 +441,12 @@ impl RosNode {
         }
         // The one `/rosout` writer is the suite's own (below), so that
         // `tracing` events reach it with their source.
-        let rmw = std::env::var("RMW_IMPLEMENTATION").ok();
+        let service_mapping =
+            parameter_service_mapping(std::env::var("RMW_IMPLEMENTATION").ok().as_deref());
         let mut options = NodeOptions::new()
             .enable_rosout(false)
             .start_parameter_services(true)
-            .parameter_service_mapping(parameter_service_mapping(rmw.as_deref()));
+            .parameter_service_mapping(service_mapping);
         for (k, v) in params.values() {
             options = options.declare_parameter(k, v.clone());
         }
@@ -498,6 +501,7 @@ impl RosNode {
             remaps: ros.remaps,
             shutdown,
             domain_id,
+            service_mapping,
         };
         this.start_diagnostics()?;
         for s in this.params.specs() {
@@ -510,6 +514,12 @@ impl RosNode {
     /// `/ns/name`.
     pub fn fqn(&self) -> String {
         format!("{}/{}", self.namespace.trim_end_matches('/'), self.name)
+    }
+
+    /// The request/reply layout of this node's services, parameter
+    /// services included ([`parameter_service_mapping`]).
+    pub fn service_mapping(&self) -> ServiceMapping {
+        self.service_mapping
     }
 
     /// The DDS domain.

@@ -2,7 +2,7 @@
 //! arm back at its start, a new object on the table), as a robot driver's
 //! reset would do, e.g. `ros2 service call /fetch_sim/reset std_srvs/srv/Trigger`.
 
-use crate::node::{parameter_service_mapping, RosNode};
+use crate::node::RosNode;
 use anyhow::{anyhow, Result};
 use ros2_client::{Name, Server, ServiceTypeName};
 use serde::{Deserialize, Serialize};
@@ -28,17 +28,17 @@ pub struct ResetService {
 }
 
 impl ResetService {
-    /// Offers `<node>/reset` in the request layout of `RMW_IMPLEMENTATION`'s
-    /// RMW (as the parameter services).
+    /// Offers `<node>/reset` in the node's service layout (as its parameter
+    /// services: `RMW_IMPLEMENTATION`'s).
     pub fn start(node: &mut RosNode) -> Result<Self> {
         let fqn = node.fqn();
         let name = Name::new(&fqn, "reset").map_err(|e| anyhow!("service {fqn}/reset: {e:?}"))?;
-        let rmw = std::env::var("RMW_IMPLEMENTATION").ok();
         let qos = crate::topics::reliable(8);
+        let mapping = node.service_mapping();
         let server = node
             .ros2()
             .create_server(
-                parameter_service_mapping(rmw.as_deref()),
+                mapping,
                 &name,
                 &ServiceTypeName::new("std_srvs", "Trigger"),
                 qos.clone(),

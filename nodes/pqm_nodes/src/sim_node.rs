@@ -182,15 +182,32 @@ impl Sim {
     }
 
     fn publish_state(&self, ep: &Episode) {
-        let achieved: Vec<f32> = self.indices.iter().map(|&i| ep.state[i]).collect();
+        self.publish_observation(
+            ep.id,
+            ep.step,
+            ep.state.clone(),
+            ep.goal.clone(),
+            self.training && !ep.test,
+        );
+    }
+
+    /// A state on `pqm/state`, its achieved goal taken from `observation`.
+    fn publish_observation(
+        &self,
+        episode: u64,
+        step: u32,
+        observation: Vec<f32>,
+        desired_goal: Vec<f32>,
+        explore: bool,
+    ) {
         let _ = self.state_pub.publish(State {
             header: Header::new(self.stamp(), "world"),
-            episode: ep.id,
-            step: ep.step,
-            observation: ep.state.clone(),
-            achieved_goal: achieved,
-            desired_goal: ep.goal.clone(),
-            explore: self.training && !ep.test,
+            episode,
+            step,
+            achieved_goal: self.indices.iter().map(|&i| observation[i]).collect(),
+            observation,
+            desired_goal,
+            explore,
         });
     }
 
@@ -370,15 +387,7 @@ impl Sim {
             None => step.state,
         };
         self.idle_steps = self.idle_steps.wrapping_add(1);
-        let _ = self.state_pub.publish(State {
-            header: Header::new(self.stamp(), "world"),
-            episode: 0,
-            step: self.idle_steps,
-            achieved_goal: self.indices.iter().map(|&i| observation[i]).collect(),
-            observation,
-            desired_goal: Vec::new(),
-            explore: false,
-        });
+        self.publish_observation(0, self.idle_steps, observation, Vec::new(), false);
         self.publish_extras(env, None);
         Ok(())
     }
