@@ -261,6 +261,36 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
     );
 }
 
+/// Runs `tests/python/SCRIPT DOMAIN ARGS...` with the set-up's Python
+/// (Eclipse Cyclone DDS as the peer) and returns the one JSON line it
+/// prints; when it fails, the assertion shows its output and the logs of
+/// `nodes`.
+fn python_peer(script: &str, domain: u16, args: &[&str], nodes: &[&Proc]) -> serde_json::Value {
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    assert!(
+        Path::new(&python).exists(),
+        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
+    );
+    let out = Command::new(&python)
+        .arg(format!("{ROOT}/tests/python/{script}"))
+        .arg(domain.to_string())
+        .args(args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let logs: Vec<String> = nodes
+        .iter()
+        .map(|n| format!("{}:\n{}", n.name, n.log()))
+        .collect();
+    assert!(
+        out.status.success(),
+        "{script}: {stdout}\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        logs.join("\n")
+    );
+    serde_json::from_str(stdout.trim()).unwrap()
+}
+
 /// pqm_node, the reach aimer and fetch_sim serving reach in real time on the
 /// repository's reach checkpoint (100 steps per goal), with `env` set for
 /// each, given two seconds to start.
@@ -299,37 +329,12 @@ fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
 /// peer decodes `/pqm/state`, `/pqm/target`, `/pqm/action` and `/clock`.
 #[test]
 fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
-    let python = format!("{ROOT}/.deps/venv/bin/python");
-    assert!(
-        Path::new(&python).exists(),
-        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
-    );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = domain_id();
     let [_pqm, _aimer, _sim] = serve_reach(domain, d, &[]);
-    let out = Command::new(&python)
-        .args([
-            &format!("{ROOT}/tests/python/cyclone_peer.py"),
-            &domain.to_string(),
-            "reach",
-            "1.30",
-            "0.80",
-            "0.55",
-            "--timeout",
-            "60",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "cyclone peer: {stdout}\n{}\nsim:\n{}\naimer:\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        _sim.log(),
-        _aimer.log()
-    );
-    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let goal = ["reach", "1.30", "0.80", "0.55", "--timeout", "60"];
+    let summary = python_peer("cyclone_peer.py", domain, &goal, &[&_sim, &_aimer]);
     let goal: Vec<f64> = summary["target"]["goal"]
         .as_array()
         .unwrap()
@@ -378,34 +383,17 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
 /// second goal starts where the first left the arm; `~/reset` answers.
 #[test]
 fn ros2_tools_on_cyclone_see_one_clock_type_hashes_tf_markers_and_parameters() {
-    let python = format!("{ROOT}/.deps/venv/bin/python");
-    assert!(
-        Path::new(&python).exists(),
-        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
-    );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = domain_id();
     let cyclone = [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")];
     let [_pqm, _aimer, _sim] = serve_reach(domain, d, &cyclone);
-    let out = Command::new(&python)
-        .args([
-            &format!("{ROOT}/tests/python/ros2_conformance.py"),
-            &domain.to_string(),
-            "--timeout",
-            "80",
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "conformance: {stdout}\n{}\nsim:\n{}\naimer:\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        _sim.log(),
-        _aimer.log()
+    let seen = python_peer(
+        "ros2_conformance.py",
+        domain,
+        &["--timeout", "80"],
+        &[&_sim, &_aimer],
     );
-    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(seen["failed"], serde_json::json!([]), "{seen}");
     assert_eq!(
         seen["nodes"],
@@ -910,11 +898,6 @@ fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
 /// their `CameraInfo` with types written from the upstream definitions.
 #[test]
 fn a_cyclone_dds_peer_decodes_the_camera_images() {
-    let python = format!("{ROOT}/.deps/venv/bin/python");
-    assert!(
-        Path::new(&python).exists(),
-        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
-    );
     let dir = tempfile::tempdir().unwrap();
     let domain = domain_id();
     let mut sim = Proc::start(
@@ -938,25 +921,13 @@ fn a_cyclone_dds_peer_decodes_the_camera_images() {
         ],
     );
     std::thread::sleep(Duration::from_secs(1));
-    let out = Command::new(&python)
-        .args([
-            &format!("{ROOT}/tests/python/cyclone_camera.py"),
-            &domain.to_string(),
-            "3",
-            "--timeout",
-            "60",
-        ])
-        .output()
-        .unwrap();
-    let log = sim.log();
-    sim.stop();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "cyclone camera peer: {stdout}\n{}\nsim:\n{log}",
-        String::from_utf8_lossy(&out.stderr)
+    let summary = python_peer(
+        "cyclone_camera.py",
+        domain,
+        &["3", "--timeout", "60"],
+        &[&sim],
     );
-    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    sim.stop();
     let infos = summary["infos"].as_array().unwrap();
     let last_info = infos
         .iter()
