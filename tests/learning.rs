@@ -5,14 +5,14 @@ use candle_core::Device;
 use pqm_core::checkpoint::load_tensors;
 use pqm_core::curve::epochs_to_reach;
 use pqm_core::train::{load_agent, model_dir};
-use pqm_core::{Algo, AnyAgent, TrainConfig, Trainer};
+use pqm_core::{Agent, Algo, AnyAgent, BitFlipTrainer, TrainConfig};
 
 fn config(bits: usize, task: &str, algo: Algo, seed: u64, epochs: usize) -> TrainConfig {
     TrainConfig::bitflip(bits, task, algo, seed, epochs)
 }
 
-fn train(config: TrainConfig) -> (Trainer, Vec<pqm_core::EpochRecord>) {
-    let mut trainer = Trainer::new(config.clone(), &Device::Cpu).unwrap();
+fn train(config: TrainConfig) -> (BitFlipTrainer, Vec<pqm_core::EpochRecord>) {
+    let mut trainer = BitFlipTrainer::new(config.clone(), &Device::Cpu).unwrap();
     let records = (0..config.epochs)
         .map(|_| trainer.run_epoch().unwrap())
         .collect();
@@ -62,12 +62,12 @@ fn checkpoints_round_trip_bit_exactly_and_record_progress() {
     let dir = tempfile::tempdir().unwrap();
     let (trainer, _) = train(config(6, "first", Algo::Pqm, 3, 3));
     trainer.save(dir.path()).unwrap();
-    let saved = trainer.agent().as_dyn().weights().unwrap();
+    let saved = trainer.agent().weights().unwrap();
     let (manifest, loaded) = load_agent(dir.path(), &Device::Cpu).unwrap();
     assert_eq!(manifest.epoch, 3);
     assert_eq!(manifest.opt_steps, 120);
     assert_eq!(&manifest.config, trainer.config());
-    let reloaded = loaded.as_dyn().weights().unwrap();
+    let reloaded = loaded.weights().unwrap();
     assert_eq!(saved.len(), reloaded.len());
     for ((name_a, a), (name_b, b)) in saved.iter().zip(&reloaded) {
         assert_eq!(name_a, name_b);
@@ -85,8 +85,8 @@ fn checkpoints_round_trip_bit_exactly_and_record_progress() {
     let states = vec![0.0, 1.0, 0.0, 1.0, 1.0, 0.0];
     let goals = vec![1.0, 1.0, 1.0];
     assert_eq!(
-        trainer.agent().as_dyn().greedy(&states, &goals).unwrap(),
-        loaded.as_dyn().greedy(&states, &goals).unwrap()
+        trainer.agent().greedy(&states, &goals).unwrap(),
+        loaded.greedy(&states, &goals).unwrap()
     );
 }
 
@@ -97,7 +97,7 @@ fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
     source.save(dir.path()).unwrap();
     let mut cfg = config(6, "first", Algo::Pqm, 5, 1);
     cfg.transfer_from = Some(dir.path().to_path_buf());
-    let target = Trainer::new(cfg.clone(), &Device::Cpu).unwrap();
+    let target = BitFlipTrainer::new(cfg.clone(), &Device::Cpu).unwrap();
     let src = load_tensors(
         &model_dir(dir.path()).join("weights.safetensors"),
         &Device::Cpu,
@@ -106,13 +106,8 @@ fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
     let AnyAgent::Pqm(_) = target.agent() else {
         panic!("expected PQM")
     };
-    let got: std::collections::HashMap<_, _> = target
-        .agent()
-        .as_dyn()
-        .weights()
-        .unwrap()
-        .into_iter()
-        .collect();
+    let got: std::collections::HashMap<_, _> =
+        target.agent().weights().unwrap().into_iter().collect();
     for name in ["metric.0.weight", "metric.1.bias", "metric_target.0.weight"] {
         assert_eq!(flat(&got[name]), flat(&src[name]), "{name} not transferred");
     }
@@ -123,14 +118,9 @@ fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
     );
     // A fresh run with the same seed and no transfer has a different metric.
     cfg.transfer_from = None;
-    let scratch = Trainer::new(cfg, &Device::Cpu).unwrap();
-    let fresh: std::collections::HashMap<_, _> = scratch
-        .agent()
-        .as_dyn()
-        .weights()
-        .unwrap()
-        .into_iter()
-        .collect();
+    let scratch = BitFlipTrainer::new(cfg, &Device::Cpu).unwrap();
+    let fresh: std::collections::HashMap<_, _> =
+        scratch.agent().weights().unwrap().into_iter().collect();
     assert_ne!(
         flat(&fresh["metric.0.weight"]),
         flat(&src["metric.0.weight"])
@@ -144,7 +134,7 @@ fn transfer_from_a_run_of_another_size_is_refused() {
     source.save(dir.path()).unwrap();
     let mut cfg = config(8, "first", Algo::Pqm, 5, 1);
     cfg.transfer_from = Some(dir.path().to_path_buf());
-    let err = Trainer::new(cfg, &Device::Cpu)
+    let err = BitFlipTrainer::new(cfg, &Device::Cpu)
         .err()
         .expect("must refuse")
         .to_string();
@@ -155,12 +145,15 @@ fn transfer_from_a_run_of_another_size_is_refused() {
 fn bad_configuration_names_the_field_and_range() {
     let mut cfg = config(8, "first", Algo::Pqm, 1, 1);
     cfg.epsilon = 1.5;
-    let err = Trainer::new(cfg, &Device::Cpu).err().unwrap().to_string();
+    let err = BitFlipTrainer::new(cfg, &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         err.contains("`epsilon` = 1.5") && err.contains("0.0..=1.0"),
         "{err}"
     );
-    let err = Trainer::new(config(8, "3,9", Algo::Pqm, 1, 1), &Device::Cpu)
+    let err = BitFlipTrainer::new(config(8, "3,9", Algo::Pqm, 1, 1), &Device::Cpu)
         .err()
         .unwrap()
         .to_string();
@@ -168,7 +161,7 @@ fn bad_configuration_names_the_field_and_range() {
         err.contains("coordinate 9 is out of range") && err.contains("0..=7"),
         "{err}"
     );
-    let err = Trainer::new(config(8, "middle", Algo::Dqn, 1, 1), &Device::Cpu)
+    let err = BitFlipTrainer::new(config(8, "middle", Algo::Dqn, 1, 1), &Device::Cpu)
         .err()
         .unwrap()
         .to_string();

@@ -607,11 +607,10 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     let w = |name: &str| -> Vec<f32> { map[name].flatten_all().unwrap().to_vec1().unwrap() };
     assert_ne!(w("aimer@push.0.weight"), w("aimer@pick_and_place.0.weight"));
     let pnp = Model::load(&ckpt, FetchTask::PickAndPlace, Some("pick_and_place")).unwrap();
-    let served: pqm_core::checkpoint::TensorMap =
-        pqm_core::continuous::ContinuousAgent::weights(pnp.agent())
-            .unwrap()
-            .into_iter()
-            .collect();
+    let served: pqm_core::checkpoint::TensorMap = pqm_core::Agent::weights(pnp.agent())
+        .unwrap()
+        .into_iter()
+        .collect();
     let get = |m: &pqm_core::checkpoint::TensorMap, k: &str| -> Vec<f32> {
         m[k].flatten_all().unwrap().to_vec1().unwrap()
     };

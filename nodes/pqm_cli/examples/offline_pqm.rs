@@ -13,10 +13,9 @@
 //! (PQM_YAML: the `pqm:` section, as for `pqm train --pqm-config`)
 use anyhow::Result;
 use pqm_core::checkpoint::{load_tensors_with_metadata, save_tensors};
-use pqm_core::continuous::{
-    ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig,
-};
+use pqm_core::continuous::{ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig};
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::Agent;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::{Action, GoalEnv};
 use rand::SeedableRng;
@@ -72,7 +71,7 @@ fn main() -> Result<()> {
         if (k + 1) % 1600 == 0 {
             print!("{moved} ");
         }
-        pqm.observe(&ep);
+        pqm.observe_task(0, &ep);
     }
     println!(
         "buffer: {} episodes, {} with the puck moved > 5 cm",
@@ -83,7 +82,7 @@ fn main() -> Result<()> {
     let t0 = std::time::Instant::now();
     let (mut vsum, mut asum, mut n) = (0.0f64, 0.0f64, 0usize);
     for step in 1..=steps {
-        let l = pqm.train_step(&buffer, &mut rng)?;
+        let l = pqm.train_task_step(0, &buffer, &mut rng)?;
         vsum += f64::from(l.value);
         asum += f64::from(l.aimer);
         n += 1;
@@ -109,7 +108,7 @@ fn main() -> Result<()> {
                 let mut s = s0.clone();
                 let mut m = f32::MAX;
                 for _ in 0..50 {
-                    let a = ContinuousAgent::act(&pqm, &s, &g)?;
+                    let a = pqm.act_task(0, &s, &g)?;
                     s = env.step(&Action::Continuous(a))?.state;
                     m = m.min(
                         (0..3)

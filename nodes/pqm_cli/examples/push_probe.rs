@@ -10,8 +10,9 @@
 use anyhow::Result;
 use pqm_core::checkpoint::load_tensors;
 use pqm_core::continuous::trainer::build_agent;
-use pqm_core::continuous::{ContinuousAgent, ContinuousTrainConfig};
+use pqm_core::continuous::ContinuousTrainConfig;
 use pqm_core::replay::ReplayShape;
+use pqm_core::Agent;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::{Action, GoalEnv};
 use rand::SeedableRng;
@@ -60,7 +61,7 @@ fn main() -> Result<()> {
         let mut traj = vec![s.clone()];
         let mut reached = None;
         for t in 0..50 {
-            let a = ddpg.act(&s, &g)?;
+            let a = ddpg.act(0, &s, &g)?.concat();
             s = env.step(&Action::Continuous(a))?.state;
             traj.push(s.clone());
             if reached.is_none() && env.is_success(&s, &g) {
@@ -82,7 +83,7 @@ fn main() -> Result<()> {
         let mut s = s0.clone();
         let mut min_grip_obj = f32::MAX;
         for _ in 0..50 {
-            let a = ContinuousAgent::act(pqm, &s, &g)?;
+            let a = pqm.act_task(0, &s, &g)?;
             s = env.step(&Action::Continuous(a))?.state;
             min_grip_obj = min_grip_obj.min(dist(&s[0..3], &s[3..6]));
         }

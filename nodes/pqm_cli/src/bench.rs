@@ -3,7 +3,7 @@
 use crate::train::AlgoArg;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
-use pqm_core::{TrainConfig, Trainer};
+use pqm_core::{BitFlipTrainer, TrainConfig};
 use std::time::Instant;
 
 #[derive(Debug, Subcommand)]
@@ -168,7 +168,7 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
     }
     let config = TrainConfig::bitflip(args.bits, "first", args.algo.into(), 1, 0);
     let batch = config.pqm.batch_size;
-    let mut trainer = Trainer::new(config, &candle_core::Device::Cpu)?;
+    let mut trainer = BitFlipTrainer::new(config, &candle_core::Device::Cpu)?;
     trainer.collect(args.episodes.unwrap_or(2000))?;
     for _ in 0..100 {
         trainer.train_step()?;
@@ -201,6 +201,7 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     use pqm_core::continuous::trainer::build_agent;
     use pqm_core::continuous::ContinuousTrainConfig;
     use pqm_core::replay::{Episode, ReplayShape};
+    use pqm_core::Agent;
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, EPISODE_STEPS};
     use pqm_envs::GoalEnv;
     use rand::{Rng, SeedableRng};
@@ -246,11 +247,11 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
             ep.actions.extend(a);
         }
         buffer.push(&ep);
-        agent.observe(&ep);
+        agent.observe(0, &ep)?;
     }
     let mut step = || -> Result<()> {
-        agent.train_step(&buffer, &mut rng)?;
-        agent.update_targets()?;
+        agent.train_step(0, &buffer, &mut rng)?;
+        agent.end_cycle()?;
         Ok(())
     };
     for _ in 0..20 {

@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use pqm_core::curve::{write_csv, EpochRecord};
-use pqm_core::{Algo, EnvSpec, TrainConfig, Trainer};
+use pqm_core::{Algo, BitFlipTrainer, EnvSpec, TrainConfig};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -195,7 +195,7 @@ pub fn train_one(
     checkpoint_every: usize,
 ) -> Result<Vec<EpochRecord>> {
     let device = candle_core::Device::Cpu;
-    let mut trainer = Trainer::new(job.config.clone(), &device)
+    let mut trainer = BitFlipTrainer::new(job.config.clone(), &device)
         .with_context(|| format!("cannot start run {}", job.label))?;
     std::fs::create_dir_all(&job.out)
         .with_context(|| format!("cannot create {}", job.out.display()))?;

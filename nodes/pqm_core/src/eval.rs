@@ -144,7 +144,7 @@ pub fn greedy_episodes(
         let (mut s, mut first_reached, mut success, mut unstable) =
             (start.clone(), None, started_at_goal, false);
         for t in 0..env.episode_len() {
-            let mut a = agent.act(&s, &goal)?;
+            let mut a = agent.act(0, &s, &goal)?.concat();
             if hold_at_goal && env.is_success(&s, &goal) {
                 a = env.hold_action(&a).ok_or_else(|| {
                     crate::CoreError::Config("this environment has no hold action".into())

@@ -19,10 +19,10 @@ pub mod optim;
 pub mod replay;
 pub mod train;
 
-pub use agent::{Algo, DiscreteAgent, GoalTest};
+pub use agent::{Agent, Algo, GoalTest};
 pub use config::{EnvSpec, TrainConfig};
 pub use curve::EpochRecord;
-pub use train::{AnyAgent, Trainer};
+pub use train::{AnyAgent, BitFlipTrainer, Trainer};
 
 /// Errors of the learning core.
 #[derive(Debug, thiserror::Error)]

@@ -11,6 +11,7 @@ use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
 use pqm_core::continuous::inference::PqmInference;
 use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
+use pqm_core::Agent;
 use pqm_envs::fetch::{FetchTask, ACTION_DIM};
 use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;

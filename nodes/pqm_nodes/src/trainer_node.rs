@@ -39,6 +39,7 @@ use pqm_core::checkpoint::{
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::Agent;
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
 use pqm_msgs::builtin_interfaces::Time;
@@ -644,7 +645,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
                             if t.frozen_metric {
                                 t.agent.observe_goals(aimer, &ep)?;
                             } else {
-                                t.agent.observe(&ep);
+                                t.agent.observe_task(0, &ep);
                             }
                             owed += per_episode;
                             if t.episodes.is_multiple_of(per_cycle) && !t.frozen_metric {

@@ -6,8 +6,8 @@
 //! PQM paper's extra term); actor loss `-Q(s, g, pi(s, g)) + action_l2 *
 //! mean(pi^2)`; polyak 0.95 after every cycle.
 
-use super::{ContinuousAgent, Mlps};
-use crate::agent::{GoalTest, StepLosses};
+use super::{action_rows, ContinuousAgent, Mlps};
+use crate::agent::{no_task, Agent, GoalTest, StepLosses};
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
 use crate::discrete::{cat_rows, matrix};
 use crate::mlp::{load_all, named_all, Mlp};
@@ -132,22 +132,15 @@ impl Ddpg {
     }
 }
 
-impl ContinuousAgent for Ddpg {
-    fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+impl Ddpg {
+    /// The deterministic policy for rows of states and goals, flat.
+    pub fn policy(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
         let x = self.inputs(states, goals)?;
         Ok(self.actor.forward(&x)?.tanh()?.flatten_all()?.to_vec1()?)
     }
 
-    fn observe(&mut self, episode: &Episode) {
-        observe_episode(
-            &mut self.state_norm,
-            &mut self.goal_norm,
-            episode,
-            &self.goal_test.indices,
-        );
-    }
-
-    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
+    /// One optimisation step of critic and actor (targets: [`Self::update_targets`]).
+    pub fn optimise(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
         let b = self.config.batch_size;
         let (d, dg) = (self.state_dim, self.goal_test.indices.len());
         buffer.sample_goal(b, rng, &mut self.batch);
@@ -192,12 +185,54 @@ impl ContinuousAgent for Ddpg {
         })
     }
 
-    fn update_targets(&mut self) -> Result<()> {
+    /// Polyak update of both target networks.
+    pub fn update_targets(&mut self) -> Result<()> {
         self.actor_target
             .polyak_from(&self.actor, self.config.polyak)?;
         self.critic_target
             .polyak_from(&self.critic, self.config.polyak)?;
         Ok(())
+    }
+}
+
+impl Agent for Ddpg {
+    type Action = Vec<f32>;
+
+    fn act(&self, task: usize, states: &[f32], goals: &[f32]) -> Result<Vec<Vec<f32>>> {
+        match task {
+            0 => Ok(action_rows(&self.policy(states, goals)?, self.action_dim)),
+            _ => Err(no_task(task)),
+        }
+    }
+
+    fn observe(&mut self, task: usize, episode: &Episode) -> Result<()> {
+        if task != 0 {
+            return Err(no_task(task));
+        }
+        observe_episode(
+            &mut self.state_norm,
+            &mut self.goal_norm,
+            episode,
+            &self.goal_test.indices,
+        );
+        Ok(())
+    }
+
+    fn train_step(
+        &mut self,
+        task: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        match task {
+            0 => self.optimise(buffer, rng),
+            _ => Err(no_task(task)),
+        }
+    }
+
+    /// Both targets follow once per cycle.
+    fn end_cycle(&mut self) -> Result<()> {
+        self.update_targets()
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
@@ -225,6 +260,9 @@ impl ContinuousAgent for Ddpg {
         Ok(())
     }
 }
+
+/// DDPG has neither aimer nor quasi-metric: the defaults say so.
+impl ContinuousAgent for Ddpg {}
 
 #[cfg(test)]
 mod tests {
@@ -283,7 +321,7 @@ mod tests {
             })
             .sum::<f32>()
             / 128.0;
-        let losses = agent.train_step(&buffer, &mut rng).unwrap();
+        let losses = agent.optimise(&buffer, &mut rng).unwrap();
         assert!(
             (losses.value - expected).abs() < 1e-5,
             "{} vs {expected}",
@@ -319,7 +357,7 @@ mod tests {
         });
         let before = agent.critic_target.snapshot();
         let critic_before = agent.critic.snapshot();
-        agent.train_step(&buffer, &mut rng).unwrap();
+        agent.optimise(&buffer, &mut rng).unwrap();
         assert_eq!(
             before,
             agent.critic_target.snapshot(),

@@ -91,7 +91,7 @@ impl PqmInference {
 
 #[cfg(test)]
 mod tests {
-    use crate::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
+    use crate::continuous::{ContinuousPqm, ContinuousPqmConfig};
     use crate::replay::Episode;
     use candle_core::Device;
     use rand::SeedableRng;
@@ -117,13 +117,16 @@ mod tests {
             ContinuousPqm::new(d, da, vec![1, 3], config, &mut rng, &Device::Cpu).unwrap();
         // Normalisers away from the identity.
         let t_len = 39;
-        agent.observe(&Episode {
-            states: (0..(t_len + 1) * d)
-                .map(|i| ((i * 7) % 13) as f32 * 0.3 - 1.0)
-                .collect(),
-            actions: vec![0.0; t_len * da],
-            goal: vec![0.4, 1.5],
-        });
+        agent.observe_task(
+            0,
+            &Episode {
+                states: (0..(t_len + 1) * d)
+                    .map(|i| ((i * 7) % 13) as f32 * 0.3 - 1.0)
+                    .collect(),
+                actions: vec![0.0; t_len * da],
+                goal: vec![0.4, 1.5],
+            },
+        );
         let fast = agent.inference();
         let s: Vec<f32> = (0..3 * d).map(|i| (i as f32 * 0.7).cos() * 3.0).collect();
         let t: Vec<f32> = (0..3 * d).map(|i| (i as f32 * 0.3).sin() * 40.0).collect();

@@ -1,22 +1,22 @@
 //! Learners over continuous actions (the Fetch arm): the continuous PQM
-//! ([`pqm::ContinuousPqm`]) and DDPG + HER ([`ddpg::Ddpg`]), and the
-//! cycle-based training loop of the HER baselines ([`trainer`]).
+//! ([`pqm::ContinuousPqm`]) and DDPG + HER ([`ddpg::Ddpg`]), their run
+//! configuration ([`config`]) and runs on the one training loop
+//! ([`trainer`]).
 
+pub mod config;
 pub mod ddpg;
 pub mod inference;
 pub mod pqm;
 pub mod trainer;
 
+pub use config::{ContinuousTrainConfig, LrStep, ResumeOverrides};
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use pqm::{ContinuousPqm, ContinuousPqmConfig};
-pub use trainer::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
+pub use trainer::ContinuousTrainer;
 
-use crate::agent::StepLosses;
+use crate::agent::{no_task, Agent};
 use crate::checkpoint::TensorMap;
-use crate::replay::{Episode, ReplayBuffer};
 use crate::Result;
-use candle_core::Tensor;
-use rand_chacha::ChaCha8Rng;
 
 /// Layer-size helper.
 pub(crate) struct Mlps;
@@ -31,14 +31,16 @@ impl Mlps {
     }
 }
 
-fn no_task(k: usize) -> crate::CoreError {
-    crate::CoreError::Config(format!("no task {k}: this learner serves one task"))
+/// Rows of a flat `n * action_dim` action list, one action each.
+pub(crate) fn action_rows(flat: &[f32], action_dim: usize) -> Vec<Vec<f32>> {
+    flat.chunks(action_dim).map(<[f32]>::to_vec).collect()
 }
 
-/// A goal-conditioned learner over continuous actions in `[-1, 1]^n`.
-pub trait ContinuousAgent: Send {
-    /// Deterministic actions for rows of states and goals, flat (`n * action_dim`).
-    fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>>;
+/// What serving, evaluation and transfer need of a continuous-control
+/// learner beside the training loop's [`Agent`]: the aimer and the
+/// quasi-metric of learners that have them, and taking parts of another
+/// run's weights.
+pub trait ContinuousAgent: Agent<Action = Vec<f32>> {
     /// The aimer's target states `h(s, g)` (raw units, flat), for learners
     /// that have an aimer.
     fn aim(&self, _states: &[f32], _goals: &[f32]) -> Result<Option<Vec<f32>>> {
@@ -49,61 +51,6 @@ pub trait ContinuousAgent: Send {
     fn estimate(&self, _states: &[f32], _targets: &[f32]) -> Result<Option<Vec<f32>>> {
         Ok(None)
     }
-    /// Updates the input normalisers with a finished episode.
-    fn observe(&mut self, episode: &Episode);
-    /// One optimisation step (no target-network update).
-    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses>;
-    /// Task `k`'s policy, for learners with one aimer per task (task 0 is
-    /// [`Self::act`]; a single-task learner has no other).
-    fn act_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        match k {
-            0 => self.act(states, goals),
-            _ => Err(no_task(k)),
-        }
-    }
-    /// [`Self::observe`] for an episode of task `k`.
-    fn observe_task(&mut self, k: usize, episode: &Episode) -> Result<()> {
-        match k {
-            0 => {
-                self.observe(episode);
-                Ok(())
-            }
-            _ => Err(no_task(k)),
-        }
-    }
-    /// [`Self::train_step`] on task `k`'s replay.
-    fn train_task_step(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepLosses> {
-        match k {
-            0 => self.train_step(buffer, rng),
-            _ => Err(no_task(k)),
-        }
-    }
-    /// Task `k`'s aimer alone, one optimisation step on a frozen metric
-    /// and actor (a new task on a trained metric), for learners with aimers.
-    fn train_task_aimer_step(
-        &mut self,
-        k: usize,
-        _buffer: &ReplayBuffer,
-        _rng: &mut ChaCha8Rng,
-    ) -> Result<StepLosses> {
-        Err(no_task(k))
-    }
-    /// Task `k`'s goal normaliser alone (the state normaliser, an input of
-    /// the frozen metric, stays), for learners with aimers.
-    fn observe_task_goals(&mut self, k: usize, _episode: &Episode) -> Result<()> {
-        Err(no_task(k))
-    }
-    /// Polyak update of the target networks (after every cycle).
-    fn update_targets(&mut self) -> Result<()>;
-    /// Every network and normaliser, as named tensors.
-    fn weights(&self) -> Result<Vec<(String, Tensor)>>;
-    /// Restores what [`ContinuousAgent::weights`] saved; nothing changes on error.
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
     /// Transfer: takes the task-agnostic part of another run's weights
     /// (PQM: metric, actor, their targets and the input normalisers),
     /// keeping this learner's aimers; nothing changes on error.
@@ -126,8 +73,13 @@ pub trait ContinuousAgent: Send {
     fn reset_task_goal_norm(&mut self, k: usize) -> Result<()> {
         Err(no_task(k))
     }
-    /// Every optimiser's moments and step count, as named tensors (resume).
-    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>>;
-    /// Restores what [`ContinuousAgent::optimizer_state`] saved.
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+    /// From now on, trains the aimers alone: observing an episode updates
+    /// its task's goal normaliser only, a step moves its aimer only, and
+    /// the critic, actor, their targets and the state normaliser stay (a
+    /// new task on a trained metric), for learners with aimers.
+    fn freeze_metric(&mut self) -> Result<()> {
+        Err(crate::CoreError::Config(
+            "only a PQM learner has aimers to train on a frozen metric".into(),
+        ))
+    }
 }

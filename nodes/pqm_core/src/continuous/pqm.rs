@@ -18,8 +18,8 @@
 //! `obs[6..9]` with `obs[3..6] - obs[0..3]`, in units of 1 cm.
 
 use super::inference::PqmInference;
-use super::{ContinuousAgent, Mlps};
-use crate::agent::StepLosses;
+use super::{action_rows, ContinuousAgent, Mlps};
+use crate::agent::{Agent, StepLosses};
 use crate::checkpoint::{
     input_normalizer_tensors, load_input_normalizers, load_normalizer, normalizer_tensors,
     TensorMap,
@@ -200,6 +200,8 @@ pub struct ContinuousPqm {
     goal_norm: Normalizer,
     metric_batch: MetricBatch,
     goal_batch: GoalBatch,
+    /// Training the aimers alone ([`ContinuousAgent::freeze_metric`]).
+    metric_frozen: bool,
 }
 
 /// `softplus(x) = relu(x) + ln(1 + exp(-|x|))`, stable and differentiable.
@@ -253,6 +255,7 @@ impl ContinuousPqm {
             extra: Vec::new(),
             metric_batch: MetricBatch::default(),
             goal_batch: GoalBatch::default(),
+            metric_frozen: false,
         })
     }
 
@@ -522,11 +525,6 @@ impl ContinuousPqm {
         }
     }
 
-    /// The aimer's targets, normalised (`n x state_dim`).
-    fn aim_norm(&self, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
-        self.aim_norm_with(0, s, goals)
-    }
-
     /// Aimer `k`'s targets, normalised.
     fn aim_norm_with(&self, k: usize, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
         let (indices, norm) = self.goal_of(k);
@@ -761,83 +759,56 @@ fn borrowed<'a>(nets: &'a [(&'a Mlp, String)]) -> Vec<(&'a Mlp, &'a str)> {
     nets.iter().map(|(n, p)| (*n, p.as_str())).collect()
 }
 
-impl ContinuousAgent for ContinuousPqm {
-    fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Option<Vec<f32>>> {
-        Ok(Some(ContinuousPqm::aim(self, states, goals)?))
-    }
-
-    fn estimate(&self, states: &[f32], targets: &[f32]) -> Result<Option<Vec<f32>>> {
-        Ok(Some(ContinuousPqm::estimate(self, states, targets)?))
-    }
-
-    fn act(&self, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        let s = self.norm_states(states)?;
-        let h = self.aim_norm(&s, goals)?;
-        Ok(Self::pre(&self.actor, &s, &h, true)?
-            .tanh()?
-            .flatten_all()?
-            .to_vec1()?)
-    }
-
-    fn observe(&mut self, episode: &Episode) {
-        self.observe_task(0, episode);
-    }
-
-    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
-        self.train_task_step(0, buffer, rng)
-    }
-
-    fn act_task(&self, k: usize, states: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        self.check_task(k)?;
-        ContinuousPqm::act_task(self, k, states, goals)
-    }
-
-    fn observe_task(&mut self, k: usize, episode: &Episode) -> Result<()> {
-        self.check_task(k)?;
-        ContinuousPqm::observe_task(self, k, episode);
-        Ok(())
-    }
-
-    fn train_task_step(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepLosses> {
-        ContinuousPqm::train_task_step(self, k, buffer, rng)
-    }
-
-    fn load_task_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
-        self.check_task(k).map_err(|e| e.to_string())?;
-        self.load_aimer(k, map)
-    }
-
-    fn reset_task_goal_norm(&mut self, k: usize) -> Result<()> {
-        self.check_task(k)?;
-        self.reset_goal_norm(k);
-        Ok(())
-    }
-
-    fn train_task_aimer_step(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<StepLosses> {
-        let aimer = self.train_aimer_step(k, buffer, rng)?;
-        Ok(StepLosses { value: 0.0, aimer })
-    }
-
-    fn observe_task_goals(&mut self, k: usize, episode: &Episode) -> Result<()> {
-        self.observe_goals(k, episode)
-    }
-
-    fn update_targets(&mut self) -> Result<()> {
+impl ContinuousPqm {
+    /// Polyak update of the critic's and the actor's target networks.
+    pub fn update_targets(&mut self) -> Result<()> {
         self.critic_target
             .polyak_from(&self.critic, self.config.polyak)?;
         self.actor_target
             .polyak_from(&self.actor, self.config.polyak)?;
         Ok(())
+    }
+}
+
+impl Agent for ContinuousPqm {
+    type Action = Vec<f32>;
+
+    fn act(&self, task: usize, states: &[f32], goals: &[f32]) -> Result<Vec<Vec<f32>>> {
+        Ok(action_rows(
+            &self.act_task(task, states, goals)?,
+            self.action_dim,
+        ))
+    }
+
+    fn observe(&mut self, task: usize, episode: &Episode) -> Result<()> {
+        if self.metric_frozen {
+            return self.observe_goals(task, episode);
+        }
+        self.check_task(task)?;
+        self.observe_task(task, episode);
+        Ok(())
+    }
+
+    fn train_step(
+        &mut self,
+        task: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<StepLosses> {
+        if self.metric_frozen {
+            let aimer = self.train_aimer_step(task, buffer, rng)?;
+            return Ok(StepLosses { value: 0.0, aimer });
+        }
+        self.train_task_step(task, buffer, rng)
+    }
+
+    /// The critic's and actor's targets follow once per cycle (none on a
+    /// frozen metric).
+    fn end_cycle(&mut self) -> Result<()> {
+        if self.metric_frozen {
+            return Ok(());
+        }
+        self.update_targets()
     }
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
@@ -895,17 +866,43 @@ impl ContinuousAgent for ContinuousPqm {
         }
         Ok(())
     }
+}
+
+impl ContinuousAgent for ContinuousPqm {
+    fn aim(&self, states: &[f32], goals: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(Some(ContinuousPqm::aim(self, states, goals)?))
+    }
+
+    fn estimate(&self, states: &[f32], targets: &[f32]) -> Result<Option<Vec<f32>>> {
+        Ok(Some(ContinuousPqm::estimate(self, states, targets)?))
+    }
 
     fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let mut goal_norm = self.goal_norm.clone();
         load_normalizer(map, "goal_norm", &mut goal_norm)?;
-        self.load_shared(map)?;
+        ContinuousPqm::load_shared(self, map)?;
         self.goal_norm = goal_norm;
         Ok(())
     }
 
     fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         ContinuousPqm::load_shared(self, map)
+    }
+
+    fn load_task_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
+        self.check_task(k).map_err(|e| e.to_string())?;
+        self.load_aimer(k, map)
+    }
+
+    fn reset_task_goal_norm(&mut self, k: usize) -> Result<()> {
+        self.check_task(k)?;
+        self.reset_goal_norm(k);
+        Ok(())
+    }
+
+    fn freeze_metric(&mut self) -> Result<()> {
+        self.metric_frozen = true;
+        Ok(())
     }
 }
 

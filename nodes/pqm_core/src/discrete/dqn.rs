@@ -4,7 +4,7 @@
 //! (the paper's extra term) and clipped to `[-1 / (1 - gamma), 0]`.
 
 use super::{action_index, arg_best, cat_rows, matrix};
-use crate::agent::{Algo, DiscreteAgent, GoalTest, StepLosses};
+use crate::agent::{GoalTest, StepLosses};
 use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
@@ -113,16 +113,14 @@ impl Dqn {
     }
 }
 
-impl DiscreteAgent for Dqn {
-    fn algo(&self) -> Algo {
-        Algo::Dqn
-    }
-
-    fn greedy(&self, states: &[f32], goals: &[f32]) -> Result<Vec<usize>> {
+impl Dqn {
+    /// Greedy actions for rows of states and goals.
+    pub fn greedy(&self, states: &[f32], goals: &[f32]) -> Result<Vec<usize>> {
         Ok(arg_best(&self.q_values(states, goals)?, false)?)
     }
 
-    fn observe(&mut self, episode: &Episode) {
+    /// Updates the input normalisers with a finished episode.
+    pub fn observe_episode(&mut self, episode: &Episode) {
         observe_episode(
             &mut self.state_norm,
             &mut self.goal_norm,
@@ -131,7 +129,8 @@ impl DiscreteAgent for Dqn {
         );
     }
 
-    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
+    /// One optimisation step, the target network's Polyak update included.
+    pub fn optimise(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
         let b = self.config.batch_size;
         let (d, dg) = (self.state_dim, self.goal_test.indices.len());
         buffer.sample_goal(b, rng, &mut self.batch);
@@ -171,17 +170,26 @@ impl DiscreteAgent for Dqn {
         })
     }
 
-    fn weights(&self) -> Result<Vec<(String, Tensor)>> {
+    /// Takes the task-agnostic parts (metric, its target, the state
+    /// normaliser) from another run's weights; the aimer stays fresh.
+    pub fn load_transfer(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
+        Err("DQN has no task-agnostic part to transfer: its Q(s, g) is specific to one task's goals; use --algo pqm".into())
+    }
+
+    /// Every network and normaliser, as named tensors.
+    pub fn weights(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = named_all(&self.nets());
         out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
         Ok(out)
     }
 
-    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
+    /// Optimiser state, as named tensors.
+    pub fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
         Ok(self.opt.named_tensors("q_opt")?)
     }
 
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    /// Restores what [`Self::weights`] saved; nothing changes on error.
+    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
         load_all(map, &self.nets())?;
@@ -189,12 +197,9 @@ impl DiscreteAgent for Dqn {
         Ok(())
     }
 
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    /// Restores what [`Self::optimizer_state`] saved.
+    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         self.opt.load_named(map, "q_opt")
-    }
-
-    fn load_transfer(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
-        Err("DQN has no task-agnostic part to transfer: its Q(s, g) is specific to one task's goals; use --algo pqm".into())
     }
 }
 
@@ -245,7 +250,7 @@ mod tests {
         // g = 0 (episode goal) -> y = -1 + 0.5 * -2 = -2 -> error 0.
         let hits = gb.goals.iter().filter(|&&g| g == 1.0).count() as f32;
         let expected = 4.0 * hits / 64.0;
-        let loss = dqn.train_step(&buffer, &mut rng).unwrap().value;
+        let loss = dqn.optimise(&buffer, &mut rng).unwrap().value;
         assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
         assert!(hits > 0.0 && hits < 64.0);
     }

@@ -10,7 +10,7 @@
 //! - target network by polyak averaging after every optimisation step.
 
 use super::{action_index, arg_best, cat_rows, matrix};
-use crate::agent::{Algo, DiscreteAgent, StepLosses};
+use crate::agent::StepLosses;
 use crate::checkpoint::{
     input_normalizer_tensors, load_input_normalizers, load_normalizer, TensorMap,
 };
@@ -269,17 +269,15 @@ impl DiscretePqm {
     }
 }
 
-impl DiscreteAgent for DiscretePqm {
-    fn algo(&self) -> Algo {
-        Algo::Pqm
-    }
-
-    fn greedy(&self, states: &[f32], goals: &[f32]) -> Result<Vec<usize>> {
+impl DiscretePqm {
+    /// Greedy actions for rows of states and goals.
+    pub fn greedy(&self, states: &[f32], goals: &[f32]) -> Result<Vec<usize>> {
         let targets = self.aim(states, goals)?;
         self.act_towards(states, &targets)
     }
 
-    fn observe(&mut self, episode: &Episode) {
+    /// Updates the input normalisers with a finished episode.
+    pub fn observe_episode(&mut self, episode: &Episode) {
         observe_episode(
             &mut self.state_norm,
             &mut self.goal_norm,
@@ -288,7 +286,8 @@ impl DiscreteAgent for DiscretePqm {
         );
     }
 
-    fn train_step(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
+    /// One optimisation step, the target network's Polyak update included.
+    pub fn optimise(&mut self, buffer: &ReplayBuffer, rng: &mut ChaCha8Rng) -> Result<StepLosses> {
         let value = self.metric_step(buffer, rng)?;
         let aimer = self.aimer_step(buffer, rng)?;
         self.metric_target
@@ -296,32 +295,9 @@ impl DiscreteAgent for DiscretePqm {
         Ok(StepLosses { value, aimer })
     }
 
-    fn weights(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = named_all(&self.nets());
-        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
-        Ok(out)
-    }
-
-    fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out = self.metric_opt.named_tensors("metric_opt")?;
-        out.extend(self.aimer_opt.named_tensors("aimer_opt")?);
-        Ok(out)
-    }
-
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
-        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        load_all(map, &self.nets())?;
-        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
-        Ok(())
-    }
-
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
-        self.metric_opt.load_named(map, "metric_opt")?;
-        self.aimer_opt.load_named(map, "aimer_opt")
-    }
-
-    fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    /// Takes the task-agnostic parts (metric, its target, the state
+    /// normaliser) from another run's weights; the aimer stays fresh.
+    pub fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
         let mut state_norm = self.state_norm.clone();
         load_normalizer(map, "state_norm", &mut state_norm)?;
         load_all(
@@ -333,6 +309,35 @@ impl DiscreteAgent for DiscretePqm {
         )?;
         self.state_norm = state_norm;
         Ok(())
+    }
+
+    /// Every network and normaliser, as named tensors.
+    pub fn weights(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = named_all(&self.nets());
+        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
+        Ok(out)
+    }
+
+    /// Optimiser state, as named tensors.
+    pub fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = self.metric_opt.named_tensors("metric_opt")?;
+        out.extend(self.aimer_opt.named_tensors("aimer_opt")?);
+        Ok(out)
+    }
+
+    /// Restores what [`Self::weights`] saved; nothing changes on error.
+    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
+        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
+        load_all(map, &self.nets())?;
+        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
+        Ok(())
+    }
+
+    /// Restores what [`Self::optimizer_state`] saved.
+    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+        self.metric_opt.load_named(map, "metric_opt")?;
+        self.aimer_opt.load_named(map, "aimer_opt")
     }
 }
 

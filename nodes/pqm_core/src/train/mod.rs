@@ -1,0 +1,371 @@
+//! The one training loop (ALGORITHM.md), for every learner and every
+//! source of episodes, in the manner of stable-baselines3's `learn()`:
+//! an epoch is [`Schedule::cycles_per_epoch`] cycles; a cycle collects
+//! [`Schedule::episodes_per_cycle`] episodes of every task from an
+//! [`EpisodeSource`] (stored in the task's HER replay, observed by the
+//! learner), takes [`Schedule::opt_steps_per_cycle`] optimisation steps
+//! shared among the tasks, then ends the cycle ([`Agent::end_cycle`]: the
+//! target update). After each epoch, greedy test episodes measure success
+//! and time to goal. Bit-flip is 1 x 16 x 40, Fetch 50 x N x 40.
+//!
+//! What differs between runs is data, not code: the learner (an
+//! [`Agent`]), its action space's exploration (a value the loop applies),
+//! the schedule, and where episodes come from (local environments,
+//! [`local::LocalEnvs`]). [`bitflip`] and [`crate::continuous::trainer`]
+//! build trainers from their configurations and own the run folders.
+
+pub mod bitflip;
+pub mod local;
+
+use crate::agent::{Agent, PolicyAction};
+use crate::curve::EpochRecord;
+use crate::replay::{Episode, ReplayBuffer};
+use crate::Result;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+pub use bitflip::{load_agent, model_dir, read_manifest, AnyAgent, BitFlipTrainer, RunManifest};
+
+/// How an epoch is divided (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Schedule {
+    pub cycles_per_epoch: usize,
+    /// Episodes of every task per cycle, run side by side.
+    pub episodes_per_cycle: usize,
+    /// Optimisation steps per cycle, shared among the tasks.
+    pub opt_steps_per_cycle: usize,
+}
+
+/// The exploration of an agent's action space.
+pub type Exploration<A> = <<A as Agent>::Action as PolicyAction>::Exploration;
+
+/// Everything that fixes how a run trains, beside its learner and its
+/// source of episodes.
+#[derive(Debug, Clone)]
+pub struct Plan<X> {
+    pub schedule: Schedule,
+    /// How training episodes explore.
+    pub exploration: X,
+    /// Greedy test episodes of every task after each epoch.
+    pub test_episodes: usize,
+    /// The order in which one round of optimisation steps visits the
+    /// tasks (`0, 1, .., tasks - 1`: one step each in turn).
+    pub turn_order: Vec<usize>,
+}
+
+/// Episodes of one task collected for a cycle.
+#[derive(Debug, Default)]
+pub struct Collected {
+    pub episodes: Vec<Episode>,
+    /// Episodes thrown away (the simulation became unstable), never stored.
+    pub dropped: u64,
+    /// Environment steps taken.
+    pub env_steps: u64,
+}
+
+/// Greedy test episodes' success rate and median time to goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Score {
+    pub success_rate: f64,
+    pub median_time_to_goal: f64,
+}
+
+/// Where a trainer's episodes come from.
+pub trait EpisodeSource<A: Agent> {
+    /// The tasks, first aimer first: a name each, or one `None` (the
+    /// environment's own single task).
+    fn tasks(&self) -> Vec<Option<String>>;
+    /// `n` training episodes of `task`, acting with `agent` and exploring
+    /// as `exploration` says, drawing from `rng`.
+    fn collect(
+        &mut self,
+        agent: &A,
+        task: usize,
+        n: usize,
+        exploration: &Exploration<A>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Collected>;
+    /// `n` greedy test episodes of `task` (never stored, not counted as
+    /// environment steps), drawing from `rng`.
+    fn test(&mut self, agent: &A, task: usize, n: usize, rng: &mut ChaCha8Rng) -> Result<Score>;
+}
+
+/// Success on one task's test episodes after an epoch (runs of several
+/// tasks; the epoch's `success_rate` is their mean).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskRecord {
+    pub epoch: usize,
+    pub task: String,
+    pub success_rate: f64,
+    pub median_time_to_goal: f64,
+}
+
+/// Counters, RNG streams and curves of a run: with the learner's and the
+/// replay's tensors, what exact resume restores (each run folder's format
+/// writes them in its own metadata).
+#[derive(Debug, Clone)]
+pub struct Progress {
+    pub epoch: usize,
+    pub env_steps: u64,
+    pub opt_steps: u64,
+    pub dropped_episodes: u64,
+    /// Wall time of the epochs run so far (as saved: before a resume).
+    pub wall_s: f64,
+    pub rng: ChaCha8Rng,
+    pub test_rng: ChaCha8Rng,
+    pub records: Vec<EpochRecord>,
+    pub task_records: Vec<TaskRecord>,
+}
+
+impl Progress {
+    /// A fresh run of `seed`: the training stream seeded with it, the test
+    /// stream with it and a fixed mask.
+    pub fn new(seed: u64) -> Self {
+        use rand::SeedableRng;
+        Self {
+            epoch: 0,
+            env_steps: 0,
+            opt_steps: 0,
+            dropped_episodes: 0,
+            wall_s: 0.0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            test_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7e57_7e57_7e57_7e57),
+            records: Vec::new(),
+            task_records: Vec::new(),
+        }
+    }
+}
+
+/// Sums of an epoch's losses, averaged into its [`EpochRecord`].
+#[derive(Debug, Default)]
+struct LossTally {
+    value: f64,
+    aimer: f64,
+    steps: usize,
+}
+
+/// One training run in progress: a learner, its episode source, one
+/// replay buffer per task, and the run's progress.
+pub struct Trainer<A: Agent, S: EpisodeSource<A>> {
+    agent: A,
+    source: S,
+    /// One per task, in the source's task order.
+    buffers: Vec<ReplayBuffer>,
+    plan: Plan<Exploration<A>>,
+    progress: Progress,
+    started: Instant,
+}
+
+impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
+    /// A trainer of `agent` on `source`'s episodes, one buffer per task of
+    /// the source, starting from `progress` (a fresh run's, or a saved one).
+    pub fn new(
+        agent: A,
+        source: S,
+        buffers: Vec<ReplayBuffer>,
+        plan: Plan<Exploration<A>>,
+        progress: Progress,
+    ) -> Self {
+        debug_assert_eq!(buffers.len(), source.tasks().len());
+        Self {
+            agent,
+            source,
+            buffers,
+            plan,
+            progress,
+            started: Instant::now(),
+        }
+    }
+
+    /// The learner.
+    pub fn agent(&self) -> &A {
+        &self.agent
+    }
+
+    /// The learner, to change (a transfer before the first epoch).
+    pub fn agent_mut(&mut self) -> &mut A {
+        &mut self.agent
+    }
+
+    /// How training episodes explore.
+    pub fn exploration(&self) -> &Exploration<A> {
+        &self.plan.exploration
+    }
+
+    /// The replay buffers, one per task.
+    pub fn buffers(&self) -> &[ReplayBuffer] {
+        &self.buffers
+    }
+
+    /// The learner and the replay buffers, to restore together.
+    pub fn agent_and_buffers_mut(&mut self) -> (&mut A, &mut [ReplayBuffer]) {
+        (&mut self.agent, &mut self.buffers)
+    }
+
+    /// The tasks, first aimer first (one `None` for a single task).
+    pub fn tasks(&self) -> Vec<Option<String>> {
+        self.source.tasks()
+    }
+
+    /// Counters, RNG streams and curves as a checkpoint saves them (wall
+    /// time up to now).
+    pub fn progress(&self) -> Progress {
+        Progress {
+            wall_s: self.wall_s(),
+            ..self.progress.clone()
+        }
+    }
+
+    /// Continues from saved progress.
+    pub fn restore(&mut self, progress: Progress) {
+        self.progress = progress;
+        self.started = Instant::now();
+    }
+
+    /// Epochs completed.
+    pub fn epoch(&self) -> usize {
+        self.progress.epoch
+    }
+
+    /// The curve so far (a resumed run's includes the epochs before).
+    pub fn records(&self) -> &[EpochRecord] {
+        &self.progress.records
+    }
+
+    /// Per task, its success after each epoch (runs of several tasks).
+    pub fn task_records(&self) -> &[TaskRecord] {
+        &self.progress.task_records
+    }
+
+    /// Environment and optimisation steps taken so far.
+    pub fn steps(&self) -> (u64, u64) {
+        (self.progress.env_steps, self.progress.opt_steps)
+    }
+
+    /// Episodes dropped because the simulation became unstable.
+    pub fn dropped_episodes(&self) -> u64 {
+        self.progress.dropped_episodes
+    }
+
+    /// Wall time of the run, including the epochs before a resume.
+    fn wall_s(&self) -> f64 {
+        self.progress.wall_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// One epoch: its cycles, then the greedy tests; its record is
+    /// appended to the curve and returned.
+    pub fn run_epoch(&mut self) -> Result<EpochRecord> {
+        let mut losses = LossTally::default();
+        for _ in 0..self.plan.schedule.cycles_per_epoch {
+            let n = self.plan.schedule.episodes_per_cycle;
+            let exploration = self.plan.exploration.clone();
+            self.collect(n, &exploration)?;
+            if self.buffers.iter().all(|b| b.episodes() == 0) {
+                continue;
+            }
+            self.optimise_cycle(&mut losses)?;
+            self.agent.end_cycle()?;
+        }
+        let score = self.evaluate()?;
+        self.progress.epoch += 1;
+        for (task, buffer) in self.tasks().iter().zip(&self.buffers) {
+            tracing::debug!(
+                epoch = self.progress.epoch,
+                task = task.as_deref().unwrap_or("-"),
+                episodes = buffer.episodes(),
+                "replay: stored episodes"
+            );
+        }
+        let k = losses.steps.max(1) as f64;
+        let record = EpochRecord {
+            epoch: self.progress.epoch,
+            env_steps: self.progress.env_steps,
+            opt_steps: self.progress.opt_steps,
+            success_rate: score.success_rate,
+            median_time_to_goal: score.median_time_to_goal,
+            value_loss: losses.value / k,
+            aimer_loss: losses.aimer / k,
+            wall_s: self.wall_s(),
+        };
+        self.progress.records.push(record);
+        Ok(record)
+    }
+
+    /// `n` training episodes of every task, exploring as `exploration`
+    /// says: each task's are stored in its replay and observed by the
+    /// learner before the next task's are run.
+    pub fn collect(&mut self, n: usize, exploration: &Exploration<A>) -> Result<()> {
+        for k in 0..self.buffers.len() {
+            let got =
+                self.source
+                    .collect(&self.agent, k, n, exploration, &mut self.progress.rng)?;
+            self.progress.env_steps += got.env_steps;
+            self.progress.dropped_episodes += got.dropped;
+            for ep in &got.episodes {
+                self.buffers[k].push(ep);
+                self.agent.observe(k, ep)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A cycle's optimisation steps, the tasks taking turns (a task with
+    /// no stored episode yet skips its turn).
+    fn optimise_cycle(&mut self, losses: &mut LossTally) -> Result<()> {
+        let order = &self.plan.turn_order;
+        for step in 0..self.plan.schedule.opt_steps_per_cycle {
+            let task = order[step % order.len()];
+            if self.buffers[task].episodes() == 0 {
+                continue;
+            }
+            let l = self
+                .agent
+                .train_step(task, &self.buffers[task], &mut self.progress.rng)?;
+            losses.value += f64::from(l.value);
+            losses.aimer += f64::from(l.aimer);
+            losses.steps += 1;
+            self.progress.opt_steps += 1;
+        }
+        Ok(())
+    }
+
+    /// One optimisation step on task 0's replay (for benchmarks).
+    pub fn train_step(&mut self) -> Result<()> {
+        self.agent
+            .train_step(0, &self.buffers[0], &mut self.progress.rng)?;
+        Ok(())
+    }
+
+    /// Greedy success rate and median time to goal; of several tasks,
+    /// their means, each task's recorded as a [`TaskRecord`] of the coming
+    /// epoch.
+    pub fn evaluate(&mut self) -> Result<Score> {
+        let n = self.plan.test_episodes;
+        let tasks = self.tasks();
+        let mut scores = Vec::with_capacity(tasks.len());
+        for k in 0..tasks.len() {
+            scores.push(
+                self.source
+                    .test(&self.agent, k, n, &mut self.progress.test_rng)?,
+            );
+        }
+        if let [only] = scores[..] {
+            return Ok(only);
+        }
+        for (task, s) in tasks.iter().zip(&scores) {
+            self.progress.task_records.push(TaskRecord {
+                epoch: self.progress.epoch + 1,
+                task: task.clone().unwrap_or_default(),
+                success_rate: s.success_rate,
+                median_time_to_goal: s.median_time_to_goal,
+            });
+        }
+        let n = scores.len() as f64;
+        let mean = |f: fn(&Score) -> f64| scores.iter().fold(0.0, |sum, s| sum + f(s)) / n;
+        Ok(Score {
+            success_rate: mean(|s| s.success_rate),
+            median_time_to_goal: mean(|s| s.median_time_to_goal),
+        })
+    }
+}
