@@ -3,7 +3,7 @@
 //! and the goal test shared by learners that compute rewards (DQN, DDPG)
 //! and by evaluation.
 
-use crate::checkpoint::TensorMap;
+use crate::checkpoint::{LoadError, TensorMap};
 use crate::replay::{Episode, ReplayBuffer};
 use crate::Result;
 use candle_core::Tensor;
@@ -98,9 +98,9 @@ pub trait Agent: Send {
     /// Optimiser state, as named tensors.
     fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>>;
     /// Restores what [`Agent::weights`] saved; nothing changes on error.
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError>;
     /// Restores what [`Agent::optimizer_state`] saved.
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String>;
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError>;
 }
 
 impl<T: Agent + ?Sized> Agent for Box<T> {
@@ -128,10 +128,10 @@ impl<T: Agent + ?Sized> Agent for Box<T> {
     fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
         (**self).optimizer_state()
     }
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         (**self).load_weights(map)
     }
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         (**self).load_optimizer_state(map)
     }
 }

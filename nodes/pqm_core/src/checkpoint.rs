@@ -17,9 +17,69 @@ pub enum CheckpointError {
     #[error("checkpoint file {path} is corrupt or truncated: {reason}")]
     Corrupt { path: PathBuf, reason: String },
     #[error("checkpoint file {path} does not fit this network: {reason}")]
-    Mismatch { path: PathBuf, reason: String },
+    Mismatch {
+        path: PathBuf,
+        #[source]
+        reason: Box<LoadError>,
+    },
     #[error("cannot write checkpoint {path}: {reason}")]
     Write { path: PathBuf, reason: String },
+}
+
+/// Why named tensors do not fit what would load them (networks,
+/// optimisers, normalisers, replay); whatever returns one has changed
+/// nothing.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("tensor `{0}` is missing")]
+    Missing(String),
+    #[error("tensor `{name}`: {source}")]
+    Unreadable {
+        name: String,
+        #[source]
+        source: candle_core::Error,
+    },
+    #[error("tensor `{name}` has shape {found:?}, expected {expected:?}")]
+    Shape {
+        name: String,
+        found: Vec<usize>,
+        expected: Vec<usize>,
+    },
+    #[error("tensor `{name}` has shape {found:?} ({dtype:?}), expected {expected:?} (F32): the checkpoint is from a network of another size")]
+    Network {
+        name: String,
+        found: Vec<usize>,
+        dtype: candle_core::DType,
+        expected: Vec<usize>,
+    },
+    #[error("`{prefix}`: {source}")]
+    Normalizer {
+        prefix: String,
+        #[source]
+        source: crate::normalizer::NormalizerError,
+    },
+    #[error("the weights hold aimers for {held} but not for `{task}`")]
+    NoAimer { task: String, held: String },
+    /// Sizes that do not fit, as described.
+    #[error("{0}")]
+    Unfit(String),
+    /// A learner that has no such part (transfer from DQN, aimers of DDPG).
+    #[error("{0}")]
+    Refused(String),
+    #[error("not a safetensors file: {0}")]
+    Format(#[from] safetensors::SafeTensorError),
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
+
+impl CheckpointError {
+    /// The file `path` does not fit what loads it, for `reason`.
+    pub fn mismatch(path: &Path, reason: LoadError) -> Self {
+        Self::Mismatch {
+            path: path.to_path_buf(),
+            reason: Box::new(reason),
+        }
+    }
 }
 
 /// Named tensors as read from or written to one safetensors file.
@@ -124,17 +184,29 @@ pub fn normalizer_tensors(
 }
 
 /// Restores a normaliser saved by [`normalizer_tensors`].
-pub fn load_normalizer(map: &TensorMap, prefix: &str, norm: &mut Normalizer) -> Result<(), String> {
-    let get = |name: &str| -> Result<Vec<f64>, String> {
-        let key = format!("{prefix}.{name}");
-        map.get(&key)
-            .ok_or_else(|| format!("tensor `{key}` is missing"))?
-            .to_vec1::<f64>()
-            .map_err(|e| format!("tensor `{key}`: {e}"))
-    };
+pub fn load_normalizer(
+    map: &TensorMap,
+    prefix: &str,
+    norm: &mut Normalizer,
+) -> Result<(), LoadError> {
+    let get = |name: &str| vector::<f64>(map, &format!("{prefix}.{name}"));
     let count = get("count")?.first().copied().unwrap_or(-1.0);
     norm.set_stats(get("sum")?, get("sum_sq")?, count)
-        .map_err(|e| format!("`{prefix}`: {e}"))
+        .map_err(|source| LoadError::Normalizer {
+            prefix: prefix.to_string(),
+            source,
+        })
+}
+
+/// The tensor `name` of `map` as a vector.
+pub fn vector<T: candle_core::WithDType>(map: &TensorMap, name: &str) -> Result<Vec<T>, LoadError> {
+    map.get(name)
+        .ok_or_else(|| LoadError::Missing(name.to_string()))?
+        .to_vec1::<T>()
+        .map_err(|source| LoadError::Unreadable {
+            name: name.to_string(),
+            source,
+        })
 }
 
 /// The state and goal normalisers as named tensors (`state_norm.*`, `goal_norm.*`).
@@ -153,7 +225,7 @@ pub fn load_input_normalizers(
     map: &TensorMap,
     state: &mut Normalizer,
     goal: &mut Normalizer,
-) -> Result<(), String> {
+) -> Result<(), LoadError> {
     let (mut s, mut g) = (state.clone(), goal.clone());
     load_normalizer(map, "state_norm", &mut s)?;
     load_normalizer(map, "goal_norm", &mut g)?;
@@ -170,9 +242,9 @@ pub fn tensors_to_bytes(tensors: &[(String, Tensor)]) -> Result<Vec<u8>, String>
 }
 
 /// Parses the bytes of a safetensors file; the error says what is wrong.
-pub fn tensors_from_bytes(bytes: &[u8], device: &Device) -> Result<TensorMap, String> {
-    safetensors::SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
-    candle_core::safetensors::load_buffer(bytes, device).map_err(|e| e.to_string())
+pub fn tensors_from_bytes(bytes: &[u8], device: &Device) -> Result<TensorMap, LoadError> {
+    safetensors::SafeTensors::read_metadata(bytes)?;
+    Ok(candle_core::safetensors::load_buffer(bytes, device)?)
 }
 
 #[cfg(test)]
@@ -227,7 +299,9 @@ mod tests {
         load_normalizer(&map, "s", &mut m).unwrap();
         assert_eq!(n, m);
         let mut wrong = Normalizer::new(3);
-        let err = load_normalizer(&map, "s", &mut wrong).unwrap_err();
+        let err = load_normalizer(&map, "s", &mut wrong)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("expected 3"), "{err}");
     }
 }

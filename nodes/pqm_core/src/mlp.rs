@@ -2,6 +2,7 @@
 //! agents need: frozen forward passes (no weight gradients), polyak
 //! averaging into a target copy, and named tensors for checkpoints.
 
+use crate::checkpoint::LoadError;
 use crate::linear_op::FusedLinear;
 use crate::optim::polyak_in_place;
 use candle_core::{DType, Device, Result, Tensor, Var};
@@ -155,29 +156,24 @@ impl Mlp {
         &self,
         tensors: &HashMap<String, Tensor>,
         prefix: &str,
-    ) -> std::result::Result<(), String> {
+    ) -> std::result::Result<(), LoadError> {
         let expected = self.named_tensors(prefix);
         for (name, mine) in &expected {
             let theirs = tensors
                 .get(name)
-                .ok_or_else(|| format!("tensor `{name}` is missing"))?;
+                .ok_or_else(|| LoadError::Missing(name.clone()))?;
             if theirs.dims() != mine.dims() || theirs.dtype() != DType::F32 {
-                return Err(format!(
-                    "tensor `{name}` has shape {:?} ({:?}), expected {:?} (F32): the checkpoint is from a network of another size",
-                    theirs.dims(),
-                    theirs.dtype(),
-                    mine.dims()
-                ));
+                return Err(LoadError::Network {
+                    name: name.clone(),
+                    found: theirs.dims().to_vec(),
+                    dtype: theirs.dtype(),
+                    expected: mine.dims().to_vec(),
+                });
             }
         }
         let vars = self.vars();
         for ((name, _), var) in expected.iter().zip(vars) {
-            var.set(
-                &tensors[name]
-                    .to_device(var.device())
-                    .map_err(|e| e.to_string())?,
-            )
-            .map_err(|e| e.to_string())?;
+            var.set(&tensors[name].to_device(var.device())?)?;
         }
         Ok(())
     }
@@ -195,11 +191,9 @@ pub fn named_all(nets: &[(&Mlp, &str)]) -> Vec<(String, Tensor)> {
 pub fn load_all(
     tensors: &HashMap<String, Tensor>,
     nets: &[(&Mlp, &str)],
-) -> std::result::Result<(), String> {
+) -> std::result::Result<(), LoadError> {
     for (net, prefix) in nets {
-        net.deep_copy()
-            .map_err(|e| e.to_string())?
-            .load_named(tensors, prefix)?;
+        net.deep_copy()?.load_named(tensors, prefix)?;
     }
     for (net, prefix) in nets {
         net.load_named(tensors, prefix)?;
@@ -281,7 +275,7 @@ mod tests {
         let big = Mlp::new(&[2, 4, 1], &mut rng, &Device::Cpu).unwrap();
         let map: HashMap<_, _> = big.named_tensors("m").into_iter().collect();
         let before: Vec<f32> = small.vars()[0].flatten_all().unwrap().to_vec1().unwrap();
-        let err = small.load_named(&map, "m").unwrap_err();
+        let err = small.load_named(&map, "m").unwrap_err().to_string();
         assert!(
             err.contains("m.0.weight") && err.contains("another size"),
             "{err}"

@@ -5,6 +5,16 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Saved statistics that do not fit a normaliser.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("normaliser statistics have {sum} / {sum_sq} coordinates and count {count}, expected {dim} and a count >= 0")]
+pub struct NormalizerError {
+    pub sum: usize,
+    pub sum_sq: usize,
+    pub count: f64,
+    pub dim: usize,
+}
+
 /// Per-coordinate running statistics and the normalisation they define.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalizer {
@@ -97,14 +107,19 @@ impl Normalizer {
     }
 
     /// Restores raw statistics saved by [`Normalizer::stats`].
-    pub fn set_stats(&mut self, sum: Vec<f64>, sum_sq: Vec<f64>, count: f64) -> Result<(), String> {
+    pub fn set_stats(
+        &mut self,
+        sum: Vec<f64>,
+        sum_sq: Vec<f64>,
+        count: f64,
+    ) -> Result<(), NormalizerError> {
         if sum.len() != self.dim() || sum_sq.len() != self.dim() || count.is_nan() || count < 0.0 {
-            return Err(format!(
-                "normaliser statistics have {} / {} coordinates and count {count}, expected {} and a count >= 0",
-                sum.len(),
-                sum_sq.len(),
-                self.dim()
-            ));
+            return Err(NormalizerError {
+                sum: sum.len(),
+                sum_sq: sum_sq.len(),
+                count,
+                dim: self.dim(),
+            });
         }
         self.sum = sum;
         self.sum_sq = sum_sq;

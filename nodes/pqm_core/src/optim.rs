@@ -3,6 +3,7 @@
 //! parameter's own storage, so the hot loop allocates no new parameter or
 //! moment tensors. Other devices fall back to ordinary tensor ops.
 
+use crate::checkpoint::LoadError;
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, DType, Device, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var};
 
@@ -220,17 +221,17 @@ impl Adam {
         &mut self,
         tensors: &std::collections::HashMap<String, Tensor>,
         prefix: &str,
-    ) -> std::result::Result<(), String> {
-        let get = |name: String, like: &Var| -> std::result::Result<Tensor, String> {
+    ) -> std::result::Result<(), LoadError> {
+        let get = |name: String, like: &Var| -> std::result::Result<Tensor, LoadError> {
             let t = tensors
                 .get(&name)
-                .ok_or_else(|| format!("tensor `{name}` is missing"))?;
+                .ok_or_else(|| LoadError::Missing(name.clone()))?;
             if t.dims() != like.dims() {
-                return Err(format!(
-                    "tensor `{name}` has shape {:?}, expected {:?}",
-                    t.dims(),
-                    like.dims()
-                ));
+                return Err(LoadError::Shape {
+                    name,
+                    found: t.dims().to_vec(),
+                    expected: like.dims().to_vec(),
+                });
             }
             Ok(t.clone())
         };
@@ -243,10 +244,9 @@ impl Adam {
             .get(&format!("{prefix}.step"))
             .and_then(|t| t.flatten_all().ok()?.to_vec1::<f64>().ok())
             .and_then(|v| v.first().copied())
-            .ok_or_else(|| format!("tensor `{prefix}.step` is missing"))?;
+            .ok_or_else(|| LoadError::Missing(format!("{prefix}.step")))?;
         for (var, t) in loaded {
-            var.set(&t.to_device(var.device()).map_err(|e| e.to_string())?)
-                .map_err(|e| e.to_string())?;
+            var.set(&t.to_device(var.device())?)?;
         }
         self.step = step as u64;
         Ok(())

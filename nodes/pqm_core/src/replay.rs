@@ -16,6 +16,7 @@
 //! trajectory prioritisation (Zhao & Tresp 2018) for when such episodes are
 //! rare in what the learner's own exploration collects.
 
+use crate::checkpoint::{vector, LoadError};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -329,22 +330,14 @@ impl ReplayBuffer {
         &mut self,
         map: &crate::checkpoint::TensorMap,
         prefix: &str,
-    ) -> Result<(), String> {
-        let get = |name: &str| -> Result<Vec<f32>, String> {
-            let name = format!("{prefix}.{name}");
-            map.get(&name)
-                .ok_or_else(|| format!("tensor `{name}` is missing"))?
-                .to_vec1::<f32>()
-                .map_err(|e| format!("tensor `{name}`: {e}"))
-        };
+    ) -> Result<(), LoadError> {
+        let get = |name: &str| vector::<f32>(map, &format!("{prefix}.{name}"));
         let cursor_name = format!("{prefix}.cursor");
-        let cursor = map
-            .get(&cursor_name)
-            .ok_or_else(|| format!("tensor `{cursor_name}` is missing"))?
-            .to_vec1::<f64>()
-            .map_err(|e| format!("tensor `{cursor_name}`: {e}"))?;
+        let cursor = vector::<f64>(map, &cursor_name)?;
         let [len, next] = cursor[..] else {
-            return Err(format!("tensor `{cursor_name}` must hold [len, next]"));
+            return Err(LoadError::Unfit(format!(
+                "tensor `{cursor_name}` must hold [len, next]"
+            )));
         };
         let (len, next) = (len as usize, next as usize);
         let (states, actions, goals) = (get("states")?, get("actions")?, get("goals")?);
@@ -360,13 +353,13 @@ impl ReplayBuffer {
             || actions.len() != len * t * action_dim
             || goals.len() != len * goal_dim
         {
-            return Err(format!(
+            return Err(LoadError::Unfit(format!(
                 "replay holds {} states, {} actions, {} goals for {len} episodes (cursor {next}), which does not fit episodes of {t} steps, state {state_dim}, action {action_dim}, goal {goal_dim} and at most {} episodes",
                 states.len(),
                 actions.len(),
                 goals.len(),
                 self.max_episodes
-            ));
+            )));
         }
         (self.states, self.actions, self.goals, self.len, self.next) =
             (states, actions, goals, len, next);
@@ -514,7 +507,7 @@ mod tests {
             ..b.shape()
         };
         let mut wrong = ReplayBuffer::new(other, 6, 4.0, vec![0]);
-        let err = wrong.load_named(&map, "replay").unwrap_err();
+        let err = wrong.load_named(&map, "replay").unwrap_err().to_string();
         assert!(
             err.contains("does not fit") && err.contains("state 2"),
             "{err}"

@@ -494,7 +494,7 @@ fn new_task_learner(
         pqm_core::continuous::trainer::build_multitask_pqm(&config, shape, rng, &Device::Cpu)?;
     let path = run.join("model").join("weights.safetensors");
     let map = load_tensors(&path, &Device::Cpu)?;
-    let refused = |e: String| anyhow!("init_weights {}: {e}", path.display());
+    let refused = |e| pqm_core::checkpoint::CheckpointError::mismatch(&path, e);
     agent.load_shared(&map).map_err(refused)?;
     for (k, t) in config.tasks[..config.tasks.len() - 1].iter().enumerate() {
         let own = pqm_core::continuous::pqm::aimer_for(&map, &t.name).map_err(refused)?;

@@ -8,7 +8,7 @@
 
 use super::{action_rows, ContinuousAgent, Mlps};
 use crate::agent::{no_task, Agent, GoalTest, StepLosses};
-use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
+use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, LoadError, TensorMap};
 use crate::discrete::{cat_rows, matrix};
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
@@ -247,12 +247,12 @@ impl Agent for Ddpg {
         Ok(out)
     }
 
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         self.critic_opt.load_named(map, "critic_opt")?;
         self.actor_opt.load_named(map, "actor_opt")
     }
 
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
         load_all(map, &self.nets())?;

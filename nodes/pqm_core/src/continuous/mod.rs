@@ -15,7 +15,7 @@ pub use pqm::{ContinuousPqm, ContinuousPqmConfig};
 pub use trainer::ContinuousTrainer;
 
 use crate::agent::{no_task, Agent};
-use crate::checkpoint::TensorMap;
+use crate::checkpoint::{LoadError, TensorMap};
 use crate::Result;
 
 /// Layer-size helper.
@@ -54,19 +54,27 @@ pub trait ContinuousAgent: Agent<Action = Vec<f32>> {
     /// Transfer: takes the task-agnostic part of another run's weights
     /// (PQM: metric, actor, their targets and the input normalisers),
     /// keeping this learner's aimers; nothing changes on error.
-    fn load_metric(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
-        Err("only a PQM learner has a metric and actor to transfer".into())
+    fn load_metric(&mut self, _map: &TensorMap) -> std::result::Result<(), LoadError> {
+        Err(LoadError::Refused(
+            "only a PQM learner has a metric and actor to transfer".into(),
+        ))
     }
     /// [`Self::load_metric`] without any goal normaliser (the critic, the
     /// actor, their targets, the state normaliser): for a run of several
     /// tasks, whose goals are not the source's.
-    fn load_shared(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
-        Err("only a PQM learner has a metric and actor to transfer".into())
+    fn load_shared(&mut self, _map: &TensorMap) -> std::result::Result<(), LoadError> {
+        Err(LoadError::Refused(
+            "only a PQM learner has a metric and actor to transfer".into(),
+        ))
     }
     /// Starts task `k`'s aimer and goal normaliser from single-aimer
     /// weights (`aimer.*`, `goal_norm.*`), for learners with aimers.
-    fn load_task_aimer(&mut self, _k: usize, _map: &TensorMap) -> std::result::Result<(), String> {
-        Err("only a PQM learner has aimers".into())
+    fn load_task_aimer(
+        &mut self,
+        _k: usize,
+        _map: &TensorMap,
+    ) -> std::result::Result<(), LoadError> {
+        Err(LoadError::Refused("only a PQM learner has aimers".into()))
     }
     /// Starts task `k`'s goal normaliser afresh (after a transfer whose
     /// statistics are another task's), for learners with aimers.

@@ -22,7 +22,7 @@ use super::{action_rows, ContinuousAgent, Mlps};
 use crate::agent::{Agent, StepLosses};
 use crate::checkpoint::{
     input_normalizer_tensors, load_input_normalizers, load_normalizer, normalizer_tensors,
-    TensorMap,
+    LoadError, TensorMap,
 };
 use crate::dense::DenseMlp;
 use crate::discrete::matrix;
@@ -138,7 +138,7 @@ pub fn aimer_prefix(task: &str) -> String {
 /// The weights a node serving `task` loads: the file's `aimer@<task>`
 /// tensors as its `aimer`. A file without task-named aimers (one task) is
 /// returned as it is; a file with aimers for other tasks only is refused.
-pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, String> {
+pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, LoadError> {
     let named: std::collections::BTreeSet<&str> = map
         .keys()
         .filter_map(|k| k.strip_prefix("aimer@"))
@@ -148,10 +148,10 @@ pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, 
         return Ok(map.clone());
     }
     if !named.contains(task) {
-        return Err(format!(
-            "the weights hold aimers for {} but not for `{task}`",
-            named.into_iter().collect::<Vec<_>>().join(", ")
-        ));
+        return Err(LoadError::NoAimer {
+            task: task.to_string(),
+            held: named.into_iter().collect::<Vec<_>>().join(", "),
+        });
     }
     let own = format!("{}.", aimer_prefix(task));
     let own_goal = format!("{}.", goal_norm_prefix(task));
@@ -361,16 +361,16 @@ impl ContinuousPqm {
     /// weights `map` (`aimer.*`, `goal_norm.*`: see [`aimer_for`]), e.g.
     /// another run's aimer for a task of the same goal coordinates;
     /// nothing changes on error.
-    pub fn load_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let (indices, norm) = self.goal_of(k);
         let mut norm = norm.clone();
         let dg = indices.len();
         crate::checkpoint::load_normalizer(map, "goal_norm", &mut norm)?;
         if norm.dim() != dg {
-            return Err(format!(
+            return Err(LoadError::Unfit(format!(
                 "the goal normaliser has {} coordinates, the task {dg}",
                 norm.dim()
-            ));
+            )));
         }
         load_all(map, &[(self.aimer_net(k), "aimer")])?;
         *self.goal_of_mut(k).1 = norm;
@@ -403,7 +403,7 @@ impl ContinuousPqm {
     /// Takes the task-agnostic part of `map` (critic, actor, their target
     /// networks, the state normaliser), leaving every aimer and goal
     /// normaliser; nothing changes on error.
-    pub fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let mut state_norm = self.state_norm.clone();
         load_normalizer(map, "state_norm", &mut state_norm)?;
         load_all(
@@ -835,7 +835,7 @@ impl Agent for ContinuousPqm {
         Ok(out)
     }
 
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         self.critic_opt.load_named(map, "critic_opt")?;
         self.actor_opt.load_named(map, "actor_opt")?;
         self.aimer_opt.load_named(map, "aimer_opt")?;
@@ -845,7 +845,7 @@ impl Agent for ContinuousPqm {
         Ok(())
     }
 
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
         let mut task_norms = Vec::new();
@@ -877,7 +877,7 @@ impl ContinuousAgent for ContinuousPqm {
         Ok(Some(ContinuousPqm::estimate(self, states, targets)?))
     }
 
-    fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let mut goal_norm = self.goal_norm.clone();
         load_normalizer(map, "goal_norm", &mut goal_norm)?;
         ContinuousPqm::load_shared(self, map)?;
@@ -885,12 +885,13 @@ impl ContinuousAgent for ContinuousPqm {
         Ok(())
     }
 
-    fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_shared(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         ContinuousPqm::load_shared(self, map)
     }
 
-    fn load_task_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), String> {
-        self.check_task(k).map_err(|e| e.to_string())?;
+    fn load_task_aimer(&mut self, k: usize, map: &TensorMap) -> std::result::Result<(), LoadError> {
+        self.check_task(k)
+            .map_err(|e| LoadError::Refused(e.to_string()))?;
         self.load_aimer(k, map)
     }
 
@@ -1227,7 +1228,7 @@ mod tests {
             .load_weights(&aimer_for(&map, "push").unwrap())
             .unwrap();
         assert_eq!(served.aimer.snapshot(), agent.aimer.snapshot());
-        let err = aimer_for(&map, "slide").unwrap_err();
+        let err = aimer_for(&map, "slide").unwrap_err().to_string();
         assert!(
             err.contains("push, pick_and_place") || err.contains("pick_and_place, push"),
             "{err}"

@@ -20,7 +20,7 @@ use super::{ContinuousAgent, ContinuousPqm, Ddpg};
 use crate::agent::{Algo, GoalTest, RandomOrGaussian};
 use crate::checkpoint::{
     load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
-    CheckpointError,
+    CheckpointError, LoadError,
 };
 use crate::curve::EpochRecord;
 use crate::replay::{ReplayBuffer, ReplayShape};
@@ -168,12 +168,7 @@ pub fn load_run_agent(
     let mut agent = build_agent(config, shape, indices, &mut rng, device)?;
     let path = run.join("model").join("weights.safetensors");
     let mut map = crate::checkpoint::load_tensors(&path, device)?;
-    let mismatch = |reason| {
-        CoreError::from(CheckpointError::Mismatch {
-            path: path.clone(),
-            reason,
-        })
-    };
+    let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
     if config.algo == Algo::Pqm {
         map = super::pqm::aimer_for(&map, aimer_task).map_err(mismatch)?;
     }
@@ -271,7 +266,7 @@ pub fn load_resume_tensors(
     agent: &mut dyn ContinuousAgent,
     buffers: &mut [(&str, &mut ReplayBuffer)],
     map: &crate::checkpoint::TensorMap,
-) -> std::result::Result<(), String> {
+) -> std::result::Result<(), LoadError> {
     let mut loaded = Vec::with_capacity(buffers.len());
     for (prefix, buffer) in buffers.iter() {
         let mut copy = (**buffer).clone();
@@ -397,12 +392,8 @@ impl ContinuousTrainer {
             .map(String::as_str)
             .zip(buffers.iter_mut())
             .collect();
-        load_resume_tensors(agent.as_mut(), &mut buffers, &map).map_err(|reason| {
-            CoreError::from(CheckpointError::Mismatch {
-                path: path.clone(),
-                reason,
-            })
-        })?;
+        load_resume_tensors(agent.as_mut(), &mut buffers, &map)
+            .map_err(|reason| CoreError::from(CheckpointError::mismatch(&path, reason)))?;
         trainer.core.restore(meta.progress());
         Ok(trainer)
     }
@@ -433,12 +424,7 @@ impl ContinuousTrainer {
         }
         let path = source.join("model").join("weights.safetensors");
         let map = crate::checkpoint::load_tensors(&path, &Device::Cpu)?;
-        let mismatch = |reason| {
-            CoreError::from(CheckpointError::Mismatch {
-                path: path.clone(),
-                reason,
-            })
-        };
+        let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
         let tasks = self.core.tasks().len();
         let agent = self.core.agent_mut();
         if self.config.tasks.is_empty() {

@@ -5,7 +5,7 @@
 
 use super::{action_index, arg_best, cat_rows, matrix};
 use crate::agent::{GoalTest, StepLosses};
-use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, TensorMap};
+use crate::checkpoint::{input_normalizer_tensors, load_input_normalizers, LoadError, TensorMap};
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
 use crate::optim::{Adam, AdamConfig};
@@ -170,10 +170,9 @@ impl Dqn {
         })
     }
 
-    /// Takes the task-agnostic parts (metric, its target, the state
-    /// normaliser) from another run's weights; the aimer stays fresh.
-    pub fn load_transfer(&mut self, _map: &TensorMap) -> std::result::Result<(), String> {
-        Err("DQN has no task-agnostic part to transfer: its Q(s, g) is specific to one task's goals; use --algo pqm".into())
+    /// Transfer: refused, DQN has no task-agnostic part.
+    pub fn load_transfer(&mut self, _map: &TensorMap) -> std::result::Result<(), LoadError> {
+        Err(LoadError::Refused("DQN has no task-agnostic part to transfer: its Q(s, g) is specific to one task's goals; use --algo pqm".into()))
     }
 
     /// Every network and normaliser, as named tensors.
@@ -189,7 +188,7 @@ impl Dqn {
     }
 
     /// Restores what [`Self::weights`] saved; nothing changes on error.
-    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
         load_all(map, &self.nets())?;
@@ -198,7 +197,7 @@ impl Dqn {
     }
 
     /// Restores what [`Self::optimizer_state`] saved.
-    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         self.opt.load_named(map, "q_opt")
     }
 }
@@ -277,6 +276,7 @@ mod tests {
         assert!(dqn
             .load_transfer(&TensorMap::new())
             .unwrap_err()
+            .to_string()
             .contains("use --algo pqm"));
     }
 }

@@ -12,7 +12,7 @@
 use super::{action_index, arg_best, cat_rows, matrix};
 use crate::agent::StepLosses;
 use crate::checkpoint::{
-    input_normalizer_tensors, load_input_normalizers, load_normalizer, TensorMap,
+    input_normalizer_tensors, load_input_normalizers, load_normalizer, LoadError, TensorMap,
 };
 use crate::mlp::{load_all, named_all, Mlp};
 use crate::normalizer::{observe_episode, Normalizer};
@@ -297,7 +297,7 @@ impl DiscretePqm {
 
     /// Takes the task-agnostic parts (metric, its target, the state
     /// normaliser) from another run's weights; the aimer stays fresh.
-    pub fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let mut state_norm = self.state_norm.clone();
         load_normalizer(map, "state_norm", &mut state_norm)?;
         load_all(
@@ -326,7 +326,7 @@ impl DiscretePqm {
     }
 
     /// Restores what [`Self::weights`] saved; nothing changes on error.
-    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
         load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
         load_all(map, &self.nets())?;
@@ -335,7 +335,7 @@ impl DiscretePqm {
     }
 
     /// Restores what [`Self::optimizer_state`] saved.
-    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         self.metric_opt.load_named(map, "metric_opt")?;
         self.aimer_opt.load_named(map, "aimer_opt")
     }

@@ -8,7 +8,9 @@
 use super::local::{LocalEnvs, SuccessAt};
 use super::{Plan, Progress, Schedule, Score, Trainer};
 use crate::agent::{no_task, Agent, Algo, EpsilonGreedy, StepLosses};
-use crate::checkpoint::{load_tensors, save_tensors, write_atomic, CheckpointError, TensorMap};
+use crate::checkpoint::{
+    load_tensors, save_tensors, write_atomic, CheckpointError, LoadError, TensorMap,
+};
 use crate::config::TrainConfig;
 use crate::curve::EpochRecord;
 use crate::discrete::{DiscretePqm, Dqn};
@@ -76,7 +78,7 @@ impl AnyAgent {
 
     /// Takes the task-agnostic parts (metric, its target, the state
     /// normaliser) from another run's weights; refused by DQN, which has none.
-    pub fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    pub fn load_transfer(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         match self {
             AnyAgent::Pqm(a) => a.load_transfer(map),
             AnyAgent::Dqn(a) => a.load_transfer(map),
@@ -147,14 +149,14 @@ impl Agent for AnyAgent {
         }
     }
 
-    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         match self {
             AnyAgent::Pqm(a) => a.load_weights(map),
             AnyAgent::Dqn(a) => a.load_weights(map),
         }
     }
 
-    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), String> {
+    fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         match self {
             AnyAgent::Pqm(a) => a.load_optimizer_state(map),
             AnyAgent::Dqn(a) => a.load_optimizer_state(map),
@@ -202,7 +204,7 @@ pub fn load_agent(run: &Path, device: &Device) -> Result<(RunManifest, AnyAgent)
     let map = load_tensors(&path, device)?;
     agent
         .load_weights(&map)
-        .map_err(|reason| CheckpointError::Mismatch { path, reason })?;
+        .map_err(|reason| CheckpointError::mismatch(&path, reason))?;
     Ok((manifest, agent))
 }
 
@@ -354,6 +356,6 @@ fn transfer(
     let map = load_tensors(&path, device)?;
     agent
         .load_transfer(&map)
-        .map_err(|reason| CheckpointError::Mismatch { path, reason })?;
+        .map_err(|reason| CheckpointError::mismatch(&path, reason))?;
     Ok(())
 }
