@@ -57,16 +57,27 @@ pub enum XAxis {
     Wall,
 }
 
-fn parse_online(s: &str) -> Result<(String, PathBuf), String> {
+/// A `LABEL=...` argument that is not of its form.
+#[derive(Debug, thiserror::Error)]
+#[error("`{given}` is not {form}")]
+struct NotLabelled {
+    given: String,
+    form: &'static str,
+}
+
+fn parse_online(s: &str) -> Result<(String, PathBuf), NotLabelled> {
     match s.split_once('=') {
         Some((label, csv)) if !label.is_empty() && !csv.is_empty() => {
             Ok((label.to_string(), PathBuf::from(csv)))
         }
-        _ => Err(format!("`{s}` is not LABEL=CSV")),
+        _ => Err(NotLabelled {
+            given: s.into(),
+            form: "LABEL=CSV",
+        }),
     }
 }
 
-fn parse_run(s: &str) -> Result<(String, Vec<PathBuf>), String> {
+fn parse_run(s: &str) -> Result<(String, Vec<PathBuf>), NotLabelled> {
     match s.split_once('=') {
         Some((label, dirs))
             if !label.is_empty() && !dirs.is_empty() && dirs.split(',').all(|d| !d.is_empty()) =>
@@ -76,7 +87,10 @@ fn parse_run(s: &str) -> Result<(String, Vec<PathBuf>), String> {
                 dirs.split(',').map(PathBuf::from).collect(),
             ))
         }
-        _ => Err(format!("`{s}` is not LABEL=RUN_DIR[,RUN_DIR...]")),
+        _ => Err(NotLabelled {
+            given: s.into(),
+            form: "LABEL=RUN_DIR[,RUN_DIR...]",
+        }),
     }
 }
 

@@ -236,9 +236,11 @@ pub fn load_input_normalizers(
 
 /// Named tensors as the bytes of a safetensors file (to send weights over
 /// a topic).
-pub fn tensors_to_bytes(tensors: &[(String, Tensor)]) -> Result<Vec<u8>, String> {
+pub fn tensors_to_bytes(
+    tensors: &[(String, Tensor)],
+) -> Result<Vec<u8>, safetensors::SafeTensorError> {
     let data = tensors.iter().map(|(name, t)| (name.as_str(), t));
-    safetensors::serialize(data, None).map_err(|e| e.to_string())
+    safetensors::serialize(data, None)
 }
 
 /// Parses the bytes of a safetensors file; the error says what is wrong.

@@ -22,6 +22,24 @@ pub struct EpochRecord {
 pub const CSV_HEADER: &str =
     "epoch,env_steps,opt_steps,success_rate,median_time_to_goal,value_loss,aimer_loss,wall_s";
 
+/// Why a curve file cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum CurveError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path} has no `{CSV_HEADER}` header")]
+    Header { path: std::path::PathBuf },
+    #[error("{path} line {line}: bad column {column}")]
+    Column {
+        path: std::path::PathBuf,
+        line: usize,
+        column: usize,
+    },
+}
+
 /// Writes a curve as CSV (atomically).
 pub fn write_csv(path: &Path, records: &[EpochRecord]) -> std::io::Result<()> {
     let mut s = String::from(CSV_HEADER);
@@ -43,21 +61,29 @@ pub fn write_csv(path: &Path, records: &[EpochRecord]) -> std::io::Result<()> {
 }
 
 /// Reads a curve written by [`write_csv`].
-pub fn read_csv(path: &Path) -> Result<Vec<EpochRecord>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+pub fn read_csv(path: &Path) -> Result<Vec<EpochRecord>, CurveError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CurveError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut lines = text.lines();
     if lines.next() != Some(CSV_HEADER) {
-        return Err(format!("{} has no `{CSV_HEADER}` header", path.display()));
+        return Err(CurveError::Header {
+            path: path.to_path_buf(),
+        });
     }
     lines
         .enumerate()
         .map(|(i, line)| {
             let f: Vec<&str> = line.split(',').collect();
-            let num = |k: usize| -> Result<f64, String> {
+            let num = |k: usize| -> Result<f64, CurveError> {
                 f.get(k)
                     .and_then(|v| v.parse::<f64>().ok())
-                    .ok_or_else(|| format!("{} line {}: bad column {k}", path.display(), i + 2))
+                    .ok_or_else(|| CurveError::Column {
+                        path: path.to_path_buf(),
+                        line: i + 2,
+                        column: k,
+                    })
             };
             Ok(EpochRecord {
                 epoch: num(0)? as usize,

@@ -74,7 +74,7 @@ impl Camera {
         let info_pub = node.publisher::<CameraInfo>(&topics::CAMERA_INFO)?;
         let health = node.health.clone();
         let (shots, inbox) = sync_channel::<Shot>(1);
-        let (ready_tx, ready) = sync_channel::<Result<(), String>>(1);
+        let (ready_tx, ready) = sync_channel::<Result<(), anyhow::Error>>(1);
         let assets = assets.to_path_buf();
         let thread_health = health.clone();
         std::thread::Builder::new()
@@ -84,7 +84,7 @@ impl Camera {
                     if let Err(e) =
                         crate::scheduling::pin_current_thread_for("camera_cpu_affinity", &cpus)
                     {
-                        let _ = ready_tx.send(Err(e.to_string()));
+                        let _ = ready_tx.send(Err(e));
                         return;
                     }
                 }
@@ -98,7 +98,7 @@ impl Camera {
                         r
                     }
                     Err(e) => {
-                        let _ = ready_tx.send(Err(e.to_string()));
+                        let _ = ready_tx.send(Err(e.into()));
                         return;
                     }
                 };
@@ -130,7 +130,7 @@ impl Camera {
         match ready.recv() {
             Ok(Ok(())) => {}
             Ok(Err(reason)) => {
-                return Err(BadParameter(format!("camera (camera_hz = {hz}): {reason}")).into())
+                return Err(BadParameter(format!("camera (camera_hz = {hz}): {reason:#}")).into())
             }
             Err(_) => {
                 return Err(anyhow!(

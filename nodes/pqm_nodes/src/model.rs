@@ -61,7 +61,7 @@ pub fn served_space(
     config: &pqm_core::continuous::ContinuousTrainConfig,
     task: FetchTask,
     aimer_task: Option<&str>,
-) -> std::result::Result<GoalSpace, String> {
+) -> std::result::Result<GoalSpace, WeightsError> {
     if config.tasks.is_empty() {
         return Ok(aimer_task
             .and_then(GoalSpace::builtin)
@@ -75,7 +75,10 @@ pub fn served_space(
             .iter()
             .find(|s| s.name == t)
             .cloned()
-            .ok_or_else(|| format!("the run serves {}, not `{t}`", names.join(", "))),
+            .ok_or_else(|| WeightsError::NotServed {
+                task: t.to_string(),
+                served: names.join(", "),
+            }),
     }
 }
 
@@ -115,7 +118,7 @@ impl Model {
     /// starts with the run's metric and actor and a fresh aimer, at version
     /// 0, so the trainer's first weights replace it.
     pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
-        let task = FetchTask::parse(p.str("env")).map_err(|e| anyhow!("{e}"))?;
+        let task = FetchTask::parse(p.str("env"))?;
         let weights = p.str("weights");
         let own_space = || -> Result<GoalSpace> {
             match aimer_task {
@@ -236,17 +239,17 @@ impl Model {
 
     /// Swaps in a weights file received as bytes, if it is newer and fits;
     /// otherwise the current weights stay and the error says why.
-    pub fn apply(&mut self, version: u64, bytes: &[u8]) -> Result<(), String> {
+    pub fn apply(&mut self, version: u64, bytes: &[u8]) -> Result<(), WeightsError> {
         if version <= self.version {
-            return Err(format!(
-                "weights version {version} is not newer than the one in use ({})",
-                self.version
-            ));
+            return Err(WeightsError::NotNewer {
+                version,
+                in_use: self.version,
+            });
         }
         let mut map = tensors_from_bytes(bytes, &Device::Cpu)
-            .map_err(|e| format!("weights version {version} is corrupt: {e}"))?;
+            .map_err(|source| WeightsError::Corrupt { version, source })?;
         if let Some(t) = &self.aimer_task {
-            map = aimer_for(&map, t).map_err(|e| format!("weights version {version}: {e}"))?;
+            map = aimer_for(&map, t).map_err(|source| WeightsError::Unfit { version, source })?;
         }
         for (name, t) in &map {
             let finite = t
@@ -255,14 +258,15 @@ impl Model {
                 .and_then(|t| t.to_vec1::<f64>())
                 .map(|v| v.iter().all(|x| x.is_finite()));
             if !matches!(finite, Ok(true)) {
-                return Err(format!(
-                    "weights version {version}: tensor `{name}` holds non-finite values"
-                ));
+                return Err(WeightsError::NotFinite {
+                    version,
+                    tensor: name.clone(),
+                });
             }
         }
         self.agent
             .load_weights(&map)
-            .map_err(|e| format!("weights version {version} does not fit: {e}"))?;
+            .map_err(|source| WeightsError::Unfit { version, source })?;
         self.fast = self.agent.inference();
         self.version = version;
         Ok(())
@@ -309,6 +313,45 @@ pub fn weights_bytes(agent: &dyn ContinuousAgent) -> Result<Vec<u8>> {
     tensors_to_bytes(&agent.weights()?).map_err(|e| anyhow!("cannot serialise weights: {e}"))
 }
 
+/// Weights refused by a serving node (the weights in use stay).
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    #[error("the run serves {served}, not `{task}`")]
+    NotServed { task: String, served: String },
+    #[error("weights version {version} is not newer than the one in use ({in_use})")]
+    NotNewer { version: u64, in_use: u64 },
+    #[error("weights version {version} is corrupt: {source}")]
+    Corrupt {
+        version: u64,
+        source: pqm_core::checkpoint::LoadError,
+    },
+    #[error("weights version {version} does not fit: {source}")]
+    Unfit {
+        version: u64,
+        source: pqm_core::checkpoint::LoadError,
+    },
+    #[error("weights version {version}: tensor `{tensor}` holds non-finite values")]
+    NotFinite { version: u64, tensor: String },
+    #[error("weights chunk {index}/{count} of version {version} is malformed")]
+    MalformedChunk {
+        index: u32,
+        count: u32,
+        version: u64,
+    },
+    #[error(
+        "weights chunk of version {version} is older than version {assembling} being assembled"
+    )]
+    OlderChunk { version: u64, assembling: u64 },
+    #[error("weights version {version}: reassembled {bytes} bytes with hash {hash:016x}, expected {want_bytes} bytes with hash {want_hash:016x}")]
+    Reassembly {
+        version: u64,
+        bytes: usize,
+        hash: u64,
+        want_bytes: u64,
+        want_hash: u64,
+    },
+}
+
 /// Reassembles chunks of one version at a time; a newer version's first
 /// chunk discards an incomplete older one.
 #[derive(Debug, Default)]
@@ -324,19 +367,20 @@ impl Assembler {
     /// Adds a chunk; returns the whole file once every chunk of its version
     /// arrived and the size and hash check out. Errors name what is wrong
     /// (the chunk is dropped).
-    pub fn push(&mut self, c: WeightsChunk) -> Result<Option<(u64, Vec<u8>)>, String> {
+    pub fn push(&mut self, c: WeightsChunk) -> Result<Option<(u64, Vec<u8>)>, WeightsError> {
         if c.count == 0 || c.index >= c.count || c.count > 100_000 {
-            return Err(format!(
-                "weights chunk {}/{} of version {} is malformed",
-                c.index, c.count, c.version
-            ));
+            return Err(WeightsError::MalformedChunk {
+                index: c.index,
+                count: c.count,
+                version: c.version,
+            });
         }
         if c.version != self.version || c.count != self.count || c.hash != self.hash {
             if c.version < self.version {
-                return Err(format!(
-                    "weights chunk of version {} is older than version {} being assembled",
-                    c.version, self.version
-                ));
+                return Err(WeightsError::OlderChunk {
+                    version: c.version,
+                    assembling: self.version,
+                });
             }
             *self = Self {
                 version: c.version,
@@ -358,13 +402,13 @@ impl Assembler {
         let version = self.version;
         self.chunks = vec![None; self.count as usize];
         if bytes.len() as u64 != self.total || fnv1a(&bytes) != self.hash {
-            return Err(format!(
-                "weights version {version}: reassembled {} bytes with hash {:016x}, expected {} bytes with hash {:016x}",
-                bytes.len(),
-                fnv1a(&bytes),
-                self.total,
-                self.hash
-            ));
+            return Err(WeightsError::Reassembly {
+                version,
+                bytes: bytes.len(),
+                hash: fnv1a(&bytes),
+                want_bytes: self.total,
+                want_hash: self.hash,
+            });
         }
         Ok(Some((version, bytes)))
     }
@@ -411,7 +455,7 @@ mod tests {
         );
         assert_eq!(served.version, 3);
         // Older or equal versions are refused.
-        let err = served.apply(2, &file).unwrap_err();
+        let err = served.apply(2, &file).unwrap_err().to_string();
         assert!(err.contains("not newer"), "{err}");
     }
 
@@ -420,7 +464,10 @@ mod tests {
         let mut served = tiny(2);
         let s = [0.1f32; 10];
         let before = served.agent.act_toward(&s, &s).unwrap();
-        let err = served.apply(5, b"not a safetensors file").unwrap_err();
+        let err = served
+            .apply(5, b"not a safetensors file")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("corrupt"), "{err}");
         let big = Model::fresh(
             FetchTask::Reach,
@@ -434,7 +481,8 @@ mod tests {
         .unwrap();
         let err = served
             .apply(6, &weights_bytes(&big.agent).unwrap())
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("does not fit"), "{err}");
         assert_eq!(served.agent.act_toward(&s, &s).unwrap(), before);
         assert_eq!(
@@ -449,7 +497,7 @@ mod tests {
         chunks[0].data[10] ^= 0xff;
         let mut asm = Assembler::default();
         let results: Vec<_> = chunks.into_iter().map(|c| asm.push(c)).collect();
-        let err = results.last().unwrap().clone().unwrap_err();
+        let err = results.last().unwrap().as_ref().unwrap_err().to_string();
         assert!(err.contains("hash"), "{err}");
     }
 }

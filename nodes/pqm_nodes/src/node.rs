@@ -392,7 +392,7 @@ impl RosNode {
         domain: Option<u16>,
         security_env: &SecurityEnv,
     ) -> Result<Self> {
-        let ros = RosArgs::parse(args).map_err(|e| anyhow!("{}: {e}", spec.name))?;
+        let ros = RosArgs::parse(args).with_context(|| spec.name.to_string())?;
         init_logging(ros.log_level.as_deref());
         if let Some(extra) = ros.rest.first() {
             bail!(
@@ -411,7 +411,7 @@ impl RosNode {
                 overrides: &ros.overrides,
             },
         )
-        .map_err(|e| anyhow!("{fqn}: {e}"))?;
+        .with_context(|| fqn.clone())?;
         for w in warnings {
             tracing::warn!(target: "pqm", "{w}");
         }
@@ -422,10 +422,10 @@ impl RosNode {
         }
         let domain_id = match domain {
             Some(d) => d,
-            None => domain_id_from_env().map_err(|e| anyhow!(e))?,
+            None => domain_id_from_env()?,
         };
         let (security, warning) = Security::resolve(security_env, ros.enclave.as_deref(), &fqn)
-            .map_err(|e| anyhow!("{fqn}: {e}"))?;
+            .with_context(|| fqn.clone())?;
         if let Some(w) = warning {
             tracing::warn!(target: "pqm", "{w}");
         }
@@ -461,7 +461,7 @@ impl RosNode {
             if s.read_only && started_v.load(Ordering::Relaxed) {
                 return Err(format!("parameter `{name}` is read-only"));
             }
-            s.check(value)
+            s.check(value).map_err(|e| e.to_string())
         }));
         let node_name =
             NodeName::new(&namespace, &name).map_err(|e| anyhow!("node name {fqn}: {e:?}"))?;

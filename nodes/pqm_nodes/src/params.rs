@@ -8,7 +8,7 @@
 use ros2_client::ParameterValue;
 use serde_norway::Value;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// What values a parameter accepts beyond its type.
 #[derive(Debug, Clone, PartialEq)]
@@ -77,14 +77,13 @@ impl ParamSpec {
     }
 
     /// Checks a value's type and range; the error names the parameter.
-    pub fn check(&self, value: &ParameterValue) -> Result<(), String> {
+    pub fn check(&self, value: &ParameterValue) -> Result<(), ParamError> {
         let bad = || {
-            Err(format!(
-                "parameter `{}` = {} is not allowed: expected {}",
-                self.name,
-                show(value),
-                self.allowed()
-            ))
+            Err(ParamError::NotAllowed {
+                name: self.name.into(),
+                value: show(value),
+                expected: self.allowed(),
+            })
         };
         if std::mem::discriminant(value) != std::mem::discriminant(&self.default) {
             return bad();
@@ -114,6 +113,58 @@ impl ParamSpec {
             Ok(())
         } else {
             bad()
+        }
+    }
+}
+
+/// A parameter value, name or file that is refused; the message names the
+/// parameter, where it came from and what is allowed.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamError {
+    #[error("parameter `{name}` = {value} is not allowed: expected {expected}")]
+    NotAllowed {
+        name: String,
+        value: String,
+        expected: String,
+    },
+    #[error("parameter `{name}` = {value} has the wrong type: expected {expected}")]
+    WrongType {
+        name: String,
+        value: String,
+        expected: String,
+    },
+    #[error("node {fqn} has no parameter `{name}`; known: {known}")]
+    Unknown {
+        fqn: String,
+        name: String,
+        known: String,
+    },
+    #[error("parameter file {path}: {source}")]
+    FileRead {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("parameter file {path} is not valid YAML: {source}")]
+    FileYaml {
+        path: PathBuf,
+        source: serde_norway::Error,
+    },
+    #[error("parameter file {path}: {what}")]
+    FileLayout { path: PathBuf, what: String },
+    /// Where the refused value came from (a file, `-p NAME:=VALUE`).
+    #[error("{origin}: {source}")]
+    From {
+        origin: String,
+        source: Box<ParamError>,
+    },
+}
+
+impl ParamError {
+    /// This error, said to come from `origin`.
+    fn from(self, origin: &str) -> Self {
+        ParamError::From {
+            origin: origin.into(),
+            source: Box::new(self),
         }
     }
 }
@@ -220,7 +271,7 @@ impl Params {
         specs: &[ParamSpec],
         fqn: &str,
         sources: &ParamSources,
-    ) -> Result<(Self, Vec<String>), String> {
+    ) -> Result<(Self, Vec<String>), ParamError> {
         let mut values = BTreeMap::new();
         let mut from = BTreeMap::new();
         for s in specs {
@@ -250,24 +301,27 @@ impl Params {
                     ));
                     continue;
                 };
-                let v = from_yaml(&value, &spec.default).ok_or_else(|| {
-                    format!(
-                        "{origin}: parameter `{name}` = {} has the wrong type: expected {}",
-                        show_yaml(&value),
-                        spec.allowed()
-                    )
-                })?;
-                spec.check(&v).map_err(|e| format!("{origin}: {e}"))?;
+                let v = from_yaml(&value, &spec.default)
+                    .ok_or_else(|| ParamError::WrongType {
+                        name: name.clone(),
+                        value: show_yaml(&value),
+                        expected: spec.allowed(),
+                    })
+                    .and_then(|v| spec.check(&v).map(|()| v))
+                    .map_err(|e| e.from(&origin))?;
                 values.insert(spec.name, v);
                 from.insert(spec.name, origin);
             }
         }
         for (name, text) in sources.overrides {
+            let origin = format!("-p {name}:={text}");
             let spec = spec_of(name).ok_or_else(|| {
-                format!(
-                    "-p {name}:={text}: node {fqn} has no parameter `{name}`; known: {}",
-                    specs.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
-                )
+                ParamError::Unknown {
+                    fqn: fqn.into(),
+                    name: name.clone(),
+                    known: specs.iter().map(|s| s.name).collect::<Vec<_>>().join(", "),
+                }
+                .from(&origin)
             })?;
             let yaml: Value =
                 serde_norway::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()));
@@ -276,14 +330,14 @@ impl Params {
                 (ParameterValue::String(_), v) if !v.is_string() => Value::String(text.clone()),
                 _ => yaml,
             };
-            let v = from_yaml(&yaml, &spec.default).ok_or_else(|| {
-                format!(
-                    "-p {name}:={text}: wrong type for parameter `{name}`: expected {}",
-                    spec.allowed()
-                )
-            })?;
-            spec.check(&v)
-                .map_err(|e| format!("-p {name}:={text}: {e}"))?;
+            let v = from_yaml(&yaml, &spec.default)
+                .ok_or_else(|| ParamError::WrongType {
+                    name: name.clone(),
+                    value: text.clone(),
+                    expected: spec.allowed(),
+                })
+                .and_then(|v| spec.check(&v).map(|()| v))
+                .map_err(|e| e.from(&origin))?;
             values.insert(spec.name, v);
             from.insert(spec.name, "-p".to_string());
         }
@@ -382,16 +436,21 @@ pub struct FileEntry {
 /// The parameters a ROS 2 params file gives node `fqn`: entries under
 /// `/**`, then under the node's fully qualified name or base name, each
 /// `ros__parameters:` map flattened with `.` between nested keys.
-pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<FileEntry>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("parameter file {}: {e}", path.display()))?;
-    let doc: Value = serde_norway::from_str(&text)
-        .map_err(|e| format!("parameter file {} is not valid YAML: {e}", path.display()))?;
+pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<FileEntry>, ParamError> {
+    let file = || path.to_path_buf();
+    let text = std::fs::read_to_string(path).map_err(|source| ParamError::FileRead {
+        path: file(),
+        source,
+    })?;
+    let doc: Value = serde_norway::from_str(&text).map_err(|source| ParamError::FileYaml {
+        path: file(),
+        source,
+    })?;
     let Some(top) = doc.as_mapping() else {
-        return Err(format!(
-            "parameter file {}: expected `node_name: ros__parameters: ...` at the top",
-            path.display()
-        ));
+        return Err(ParamError::FileLayout {
+            path: file(),
+            what: "expected `node_name: ros__parameters: ...` at the top".into(),
+        });
     };
     let base = fqn.rsplit('/').next().unwrap_or(fqn);
     let ns = fqn.rsplit_once('/').map_or("", |(ns, _)| ns);
@@ -414,11 +473,9 @@ pub fn read_params_file(path: &Path, fqn: &str) -> Result<Vec<FileEntry>, String
         let params = section
             .as_mapping()
             .and_then(|m| m.get("ros__parameters"))
-            .ok_or_else(|| {
-                format!(
-                    "parameter file {}: section `{key}` has no `ros__parameters:` map",
-                    path.display()
-                )
+            .ok_or_else(|| ParamError::FileLayout {
+                path: file(),
+                what: format!("section `{key}` has no `ros__parameters:` map"),
             })?;
         let mut values = Vec::new();
         flatten("", params, &mut values);
@@ -600,7 +657,8 @@ mod tests {
                 overrides: &[],
             },
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(
             err.contains("`rate_hz`") && err.contains("-3.0") && err.contains("0.1..=1000"),
             "{err}"
@@ -615,6 +673,7 @@ mod tests {
                 },
             )
             .unwrap_err()
+            .to_string()
         };
         let e = run("task", "slide");
         assert!(e.contains("`task`") && e.contains("reach, push"), "{e}");
@@ -655,7 +714,8 @@ mod tests {
                 overrides: &[],
             },
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("/nonexistent/params.yaml"), "{err}");
         let (_d2, bad) = file("sim: [1, 2\n");
         let files = [bad];
@@ -667,7 +727,8 @@ mod tests {
                 overrides: &[],
             },
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("not valid YAML"), "{err}");
     }
 

@@ -85,22 +85,38 @@ pub fn apply_weights(
 }
 
 /// A state's observation, checked against the model's size.
-pub fn check_state(s: &State, dim: usize) -> Result<(), String> {
+pub fn check_state(s: &State, dim: usize) -> Result<(), BadState> {
     if s.observation.len() != dim {
-        return Err(format!(
-            "state of episode {} step {}: observation has {} values, expected {dim}",
-            s.episode,
-            s.step,
-            s.observation.len()
-        ));
+        return Err(BadState::Size {
+            episode: s.episode,
+            step: s.step,
+            len: s.observation.len(),
+            dim,
+        });
     }
     if s.observation.iter().any(|x| !x.is_finite()) {
-        return Err(format!(
-            "state of episode {} step {}: observation is not finite",
-            s.episode, s.step
-        ));
+        return Err(BadState::NotFinite {
+            episode: s.episode,
+            step: s.step,
+        });
     }
     Ok(())
+}
+
+/// A state a policy cannot act on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BadState {
+    #[error(
+        "state of episode {episode} step {step}: observation has {len} values, expected {dim}"
+    )]
+    Size {
+        episode: u64,
+        step: u32,
+        len: usize,
+        dim: usize,
+    },
+    #[error("state of episode {episode} step {step}: observation is not finite")]
+    NotFinite { episode: u64, step: u32 },
 }
 
 /// Runs the node until SIGINT/SIGTERM.

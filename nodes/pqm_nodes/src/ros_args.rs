@@ -25,15 +25,35 @@ pub struct RosArgs {
     pub rest: Vec<String>,
 }
 
-fn split_assign<'a>(flag: &str, v: &'a str) -> Result<(&'a str, &'a str), String> {
+/// A command line ROS 2 would refuse, or a bad `ROS_DOMAIN_ID`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RosArgsError {
+    #[error("`{flag} {value}`: expected NAME:=VALUE")]
+    NotAssignment { flag: String, value: String },
+    #[error("`{0}` needs a value")]
+    NoValue(String),
+    #[error("`-r __ns:={0}`: a namespace must start with `/`")]
+    Namespace(String),
+    #[error("`--log-level {0}`: expected debug, info, warn, error or fatal")]
+    LogLevel(String),
+    #[error("unknown ROS argument `{0}`: expected --params-file FILE, -p NAME:=VALUE, -r FROM:=TO, --log-level LEVEL, --enclave NAME or --")]
+    Unknown(String),
+    #[error("ROS_DOMAIN_ID = {0:?} is not allowed: expected 0..=232")]
+    DomainId(String),
+}
+
+fn split_assign<'a>(flag: &str, v: &'a str) -> Result<(&'a str, &'a str), RosArgsError> {
     v.split_once(":=")
         .filter(|(k, _)| !k.is_empty())
-        .ok_or_else(|| format!("`{flag} {v}`: expected NAME:=VALUE"))
+        .ok_or_else(|| RosArgsError::NotAssignment {
+            flag: flag.into(),
+            value: v.into(),
+        })
 }
 
 impl RosArgs {
     /// Parses a command line (without the program name).
-    pub fn parse(args: &[String]) -> Result<Self, String> {
+    pub fn parse(args: &[String]) -> Result<Self, RosArgsError> {
         let mut out = Self::default();
         let mut it = args.iter();
         let mut in_ros = false;
@@ -49,7 +69,7 @@ impl RosArgs {
             let mut value = |flag: &str| {
                 it.next()
                     .cloned()
-                    .ok_or_else(|| format!("`{flag}` needs a value"))
+                    .ok_or_else(|| RosArgsError::NoValue(flag.into()))
             };
             match a.as_str() {
                 "--" => in_ros = false,
@@ -66,9 +86,7 @@ impl RosArgs {
                     match k {
                         "__ns" => {
                             if !val.starts_with('/') {
-                                return Err(format!(
-                                    "`-r __ns:={val}`: a namespace must start with `/`"
-                                ));
+                                return Err(RosArgsError::Namespace(val.into()));
                             }
                             out.namespace = Some(val.to_string());
                         }
@@ -80,20 +98,14 @@ impl RosArgs {
                     let v = value(a)?;
                     let level = v.rsplit(':').next().unwrap_or(&v).to_lowercase();
                     if !["debug", "info", "warn", "error", "fatal"].contains(&level.as_str()) {
-                        return Err(format!(
-                            "`--log-level {v}`: expected debug, info, warn, error or fatal"
-                        ));
+                        return Err(RosArgsError::LogLevel(v));
                     }
                     out.log_level = Some(level);
                 }
                 "--enclave" | "-e" => {
                     out.enclave = Some(value(a)?);
                 }
-                other => {
-                    return Err(format!(
-                        "unknown ROS argument `{other}`: expected --params-file FILE, -p NAME:=VALUE, -r FROM:=TO, --log-level LEVEL, --enclave NAME or --"
-                    ))
-                }
+                other => return Err(RosArgsError::Unknown(other.into())),
             }
         }
         Ok(out)
@@ -101,7 +113,7 @@ impl RosArgs {
 }
 
 /// `ROS_DOMAIN_ID` (0..=232, default 0); the error names the variable.
-pub fn domain_id_from_env() -> Result<u16, String> {
+pub fn domain_id_from_env() -> Result<u16, RosArgsError> {
     match std::env::var("ROS_DOMAIN_ID") {
         Err(_) => Ok(0),
         Ok(v) if v.trim().is_empty() => Ok(0),
@@ -110,7 +122,7 @@ pub fn domain_id_from_env() -> Result<u16, String> {
             .parse::<u16>()
             .ok()
             .filter(|d| *d <= 232)
-            .ok_or_else(|| format!("ROS_DOMAIN_ID = {v:?} is not allowed: expected 0..=232")),
+            .ok_or_else(|| RosArgsError::DomainId(v.clone())),
     }
 }
 
@@ -167,13 +179,21 @@ mod tests {
 
     #[test]
     fn malformed_arguments_are_named() {
-        let e = RosArgs::parse(&args("--ros-args -p rate")).unwrap_err();
+        let e = RosArgs::parse(&args("--ros-args -p rate"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("-p rate") && e.contains("NAME:=VALUE"), "{e}");
-        let e = RosArgs::parse(&args("--ros-args --bogus")).unwrap_err();
+        let e = RosArgs::parse(&args("--ros-args --bogus"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--bogus"), "{e}");
-        let e = RosArgs::parse(&args("--ros-args -r __ns:=robot")).unwrap_err();
+        let e = RosArgs::parse(&args("--ros-args -r __ns:=robot"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("must start with `/`"), "{e}");
-        let e = RosArgs::parse(&args("--ros-args --params-file")).unwrap_err();
+        let e = RosArgs::parse(&args("--ros-args --params-file"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("needs a value"), "{e}");
     }
 

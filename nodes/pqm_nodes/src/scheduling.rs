@@ -177,7 +177,9 @@ mod tests {
         }
     }
 
-    fn resolve(overrides: &[(&str, &str)]) -> std::result::Result<Params, String> {
+    fn resolve(
+        overrides: &[(&str, &str)],
+    ) -> std::result::Result<Params, crate::params::ParamError> {
         let overrides: Vec<(String, String)> = overrides
             .iter()
             .map(|(k, v)| (k.to_string(), v.to_string()))
@@ -245,7 +247,9 @@ mod tests {
         let own = *allowed_cpus().first().unwrap();
         let e = refused(resolve(&[("cpu_affinity", &format!("[{own},1023]"))]).unwrap());
         assert!(e.contains("CPU 1023"), "{e}");
-        let e = resolve(&[("thread_priority", "120")]).unwrap_err();
+        let e = resolve(&[("thread_priority", "120")])
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("`thread_priority`") && e.contains("0..=99"),
             "{e}"

@@ -60,6 +60,19 @@ impl SecurityEnv {
     }
 }
 
+/// Why a node may not start under `ROS_SECURITY_STRATEGY=Enforce` (or
+/// with a bad security setting).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SecurityError {
+    #[error("ROS_SECURITY_STRATEGY={0}: expected Enforce or Permissive")]
+    Strategy(String),
+    #[error("enclave `{0}` must be an absolute name such as /pqm/fetch_sim")]
+    RelativeEnclave(String),
+    /// What is missing (keystore, enclave files, the `security` feature).
+    #[error("DDS Security (ROS_SECURITY_STRATEGY=Enforce): {0}")]
+    Enforced(String),
+}
+
 impl Security {
     /// Decides from the environment, the `--enclave` argument and the
     /// node's name; `Err` (Enforce only) names what is missing. Warnings
@@ -68,27 +81,21 @@ impl Security {
         env: &SecurityEnv,
         enclave_arg: Option<&str>,
         fqn: &str,
-    ) -> Result<(Security, Option<String>), String> {
+    ) -> Result<(Security, Option<String>), SecurityError> {
         if env.enable.as_deref() != Some("true") {
             return Ok((Security::Off, None));
         }
         let enforce = match env.strategy.as_deref() {
             None | Some("Permissive") => false,
             Some("Enforce") => true,
-            Some(other) => {
-                return Err(format!(
-                    "ROS_SECURITY_STRATEGY={other}: expected Enforce or Permissive"
-                ))
-            }
+            Some(other) => return Err(SecurityError::Strategy(other.into())),
         };
         let enclave = enclave_arg
             .map(str::to_string)
             .or_else(|| env.enclave_override.clone())
             .unwrap_or_else(|| fqn.to_string());
         if !enclave.starts_with('/') {
-            return Err(format!(
-                "enclave `{enclave}` must be an absolute name such as /pqm/fetch_sim"
-            ));
+            return Err(SecurityError::RelativeEnclave(enclave));
         }
         let problem = match &env.keystore {
             None => "ROS_SECURITY_ENABLE=true but ROS_SECURITY_KEYSTORE is not set".to_string(),
@@ -109,9 +116,7 @@ impl Security {
             }
         };
         if enforce {
-            Err(format!(
-                "DDS Security (ROS_SECURITY_STRATEGY=Enforce): {problem}"
-            ))
+            Err(SecurityError::Enforced(problem))
         } else {
             Ok((
                 Security::Off,
@@ -192,7 +197,7 @@ mod tests {
             }
         }
         let mut e = env("true", Some("Enforce"), Some(ks.path()));
-        let on = |r: Result<(Security, Option<String>), String>| match r.unwrap().0 {
+        let on = |r: Result<(Security, Option<String>), SecurityError>| match r.unwrap().0 {
             Security::On { enclave, dir } => (enclave, dir),
             Security::Off => panic!("security off"),
         };
@@ -215,7 +220,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("cert.pem"), "x").unwrap();
         let err = Security::resolve(&env("true", Some("Enforce"), Some(ks.path())), None, "/n")
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(
             err.contains("key.pem") && err.contains("governance.p7s"),
             "{err}"
@@ -224,12 +230,17 @@ mod tests {
         let (s, warn) = Security::resolve(&env("true", None, Some(ks.path())), None, "/n").unwrap();
         assert_eq!(s, Security::Off);
         assert!(warn.unwrap().contains("WITHOUT security"));
-        let err = Security::resolve(&env("true", Some("Enforce"), None), None, "/n").unwrap_err();
+        let err = Security::resolve(&env("true", Some("Enforce"), None), None, "/n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("ROS_SECURITY_KEYSTORE"), "{err}");
-        let err = Security::resolve(&env("true", Some("strict"), None), None, "/n").unwrap_err();
+        let err = Security::resolve(&env("true", Some("strict"), None), None, "/n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("Enforce or Permissive"), "{err}");
-        let err =
-            Security::resolve(&env("true", None, Some(ks.path())), Some("rel"), "/n").unwrap_err();
+        let err = Security::resolve(&env("true", None, Some(ks.path())), Some("rel"), "/n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("absolute"), "{err}");
     }
 }

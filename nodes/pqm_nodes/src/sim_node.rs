@@ -300,11 +300,9 @@ impl Sim {
         {
             let mut blown = env.state();
             blown.qvel.iter_mut().for_each(|v| *v = 1e30);
-            env.set_state(&blown).map_err(|e| anyhow!("{e}"))?;
+            env.set_state(&blown)?;
         }
-        let step = env
-            .step(&EnvAction::Continuous(action.clone()))
-            .map_err(|e| anyhow!("{e}"))?;
+        let step = env.step(&EnvAction::Continuous(action.clone()))?;
         // The clock follows the simulation whose extras go out (lanes: the first).
         if extras {
             self.clock.advance(env.dt());
@@ -374,9 +372,7 @@ impl Sim {
     /// with `/clock`, `joint_states` and `/tf`, as a robot driver's would.
     fn idle_step(&mut self, env: &mut FetchEnv, rng: &mut ChaCha8Rng) -> Result<()> {
         let hold = pqm_envs::fetch::hold_still(&self.last_action);
-        let step = env
-            .step(&EnvAction::Continuous(hold))
-            .map_err(|e| anyhow!("{e}"))?;
+        let step = env.step(&EnvAction::Continuous(hold))?;
         self.clock.advance(env.dt());
         let observation = match step.unstable {
             Some(reason) => {
@@ -495,12 +491,11 @@ pub fn resolve_spaces(
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let env_name = p.str("env").to_string();
-    let task = FetchTask::parse(&env_name).map_err(|e| anyhow!("{e}"))?;
+    let task = FetchTask::parse(&env_name)?;
     let (spaces, goals) = served_goals(&p, task)?;
     let task_name = spaces[0].name.clone();
     let assets =
-        find_assets((!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))))
-            .map_err(|e| anyhow!("{e}"))?;
+        find_assets((!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))))?;
     let training = p.str("mode") == "training";
     let lockstep = p.str("clock_mode") == "lockstep";
     let policy = p.str("policy").to_string();
@@ -522,10 +517,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     }
     let first_space = spaces[0].clone();
     let new_env = || -> Result<FetchEnv> {
-        let mut env = FetchEnv::with_goal_space(task, first_space.clone(), &assets)
-            .map_err(|e| anyhow!("{e}"))?;
-        env.set_grasped_start_share(grasped)
-            .map_err(|e| anyhow!("{e}"))?;
+        let mut env = FetchEnv::with_goal_space(task, first_space.clone(), &assets)?;
+        env.set_grasped_start_share(grasped)?;
         Ok(env)
     };
     let mut env = new_env()?;
@@ -675,8 +668,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             };
             let (k, g) = g;
             if env.goal_space().name != spaces[k].name {
-                env.set_goal_space(spaces[k].clone())
-                    .map_err(|e| anyhow!("{e}"))?;
+                env.set_goal_space(spaces[k].clone())?;
                 sim.indices = spaces[k].obs_indices();
                 sim.task_name = spaces[k].name.clone();
             }
@@ -686,7 +678,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             let mut s = env.state();
             let values: Vec<f64> = g.iter().map(|&x| f64::from(x)).collect();
             s.goal = spaces[k].point_of(&values, env.goal()).to_vec();
-            let now = env.set_state(&s).map_err(|e| anyhow!("{e}"))?;
+            let now = env.set_state(&s)?;
             user_goal = Some((k, g.clone()));
             (now.observation.iter().map(|&x| x as f32).collect(), g)
         };

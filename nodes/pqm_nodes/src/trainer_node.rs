@@ -125,8 +125,54 @@ impl SeqBook {
     }
 }
 
+/// A transition batch the trainer refuses (counted and logged, never stored).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BadBatch {
+    #[error("batch {seq} from {sim} is for {env}{}, this trainer trains {trains}", task_text(.task))]
+    NoLane {
+        seq: u64,
+        sim: String,
+        env: String,
+        task: String,
+        trains: String,
+    },
+    #[error("batch from {sim} is for {env}, this trainer trains {trains}")]
+    OtherEnv {
+        sim: String,
+        env: String,
+        trains: String,
+    },
+    #[error("batch {seq} from {sim}: {states} states / {actions} actions / {goal} goal values (dims {state_dim}x{action_dim}), expected {want_states} / {want_actions} / {want_goal} for {steps} steps")]
+    Shape {
+        seq: u64,
+        sim: String,
+        states: usize,
+        actions: usize,
+        goal: usize,
+        state_dim: u32,
+        action_dim: u32,
+        want_states: usize,
+        want_actions: usize,
+        want_goal: usize,
+        steps: usize,
+    },
+    #[error("batch {seq} from {sim}: non-finite values")]
+    NotFinite { seq: u64, sim: String },
+    #[error("batch {seq} from {sim}: actions outside [-1, 1]")]
+    ActionRange { seq: u64, sim: String },
+}
+
+/// ` task `name`` of a named task, nothing for an environment's own.
+fn task_text(task: &str) -> String {
+    if task.is_empty() {
+        String::new()
+    } else {
+        format!(" task `{task}`")
+    }
+}
+
 /// Checks a batch against the replay's shapes.
-pub fn check_batch(b: &TransitionBatch, env: &str, shape: ReplayShape) -> Result<(), String> {
+pub fn check_batch(b: &TransitionBatch, env: &str, shape: ReplayShape) -> Result<(), BadBatch> {
     let ReplayShape {
         state_dim: d,
         action_dim: da,
@@ -134,10 +180,11 @@ pub fn check_batch(b: &TransitionBatch, env: &str, shape: ReplayShape) -> Result
         episode_len: t,
     } = shape;
     if b.env != env {
-        return Err(format!(
-            "batch from {} is for {}, this trainer trains {env}",
-            b.sim_id, b.env
-        ));
+        return Err(BadBatch::OtherEnv {
+            sim: b.sim_id.clone(),
+            env: b.env.clone(),
+            trains: env.to_string(),
+        });
     }
     if b.state_dim as usize != d
         || b.action_dim as usize != da
@@ -145,31 +192,32 @@ pub fn check_batch(b: &TransitionBatch, env: &str, shape: ReplayShape) -> Result
         || b.actions.len() != t * da
         || b.goal.len() != dg
     {
-        return Err(format!(
-            "batch {} from {}: {} states / {} actions / {} goal values (dims {}x{}), expected {} / {} / {dg} for {t} steps",
-            b.seq,
-            b.sim_id,
-            b.states.len(),
-            b.actions.len(),
-            b.goal.len(),
-            b.state_dim,
-            b.action_dim,
-            (t + 1) * d,
-            t * da
-        ));
+        return Err(BadBatch::Shape {
+            seq: b.seq,
+            sim: b.sim_id.clone(),
+            states: b.states.len(),
+            actions: b.actions.len(),
+            goal: b.goal.len(),
+            state_dim: b.state_dim,
+            action_dim: b.action_dim,
+            want_states: (t + 1) * d,
+            want_actions: t * da,
+            want_goal: dg,
+            steps: t,
+        });
     }
     let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
     if !finite(&b.states) || !finite(&b.actions) || !finite(&b.goal) {
-        return Err(format!(
-            "batch {} from {}: non-finite values",
-            b.seq, b.sim_id
-        ));
+        return Err(BadBatch::NotFinite {
+            seq: b.seq,
+            sim: b.sim_id.clone(),
+        });
     }
     if b.actions.iter().any(|a| a.abs() > 1.0) {
-        return Err(format!(
-            "batch {} from {}: actions outside [-1, 1]",
-            b.seq, b.sim_id
-        ));
+        return Err(BadBatch::ActionRange {
+            seq: b.seq,
+            sim: b.sim_id.clone(),
+        });
     }
     Ok(())
 }
@@ -432,7 +480,7 @@ fn all_task_learner(
     };
     let mut tasks = vec![replay(&env, 0)];
     for extra in &config.extra_tasks {
-        let other = FetchTask::parse(&env_of_task(extra)).map_err(|e| anyhow!("{e}"))?;
+        let other = FetchTask::parse(&env_of_task(extra))?;
         if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
             anyhow::bail!(
                 "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
@@ -522,7 +570,7 @@ fn set_lr(config: &mut ContinuousTrainConfig, p: &crate::params::Params) {
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let env = p.str("env").to_string();
-    let task = FetchTask::parse(&env).map_err(|e| anyhow!("{e}"))?;
+    let task = FetchTask::parse(&env)?;
     let seed = p.i64("seed") as u64;
     let mut config = ContinuousTrainConfig::fetch(&env, Algo::Pqm, seed, 0);
     config.pqm = pqm_config(&p);
@@ -597,19 +645,12 @@ pub fn run(mut node: RosNode) -> Result<()> {
             match r {
                 Ok((b, _)) => match (0..envs.len())
                     .position(|k| envs[k] == b.env && names[k] == b.task)
-                    .ok_or_else(|| {
-                        format!(
-                            "batch {} from {} is for {}{}, this trainer trains {}",
-                            b.seq,
-                            b.sim_id,
-                            b.env,
-                            if b.task.is_empty() {
-                                String::new()
-                            } else {
-                                format!(" task `{}`", b.task)
-                            },
-                            lanes_text(&envs, &names)
-                        )
+                    .ok_or_else(|| BadBatch::NoLane {
+                        seq: b.seq,
+                        sim: b.sim_id.clone(),
+                        env: b.env.clone(),
+                        task: b.task.clone(),
+                        trains: lanes_text(&envs, &names),
                     })
                     .and_then(|k| check_batch(&b, &envs[k], shape).map(|()| k))
                 {
@@ -794,16 +835,19 @@ mod tests {
         b.states.pop();
         assert!(check_batch(&b, "fetch-reach", shape)
             .unwrap_err()
+            .to_string()
             .contains("5 states"));
         let mut b = good.clone();
         b.actions[0] = f32::NAN;
         assert!(check_batch(&b, "fetch-reach", shape)
             .unwrap_err()
+            .to_string()
             .contains("non-finite"));
         let mut b = good.clone();
         b.env = "fetch-push".into();
         assert!(check_batch(&b, "fetch-reach", shape)
             .unwrap_err()
+            .to_string()
             .contains("fetch-push"));
     }
 }
