@@ -66,6 +66,9 @@ pub struct StepLosses {
     pub value: f32,
     /// Aimer loss (PQM only).
     pub aimer: f32,
+    /// Actor loss (continuous PQM and DDPG).
+    #[serde(default)]
+    pub actor: f32,
 }
 
 /// What the one training loop ([`crate::train::Trainer`]) needs from a

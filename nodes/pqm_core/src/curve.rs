@@ -13,13 +13,23 @@ pub struct EpochRecord {
     /// Median over test episodes of the first step at which the goal is
     /// reached; an episode that never reaches it counts as its full length.
     pub median_time_to_goal: f64,
+    /// Mean metric (PQM), Q (DQN) or critic (DDPG) loss of the epoch's steps.
     pub value_loss: f64,
+    /// Mean aimer loss (PQM).
     pub aimer_loss: f64,
+    /// Mean actor loss (continuous PQM, DDPG; 0 in curves written before
+    /// it was recorded, where DDPG's stood in `aimer_loss`).
+    #[serde(default)]
+    pub actor_loss: f64,
     pub wall_s: f64,
 }
 
 /// The CSV header, in column order.
 pub const CSV_HEADER: &str =
+    "epoch,env_steps,opt_steps,success_rate,median_time_to_goal,value_loss,aimer_loss,actor_loss,wall_s";
+
+/// The header of curves written before the actor loss was recorded (still read).
+pub const CSV_HEADER_V1: &str =
     "epoch,env_steps,opt_steps,success_rate,median_time_to_goal,value_loss,aimer_loss,wall_s";
 
 /// Why a curve file cannot be read.
@@ -46,7 +56,7 @@ pub fn write_csv(path: &Path, records: &[EpochRecord]) -> std::io::Result<()> {
     s.push('\n');
     for r in records {
         s.push_str(&format!(
-            "{},{},{},{:.4},{:.2},{:.6},{:.6},{:.3}\n",
+            "{},{},{},{:.4},{:.2},{:.6},{:.6},{:.6},{:.3}\n",
             r.epoch,
             r.env_steps,
             r.opt_steps,
@@ -54,6 +64,7 @@ pub fn write_csv(path: &Path, records: &[EpochRecord]) -> std::io::Result<()> {
             r.median_time_to_goal,
             r.value_loss,
             r.aimer_loss,
+            r.actor_loss,
             r.wall_s
         ));
     }
@@ -67,11 +78,15 @@ pub fn read_csv(path: &Path) -> Result<Vec<EpochRecord>, CurveError> {
         source,
     })?;
     let mut lines = text.lines();
-    if lines.next() != Some(CSV_HEADER) {
-        return Err(CurveError::Header {
-            path: path.to_path_buf(),
-        });
-    }
+    let with_actor = match lines.next() {
+        Some(CSV_HEADER) => true,
+        Some(CSV_HEADER_V1) => false,
+        _ => {
+            return Err(CurveError::Header {
+                path: path.to_path_buf(),
+            })
+        }
+    };
     lines
         .enumerate()
         .map(|(i, line)| {
@@ -93,7 +108,8 @@ pub fn read_csv(path: &Path) -> Result<Vec<EpochRecord>, CurveError> {
                 median_time_to_goal: num(4)?,
                 value_loss: num(5)?,
                 aimer_loss: num(6)?,
-                wall_s: num(7)?,
+                actor_loss: if with_actor { num(7)? } else { 0.0 },
+                wall_s: num(if with_actor { 8 } else { 7 })?,
             })
         })
         .collect()
@@ -146,11 +162,26 @@ mod tests {
             median_time_to_goal: 7.5,
             value_loss: 0.25,
             aimer_loss: 1.5,
+            actor_loss: -2.25,
             wall_s: 0.125,
         };
         let records = vec![rec(1, 0.1), rec(2, 0.92), rec(3, 0.9)];
         write_csv(&path, &records).unwrap();
         assert_eq!(read_csv(&path).unwrap(), records);
+        // A curve of the first format (no actor loss) still reads.
+        let old = dir.path().join("old.csv");
+        std::fs::write(
+            &old,
+            format!("{CSV_HEADER_V1}\n3,30,120,0.9,7.5,0.25,1.5,0.125\n"),
+        )
+        .unwrap();
+        let back = read_csv(&old).unwrap();
+        assert_eq!(
+            (back[0].epoch, back[0].actor_loss, back[0].wall_s),
+            (3, 0.0, 0.125)
+        );
+        std::fs::write(&old, "epoch,success\n1,0.5\n").unwrap();
+        assert!(read_csv(&old).unwrap_err().to_string().contains("header"));
         assert_eq!(epochs_to_reach(&records, 0.9), Some(2));
         assert_eq!(epochs_to_reach(&records, 0.95), None);
         assert_eq!(median_time_to_goal([Some(3), None, Some(1)], 15), 3.0);

@@ -181,7 +181,8 @@ impl Ddpg {
         self.actor_opt.backward_step(&actor_loss)?;
         Ok(StepLosses {
             value: critic_loss.to_scalar()?,
-            aimer: actor_loss.to_scalar()?,
+            aimer: 0.0,
+            actor: actor_loss.to_scalar()?,
         })
     }
 

@@ -485,9 +485,13 @@ impl ContinuousPqm {
         rng: &mut ChaCha8Rng,
     ) -> Result<StepLosses> {
         self.check_task(k)?;
-        let (value, _) = self.metric_step(k, buffer, rng)?;
+        let (value, actor) = self.metric_step(k, buffer, rng)?;
         let aimer = self.aimer_step(k, buffer, rng)?;
-        Ok(StepLosses { value, aimer })
+        Ok(StepLosses {
+            value,
+            aimer,
+            actor,
+        })
     }
 
     fn norm_states(&self, states: &[f32]) -> Result<Tensor> {
@@ -797,7 +801,10 @@ impl Agent for ContinuousPqm {
     ) -> Result<StepLosses> {
         if self.metric_frozen {
             let aimer = self.train_aimer_step(task, buffer, rng)?;
-            return Ok(StepLosses { value: 0.0, aimer });
+            return Ok(StepLosses {
+                aimer,
+                ..StepLosses::default()
+            });
         }
         self.train_task_step(task, buffer, rng)
     }

@@ -166,7 +166,7 @@ impl Dqn {
         self.q_target.polyak_from(&self.q, self.config.polyak)?;
         Ok(StepLosses {
             value: loss.to_scalar::<f32>()?,
-            aimer: 0.0,
+            ..StepLosses::default()
         })
     }
 

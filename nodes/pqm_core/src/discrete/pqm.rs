@@ -292,7 +292,11 @@ impl DiscretePqm {
         let aimer = self.aimer_step(buffer, rng)?;
         self.metric_target
             .polyak_from(&self.metric, self.config.polyak)?;
-        Ok(StepLosses { value, aimer })
+        Ok(StepLosses {
+            value,
+            aimer,
+            actor: 0.0,
+        })
     }
 
     /// Takes the task-agnostic parts (metric, its target, the state

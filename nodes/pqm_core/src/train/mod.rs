@@ -142,6 +142,7 @@ impl Progress {
 struct LossTally {
     value: f64,
     aimer: f64,
+    actor: f64,
     steps: usize,
 }
 
@@ -286,6 +287,7 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
             median_time_to_goal: score.median_time_to_goal,
             value_loss: losses.value / k,
             aimer_loss: losses.aimer / k,
+            actor_loss: losses.actor / k,
             wall_s: self.wall_s(),
         };
         self.progress.records.push(record);
@@ -324,6 +326,7 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
                 .train_step(task, &self.buffers[task], &mut self.progress.rng)?;
             losses.value += f64::from(l.value);
             losses.aimer += f64::from(l.aimer);
+            losses.actor += f64::from(l.actor);
             losses.steps += 1;
             self.progress.opt_steps += 1;
         }
