@@ -59,7 +59,8 @@ fn main() -> Result<()> {
         buffer = kept;
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?;
+    let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?
+        .with_state_differences(FetchTask::Push.state_differences());
     let mut moved = 0;
     for (k, e) in buffer.oldest_first().enumerate() {
         let ep = episode(&buffer, e);

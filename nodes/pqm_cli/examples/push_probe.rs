@@ -41,7 +41,15 @@ fn main() -> Result<()> {
         goal_dim: 3,
         episode_len: 50,
     };
-    let mut ddpg = build_agent(&cfg, shape, &[3, 4, 5], &mut rng, &candle_core::Device::Cpu)?;
+    let differences = FetchTask::Push.state_differences();
+    let mut ddpg = build_agent(
+        &cfg,
+        shape,
+        &[3, 4, 5],
+        &differences,
+        &mut rng,
+        &candle_core::Device::Cpu,
+    )?;
     let map = load_tensors(
         &Path::new(ddpg_run).join("model/weights.safetensors"),
         &candle_core::Device::Cpu,

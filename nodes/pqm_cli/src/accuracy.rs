@@ -96,8 +96,10 @@ fn fetch_env_of(run: &Path) -> Option<String> {
 fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
     let task = FetchTask::parse(env_name)?;
-    let own = pqm_nodes::sim_node::task_of_env(env_name);
-    let aimer = args.task.clone().unwrap_or(own);
+    let aimer = args
+        .task
+        .clone()
+        .unwrap_or_else(|| task.space_name().to_string());
     let model = pqm_nodes::model::Model::load(&args.run, task, Some(&aimer))
         .with_context(|| format!("cannot load run {}", args.run.display()))?;
     let space = model.goal_space().clone();

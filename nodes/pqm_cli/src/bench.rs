@@ -202,7 +202,7 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     use pqm_core::continuous::ContinuousTrainConfig;
     use pqm_core::replay::{Episode, ReplayShape};
     use pqm_core::Agent;
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, EPISODE_STEPS};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM, EPISODE_STEPS};
     use pqm_envs::GoalEnv;
     use rand::{Rng, SeedableRng};
     let Ok(task) = FetchTask::parse(&args.env) else {
@@ -224,13 +224,14 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     let indices = task.goal_indices();
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
-        action_dim: 4,
+        action_dim: ACTION_DIM,
         goal_dim: indices.len(),
         episode_len: EPISODE_STEPS,
     };
     let device = pqm_core::device::parse_device(&args.device)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut agent = build_agent(&config, shape, &indices, &mut rng, &device)?;
+    let differences = task.state_differences();
+    let mut agent = build_agent(&config, shape, &indices, &differences, &mut rng, &device)?;
     let mut buffer = config.replay_buffer(shape, indices);
     let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
     for _ in 0..args.episodes.unwrap_or(200) {
@@ -241,7 +242,9 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
             goal,
         };
         for _ in 0..EPISODE_STEPS {
-            let a: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let a: Vec<f32> = (0..ACTION_DIM)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect();
             let step = env.step(&pqm_envs::Action::Continuous(a.clone()))?;
             ep.states.extend_from_slice(&step.state);
             ep.actions.extend(a);

@@ -52,7 +52,9 @@ fn trajectory(env: &mut FetchEnv, n: usize) -> Result<Vec<FetchState>> {
         if i % env.episode_len() == 0 {
             env.reset(&mut rng);
         } else {
-            let a: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let a: Vec<f32> = (0..pqm_envs::fetch::ACTION_DIM)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect();
             env.step(&Action::Continuous(a))?;
         }
         states.push(env.state());

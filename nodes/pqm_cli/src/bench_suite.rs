@@ -104,7 +104,7 @@ fn field(log: &str, key: &str) -> Option<f64> {
 pub fn run(args: SuiteArgs) -> Result<()> {
     let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
     let task = FetchTask::parse(&env_name)?;
-    let task_name = pqm_nodes::sim_node::task_of_env(&env_name);
+    let task_name = task.space_name().to_string();
     let model = Model::load(&args.weights, task, Some(&task_name))?;
     println!("{env_name}, networks of {}", args.weights.display());
     let assets = find_assets(None)?;

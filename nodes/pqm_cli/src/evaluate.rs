@@ -87,8 +87,7 @@ pub fn open_fetch_run(
         );
     }
     let env = FetchEnv::new(task, &find_assets(assets)?)?;
-    let aimer = pqm_nodes::sim_node::task_of_env(&env_name);
-    load_on(run, trained, env, env_name, &aimer)
+    load_on(run, trained, env, env_name, task.space_name())
 }
 
 /// `run`'s agent with `aimer_task`'s aimer, for episodes of `env`.
@@ -106,6 +105,7 @@ fn load_on(
         aimer_task,
         shape,
         &env.task().indices,
+        &env.state_differences(),
         &candle_core::Device::Cpu,
     )
     .with_context(|| format!("cannot load run {} ({aimer_task})", run.display()))?;

@@ -84,6 +84,25 @@ pub struct Step {
     pub unstable: Option<String>,
 }
 
+/// A block of state coordinates that is the difference of two others
+/// (Fetch: the object's position relative to the gripper,
+/// `obs[6..9] = obs[3..6] - obs[0..3]`): a state a planner proposes is
+/// only reachable if it keeps the relation. Its violation is measured in
+/// units of `1 / per_unit` (Fetch: 100 per metre, 1 cm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateDifference {
+    /// First coordinate of the difference block.
+    pub at: usize,
+    /// First coordinate of the block subtracted from.
+    pub minuend: usize,
+    /// First coordinate of the block subtracted.
+    pub subtrahend: usize,
+    /// Coordinates per block.
+    pub len: usize,
+    /// Scale of a violation (its units per state unit).
+    pub per_unit: f64,
+}
+
 /// A goal-conditioned environment whose goals constrain the coordinates of
 /// a [`Task`]. States are flat `f32` vectors; goals are the target values of
 /// the task's coordinates.
@@ -129,5 +148,10 @@ pub trait GoalEnv: Send {
     /// action (bit-flip).
     fn hold_action(&self, _action: &[f32]) -> Option<Vec<f32>> {
         None
+    }
+    /// The state's coordinate blocks that are differences of others (none
+    /// by default; Fetch's relative object position).
+    fn state_differences(&self) -> Vec<StateDifference> {
+        Vec::new()
     }
 }

@@ -9,9 +9,6 @@ use pqm_envs::GoalSpace;
 use pqm_msgs::msg::Goal;
 use ros2_client::ParameterValue as V;
 
-/// The tasks goals may name (the Fetch tasks, as `task_of_env` names them).
-pub const TASKS: [&str; 4] = GoalSpace::BUILTIN;
-
 /// The parameters of [`GoalPolicy`], declared by every node that takes goals.
 pub fn goal_params() -> Vec<ParamSpec> {
     vec![
@@ -178,7 +175,7 @@ impl GoalPolicy {
     /// The built-in tasks this policy does not serve (what a node serving
     /// `tasks` ignores as another node's).
     pub fn builtin_others(tasks: &[ServedTask]) -> Vec<String> {
-        TASKS
+        GoalSpace::BUILTIN
             .iter()
             .filter(|t| !tasks.iter().any(|s| s.name == **t))
             .map(|t| t.to_string())

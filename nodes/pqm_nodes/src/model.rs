@@ -4,7 +4,6 @@
 //! with the previous weights kept.
 
 use crate::params::{ParamSpec, Params, Range};
-use crate::trainer_node::env_of_task;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
@@ -49,7 +48,12 @@ pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
 /// `extra_tasks` (a trainer_node run with one aimer per task).
 pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec<String> {
     std::iter::once(config.env.clone())
-        .chain(config.extra_tasks.iter().map(|t| env_of_task(t)))
+        .chain(
+            config
+                .extra_tasks
+                .iter()
+                .map(|t| FetchTask::of_space(t).map_or_else(|_| t.clone(), |k| k.name().into())),
+        )
         .collect()
 }
 
@@ -196,7 +200,8 @@ impl Model {
             config,
             &mut rng,
             &Device::Cpu,
-        )?;
+        )?
+        .with_state_differences(task.state_differences());
         Ok(Self {
             fast: agent.inference(),
             agent,

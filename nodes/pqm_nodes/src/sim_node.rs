@@ -46,12 +46,6 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// The task name of a Fetch environment (`fetch-pick-and-place` ->
-/// `pick_and_place`), as goals and aimers name it.
-pub fn task_of_env(env: &str) -> String {
-    env.trim_start_matches("fetch-").replace('-', "_")
-}
-
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
     NodeSpec {

@@ -68,7 +68,7 @@ pub fn spec() -> NodeSpec {
         ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
         ParamSpec::new("moved_share", V::Double(0.0), Range::Double(0.0, 1.0), "share of each batch drawn from episodes whose object moved more than moved_min_motion (0: uniform, as the paper; push: 0.5, see docs/RESULTS.md)"),
         ParamSpec::new("moved_min_motion", V::Double(0.05), Range::Double(0.0, 10.0), "metres an episode's object must move to count for moved_share"),
-        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&crate::goal_policy::TASKS), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
+        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&pqm_envs::GoalSpace::BUILTIN), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
         ParamSpec::new("new_task", V::String(String::new()), Range::Any, "a new task on the one arm of `init_weights` (a run of several tasks, `pqm train --tasks`): built-in or defined in task_file; only its aimer is trained, on the run's frozen metric and actor (critic, actor, their targets, the state normaliser and the other aimers never change), from the transitions that name it (fetch_sim tasks:=[NAME]); empty: train everything"),
         ParamSpec::new("init_weights", V::String(String::new()), Range::Any, "with new_task: the run folder whose metric, actor and aimers the trainer starts from"),
         ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML task definitions (params/tasks.yaml) that new_task may name"),
@@ -260,12 +260,6 @@ fn replay_prefix(k: usize, env: &str) -> String {
     } else {
         format!("replay@{env}")
     }
-}
-
-/// The Fetch environment whose goals a task names (`pick_and_place` ->
-/// `fetch-pick-and-place`).
-pub fn env_of_task(task: &str) -> String {
-    format!("fetch-{}", task.replace('_', "-"))
 }
 
 struct Trainer {
@@ -469,9 +463,10 @@ fn all_task_learner(
         config.pqm.clone(),
         rng,
         &Device::Cpu,
-    )?;
+    )?
+    .with_state_differences(task.state_differences());
     // Named aimers: an aimer_node of another task refuses these weights.
-    agent.name_task(&crate::sim_node::task_of_env(&env));
+    agent.name_task(task.space_name());
     let replay = |env: &str, aimer: usize| TaskReplay {
         env: env.to_string(),
         task: String::new(),
@@ -480,7 +475,7 @@ fn all_task_learner(
     };
     let mut tasks = vec![replay(&env, 0)];
     for extra in &config.extra_tasks {
-        let other = FetchTask::parse(&env_of_task(extra))?;
+        let other = FetchTask::of_space(extra)?;
         if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
             anyhow::bail!(
                 "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
@@ -538,8 +533,14 @@ fn new_task_learner(
         goal_dim: space.coordinates.len(),
         ..shape
     };
-    let mut agent =
-        pqm_core::continuous::trainer::build_multitask_pqm(&config, shape, rng, &Device::Cpu)?;
+    let differences = FetchTask::parse(&config.env)?.state_differences();
+    let mut agent = pqm_core::continuous::trainer::build_multitask_pqm(
+        &config,
+        shape,
+        &differences,
+        rng,
+        &Device::Cpu,
+    )?;
     let path = run.join("model").join("weights.safetensors");
     let map = load_tensors(&path, &Device::Cpu)?;
     let refused = |e| pqm_core::checkpoint::CheckpointError::mismatch(&path, e);
@@ -581,7 +582,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     set_lr(&mut config, &p);
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
-        action_dim: 4,
+        action_dim: pqm_envs::fetch::ACTION_DIM,
         goal_dim: task.goal_indices().len(),
         episode_len: p.i64("episode_len") as usize,
     };

@@ -13,9 +13,10 @@
 //!
 //! Validity `v(h)`, per sample: `sum_j relu(|h_j| - 3)^2` over the
 //! normalised coordinates (a target state stays within 3 standard
-//! deviations of the states seen), plus, for the 25-coordinate Fetch
-//! observation, the squared inconsistency of the relative position
-//! `obs[6..9]` with `obs[3..6] - obs[0..3]`, in units of 1 cm.
+//! deviations of the states seen), plus, for every block of coordinates
+//! the environment declares a difference of two others
+//! ([`pqm_envs::StateDifference`]; Fetch: the relative position `obs[6..9]`
+//! of `obs[3..6] - obs[0..3]`), the squared inconsistency in its units (1 cm).
 
 use super::inference::PqmInference;
 use super::{action_rows, ContinuousAgent, Mlps};
@@ -32,6 +33,7 @@ use crate::optim::{Adam, AdamConfig};
 use crate::replay::{Episode, GoalBatch, MetricBatch, OtherTargets, ReplayBuffer};
 use crate::Result;
 use candle_core::{Device, Tensor};
+use pqm_envs::StateDifference;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -202,6 +204,8 @@ pub struct ContinuousPqm {
     goal_batch: GoalBatch,
     /// Training the aimers alone ([`ContinuousAgent::freeze_metric`]).
     metric_frozen: bool,
+    /// The state's difference blocks, which a target must keep (validity).
+    differences: Vec<StateDifference>,
 }
 
 /// `softplus(x) = relu(x) + ln(1 + exp(-|x|))`, stable and differentiable.
@@ -256,7 +260,16 @@ impl ContinuousPqm {
             metric_batch: MetricBatch::default(),
             goal_batch: GoalBatch::default(),
             metric_frozen: false,
+            differences: Vec::new(),
         })
+    }
+
+    /// The agent for states with the difference blocks `differences`
+    /// (the environment's [`pqm_envs::GoalEnv::state_differences`]), which
+    /// the validity term holds targets to.
+    pub fn with_state_differences(mut self, differences: Vec<StateDifference>) -> Self {
+        self.differences = differences;
+        self
     }
 
     /// Names the first aimer's task (it is then also saved as `aimer@<task>`).
@@ -730,15 +743,17 @@ impl ContinuousPqm {
 
     /// The validity penalty per sample (see the module doc).
     fn validity(&self, h_norm: &Tensor, raw: &Tensor) -> candle_core::Result<Tensor> {
-        let range = (h_norm.abs()? - 3.0)?.relu()?.sqr()?.sum(1)?;
-        if self.state_dim != 25 {
-            return Ok(range);
+        let mut v = (h_norm.abs()? - 3.0)?.relu()?.sqr()?.sum(1)?;
+        for d in &self.differences {
+            let minuend = raw.narrow(1, d.minuend, d.len)?;
+            let subtrahend = raw.narrow(1, d.subtrahend, d.len)?;
+            let diff = raw.narrow(1, d.at, d.len)?;
+            let incons = ((diff - (minuend - subtrahend)?)? * d.per_unit)?
+                .sqr()?
+                .sum(1)?;
+            v = (v + incons)?;
         }
-        let grip = raw.narrow(1, 0, 3)?;
-        let obj = raw.narrow(1, 3, 3)?;
-        let rel = raw.narrow(1, 6, 3)?;
-        let incons = ((rel - (obj - grip)?)? * 100.0)?.sqr()?.sum(1)?;
-        range + incons
+        Ok(v)
     }
 }
 

@@ -29,7 +29,7 @@ pub use crate::train::TaskRecord;
 use crate::train::{Plan, Progress, Schedule, Score, Trainer};
 use crate::{CoreError, Result};
 use candle_core::Device;
-use pqm_envs::{ActionSpace, GoalEnv, GoalSpace};
+use pqm_envs::{ActionSpace, GoalEnv, GoalSpace, StateDifference};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -152,8 +152,8 @@ pub fn continuous_shape(env: &dyn GoalEnv, name: &str) -> Result<ReplayShape> {
 
 /// The learner `config` (see [`read_run_config`]) describes, with the
 /// weights of the run folder `run` (`RUN/model/weights.safetensors`), for
-/// environments of `shape` and a task on the state coordinates `indices`.
-/// Of a PQM trained with one aimer per task, `aimer_task`'s aimer is the
+/// environments of `shape` (with the difference blocks `differences`) and
+/// a task on the state coordinates `indices`. Of a PQM trained with one aimer per task, `aimer_task`'s aimer is the
 /// one loaded (see [`super::pqm::aimer_for`]). Errors name the file and
 /// what did not fit.
 pub fn load_run_agent(
@@ -162,10 +162,11 @@ pub fn load_run_agent(
     aimer_task: &str,
     shape: ReplayShape,
     indices: &[usize],
+    differences: &[StateDifference],
     device: &Device,
 ) -> Result<Box<dyn ContinuousAgent>> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut agent = build_agent(config, shape, indices, &mut rng, device)?;
+    let mut agent = build_agent(config, shape, indices, differences, &mut rng, device)?;
     let path = run.join("model").join("weights.safetensors");
     let mut map = crate::checkpoint::load_tensors(&path, device)?;
     let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
@@ -177,24 +178,30 @@ pub fn load_run_agent(
 }
 
 /// The learner a configuration names, for states, actions and episodes of
-/// `shape` and a task constraining the state coordinates `indices`.
+/// `shape` (with the difference blocks `differences`: the environment's
+/// [`GoalEnv::state_differences`]) and a task constraining the state
+/// coordinates `indices`.
 pub fn build_agent(
     config: &ContinuousTrainConfig,
     shape: ReplayShape,
     indices: &[usize],
+    differences: &[StateDifference],
     rng: &mut ChaCha8Rng,
     device: &Device,
 ) -> Result<Box<dyn ContinuousAgent>> {
     let (d, action_dim) = (shape.state_dim, shape.action_dim);
     Ok(match config.algo {
-        Algo::Pqm => Box::new(ContinuousPqm::new(
-            d,
-            action_dim,
-            indices.to_vec(),
-            config.pqm.clone(),
-            rng,
-            device,
-        )?),
+        Algo::Pqm => Box::new(
+            ContinuousPqm::new(
+                d,
+                action_dim,
+                indices.to_vec(),
+                config.pqm.clone(),
+                rng,
+                device,
+            )?
+            .with_state_differences(differences.to_vec()),
+        ),
         Algo::Ddpg => Box::new(Ddpg::new(
             d,
             action_dim,
@@ -218,10 +225,11 @@ pub fn build_agent(
 
 /// The PQM of a run on one arm serving `config.tasks`: one critic and
 /// actor, one aimer per task on its own goal coordinates (the first task's
-/// is the first aimer).
+/// is the first aimer), for states with the difference blocks `differences`.
 pub fn build_multitask_pqm(
     config: &ContinuousTrainConfig,
     shape: ReplayShape,
+    differences: &[StateDifference],
     rng: &mut ChaCha8Rng,
     device: &Device,
 ) -> Result<ContinuousPqm> {
@@ -236,7 +244,8 @@ pub fn build_multitask_pqm(
         config.pqm.clone(),
         rng,
         device,
-    )?;
+    )?
+    .with_state_differences(differences.to_vec());
     pqm.name_task(&first.name);
     for space in &config.tasks[1..] {
         pqm.add_aimer_on(&space.name, space.obs_indices(), rng)?;
@@ -309,6 +318,7 @@ impl ContinuousTrainer {
         let probe = lanes[0].1[0].as_ref();
         let shape = continuous_shape(probe, &config.env)?;
         let indices = probe.task().indices.clone();
+        let differences = probe.state_differences();
         let buffers = lanes
             .iter()
             .map(|(_, envs)| {
@@ -322,11 +332,19 @@ impl ContinuousTrainer {
             .collect();
         let mut progress = Progress::new(config.seed);
         let mut agent = if config.tasks.is_empty() {
-            build_agent(&config, shape, &indices, &mut progress.rng, device)?
+            build_agent(
+                &config,
+                shape,
+                &indices,
+                &differences,
+                &mut progress.rng,
+                device,
+            )?
         } else {
             Box::new(build_multitask_pqm(
                 &config,
                 shape,
+                &differences,
                 &mut progress.rng,
                 device,
             )?)

@@ -66,6 +66,22 @@ impl FetchTask {
         }
     }
 
+    /// Every task, in the order of [`Self::NAMES`] and [`GoalSpace::BUILTIN`].
+    pub const ALL: [Self; 4] = [Self::Reach, Self::Push, Self::Slide, Self::PickAndPlace];
+
+    /// The task of a goal-space name (`pick_and_place` ->
+    /// [`Self::PickAndPlace`], whose environment is `fetch-pick-and-place`).
+    pub fn of_space(name: &str) -> Result<Self, EnvError> {
+        GoalSpace::BUILTIN
+            .iter()
+            .position(|t| *t == name)
+            .map(|k| Self::ALL[k])
+            .ok_or_else(|| EnvError::UnknownEnv {
+                name: name.into(),
+                valid: GoalSpace::BUILTIN.join(", "),
+            })
+    }
+
     /// The command-line name.
     pub fn name(self) -> &'static str {
         match self {
@@ -140,6 +156,22 @@ impl FetchTask {
         } else {
             25
         }
+    }
+
+    /// The observation's relative object position, `obs[6..9]` =
+    /// `obs[3..6] - obs[0..3]` (none in Reach's 10 coordinates), whose
+    /// violation the PQM's validity term measures in centimetres.
+    pub fn state_differences(self) -> Vec<crate::StateDifference> {
+        if self.obs_dim() == 10 {
+            return Vec::new();
+        }
+        vec![crate::StateDifference {
+            at: 6,
+            minuend: 3,
+            subtrahend: 0,
+            len: 3,
+            per_unit: 100.0,
+        }]
     }
 
     /// The observation coordinates a goal constrains: the object position
@@ -878,6 +910,10 @@ impl GoalEnv for FetchEnv {
         Some(hold_still(action))
     }
 
+    fn state_differences(&self) -> Vec<crate::StateDifference> {
+        self.task.state_differences()
+    }
+
     fn state_dim(&self) -> usize {
         self.task.obs_dim()
     }
@@ -963,6 +999,26 @@ fn to_f32(v: &[f64]) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tasks_are_named_once_as_environments_and_as_goal_spaces() {
+        for task in FetchTask::ALL {
+            assert_eq!(FetchTask::parse(task.name()).unwrap(), task);
+            assert_eq!(FetchTask::of_space(task.space_name()).unwrap(), task);
+        }
+        assert_eq!(
+            FetchTask::of_space("pick_and_place").unwrap().name(),
+            "fetch-pick-and-place"
+        );
+        assert!(FetchTask::of_space("fetch-push").is_err());
+        // The relative object position is a difference block where there is an object.
+        assert!(FetchTask::Reach.state_differences().is_empty());
+        let d = FetchTask::Push.state_differences();
+        assert_eq!(
+            (d[0].at, d[0].minuend, d[0].subtrahend, d[0].len),
+            (6, 3, 0, 3)
+        );
+    }
     use rand::SeedableRng;
 
     fn env(task: FetchTask) -> FetchEnv {
