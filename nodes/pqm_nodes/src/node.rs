@@ -3,22 +3,22 @@
 //! and `/rosout`, health on `/diagnostics`, clean shutdown on SIGINT and
 //! SIGTERM. A node's own code only creates its topics and runs its loop.
 
-use crate::counters::Counter;
+pub use crate::health::Health;
+use crate::logging::{init_logging, ROSOUT};
 use crate::params::{ParamSources, ParamSpec, Params};
 use crate::ros_args::{domain_id_from_env, resolve_topic, RosArgs};
 use crate::security::{Security, SecurityEnv};
 use crate::topics::{self, TopicSpec};
 use anyhow::{anyhow, bail, Context as _, Result};
-use pqm_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use pqm_msgs::diagnostic_msgs::DiagnosticArray;
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::Message;
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    ServiceMapping, Subscription, TimeSource,
+    ServiceMapping, Subscription,
 };
-use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// What a node is: its default name, a one-line description and its
@@ -67,128 +67,6 @@ impl NodeSpec {
     }
 }
 
-/// Named counters and the current health, published on `/diagnostics`.
-#[derive(Debug, Default)]
-pub struct Health {
-    inner: Mutex<HealthState>,
-    /// Asks the diagnostics thread to publish now ([`Health::flush`]).
-    flush: std::sync::atomic::AtomicBool,
-}
-
-#[derive(Debug, Default)]
-struct HealthState {
-    level: u8,
-    message: String,
-    counters: BTreeMap<String, u64>,
-    values: BTreeMap<String, String>,
-    /// Per counter: tokens left, when last refilled, lines not logged.
-    log_budget: BTreeMap<String, (f64, std::time::Instant, u64)>,
-}
-
-/// Warning lines per counter: a burst, then a steady rate per second.
-const LOG_BURST: f64 = 20.0;
-const LOG_RATE: f64 = 2.0;
-
-impl Health {
-    /// Asks for the counters to be published at once rather than at the
-    /// next period (within 100 ms): before a node ends its run, so the
-    /// last counts reach `/diagnostics`.
-    pub fn flush(&self) {
-        self.flush.store(true, Ordering::Relaxed);
-    }
-
-    /// Adds `n` to a counter (created at 0).
-    pub fn count(&self, counter: Counter, n: u64) {
-        let mut s = self.inner.lock().expect("health");
-        *s.counters.entry(counter.as_str().to_string()).or_default() += n;
-    }
-
-    /// Counts one event (a refused input, a fault) under `counter` and logs
-    /// `why` as a warning: every line up to a burst of 20, then 2 per second per
-    /// counter, so that a flood of bad input cannot flood the logs; the
-    /// next line logged says how many were left out.
-    pub fn warn(&self, counter: Counter, why: impl std::fmt::Display) {
-        let now = std::time::Instant::now();
-        let counter = counter.as_str();
-        let mut s = self.inner.lock().expect("health");
-        *s.counters.entry(counter.to_string()).or_default() += 1;
-        let budget = s
-            .log_budget
-            .entry(counter.to_string())
-            .or_insert((LOG_BURST, now, 0));
-        budget.0 =
-            (budget.0 + now.duration_since(budget.1).as_secs_f64() * LOG_RATE).min(LOG_BURST);
-        budget.1 = now;
-        if budget.0 < 1.0 {
-            budget.2 += 1;
-            return;
-        }
-        budget.0 -= 1.0;
-        let left_out = std::mem::take(&mut budget.2);
-        drop(s);
-        if left_out > 0 {
-            tracing::warn!(target: "pqm", counter, "{why} ({left_out} more like it not logged)");
-        } else {
-            tracing::warn!(target: "pqm", counter, "{why}");
-        }
-    }
-
-    /// A counter's value.
-    pub fn counter(&self, counter: Counter) -> u64 {
-        let s = self.inner.lock().expect("health");
-        s.counters.get(counter.as_str()).copied().unwrap_or(0)
-    }
-
-    /// Sets a reported value.
-    pub fn set(&self, key: Counter, value: impl ToString) {
-        self.set_key(key.as_str().to_string(), value);
-    }
-
-    /// Sets a reported value of one task or env (`key@qualifier`).
-    pub fn set_at(&self, key: Counter, qualifier: &str, value: impl ToString) {
-        self.set_key(key.at(qualifier), value);
-    }
-
-    fn set_key(&self, key: String, value: impl ToString) {
-        let mut s = self.inner.lock().expect("health");
-        s.values.insert(key, value.to_string());
-    }
-
-    /// Sets level (`diagnostic_msgs::level`) and message.
-    pub fn status(&self, level: u8, message: &str) {
-        let mut s = self.inner.lock().expect("health");
-        s.level = level;
-        s.message = message.to_string();
-    }
-
-    fn snapshot(&self, name: &str) -> DiagnosticStatus {
-        let s = self.inner.lock().expect("health");
-        let mut values: Vec<KeyValue> = s
-            .counters
-            .iter()
-            .map(|(k, v)| KeyValue {
-                key: k.clone(),
-                value: v.to_string(),
-            })
-            .collect();
-        values.extend(s.values.iter().map(|(k, v)| KeyValue {
-            key: k.clone(),
-            value: v.clone(),
-        }));
-        DiagnosticStatus {
-            level: pqm_msgs::Byte(s.level),
-            name: name.to_string(),
-            message: if s.message.is_empty() {
-                "ok".into()
-            } else {
-                s.message.clone()
-            },
-            hardware_id: String::new(),
-            values,
-        }
-    }
-}
-
 /// `use_sim_time`, ROS's parameter of every node: the suite's stamps carry
 /// the simulator's running time from `/clock` (fetch_sim: its own), or wall
 /// time when false.
@@ -219,101 +97,6 @@ pub struct RosNode {
     domain_id: u16,
     /// The request layout of this node's services (`RMW_IMPLEMENTATION`).
     service_mapping: ServiceMapping,
-}
-
-/// The `/rosout` writer, set once the node exists (logs before that go to
-/// stderr only).
-static ROSOUT: OnceLock<(Mutex<Publisher<ros2_client::Log>>, String, TimeSource)> = OnceLock::new();
-
-/// Forwards this suite's `tracing` events (targets `pqm*`) to `/rosout`.
-struct RosoutLayer;
-
-impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RosoutLayer {
-    fn on_event(
-        &self,
-        event: &tracing::Event<'_>,
-        _ctx: tracing_subscriber::layer::Context<'_, S>,
-    ) {
-        let meta = event.metadata();
-        if !meta.target().starts_with("pqm") {
-            return;
-        }
-        let Some((writer, name, clock)) = ROSOUT.get() else {
-            return;
-        };
-        let mut text = String::new();
-        event.record(&mut FieldText(&mut text));
-        let level = match *meta.level() {
-            tracing::Level::ERROR => ros2_client::Log::ERROR,
-            tracing::Level::WARN => ros2_client::Log::WARN,
-            tracing::Level::INFO => ros2_client::Log::INFO,
-            _ => ros2_client::Log::DEBUG,
-        };
-        let log = ros2_client::Log {
-            stamp: clock.now().into(),
-            level,
-            name: name.clone(),
-            msg: text,
-            file: meta.file().unwrap_or("").to_string(),
-            // The module the event came from (tracing records no function).
-            function: meta.module_path().unwrap_or(meta.target()).to_string(),
-            line: meta.line().unwrap_or(0),
-        };
-        if let Ok(w) = writer.try_lock() {
-            let _ = w.publish(log);
-        }
-    }
-}
-
-/// Renders an event's fields as `message key=value ...`.
-struct FieldText<'a>(&'a mut String);
-
-impl tracing::field::Visit for FieldText<'_> {
-    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
-        if !self.0.is_empty() {
-            self.0.push(' ');
-        }
-        if field.name() == "message" {
-            self.0.push_str(&format!("{value:?}"));
-        } else {
-            self.0.push_str(&format!("{}={value:?}", field.name()));
-        }
-    }
-    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
-        if field.name() == "message" {
-            if !self.0.is_empty() {
-                self.0.push(' ');
-            }
-            self.0.push_str(value);
-        } else {
-            self.record_debug(field, &value);
-        }
-    }
-}
-
-/// The DDS libraries stay quiet (RustDDS logs errors for every entity
-/// dropped at shutdown); ros2-client reports errors.
-const QUIET: &str = "ros2_client=error,rustdds=off,warn";
-
-fn init_logging(level: Option<&str>) {
-    use tracing_subscriber::layer::SubscriberExt;
-    use tracing_subscriber::util::SubscriberInitExt;
-    use tracing_subscriber::EnvFilter;
-    let filter = match level {
-        Some(l) => EnvFilter::new(format!("pqm={l},pqm_nodes={l},{QUIET}")),
-        None => EnvFilter::try_from_default_env()
-            .unwrap_or_else(|_| EnvFilter::new(format!("pqm=info,pqm_nodes=info,{QUIET}"))),
-    };
-    let _ = tracing_subscriber::registry()
-        .with(filter)
-        .with(
-            tracing_subscriber::fmt::layer()
-                .with_writer(std::io::stderr)
-                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-                .with_target(false),
-        )
-        .with(RosoutLayer)
-        .try_init();
 }
 
 /// `/ns/name` as a ros2-client `Name`.
@@ -617,9 +400,7 @@ impl RosNode {
                 while !stop.load(Ordering::Relaxed) {
                     publish();
                     for _ in 0..10 {
-                        if stop.load(Ordering::Relaxed)
-                            || health.flush.swap(false, Ordering::Relaxed)
-                        {
+                        if stop.load(Ordering::Relaxed) || health.take_flush() {
                             break;
                         }
                         std::thread::sleep(Duration::from_millis(100));
