@@ -1,0 +1,365 @@
+//! `fetch_sim`: runs one Fetch task and publishes its state.
+//!
+//! - `clock_mode: lockstep` waits for the action of step k before stepping
+//!   (training as fast as the nodes allow); `realtime` steps at `rate_hz`
+//!   with the latest action, like a real robot, and holds a zero action
+//!   when none came for `action_timeout_s`.
+//! - `lanes: N` (lockstep training) runs N episodes side by side on N
+//!   simulations, so one lane's DDS round trip overlaps another's physics;
+//!   the aimer and `pqm_node` answer each episode's states with its own goal.
+//! - `mode: training` resets every `episode_len` steps, samples a goal per
+//!   episode, publishes it on `pqm/goal`, and publishes each finished
+//!   episode on `pqm/transitions` (sequence-numbered); every `test_every`-th
+//!   episode is a greedy test episode (published flagged `test`: scored, never trained on).
+//!   `mode: serve` is a live robot: from start-up it steps at `rate_hz`,
+//!   holding the arm still and publishing state (episode 0: no goal),
+//!   `/clock`, `joint_states` and `/tf`; a goal from `pqm/goal` (its own
+//!   tasks only) is pursued from where the arm is (or from a fresh scene,
+//!   with `reset_on_goal: true`); `~/reset` gives a new scene.
+//! - `/clock` carries the simulator's running time (never going back:
+//!   it continues across episodes and resets), and with `use_sim_time`
+//!   every stamp fetch_sim writes is that time (wall time otherwise);
+//!   `joint_states` the joints (URDF names), `/tf` and `/tf_static` the
+//!   frames, `pqm/markers` the goal and the object ([`crate::scene`]); with
+//!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
+//!   rendered view of the scene ([`crate::camera`]).
+
+mod actions;
+mod episodes;
+mod lanes;
+mod sim;
+
+use crate::goal_policy::{goal_params, GoalPolicy, ServedTask};
+use crate::node::{BadParameter, NodeSpec, RosNode};
+use crate::params::{ParamSpec, Range};
+use crate::scene::SimClock;
+use crate::topics;
+use anyhow::{Context, Result};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM};
+use pqm_envs::{GoalEnv, GoalSpace};
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::msg::{Action, Goal, State, TransitionBatch};
+use pqm_msgs::rosgraph_msgs::Clock;
+use pqm_msgs::sensor_msgs::JointState;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use ros2_client::ParameterValue as V;
+use sim::Sim;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+/// The node's declaration.
+pub fn spec() -> NodeSpec {
+    NodeSpec {
+        name: "fetch_sim",
+        about: "MuJoCo Fetch simulation: publishes states, /clock and joint states, applies actions, manages episodes and goals, publishes transitions",
+        params: [vec![
+            ParamSpec::new("env", V::String("fetch-reach".into()), Range::OneOf(&FetchTask::NAMES), "Fetch task to simulate"),
+            ParamSpec::new("mode", V::String("training".into()), Range::OneOf(&["training", "serve"]), "training: own goals, resets, transitions; serve: goals from pqm/goal"),
+            ParamSpec::new("clock_mode", V::String("lockstep".into()), Range::OneOf(&["lockstep", "realtime"]), "lockstep: wait for each step's action; realtime: step at rate_hz with the latest action"),
+            ParamSpec::new("rate_hz", V::Double(25.0), Range::Double(1.0, 1000.0), "realtime step rate (Fetch control period 0.04 s = 25 Hz)"),
+            ParamSpec::new("action_timeout_s", V::Double(0.5), Range::Double(0.001, 60.0), "realtime: hold a zero action when no action came for this long; lockstep: give up waiting for a step's action after this long and apply zero"),
+            ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode (training) or per goal (serve)"),
+            ParamSpec::new("test_every", V::Integer(10), Range::Int(0, 1_000_000), "training: every n-th episode is a greedy test episode (0: never)"),
+            ParamSpec::new("grasped_start_share", V::Double(0.0), Range::Double(0.0, 1.0), "training, pick-and-place: share of the training episodes (never test ones) that start with the object already held a few cm above the table, after a scripted grasp (the HER paper's exploration aid; `pqm train --grasped-start`); 0 = the paper's set-up"),
+            ParamSpec::new("max_episodes", V::Integer(0), Range::Int(0, i64::MAX), "stop after this many episodes (0: run until SIGINT)"),
+            ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
+            ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
+            ParamSpec::new("reset_on_goal", V::Boolean(false), Range::Any, "serve: a new goal starts from a fresh scene (false: from where the arm and the object are, as on a real robot; `~/reset` gives a new scene)"),
+            ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::Any, "the tasks whose goals the one arm of `env` takes, by name: built-in (reach, push, slide, pick_and_place) or defined in task_file; serve: each answered by its own aimer_node (e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free), a goal of any other task refused and counted; training: one task, whose goals it draws (its transitions name it); empty: the env's own task, other tasks' goals being other simulators'"),
+            ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML list of task definitions (name, coordinates, region, tolerance: params/tasks.yaml) that `tasks` may name beside the built-in ones"),
+            ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
+            ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall_s: the episode's seconds, ended_s: seconds from start-up to its end); empty: none"),
+            ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
+            ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
+            ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
+        ], goal_params(), crate::camera::params()].concat(),
+        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::TF, &topics::TF_STATIC, &topics::MARKERS, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
+    }
+}
+
+/// The goal spaces the arm serves (`tasks`, or the env's own task) and the
+/// goal checks for them: the same as the aimers', so both accept, clamp or
+/// refuse the same goals. An arm of several tasks is the only one: goals of
+/// other tasks are refused; a single-task simulator leaves the other
+/// built-in tasks to other simulators.
+fn served_goals(
+    p: &crate::params::Params,
+    task: FetchTask,
+) -> Result<(Vec<GoalSpace>, GoalPolicy)> {
+    let names = p.strs("tasks");
+    let spaces: Vec<GoalSpace> = if names.is_empty() {
+        vec![task.goal_space()]
+    } else {
+        resolve_spaces(names, p.str("task_file"), task.obs_dim() > 10)?
+    };
+    pqm_envs::goal_space::check_goal_spaces(&spaces, task.obs_dim() > 10).map_err(|e| {
+        BadParameter(format!(
+            "parameter `tasks` = {names:?} on env {}: {e}",
+            task.name()
+        ))
+    })?;
+    let served: Vec<ServedTask> = spaces.iter().map(ServedTask::of).collect();
+    let others = if names.is_empty() {
+        GoalPolicy::builtin_others(&served)
+    } else {
+        Vec::new()
+    };
+    Ok((spaces, GoalPolicy::from_params(p, served, others)))
+}
+
+/// The goal spaces `names` name: those of the task file (`task_file`, may
+/// be empty), else the built-in ones; an unknown name, or a bad file, stops
+/// start-up naming the parameter.
+pub fn resolve_spaces(
+    names: &[String],
+    task_file: &str,
+    has_object: bool,
+) -> Result<Vec<GoalSpace>> {
+    let defined = if task_file.is_empty() {
+        Vec::new()
+    } else {
+        let text = std::fs::read_to_string(task_file).map_err(|e| {
+            BadParameter(format!(
+                "parameter `task_file` = {task_file}: cannot read it: {e}"
+            ))
+        })?;
+        pqm_envs::goal_space::parse_goal_spaces(&text, has_object)
+            .map_err(|e| BadParameter(format!("parameter `task_file` = {task_file}: {e}")))?
+    };
+    pqm_envs::goal_space::resolve(names, &defined).map_err(|e| {
+        BadParameter(format!(
+            "parameter `tasks`: {e} (others are defined in task_file)"
+        ))
+        .into()
+    })
+}
+
+/// How the simulator is driven, read once from the parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Own goals, resets and transitions.
+    Training,
+    /// A live robot taking goals from `pqm/goal`.
+    Serve,
+}
+
+/// When a step is taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ClockMode {
+    /// After the step's action arrived (or timed out).
+    Lockstep,
+    /// Every `1 / rate_hz` with the latest action.
+    Realtime,
+}
+
+/// Where actions come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PolicySource {
+    /// `pqm/action` (pqm_node).
+    External,
+    /// Uniformly random (plumbing tests).
+    Random,
+    /// Zero (plumbing tests).
+    Zero,
+}
+
+/// The parameters `run` acts on, typed and checked together.
+struct Settings {
+    env_name: String,
+    task: FetchTask,
+    spaces: Vec<GoalSpace>,
+    goals: GoalPolicy,
+    assets: std::path::PathBuf,
+    mode: Mode,
+    clock: ClockMode,
+    policy: PolicySource,
+    lanes: usize,
+    grasped_start_share: f64,
+    max_episodes: u64,
+    action_timeout: Duration,
+    period: Duration,
+    reset_on_goal: bool,
+    seed: u64,
+}
+
+impl Settings {
+    fn read(p: &crate::params::Params) -> Result<Self> {
+        let env_name = p.str("env").to_string();
+        let task = FetchTask::parse(&env_name)?;
+        let (spaces, goals) = served_goals(p, task)?;
+        let assets = find_assets(
+            (!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))),
+        )?;
+        let settings = Self {
+            mode: match p.str("mode") {
+                "training" => Mode::Training,
+                _ => Mode::Serve,
+            },
+            clock: match p.str("clock_mode") {
+                "lockstep" => ClockMode::Lockstep,
+                _ => ClockMode::Realtime,
+            },
+            policy: match p.str("policy") {
+                "random" => PolicySource::Random,
+                "zero" => PolicySource::Zero,
+                _ => PolicySource::External,
+            },
+            lanes: p.i64("lanes") as usize,
+            grasped_start_share: p.f64("grasped_start_share"),
+            max_episodes: p.i64("max_episodes") as u64,
+            action_timeout: Duration::from_secs_f64(p.f64("action_timeout_s")),
+            period: Duration::from_secs_f64(1.0 / p.f64("rate_hz")),
+            reset_on_goal: p.bool("reset_on_goal"),
+            seed: p.i64("seed") as u64,
+            env_name,
+            task,
+            spaces,
+            goals,
+            assets,
+        };
+        settings.check(p)?;
+        Ok(settings)
+    }
+
+    /// Refuses the combinations the simulator cannot run, naming them.
+    fn check(&self, p: &crate::params::Params) -> Result<()> {
+        let lanes = self.lanes;
+        let lane_ready = self.mode == Mode::Training
+            && self.clock == ClockMode::Lockstep
+            && self.policy == PolicySource::External;
+        if lanes > 1 && !lane_ready {
+            return Err(BadParameter(format!(
+                "parameter `lanes` = {lanes}: more than 1 lane needs mode:=training, clock_mode:=lockstep and policy:=external (got mode {}, clock_mode {}, policy {})",
+                p.str("mode"),
+                p.str("clock_mode"),
+                p.str("policy")
+            ))
+            .into());
+        }
+        if self.spaces.len() > 1 && self.mode == Mode::Training {
+            return Err(BadParameter(
+                "parameter `tasks`: an arm serving several tasks needs mode:=serve (training runs one task per simulator)".into(),
+            )
+            .into());
+        }
+        Ok(())
+    }
+
+    /// A simulation of the first task's goal space.
+    fn new_env(&self) -> Result<FetchEnv> {
+        let mut env = FetchEnv::with_goal_space(self.task, self.spaces[0].clone(), &self.assets)?;
+        env.set_grasped_start_share(self.grasped_start_share)?;
+        Ok(env)
+    }
+}
+
+/// The `stats_file` (one line per episode), opened with its header.
+fn open_stats(path: &str) -> Result<Option<(std::fs::File, Instant)>> {
+    if path.is_empty() {
+        return Ok(None);
+    }
+    let mut f = std::fs::File::create(path).with_context(|| format!("stats_file {path}"))?;
+    writeln!(
+        f,
+        "episode,test,success,final_distance,steps,wall_s,ended_s"
+    )?;
+    Ok(Some((f, Instant::now())))
+}
+
+/// The simulator's publishers, schedules and counters for `env`.
+fn new_sim(node: &mut RosNode, s: &Settings, env: &FetchEnv) -> Result<Sim> {
+    let p = node.params.clone();
+    let sim_id = match p.str("sim_id") {
+        "" => format!("{}#{}", node.fqn(), std::process::id()),
+        id => id.to_string(),
+    };
+    Ok(Sim {
+        state_pub: node.publisher::<State>(&topics::STATE)?,
+        goal_pub: node.publisher::<Goal>(&topics::GOAL)?,
+        trans_pub: node.publisher::<TransitionBatch>(&topics::TRANSITIONS)?,
+        clock_pub: node.publisher::<Clock>(&topics::CLOCK)?,
+        joints_pub: node.publisher::<JointState>(&topics::JOINT_STATES)?,
+        health: node.health.clone(),
+        indices: env.task().indices.clone(),
+        training: s.mode == Mode::Training,
+        env_name: s.env_name.clone(),
+        task_name: s.spaces[0].name.clone(),
+        named_tasks: !p.strs("tasks").is_empty(),
+        sim_id,
+        episode_len: p.i64("episode_len") as u32,
+        test_every: p.i64("test_every") as u64,
+        fault_every: p.i64("fault_every") as u64,
+        stats: open_stats(p.str("stats_file"))?,
+        id_base: (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_millis() as u64)
+            * 1000,
+        count: 0,
+        seq: 0,
+        steps_run: 0,
+        latencies: Vec::new(),
+        steady_latencies: Vec::new(),
+        mark: None,
+        holding: false,
+        camera: crate::camera::Camera::start(node, s.task, &s.assets)?,
+        scene: crate::scene::Scene::start(node, env, &Time::default())?,
+        clock: SimClock::default(),
+        sim_time: node.sim_time(),
+        last_action: vec![0.0; ACTION_DIM],
+        idle_steps: 0,
+    })
+}
+
+/// Runs the node until SIGINT/SIGTERM or `max_episodes`.
+pub fn run(mut node: RosNode) -> Result<()> {
+    let settings = Settings::read(&node.params)?;
+    let env = settings.new_env()?;
+    let mut sim = new_sim(&mut node, &settings, &env)?;
+    let action_sub = node.subscription::<Action>(&topics::ACTION)?;
+    let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+    let loop_started = Instant::now();
+    tracing::info!(target: "pqm", env = %settings.env_name, task = %sim.task_name, mode = node.params.str("mode"), clock = node.params.str("clock_mode"), lanes = settings.lanes, sim_id = %sim.sim_id, "simulating");
+    if settings.lanes > 1 {
+        let mut envs = vec![env];
+        for _ in 1..settings.lanes {
+            envs.push(settings.new_env()?);
+        }
+        lanes::run_lanes(
+            &mut sim,
+            envs,
+            &action_sub,
+            &node,
+            &mut rng,
+            settings.max_episodes,
+            settings.action_timeout,
+        )?;
+    } else {
+        // Serving is a live robot: a scene from start-up, and `~/reset`.
+        let mut env = env;
+        let reset_service = match settings.mode {
+            Mode::Training => None,
+            Mode::Serve => {
+                env.reset(&mut rng);
+                Some(crate::reset_service::ResetService::start(&mut node)?)
+            }
+        };
+        let mut driver = episodes::Driver {
+            node: &node,
+            settings: &settings,
+            sim: &mut sim,
+            env,
+            rng,
+            action_sub: &action_sub,
+            goal_sub: &goal_sub,
+            reset_service,
+            user_goal: None,
+            next_goal: None,
+        };
+        driver.run()?;
+    }
+    sim.close(loop_started.elapsed().as_secs_f64());
+    Ok(())
+}
