@@ -54,6 +54,35 @@ fn help_explains_every_training_flag() {
         assert!(help.contains(flag), "train --help lacks {flag}:\n{help}");
     }
     assert!(help.contains("DQN+HER") && help.contains("first"), "{help}");
+    // Grouped by what they apply to, each default read from the presets.
+    for heading in [
+        "Bit-flip (--env bitflip):",
+        "Fetch (--env fetch-*):",
+        "Fetch PQM: one arm serving several tasks:",
+    ] {
+        assert!(
+            help.contains(heading),
+            "train --help lacks {heading}:\n{help}"
+        );
+    }
+    let preset = pqm_core::TrainConfig::bitflip(30, "first", pqm_core::Algo::Pqm, 1, 500);
+    let fetch = pqm_core::continuous::ContinuousTrainConfig::fetch(
+        "fetch-reach",
+        pqm_core::Algo::Pqm,
+        1,
+        50,
+    );
+    for shown in [
+        format!("[default: {}]", preset.epsilon),
+        format!("[default: {}]", fetch.episodes_per_cycle),
+        format!("[default: {}]", fetch.moved_min_motion),
+        format!(
+            "[default: {} on bit-flip, {} on Fetch]",
+            preset.test_episodes, fetch.test_episodes
+        ),
+    ] {
+        assert!(help.contains(&shown), "train --help lacks {shown}:\n{help}");
+    }
     let top = ok(&["--help"]);
     for cmd in [
         "train",
@@ -1182,4 +1211,45 @@ fn a_multi_task_checkpoint_is_evaluated_task_by_task_on_one_arm() {
     ]);
     assert!(out.contains("steps_taken"), "{out}");
     assert!(is_png(&prefix.with_extension("png")));
+}
+
+/// A flag of the other environment family is refused, named, before any
+/// training starts.
+#[test]
+fn flags_that_do_not_apply_to_the_environment_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-reach",
+        "--bits",
+        "8",
+        "--epsilon",
+        "0.2",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        err.contains("--bits, --epsilon do not apply to a Fetch run"),
+        "{err}"
+    );
+    let err = fails(&[
+        "train",
+        "--moved-share",
+        "0.5",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        err.contains("--moved-share does not apply to a bit-flip run"),
+        "{err}"
+    );
+    assert!(
+        !out.exists(),
+        "nothing is written for a refused command line"
+    );
 }

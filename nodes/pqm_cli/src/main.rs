@@ -14,6 +14,7 @@ mod replay;
 mod ros;
 mod study;
 mod train;
+mod train_args;
 mod train_fetch;
 
 use clap::{Parser, Subcommand};

@@ -25,10 +25,10 @@ pub struct StudyArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub seeds: Vec<u64>,
     /// Epochs per run.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPOCHS)]
     pub epochs: usize,
     /// Bits.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = pqm_core::config::BITFLIP_BITS)]
     pub bits: usize,
     /// Epsilon of the epsilon-greedy exploration.
     #[arg(long, default_value_t = pqm_core::config::BITFLIP_EPSILON)]

@@ -7,15 +7,12 @@ use anyhow::{bail, Context, Result};
 use indicatif::ProgressBar;
 use pqm_core::continuous::trainer::{resume_path, EnvFactory};
 use pqm_core::continuous::{
-    ContinuousPqmConfig, ContinuousTrainConfig, ContinuousTrainer, ResumeOverrides,
+    ContinuousPqmConfig, ContinuousTrainConfig, ContinuousTrainer, ResumeOverrides, FETCH_EPOCHS,
 };
 use pqm_core::curve::{write_csv, EpochRecord};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
 use std::path::PathBuf;
-
-/// Default epochs of a new Fetch run.
-const FETCH_EPOCHS: usize = 50;
 
 /// One Fetch run: a fresh configuration, or a folder to resume.
 struct FetchJob {
@@ -56,7 +53,7 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
     let device = pqm_core::device::parse_device(&args.device)?;
     let assets = find_assets(args.assets.as_deref())?;
     let multi = args.seeds.is_some();
-    let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
+    let seeds = args.seed_list();
     let root = args
         .resume
         .clone()
@@ -130,9 +127,10 @@ pub fn run(args: &TrainArgs, task: FetchTask) -> Result<()> {
             let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
             let mut config =
                 ContinuousTrainConfig::fetch(task.name(), args.algo.into(), seed, epochs);
-            config.episodes_per_cycle = args.episodes_per_cycle;
-            config.moved_share = args.moved_share;
-            config.moved_min_motion = args.moved_min_motion;
+            config.episodes_per_cycle =
+                args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
+            config.moved_share = args.moved_share.unwrap_or(config.moved_share);
+            config.moved_min_motion = args.moved_min_motion.unwrap_or(config.moved_min_motion);
             config.grasped_start_share = args.grasped_start.unwrap_or(0.0);
             config.tasks = tasks.clone();
             config.frozen_metric = args.freeze_metric;

@@ -12,6 +12,12 @@ use std::path::PathBuf;
 /// (docs/RESULTS.md, "Exploration").
 pub const BITFLIP_EPSILON: f64 = 0.5;
 
+/// Bits of the bit-flip environment (the paper's 30).
+pub const BITFLIP_BITS: usize = 30;
+
+/// Epochs of a bit-flip run (the paper's 500).
+pub const BITFLIP_EPOCHS: usize = 500;
+
 /// Which environment and task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

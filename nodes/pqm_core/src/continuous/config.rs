@@ -9,6 +9,9 @@ use crate::{CoreError, Result};
 use pqm_envs::GoalSpace;
 use serde::{Deserialize, Serialize};
 
+/// Epochs of a Fetch run (the HER baselines' 50).
+pub const FETCH_EPOCHS: usize = 50;
+
 /// Everything that defines a continuous-control run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

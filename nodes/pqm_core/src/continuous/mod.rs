@@ -9,7 +9,7 @@ pub mod inference;
 pub mod pqm;
 pub mod trainer;
 
-pub use config::{ContinuousTrainConfig, LrStep, ResumeOverrides};
+pub use config::{ContinuousTrainConfig, LrStep, ResumeOverrides, FETCH_EPOCHS};
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use pqm::{ContinuousPqm, ContinuousPqmConfig};
 pub use trainer::ContinuousTrainer;

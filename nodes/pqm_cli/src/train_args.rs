@@ -1,0 +1,245 @@
+//! `pqm train`'s arguments, grouped by what they apply to. Every default
+//! shown is read from the run configurations' presets
+//! ([`TrainConfig::bitflip`], [`ContinuousTrainConfig::fetch`]): a flag
+//! overrides its preset and has no default of its own, so a flag that does
+//! not apply to the chosen environment is refused, named.
+
+use clap::{Args, ValueEnum};
+use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
+use pqm_core::continuous::{ContinuousTrainConfig, FETCH_EPOCHS};
+use pqm_core::{Algo, TrainConfig};
+use std::path::PathBuf;
+
+/// Learner choice on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AlgoArg {
+    /// Planning quasi-metric with an aimer (the paper's method).
+    Pqm,
+    /// DQN + HER baseline (bit-flip).
+    Dqn,
+    /// DDPG + HER baseline (Fetch).
+    Ddpg,
+}
+
+impl From<AlgoArg> for Algo {
+    fn from(a: AlgoArg) -> Self {
+        match a {
+            AlgoArg::Pqm => Algo::Pqm,
+            AlgoArg::Dqn => Algo::Dqn,
+            AlgoArg::Ddpg => Algo::Ddpg,
+        }
+    }
+}
+
+/// The bit-flip preset the defaults are read from.
+fn bitflip() -> TrainConfig {
+    TrainConfig::bitflip(BITFLIP_BITS, "first", Algo::Pqm, 1, BITFLIP_EPOCHS)
+}
+
+/// The Fetch preset the defaults are read from.
+fn fetch() -> ContinuousTrainConfig {
+    ContinuousTrainConfig::fetch("fetch-reach", Algo::Pqm, 1, FETCH_EPOCHS)
+}
+
+/// `text` with the preset's default.
+fn with_default(text: &str, default: impl std::fmt::Display) -> String {
+    format!("{text} [default: {default}]")
+}
+
+/// Layer sizes as the command line writes them.
+fn sizes(v: &[usize]) -> String {
+    v.iter().map(usize::to_string).collect::<Vec<_>>().join(",")
+}
+
+const RUN: &str = "Run";
+const BITFLIP: &str = "Bit-flip (--env bitflip)";
+const FETCH: &str = "Fetch (--env fetch-*)";
+const TASKS: &str = "Fetch PQM: one arm serving several tasks";
+const OUTPUT: &str = "Output and resources";
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Environment: bitflip, fetch-reach, fetch-push, fetch-slide or
+    /// fetch-pick-and-place.
+    #[arg(long, default_value = "bitflip", help_heading = RUN)]
+    pub env: String,
+    /// Learner: `pqm` (quasi-metric + aimer), `dqn` (DQN+HER, bit-flip) or
+    /// `ddpg` (DDPG+HER, Fetch).
+    #[arg(long, value_enum, default_value = "pqm", help_heading = RUN)]
+    pub algo: AlgoArg,
+    #[arg(long, help_heading = RUN, help = format!(
+        "Epochs (with --resume, the run's planned total) [default: {BITFLIP_EPOCHS} on bit-flip: 1 cycle of {} episodes and {} optimisation steps; {FETCH_EPOCHS} on Fetch: {} cycles of --episodes-per-cycle episodes and {} steps]",
+        bitflip().episodes_per_epoch, bitflip().opt_steps_per_epoch,
+        fetch().cycles_per_epoch, fetch().opt_steps_per_cycle))]
+    pub epochs: Option<usize>,
+    #[arg(long, help_heading = RUN, help = with_default("Seed of a single run", bitflip().seed))]
+    pub seed: Option<u64>,
+    /// Several seeds (e.g. `1,2,3`): one run each in DIR/seed<K>/, and
+    /// DIR/curve.png with the mean and ±1 std bands (overrides --seed).
+    #[arg(long, value_delimiter = ',', help_heading = RUN)]
+    pub seeds: Option<Vec<u64>>,
+    #[arg(long, help_heading = RUN, help = format!(
+        "Greedy test episodes after each epoch [default: {} on bit-flip, {} on Fetch]",
+        bitflip().test_episodes, fetch().test_episodes))]
+    pub test_episodes: Option<usize>,
+    /// Start from another PQM run's metric (transfer): a run folder written
+    /// by `pqm train`; with --seeds, RUN_DIR/seed<K> is used when present.
+    /// A fresh aimer is trained and the metric fine-tuned. Fetch: the
+    /// critic, actor, their target networks and the input normalisers are
+    /// taken (e.g. from fetch-pick-and-place into fetch-push, figure 6),
+    /// with the source's --hidden sizes.
+    #[arg(long, value_name = "RUN_DIR", help_heading = RUN)]
+    pub transfer_from: Option<PathBuf>,
+    /// Fetch: continue the run in RUN_DIR from its last epoch (networks,
+    /// optimisers, normalisers, replay buffer, RNG state, curve), writing
+    /// into RUN_DIR; with --seeds, RUN_DIR/seed<K> for each seed.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["out", "transfer_from"], help_heading = RUN)]
+    pub resume: Option<PathBuf>,
+
+    #[arg(long, help_heading = BITFLIP, help = with_default("Number of bits", BITFLIP_BITS))]
+    pub bits: Option<usize>,
+    #[arg(long, help_heading = BITFLIP, help = with_default(
+        "Task: `first` (bits 0..n/2), `last` (bits n/2..n), or explicit bit indices such as `0,1,5`",
+        bitflip().env.task))]
+    pub task: Option<String>,
+    #[arg(long, help_heading = BITFLIP, help = with_default(
+        "Epsilon of the epsilon-greedy exploration of training episodes", bitflip().epsilon))]
+    pub epsilon: Option<f64>,
+
+    #[arg(long, help_heading = FETCH, help = with_default(
+        "Episodes per cycle, run side by side (one HER-baselines worker)", fetch().episodes_per_cycle))]
+    pub episodes_per_cycle: Option<usize>,
+    #[arg(long, value_delimiter = ',', help_heading = FETCH, help = format!(
+        "Hidden layers of critic and actor (PQM) or of both DDPG networks [default: {} for PQM, {} for DDPG]",
+        sizes(&fetch().pqm.hidden), sizes(&fetch().ddpg.hidden)))]
+    pub hidden: Option<Vec<usize>>,
+    #[arg(long, value_delimiter = ',', help_heading = FETCH, help = with_default(
+        "PQM: hidden layers of the aimer", sizes(&fetch().pqm.aimer_hidden)))]
+    pub aimer_hidden: Option<Vec<usize>>,
+    /// PQM: a YAML file of the PQM's hyper-parameters (the `pqm:` section of
+    /// a run's config.yaml: lambda1, lambda2, max_steps, other_targets,
+    /// aimer_target_weight, ...); fields it leaves out keep their defaults,
+    /// unknown ones are refused. --hidden/--aimer-hidden still apply on top.
+    #[arg(long, value_name = "FILE", help_heading = FETCH)]
+    pub pqm_config: Option<PathBuf>,
+    #[arg(long, help_heading = FETCH, help = with_default(
+        "Share of the sampled transitions drawn from episodes whose object moved more than --moved-min-motion (0..=1; 0 samples uniformly as the paper does; ours, for Push, docs/RESULTS.md)",
+        fetch().moved_share))]
+    pub moved_share: Option<f64>,
+    #[arg(long, help_heading = FETCH, help = with_default(
+        "How far (metres) an episode's object must get from its start to count as moved for --moved-share",
+        fetch().moved_min_motion))]
+    pub moved_min_motion: Option<f32>,
+    #[arg(long, help_heading = FETCH, help = with_default(
+        "Pick-and-place: share of training episodes (0..=1) that start with the object already held above the table (the HER paper's exploration aid; test episodes always start as the paper's)",
+        fetch().grasped_start_share))]
+    pub grasped_start: Option<f64>,
+    #[arg(long, help_heading = FETCH, help = with_default(
+        "Adam learning rate of every network; with --resume, a step to this rate from the run's next epoch on (recorded in config.yaml as lr_steps)",
+        fetch().pqm.adam.lr))]
+    pub lr: Option<f64>,
+    /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
+    #[arg(long, help_heading = FETCH)]
+    pub assets: Option<PathBuf>,
+    /// Where the networks train: cpu, cuda or cuda:N (CUDA needs a build
+    /// with `--features cuda`). Environments, replay and normalisers stay
+    /// on the CPU; a resumed run may change device.
+    #[arg(long, default_value = "cpu", help_heading = FETCH)]
+    pub device: String,
+
+    /// The tasks, each with its own aimer on the one metric and actor (e.g.
+    /// `reach,push,pick_and_place` on `--env fetch-pick-and-place`, gripper
+    /// free). Built-in names are `reach`, `push`, `slide`,
+    /// `pick_and_place`; others come from --task-file. Every cycle runs
+    /// --episodes-per-cycle episodes of each.
+    #[arg(long, value_delimiter = ',', value_name = "TASK,...", help_heading = TASKS)]
+    pub tasks: Option<Vec<String>>,
+    /// A YAML list of task definitions (name, coordinates, region,
+    /// tolerance: see params/tasks.yaml) that --tasks may name beside the
+    /// built-in ones.
+    #[arg(long, value_name = "FILE", requires = "tasks", help_heading = TASKS)]
+    pub task_file: Option<PathBuf>,
+    /// With --transfer-from: start TASK's aimer from the source run's
+    /// SOURCE_TASK aimer (repeatable; a single-task source's aimer is its
+    /// environment's task, e.g. `pick_and_place`).
+    #[arg(long, value_name = "TASK=SOURCE_TASK", requires = "transfer_from", help_heading = TASKS)]
+    pub aimer_from: Vec<String>,
+    /// TASK takes N turns of every round of optimisation steps, the tasks
+    /// not named one (repeatable or comma-separated; e.g.
+    /// `pick_and_place=6,push=3`: of a cycle's 40 steps reach gets 4, push
+    /// 12, pick-and-place 24). With --resume, a step from the run's next
+    /// epoch on, recorded in config.yaml (`task_turns`).
+    #[arg(long, value_name = "TASK=N", value_delimiter = ',', help_heading = TASKS)]
+    pub task_turns: Vec<String>,
+    /// With --transfer-from: train the aimers alone on the source's metric
+    /// and actor, which never change (a new task learnt on a trained
+    /// metric, as `trainer_node new_task` does online).
+    #[arg(long, requires_all = ["tasks", "transfer_from"], help_heading = TASKS)]
+    pub freeze_metric: bool,
+
+    /// Output folder: curve.csv, curve.png and model/ (the checkpoint).
+    #[arg(long, required_unless_present = "resume", help_heading = OUTPUT)]
+    pub out: Option<PathBuf>,
+    /// Runs trained at once (default: one per core, at most one per seed).
+    #[arg(long, help_heading = OUTPUT)]
+    pub jobs: Option<usize>,
+    /// Bit-flip: write the checkpoint every this many epochs (and at the
+    /// end); Fetch runs write theirs, with the resume state, every epoch.
+    #[arg(long, default_value_t = 50, help_heading = OUTPUT)]
+    pub checkpoint_every: usize,
+}
+
+impl TrainArgs {
+    pub fn algo_name(&self) -> &'static str {
+        Algo::from(self.algo).name()
+    }
+
+    /// The seeds to run: --seeds, else --seed, else the preset's.
+    pub fn seed_list(&self) -> Vec<u64> {
+        self.seeds
+            .clone()
+            .unwrap_or_else(|| vec![self.seed.unwrap_or(bitflip().seed)])
+    }
+
+    /// Refuses the flags that do not apply to the chosen environment,
+    /// naming them (`fetch`: a Fetch environment).
+    pub fn refuse_inapplicable(&self, fetch: bool) -> anyhow::Result<()> {
+        let given = |set: bool, flag: &'static str| set.then_some(flag);
+        let wrong: Vec<&str> = if fetch {
+            [
+                given(self.bits.is_some(), "--bits"),
+                given(self.task.is_some(), "--task"),
+                given(self.epsilon.is_some(), "--epsilon"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect()
+        } else {
+            [
+                given(self.episodes_per_cycle.is_some(), "--episodes-per-cycle"),
+                given(self.hidden.is_some(), "--hidden"),
+                given(self.aimer_hidden.is_some(), "--aimer-hidden"),
+                given(self.pqm_config.is_some(), "--pqm-config"),
+                given(self.moved_share.is_some(), "--moved-share"),
+                given(self.moved_min_motion.is_some(), "--moved-min-motion"),
+                given(self.grasped_start.is_some(), "--grasped-start"),
+                given(self.lr.is_some(), "--lr"),
+                given(self.assets.is_some(), "--assets"),
+                given(self.tasks.is_some(), "--tasks"),
+                given(!self.task_turns.is_empty(), "--task-turns"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect()
+        };
+        if wrong.is_empty() {
+            return Ok(());
+        }
+        let family = if fetch { "Fetch" } else { "bit-flip" };
+        anyhow::bail!(
+            "{} {} not apply to a {family} run (`pqm train --help` lists the flags of each)",
+            wrong.join(", "),
+            if wrong.len() == 1 { "does" } else { "do" }
+        )
+    }
+}
