@@ -18,8 +18,9 @@ use anyhow::Result;
 use pqm_msgs::msg::{Goal, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::visualization_msgs::MarkerArray;
-use ros2_client::ParameterValue as V;
+use ros2_client::{ParameterValue as V, Publisher};
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The node's declaration.
@@ -134,11 +135,9 @@ impl Goals {
     }
 }
 
-/// Runs the node until SIGINT/SIGTERM.
-pub fn run(mut node: RosNode) -> Result<()> {
-    let p = node.params.clone();
-    let mut model = Model::from_params(&p, Some(p.str("task")))?;
-    let (d, _, _) = model.agent().dims();
+/// The goal checks of this aimer: its own task's goals; the other
+/// built-in tasks, and those of `task_file`, are other aimers'.
+fn goal_policy(p: &crate::params::Params, model: &Model) -> Result<GoalPolicy> {
     let own = vec![ServedTask::of(model.goal_space())];
     let mut others = GoalPolicy::builtin_others(&own);
     if !p.str("task_file").is_empty() {
@@ -152,14 +151,88 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 .filter(|n| *n != own[0].name),
         );
     }
-    let policy = GoalPolicy::from_params(&p, own, others);
-    let task_name = model.goal_space().name.clone();
+    Ok(GoalPolicy::from_params(p, own, others))
+}
+
+/// Publishes targets (and, at most 10 Hz, their markers).
+struct Aimer {
+    task_name: String,
+    target_pub: Publisher<Target>,
+    markers_pub: Publisher<MarkerArray>,
+    marker_pace: MarkerPace,
+    health: Arc<Health>,
+}
+
+impl Aimer {
+    /// The target `h(s, g)` for state `s` and goal `g`, with its estimate.
+    fn aim(&mut self, s: &State, g: &[f32], model: &Model) {
+        let h = model.fast().aim(&s.observation, g);
+        let steps = model.fast().estimate(&s.observation, &h)[0];
+        let markers = if self.marker_pace.due() {
+            target_markers(&self.task_name, &h, &s.header.stamp)
+        } else {
+            None
+        };
+        // The state's stamp: message_filters pair a target with its state.
+        let _ = self.target_pub.publish(Target {
+            header: Header::new(s.header.stamp.clone(), "world"),
+            task: self.task_name.clone(),
+            goal: g.to_vec(),
+            episode: s.episode,
+            step: s.step,
+            target_state: h,
+            steps_to_go: steps,
+        });
+        self.health.count(Counter::Targets, 1);
+        if let Some(m) = markers {
+            let _ = self.markers_pub.publish(m);
+        }
+    }
+}
+
+/// The newest valid state of each episode among `states` (several lanes
+/// interleave theirs); idle and malformed states counted and left out,
+/// and the episodes' older states no longer waiting.
+fn newest_states(
+    states: Vec<State>,
+    d: usize,
+    waiting: &mut Vec<(State, Instant)>,
+    health: &Health,
+) -> Vec<State> {
+    let mut latest: Vec<State> = Vec::new();
+    for s in states {
+        // Episode 0: an idle robot (no goal), nothing to aim for.
+        if s.episode == 0 {
+            health.count(Counter::IdleStates, 1);
+            continue;
+        }
+        if let Err(e) = check_state(&s, d) {
+            health.warn(Counter::StatesRejected, format_args!("{e}"));
+            continue;
+        }
+        latest.retain(|o| o.episode != s.episode);
+        waiting.retain(|(o, _)| o.episode != s.episode);
+        latest.push(s);
+    }
+    latest
+}
+
+/// Runs the node until SIGINT/SIGTERM.
+pub fn run(mut node: RosNode) -> Result<()> {
+    let p = node.params.clone();
+    let mut model = Model::from_params(&p, Some(p.str("task")))?;
+    let (d, _, _) = model.agent().dims();
+    let policy = goal_policy(&p, &model)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
-    let target_pub = node.publisher::<Target>(&topics::TARGET)?;
-    let markers_pub = node.publisher::<MarkerArray>(&topics::MARKERS)?;
-    let marker_pace = std::cell::RefCell::new(MarkerPace::default());
+    let mut aimer = Aimer {
+        task_name: model.goal_space().name.clone(),
+        target_pub: node.publisher::<Target>(&topics::TARGET)?,
+        markers_pub: node.publisher::<MarkerArray>(&topics::MARKERS)?,
+        marker_pace: MarkerPace::default(),
+        health: node.health.clone(),
+    };
     let health = node.health.clone();
     let mut asm = Assembler::default();
     let mut goals = Goals::default();
@@ -167,30 +240,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut newest: Option<State> = None;
     // States whose episode's goal has not arrived, newest per episode.
     let mut waiting: Vec<(State, Instant)> = Vec::new();
-    let aim = |s: &State, g: &Vec<f32>, model: &Model| {
-        let h = model.fast().aim(&s.observation, g);
-        let steps = model.fast().estimate(&s.observation, &h)[0];
-        let markers = if marker_pace.borrow_mut().due() {
-            target_markers(&task_name, &h, &s.header.stamp)
-        } else {
-            None
-        };
-        // The state's stamp: message_filters pair a target with its state.
-        let _ = target_pub.publish(Target {
-            header: Header::new(s.header.stamp.clone(), "world"),
-            task: task_name.clone(),
-            goal: g.clone(),
-            episode: s.episode,
-            step: s.step,
-            target_state: h,
-            steps_to_go: steps,
-        });
-        health.count(Counter::Targets, 1);
-        if let Some(m) = markers {
-            let _ = markers_pub.publish(m);
-        }
-    };
-    tracing::info!(target: "pqm", task = %task_name, weights_version = model.version, "aiming");
+    tracing::info!(target: "pqm", task = %aimer.task_name, weights_version = model.version, "aiming");
     while node.running() {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         let mut fresh = goals.take(&goal_sub, &policy, &health);
@@ -213,43 +263,27 @@ pub fn run(mut node: RosNode) -> Result<()> {
         }
         // Goals may have arrived while waiting for the states.
         fresh |= goals.take(&goal_sub, &policy, &health);
-        // The newest state of each episode (several lanes interleave theirs).
-        let mut latest: Vec<State> = Vec::new();
-        for s in states {
-            // Episode 0: an idle robot (no goal), nothing to aim for.
-            if s.episode == 0 {
-                health.count(Counter::IdleStates, 1);
-                continue;
-            }
-            if let Err(e) = check_state(&s, d) {
-                health.warn(Counter::StatesRejected, format_args!("{e}"));
-                continue;
-            }
-            latest.retain(|o| o.episode != s.episode);
-            waiting.retain(|(o, _)| o.episode != s.episode);
-            latest.push(s);
-        }
         // Whether the newest state was answered in this round.
         let mut answered_newest = false;
-        for s in latest {
-            match goals.for_state(&s) {
+        for s in newest_states(states, d, &mut waiting, &health) {
+            answered_newest = match goals.for_state(&s) {
                 Some(g) => {
-                    aim(&s, g, &model);
-                    answered_newest = true;
+                    aimer.aim(&s, g, &model);
+                    true
                 }
                 None => {
                     if !s.desired_goal.is_empty() {
                         waiting.push((s.clone(), Instant::now()));
                     }
-                    answered_newest = false;
+                    false
                 }
-            }
+            };
             newest = Some(s);
         }
         // States whose goal came late; those of other tasks' goals expire.
         waiting.retain(|(s, since)| match goals.for_state(s) {
             Some(g) => {
-                aim(s, g, &model);
+                aimer.aim(s, g, &model);
                 false
             }
             None if since.elapsed() >= GOAL_GRACE => {
@@ -262,7 +296,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         // state names no goal of its own (one that does is answered with it).
         if let (true, false, Some(s), Some(g)) = (fresh, answered_newest, &newest, &goals.latest) {
             if s.desired_goal.is_empty() {
-                aim(s, g, &model);
+                aimer.aim(s, g, &model);
             }
         }
     }

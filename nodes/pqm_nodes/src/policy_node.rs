@@ -15,9 +15,10 @@ use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::Result;
+use pqm_core::agent::{PolicyAction, RandomOrGaussian};
 use pqm_msgs::msg::{Action, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use ros2_client::{ParameterValue as V, Subscription};
 use std::collections::VecDeque;
@@ -119,151 +120,189 @@ pub enum BadState {
     NotFinite { episode: u64, step: u32 },
 }
 
+/// The states awaiting their target (the newest per episode, oldest
+/// first: a simulator running several lanes interleaves its episodes) and
+/// the newest target of each recent episode.
+#[derive(Default)]
+struct Waiting {
+    states: Vec<(State, Instant)>,
+    targets: VecDeque<Target>,
+}
+
+impl Waiting {
+    /// Keeps a target: the newest of its episode.
+    fn target(&mut self, t: Target) {
+        match self.targets.iter_mut().find(|o| o.episode == t.episode) {
+            Some(o) if o.step <= t.step => *o = t,
+            Some(_) => {}
+            None => {
+                if self.targets.len() == RECENT_EPISODES {
+                    self.targets.pop_front();
+                }
+                self.targets.push_back(t);
+            }
+        }
+    }
+
+    /// Keeps a state: the newest of its episode (an idle robot's, episode
+    /// 0, has no goal to act on).
+    fn state(&mut self, s: State, health: &Health) {
+        if s.episode == 0 {
+            health.count(Counter::IdleStates, 1);
+            return;
+        }
+        let before = self.states.len();
+        self.states.retain(|(o, _)| o.episode != s.episode);
+        health.count(Counter::StatesSkipped, (before - self.states.len()) as u64);
+        self.states.push((s, Instant::now()));
+    }
+}
+
+/// What to do with a waiting state.
+enum Choice {
+    /// Act on it toward this target.
+    Act(Target),
+    /// Keep waiting for its target.
+    Wait,
+    /// Give up: its target did not come in time.
+    Drop,
+}
+
+/// How states are matched with targets (the node's parameters).
+struct Matching {
+    state_dim: usize,
+    /// How long a state waits for the target of its own step.
+    wait: Duration,
+    /// How many steps older a target may be, after `wait` (or at once
+    /// with `latest`).
+    max_lag: u32,
+    latest: bool,
+}
+
+impl Matching {
+    fn choose(&self, state: &State, since: Instant, targets: &VecDeque<Target>) -> Choice {
+        let fits = |t: &Target, lag: u32| {
+            t.episode == state.episode
+                && t.step <= state.step
+                && state.step - t.step <= lag
+                && t.target_state.len() == self.state_dim
+                && (state.desired_goal.is_empty() || t.goal == state.desired_goal)
+        };
+        let waited = since.elapsed() >= self.wait;
+        match targets.iter().find(|t| t.episode == state.episode) {
+            Some(t) if fits(t, 0) => Choice::Act(t.clone()),
+            Some(t) if (self.latest || waited) && fits(t, self.max_lag) => Choice::Act(t.clone()),
+            _ if waited => Choice::Drop,
+            _ => Choice::Wait,
+        }
+    }
+}
+
+/// The action for `state` toward `t`: the actor's, explored on training
+/// states, held still at the goal with `hold_at_goal`.
+fn act(node: &RosNode, model: &Model, rng: &mut ChaCha8Rng, state: &State, t: &Target) -> Action {
+    let mut a = model.fast().act_toward(&state.observation, &t.target_state);
+    if state.explore {
+        let how = RandomOrGaussian {
+            random_eps: live_f64(node, "random_eps"),
+            noise_eps: live_f64(node, "noise_eps"),
+        };
+        a.explore(&how, rng);
+    }
+    if !state.explore
+        && live_bool(node, "hold_at_goal")
+        && at_goal(state, live_f64(node, "goal_tolerance_m"))
+    {
+        a = pqm_envs::fetch::hold_still(&a);
+        node.health.count(Counter::HeldAtGoal, 1);
+    }
+    let steps = model
+        .fast()
+        .estimate_action(&state.observation, &t.target_state, &a)[0];
+    // The state's stamp: the action answers that state.
+    Action {
+        header: Header::new(state.header.stamp.clone(), "world"),
+        episode: state.episode,
+        step: state.step,
+        action: a,
+        steps_to_go: steps,
+        weights_version: model.version,
+    }
+}
+
 /// Runs the node until SIGINT/SIGTERM.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let mut model = Model::from_params(&p, None)?;
-    let (d, da, _) = model.agent().dims();
+    let (d, _, _) = model.agent().dims();
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
     let action_pub = node.publisher::<Action>(&topics::ACTION)?;
     let health = node.health.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(p.i64("seed") as u64 ^ 0xac70);
-    let wait = Duration::from_secs_f64(p.f64("target_wait_s"));
-    let max_lag = p.i64("max_target_lag_steps") as u32;
-    let latest = p.bool("act_on_latest_target");
+    let matching = Matching {
+        state_dim: d,
+        wait: Duration::from_secs_f64(p.f64("target_wait_s")),
+        max_lag: p.i64("max_target_lag_steps") as u32,
+        latest: p.bool("act_on_latest_target"),
+    };
     let mut asm = Assembler::default();
-    // States awaiting their target, the newest per episode, oldest first
-    // (a simulator running several lanes interleaves its episodes).
-    let mut pending: Vec<(State, Instant)> = Vec::new();
-    // The newest target of each recent episode.
-    let mut targets: VecDeque<Target> = VecDeque::new();
-    let keep_target = |targets: &mut VecDeque<Target>, t: Target| match targets
-        .iter_mut()
-        .find(|o| o.episode == t.episode)
-    {
-        Some(o) if o.step <= t.step => *o = t,
-        Some(_) => {}
-        None => {
-            if targets.len() == RECENT_EPISODES {
-                targets.pop_front();
-            }
-            targets.push_back(t);
-        }
-    };
-    let keep_state = |pending: &mut Vec<(State, Instant)>, s: State| {
-        // Episode 0: an idle robot (no goal), nothing to act on.
-        if s.episode == 0 {
-            health.count(Counter::IdleStates, 1);
-            return;
-        }
-        let before = pending.len();
-        pending.retain(|(o, _)| o.episode != s.episode);
-        health.count(Counter::StatesSkipped, (before - pending.len()) as u64);
-        pending.push((s, Instant::now()));
-    };
+    let mut w = Waiting::default();
     tracing::info!(target: "pqm", weights_version = model.version, state_dim = d, "serving actions");
     while node.running() {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         while let Ok(Some((t, _))) = target_sub.take() {
-            keep_target(&mut targets, t);
+            w.target(t);
         }
-        if pending.is_empty() {
+        if w.states.is_empty() {
             match take_timeout(&state_sub, Duration::from_millis(100)) {
-                Some(Ok((s, _))) => keep_state(&mut pending, s),
-                Some(Err(e)) => {
-                    health.warn(
-                        Counter::StatesUndecodable,
-                        format_args!("undecodable state: {e:?}"),
-                    );
-                }
+                Some(Ok((s, _))) => w.state(s, &health),
+                Some(Err(e)) => health.warn(
+                    Counter::StatesUndecodable,
+                    format_args!("undecodable state: {e:?}"),
+                ),
                 None => continue,
             }
         }
         // Only the newest state of an episode matters.
         while let Ok(Some((s, _))) = state_sub.take() {
-            keep_state(&mut pending, s);
+            w.state(s, &health);
         }
         let mut waiting = false;
         let mut i = 0;
-        while i < pending.len() {
-            let (state, since) = &pending[i];
+        while i < w.states.len() {
+            let (state, since) = &w.states[i];
             if let Err(e) = check_state(state, d) {
                 health.warn(Counter::StatesRejected, format_args!("{e}"));
-                pending.remove(i);
+                w.states.remove(i);
                 continue;
             }
-            let fits = |t: &Target, lag: u32| {
-                t.episode == state.episode
-                    && t.step <= state.step
-                    && state.step - t.step <= lag
-                    && t.target_state.len() == d
-                    && (state.desired_goal.is_empty() || t.goal == state.desired_goal)
-            };
-            let target = targets.iter().find(|t| t.episode == state.episode);
-            let chosen = match target {
-                Some(t) if fits(t, 0) => Some(t.clone()),
-                Some(t) if (latest || since.elapsed() >= wait) && fits(t, max_lag) => {
-                    Some(t.clone())
+            match matching.choose(state, *since, &w.targets) {
+                Choice::Act(t) => {
+                    let (state, _) = w.states.remove(i);
+                    let _ = action_pub.publish(act(&node, &model, &mut rng, &state, &t));
+                    health.count(Counter::Actions, 1);
                 }
-                _ => None,
-            };
-            let Some(t) = chosen else {
-                if since.elapsed() >= wait {
-                    health.count(Counter::StatesWithoutTarget, 1);
-                    pending.remove(i);
-                } else {
+                Choice::Wait => {
                     waiting = true;
                     i += 1;
                 }
-                continue;
-            };
-            let (state, _) = pending.remove(i);
-            let mut a = model.fast().act_toward(&state.observation, &t.target_state);
-            if state.explore {
-                let (re, ne) = (live_f64(&node, "random_eps"), live_f64(&node, "noise_eps"));
-                if rng.random_bool(re) {
-                    a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
-                } else if ne > 0.0 {
-                    let noise = rand_distr::Normal::new(0.0f32, ne as f32).expect("finite std");
-                    a.iter_mut()
-                        .for_each(|x| *x = (*x + rng.sample(noise)).clamp(-1.0, 1.0));
+                Choice::Drop => {
+                    health.count(Counter::StatesWithoutTarget, 1);
+                    w.states.remove(i);
                 }
             }
-            if !state.explore
-                && live_bool(&node, "hold_at_goal")
-                && at_goal(&state, live_f64(&node, "goal_tolerance_m"))
-            {
-                a = pqm_envs::fetch::hold_still(&a);
-                health.count(Counter::HeldAtGoal, 1);
-            }
-            debug_assert_eq!(a.len(), da);
-            let steps = model
-                .fast()
-                .estimate_action(&state.observation, &t.target_state, &a)[0];
-            // The state's stamp: the action answers that state.
-            let _ = action_pub.publish(Action {
-                header: Header::new(state.header.stamp.clone(), "world"),
-                episode: state.episode,
-                step: state.step,
-                action: a,
-                steps_to_go: steps,
-                weights_version: model.version,
-            });
-            health.count(Counter::Actions, 1);
         }
         // Wake for the awaited target, or another lane's state.
         if waiting {
             match take_either(&target_sub, &state_sub, Duration::from_millis(20)) {
-                Some(Either::First(Ok(t))) => keep_target(&mut targets, t),
-                Some(Either::Second(Ok(s))) => keep_state(&mut pending, s),
-                Some(Either::First(Err(e)) | Either::Second(Err(e))) => {
-                    health.warn(
-                        Counter::SamplesUndecodable,
-                        format_args!("undecodable sample: {e:?}"),
-                    );
-                }
+                Some(Either::First(Ok(t))) => w.target(t),
+                Some(Either::Second(Ok(s))) => w.state(s, &health),
+                Some(Either::First(Err(e)) | Either::Second(Err(e))) => health.warn(
+                    Counter::SamplesUndecodable,
+                    format_args!("undecodable sample: {e:?}"),
+                ),
                 None => {}
             }
         }

@@ -24,22 +24,25 @@
 //! out-of-order sequence numbers are dropped and counted, never trained
 //! on; gaps in a simulator's sequence numbers are counted as lost.
 
+mod online;
+
 use crate::counters::Counter;
 use crate::hold::{Hold, TestScore};
-use crate::model::{model_params, pqm_config, to_chunks, weights_bytes};
+use crate::model::{model_params, pqm_config, to_chunks};
 use crate::node::{take_timeout, Health, NodeSpec, RosNode};
 use crate::params::{ParamSpec, Range};
 use crate::topics;
-use crate::transitions::{check_batch, BadBatch, SeqBook};
+use crate::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
+use online::Online;
 use pqm_core::checkpoint::{
     load_tensors, load_tensors_with_metadata, save_tensors, save_tensors_with_metadata,
     write_atomic,
 };
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
-use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::replay::{ReplayBuffer, ReplayShape};
 use pqm_core::Agent;
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
@@ -50,7 +53,7 @@ use rand_chacha::ChaCha8Rng;
 use ros2_client::ParameterValue as V;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
@@ -418,6 +421,9 @@ fn new_task_learner(
         aimer,
         buffer: config.replay_buffer(shape, space.obs_indices()),
     };
+    // Only the new aimer trains: observing an episode updates its goal
+    // normaliser alone, a step moves its aimer alone, no target updates.
+    agent.freeze_metric()?;
     Ok((config, agent, vec![lane]))
 }
 
@@ -429,19 +435,20 @@ fn set_lr(config: &mut ContinuousTrainConfig, p: &crate::params::Params) {
     }
 }
 
-/// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
-pub fn run(mut node: RosNode) -> Result<()> {
-    let p = node.params.clone();
+/// The learner and replay a trainer starts with, from its parameters
+/// (`new_task`: a new aimer on a frozen metric; else every network), and
+/// the replay's episode shape.
+fn learner(p: &crate::params::Params) -> Result<(Trainer, ReplayShape)> {
     let env = p.str("env").to_string();
     let task = FetchTask::parse(&env)?;
     let seed = p.i64("seed") as u64;
     let mut config = ContinuousTrainConfig::fetch(&env, Algo::Pqm, seed, 0);
-    config.pqm = pqm_config(&p);
+    config.pqm = pqm_config(p);
     config.pqm.batch_size = p.i64("batch_size") as usize;
     config.buffer_size = p.i64("buffer_size") as usize;
     config.moved_share = p.f64("moved_share");
     config.moved_min_motion = p.f64("moved_min_motion") as f32;
-    set_lr(&mut config, &p);
+    set_lr(&mut config, p);
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
         action_dim: pqm_envs::fetch::ACTION_DIM,
@@ -452,7 +459,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let frozen_metric = !p.str("new_task").is_empty();
     let (config, agent, tasks) = if frozen_metric {
-        new_task_learner(&p, shape, &mut rng)?
+        new_task_learner(p, shape, &mut rng)?
     } else {
         let (agent, tasks) = all_task_learner(&config, task, shape, &mut rng)?;
         (config, agent, tasks)
@@ -461,8 +468,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         goal_dim: tasks[0].buffer.shape().goal_dim,
         ..shape
     };
-    let dir = PathBuf::from(p.str("checkpoint_dir"));
-    let mut t = Trainer {
+    let trainer = Trainer {
         config,
         frozen_metric,
         agent,
@@ -474,9 +480,17 @@ pub fn run(mut node: RosNode) -> Result<()> {
         // nodes serving it hold as version 1: its first weights are 2.
         version: u64::from(frozen_metric),
         seq: SeqBook::default(),
-        dir: dir.clone(),
+        dir: PathBuf::from(p.str("checkpoint_dir")),
         score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize),
     };
+    Ok((trainer, shape))
+}
+
+/// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
+pub fn run(mut node: RosNode) -> Result<()> {
+    let p = node.params.clone();
+    let (mut t, shape) = learner(&p)?;
+    let dir = t.dir.clone();
     if p.bool("resume") {
         if let Some(path) = t.resume(&dir)? {
             let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
@@ -486,19 +500,11 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
     let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
     let health = node.health.clone();
-    let per_episode = p.i64("opt_steps_per_episode") as u64;
-    let per_cycle = p.i64("episodes_per_cycle") as u64;
-    let publish_every = Duration::from_secs_f64(p.f64("publish_period_s"));
-    let checkpoint_every = Duration::from_secs_f64(p.f64("checkpoint_period_s"));
-    let (mut last_publish, mut last_checkpoint) = (Instant::now(), Instant::now());
-    let mut owed = 0u64;
-    let mut published_at = u64::MAX;
-    let envs: Vec<String> = t.tasks.iter().map(|r| r.env.clone()).collect();
-    let names: Vec<String> = t.tasks.iter().map(|r| r.task.clone()).collect();
-    tracing::info!(target: "pqm", envs = ?envs, tasks = ?names, frozen_metric, dir = %dir.display(), "training");
+    let mut online = Online::new(&p, &t, shape);
+    tracing::info!(target: "pqm", envs = ?online.envs, tasks = ?online.names, frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
-        let wait = if owed > 0 {
+        let wait = if online.owed > 0 {
             Duration::ZERO
         } else {
             Duration::from_millis(50)
@@ -506,99 +512,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let mut first = take_timeout(&trans_sub, wait);
         while let Some(r) = first.take().or_else(|| trans_sub.take().transpose()) {
             match r {
-                Ok((b, _)) => match (0..envs.len())
-                    .position(|k| envs[k] == b.env && names[k] == b.task)
-                    .ok_or_else(|| BadBatch::NoLane {
-                        seq: b.seq,
-                        sim: b.sim_id.clone(),
-                        env: b.env.clone(),
-                        task: b.task.clone(),
-                        trains: lanes_text(&envs, &names),
-                    })
-                    .and_then(|k| check_batch(&b, &envs[k], shape).map(|()| k))
-                {
-                    Err(e) => {
-                        health.warn(
-                            Counter::TransitionsRejected,
-                            format_args!("transitions dropped: {e}"),
-                        );
-                    }
-                    Ok(_) if !t.seq.accept(&b.sim_id, b.seq, b.episode) => {
-                        tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
-                    }
-                    Ok(_) if b.test => {
-                        health.count(Counter::TestEpisodesReceived, 1);
-                        if let Some(hold) = t.score.record(b.weights_version, b.success) {
-                            hold_weights(&mut t, &hold, &weights_pub, node.now())?;
-                            owed = 0;
-                            published_at = t.opt_steps;
-                        }
-                    }
-                    Ok(k) => {
-                        let ep = Episode {
-                            states: b.states,
-                            actions: b.actions,
-                            goal: b.goal,
-                        };
-                        t.tasks[k].buffer.push(&ep);
-                        t.episodes += 1;
-                        // Held weights stay as tested: normalisers and
-                        // targets included.
-                        if t.score.held().is_none() {
-                            let aimer = t.tasks[k].aimer;
-                            if t.frozen_metric {
-                                t.agent.observe_goals(aimer, &ep)?;
-                            } else {
-                                t.agent.observe_task(0, &ep);
-                            }
-                            owed += per_episode;
-                            if t.episodes.is_multiple_of(per_cycle) && !t.frozen_metric {
-                                t.agent.update_targets()?;
-                            }
-                        }
-                    }
-                },
-                Err(e) => {
-                    health.warn(
-                        Counter::TransitionsUndecodable,
-                        format_args!("undecodable transitions: {e:?}"),
-                    );
-                }
+                Ok((b, _)) => online.receive(&mut t, b, &weights_pub, &node)?,
+                Err(e) => health.warn(
+                    Counter::TransitionsUndecodable,
+                    format_args!("undecodable transitions: {e:?}"),
+                ),
             }
         }
-        // A slice of training, so new transitions are taken up promptly.
-        let slice = owed.min(10);
-        for _ in 0..slice {
-            // Round the tasks that have episodes.
-            let ready: Vec<usize> = (0..t.tasks.len())
-                .filter(|&k| t.tasks[k].buffer.episodes() > 0)
-                .collect();
-            let Some(&k) = ready.get(t.opt_steps as usize % ready.len().max(1)) else {
-                break;
-            };
-            let (aimer, buffer) = (t.tasks[k].aimer, &t.tasks[k].buffer);
-            if t.frozen_metric {
-                t.agent.train_aimer_step(aimer, buffer, &mut t.rng)?;
-            } else {
-                t.agent.train_task_step(aimer, buffer, &mut t.rng)?;
-            }
-            t.opt_steps += 1;
-        }
-        owed -= slice;
-        if t.opt_steps != published_at && last_publish.elapsed() >= publish_every && t.episodes > 0
-        {
-            t.version += 1;
-            let bytes = weights_bytes(&t.agent)?;
-            publish_weights(&weights_pub, t.version, &bytes, node.now())?;
-            tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
-            t.score.published(t.version, bytes);
-            published_at = t.opt_steps;
-            last_publish = Instant::now();
-        }
-        if last_checkpoint.elapsed() >= checkpoint_every && t.episodes > 0 {
-            t.save()?;
-            last_checkpoint = Instant::now();
-        }
+        online.train(&mut t)?;
+        online.publish_and_save(&mut t, &weights_pub, &node)?;
         report(&health, &t);
     }
     if t.episodes > 0 {
