@@ -18,7 +18,7 @@ use anyhow::Result;
 use pqm_msgs::msg::{Goal, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::visualization_msgs::MarkerArray;
-use ros2_client::{ParameterValue as V, Publisher};
+use ros2_client::{ParameterValue as V, Publisher, Subscription};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -217,6 +217,39 @@ fn newest_states(
     latest
 }
 
+/// The states that arrived (all of them once one did) and whether a new
+/// goal came, waiting briefly for whichever comes first (2 ms while a goal
+/// is fresh or states wait for theirs, else 50 ms).
+fn gather(
+    state_sub: &Subscription<State>,
+    goal_sub: &Subscription<Goal>,
+    goals: &mut Goals,
+    policy: &GoalPolicy,
+    health: &Health,
+    states_waiting: bool,
+) -> (Vec<State>, bool) {
+    let mut fresh = goals.take(goal_sub, policy, health);
+    let wait = Duration::from_millis(if fresh || states_waiting { 2 } else { 50 });
+    let mut states: Vec<State> = Vec::new();
+    match take_either(state_sub, goal_sub, wait) {
+        Some(Either::First(Ok(s))) => states.push(s),
+        Some(Either::First(Err(e))) => health.warn(
+            Counter::StatesUndecodable,
+            format_args!("undecodable state: {e:?}"),
+        ),
+        Some(Either::Second(g)) => fresh |= goals.judge(g, policy, health),
+        None => {}
+    }
+    if !states.is_empty() {
+        while let Ok(Some((s, _))) = state_sub.take() {
+            states.push(s);
+        }
+    }
+    // Goals may have arrived while waiting for the states.
+    fresh |= goals.take(goal_sub, policy, health);
+    (states, fresh)
+}
+
 /// Runs the node until SIGINT/SIGTERM.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
@@ -243,26 +276,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
     tracing::info!(target: "pqm", task = %aimer.task_name, weights_version = model.version, "aiming");
     while node.running() {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
-        let mut fresh = goals.take(&goal_sub, &policy, &health);
-        // Wake for whichever comes first: a goal or a state.
-        let wait = Duration::from_millis(if fresh || !waiting.is_empty() { 2 } else { 50 });
-        let mut states: Vec<State> = Vec::new();
-        match take_either(&state_sub, &goal_sub, wait) {
-            Some(Either::First(Ok(s))) => states.push(s),
-            Some(Either::First(Err(e))) => health.warn(
-                Counter::StatesUndecodable,
-                format_args!("undecodable state: {e:?}"),
-            ),
-            Some(Either::Second(g)) => fresh |= goals.judge(g, &policy, &health),
-            None => {}
-        }
-        if !states.is_empty() {
-            while let Ok(Some((s, _))) = state_sub.take() {
-                states.push(s);
-            }
-        }
-        // Goals may have arrived while waiting for the states.
-        fresh |= goals.take(&goal_sub, &policy, &health);
+        let (states, fresh) = gather(
+            &state_sub,
+            &goal_sub,
+            &mut goals,
+            &policy,
+            &health,
+            !waiting.is_empty(),
+        );
         // Whether the newest state was answered in this round.
         let mut answered_newest = false;
         for s in newest_states(states, d, &mut waiting, &health) {

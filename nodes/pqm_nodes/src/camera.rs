@@ -52,6 +52,41 @@ pub struct Camera {
     health: Arc<Health>,
 }
 
+/// Draws every shot offered and publishes it with its camera info (the
+/// camera thread's loop, until the camera is dropped).
+fn publish_frames(
+    renderer: &mut FetchRenderer,
+    inbox: std::sync::mpsc::Receiver<Shot>,
+    image_pub: &ros2_client::Publisher<Image>,
+    info_pub: &ros2_client::Publisher<CameraInfo>,
+    (width, height): (u32, u32),
+    health: &Health,
+) {
+    for shot in inbox {
+        match renderer.render(&shot.state, None) {
+            Ok(frame) => {
+                let header = Header::new(shot.stamp, FRAME_ID);
+                let info = camera_info(header.clone(), width, height, renderer.intrinsics());
+                let _ = image_pub.publish(Image {
+                    header,
+                    height,
+                    width,
+                    encoding: "rgb8".into(),
+                    is_bigendian: 0,
+                    step: width * 3,
+                    data: frame.rgb,
+                });
+                let _ = info_pub.publish(info);
+                health.count(Counter::CameraFrames, 1);
+            }
+            Err(e) => health.warn(
+                Counter::CameraErrors,
+                format_args!("camera frame not drawn: {e}"),
+            ),
+        }
+    }
+}
+
 impl Camera {
     /// Starts the camera thread if `camera_hz` > 0: the renderer is made
     /// there (its OpenGL context belongs to that thread), and a failure to
@@ -102,30 +137,14 @@ impl Camera {
                         return;
                     }
                 };
-                for shot in inbox {
-                    match renderer.render(&shot.state, None) {
-                        Ok(frame) => {
-                            let header = Header::new(shot.stamp, FRAME_ID);
-                            let info =
-                                camera_info(header.clone(), width, height, renderer.intrinsics());
-                            let _ = image_pub.publish(Image {
-                                header,
-                                height,
-                                width,
-                                encoding: "rgb8".into(),
-                                is_bigendian: 0,
-                                step: width * 3,
-                                data: frame.rgb,
-                            });
-                            let _ = info_pub.publish(info);
-                            thread_health.count(Counter::CameraFrames, 1);
-                        }
-                        Err(e) => thread_health.warn(
-                            Counter::CameraErrors,
-                            format_args!("camera frame not drawn: {e}"),
-                        ),
-                    }
-                }
+                publish_frames(
+                    &mut renderer,
+                    inbox,
+                    &image_pub,
+                    &info_pub,
+                    (width, height),
+                    &thread_health,
+                );
             })?;
         match ready.recv() {
             Ok(Ok(())) => {}

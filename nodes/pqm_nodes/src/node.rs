@@ -140,6 +140,90 @@ fn context_options(domain_id: u16, security: &Security) -> ContextOptions {
     }
 }
 
+/// The DDS domain `domain_id`, with DDS Security as the `ROS_SECURITY_*`
+/// settings and the enclave say (a Permissive fallback is warned about).
+fn join_domain(
+    domain_id: u16,
+    security_env: &SecurityEnv,
+    enclave: Option<&str>,
+    fqn: &str,
+) -> Result<Context> {
+    let (security, warning) =
+        Security::resolve(security_env, enclave, fqn).with_context(|| fqn.to_string())?;
+    if let Some(w) = warning {
+        tracing::warn!(target: "pqm", "{w}");
+    }
+    let context = Context::with_options(context_options(domain_id, &security)).map_err(|e| {
+        anyhow!(
+            "cannot join DDS domain {domain_id}{}: {e:?}",
+            security.describe()
+        )
+    })?;
+    if let Security::On { enclave, .. } = &security {
+        tracing::info!(target: "pqm", enclave, "DDS Security on");
+    }
+    Ok(context)
+}
+
+/// The node's options: every declared parameter with its value, served
+/// in `service_mapping`'s layout, checked on every change (read-only ones
+/// refused once the returned flag says the node has started). The one
+/// `/rosout` writer is the suite's own ([`spin_and_log`]), so that
+/// `tracing` events reach it with their source.
+fn node_options(
+    spec: &NodeSpec,
+    params: &Params,
+    service_mapping: ServiceMapping,
+) -> (NodeOptions, Arc<AtomicBool>) {
+    let mut options = NodeOptions::new()
+        .enable_rosout(false)
+        .start_parameter_services(true)
+        .parameter_service_mapping(service_mapping);
+    for (k, v) in params.values() {
+        options = options.declare_parameter(k, v.clone());
+    }
+    let specs = spec.all_params();
+    // Declaring runs the validator too: read-only applies once started.
+    let started = Arc::new(AtomicBool::new(false));
+    let started_v = Arc::clone(&started);
+    options = options.parameter_validator(Box::new(move |name, value| {
+        let Some(s) = specs.iter().find(|s| s.name == name) else {
+            return Err(format!("no parameter `{name}`"));
+        };
+        if s.read_only && started_v.load(Ordering::Relaxed) {
+            return Err(format!("parameter `{name}` is read-only"));
+        }
+        s.check(value).map_err(|e| e.to_string())
+    }));
+    (options, started)
+}
+
+/// Starts the node's spinner thread (parameter services, `/clock`) and its
+/// `/rosout` writer.
+fn spin_and_log(node: &mut Node, context: &Context, fqn: &str) -> Result<()> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow!("cannot start the spinner of {fqn}: {e:?}"))?;
+    std::thread::Builder::new()
+        .name("ros-spinner".into())
+        .spawn(move || {
+            let _ = smol::block_on(spinner.spin());
+        })
+        .context("spinner thread")?;
+    let rosout = node
+        .create_publisher::<ros2_client::Log>(
+            &context.get_rosout_topic(),
+            Some(topics::latched(1000)),
+        )
+        .map_err(|e| anyhow!("cannot create the /rosout writer: {e:?}"))?;
+    let _ = ROSOUT.set((
+        Mutex::new(rosout),
+        fqn.trim_start_matches('/').replace('/', "."),
+        node.time_source(),
+    ));
+    Ok(())
+}
+
 impl RosNode {
     /// Starts a node from the process's command line; `--help` prints the
     /// node's parameters and topics and exits.
@@ -207,69 +291,17 @@ impl RosNode {
             Some(d) => d,
             None => domain_id_from_env()?,
         };
-        let (security, warning) = Security::resolve(security_env, ros.enclave.as_deref(), &fqn)
-            .with_context(|| fqn.clone())?;
-        if let Some(w) = warning {
-            tracing::warn!(target: "pqm", "{w}");
-        }
-        let context =
-            Context::with_options(context_options(domain_id, &security)).map_err(|e| {
-                anyhow!(
-                    "cannot join DDS domain {domain_id}{}: {e:?}",
-                    security.describe()
-                )
-            })?;
-        if let Security::On { enclave, .. } = &security {
-            tracing::info!(target: "pqm", enclave, "DDS Security on");
-        }
-        // The one `/rosout` writer is the suite's own (below), so that
-        // `tracing` events reach it with their source.
+        let context = join_domain(domain_id, security_env, ros.enclave.as_deref(), &fqn)?;
         let service_mapping =
             parameter_service_mapping(std::env::var("RMW_IMPLEMENTATION").ok().as_deref());
-        let mut options = NodeOptions::new()
-            .enable_rosout(false)
-            .start_parameter_services(true)
-            .parameter_service_mapping(service_mapping);
-        for (k, v) in params.values() {
-            options = options.declare_parameter(k, v.clone());
-        }
-        let specs = spec.all_params();
-        // Declaring runs the validator too: read-only applies once started.
-        let started = Arc::new(AtomicBool::new(false));
-        let started_v = Arc::clone(&started);
-        options = options.parameter_validator(Box::new(move |name, value| {
-            let Some(s) = specs.iter().find(|s| s.name == name) else {
-                return Err(format!("no parameter `{name}`"));
-            };
-            if s.read_only && started_v.load(Ordering::Relaxed) {
-                return Err(format!("parameter `{name}` is read-only"));
-            }
-            s.check(value).map_err(|e| e.to_string())
-        }));
+        let (options, started) = node_options(spec, &params, service_mapping);
         let node_name =
             NodeName::new(&namespace, &name).map_err(|e| anyhow!("node name {fqn}: {e:?}"))?;
         let mut node = context
             .new_node(node_name, options)
             .map_err(|e| anyhow!("cannot create node {fqn}: {e:?}"))?;
         started.store(true, Ordering::Relaxed);
-        let spinner = node
-            .spinner()
-            .map_err(|e| anyhow!("cannot start the spinner of {fqn}: {e:?}"))?;
-        std::thread::Builder::new()
-            .name("ros-spinner".into())
-            .spawn(move || {
-                let _ = smol::block_on(spinner.spin());
-            })
-            .context("spinner thread")?;
-        let rosout_qos = topics::latched(1000);
-        let rosout = node
-            .create_publisher::<ros2_client::Log>(&context.get_rosout_topic(), Some(rosout_qos))
-            .map_err(|e| anyhow!("cannot create the /rosout writer: {e:?}"))?;
-        let _ = ROSOUT.set((
-            Mutex::new(rosout),
-            fqn.trim_start_matches('/').replace('/', "."),
-            node.time_source(),
-        ));
+        spin_and_log(&mut node, &context, &fqn)?;
         let shutdown = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;

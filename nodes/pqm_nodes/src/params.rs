@@ -76,6 +76,24 @@ impl ParamSpec {
         }
     }
 
+    /// A YAML value (shown as `shown`) as this parameter's type, checked;
+    /// the error says it came from `origin`.
+    fn typed(
+        &self,
+        yaml: &Value,
+        shown: String,
+        origin: &str,
+    ) -> Result<ParameterValue, ParamError> {
+        from_yaml(yaml, &self.default)
+            .ok_or_else(|| ParamError::WrongType {
+                name: self.name.into(),
+                value: shown,
+                expected: self.allowed(),
+            })
+            .and_then(|v| self.check(&v).map(|()| v))
+            .map_err(|e| e.from(origin))
+    }
+
     /// Checks a value's type and range; the error names the parameter.
     pub fn check(&self, value: &ParameterValue) -> Result<(), ParamError> {
         let bad = || {
@@ -301,14 +319,7 @@ impl Params {
                     ));
                     continue;
                 };
-                let v = from_yaml(&value, &spec.default)
-                    .ok_or_else(|| ParamError::WrongType {
-                        name: name.clone(),
-                        value: show_yaml(&value),
-                        expected: spec.allowed(),
-                    })
-                    .and_then(|v| spec.check(&v).map(|()| v))
-                    .map_err(|e| e.from(&origin))?;
+                let v = spec.typed(&value, show_yaml(&value), &origin)?;
                 values.insert(spec.name, v);
                 from.insert(spec.name, origin);
             }
@@ -330,14 +341,7 @@ impl Params {
                 (ParameterValue::String(_), v) if !v.is_string() => Value::String(text.clone()),
                 _ => yaml,
             };
-            let v = from_yaml(&yaml, &spec.default)
-                .ok_or_else(|| ParamError::WrongType {
-                    name: name.clone(),
-                    value: text.clone(),
-                    expected: spec.allowed(),
-                })
-                .and_then(|v| spec.check(&v).map(|()| v))
-                .map_err(|e| e.from(&origin))?;
+            let v = spec.typed(&yaml, text.clone(), &origin)?;
             values.insert(spec.name, v);
             from.insert(spec.name, "-p".to_string());
         }

@@ -49,53 +49,8 @@ pub(super) fn run_lanes(
         }));
     }
     while node.running() && lanes.iter().any(Option::is_some) {
-        // The lane an action arrived for, and the action.
-        let mut due: Vec<(usize, Vec<f32>)> = Vec::new();
-        let oldest = lanes
-            .iter()
-            .flatten()
-            .map(|l| l.published_at)
-            .min()
-            .expect("a lane is running");
-        let wait = (oldest + timeout)
-            .saturating_duration_since(Instant::now())
-            .min(Duration::from_millis(100));
-        match take_timeout(action_sub, wait) {
-            Some(Ok((a, _))) => {
-                let lane = lanes.iter().position(|l| {
-                    l.as_ref()
-                        .is_some_and(|l| l.ep.id == a.episode && l.ep.step == a.step)
-                });
-                match lane {
-                    Some(i) => {
-                        let l = lanes[i].as_ref().expect("lane");
-                        if let Some(v) = check_action(&a, &l.ep, &sim.health) {
-                            sim.record_latency(l.published_at.elapsed(), l.ep.step);
-                            sim.controlled();
-                            due.push((i, v));
-                        }
-                    }
-                    None => sim.health.count(Counter::ActionsStale, 1),
-                }
-            }
-            Some(Err(e)) => sim.health.warn(
-                Counter::ActionsUndecodable,
-                format_args!("undecodable action: {e:?}"),
-            ),
-            None => {}
-        }
-        for (i, slot) in lanes.iter().enumerate() {
-            if let Some(l) = slot {
-                if l.published_at.elapsed() >= timeout && !due.iter().any(|(j, _)| *j == i) {
-                    sim.health.count(Counter::ActionTimeouts, 1);
-                    tracing::warn!(target: "pqm", episode = l.ep.id, step = l.ep.step, "no action within {:.2} s: applying zero", timeout.as_secs_f64());
-                    sim.holding = true;
-                    sim.health
-                        .status(level::WARN, "holding: no action from pqm_node");
-                    due.push((i, vec![0.0; ACTION_DIM]));
-                }
-            }
-        }
+        let mut due = arrived(sim, &lanes, action_sub, timeout);
+        timed_out(sim, &lanes, timeout, &mut due);
         for (i, action) in due {
             let slot = &mut lanes[i];
             let l = slot.as_mut().expect("lane");
@@ -117,4 +72,70 @@ pub(super) fn run_lanes(
         }
     }
     Ok(())
+}
+
+/// The lane an action arrived for within the wait, and the action
+/// (checked; stale and undecodable ones counted).
+fn arrived(
+    sim: &mut Sim,
+    lanes: &[Option<Lane>],
+    action_sub: &ros2_client::Subscription<Action>,
+    timeout: Duration,
+) -> Vec<(usize, Vec<f32>)> {
+    let mut due = Vec::new();
+    let oldest = lanes
+        .iter()
+        .flatten()
+        .map(|l| l.published_at)
+        .min()
+        .expect("a lane is running");
+    let wait = (oldest + timeout)
+        .saturating_duration_since(Instant::now())
+        .min(Duration::from_millis(100));
+    match take_timeout(action_sub, wait) {
+        Some(Ok((a, _))) => {
+            let lane = lanes.iter().position(|l| {
+                l.as_ref()
+                    .is_some_and(|l| l.ep.id == a.episode && l.ep.step == a.step)
+            });
+            match lane {
+                Some(i) => {
+                    let l = lanes[i].as_ref().expect("lane");
+                    if let Some(v) = check_action(&a, &l.ep, &sim.health) {
+                        sim.record_latency(l.published_at.elapsed(), l.ep.step);
+                        sim.controlled();
+                        due.push((i, v));
+                    }
+                }
+                None => sim.health.count(Counter::ActionsStale, 1),
+            }
+        }
+        Some(Err(e)) => sim.health.warn(
+            Counter::ActionsUndecodable,
+            format_args!("undecodable action: {e:?}"),
+        ),
+        None => {}
+    }
+    due
+}
+
+/// The lanes whose action did not come within `timeout` apply zero.
+fn timed_out(
+    sim: &mut Sim,
+    lanes: &[Option<Lane>],
+    timeout: Duration,
+    due: &mut Vec<(usize, Vec<f32>)>,
+) {
+    for (i, slot) in lanes.iter().enumerate() {
+        if let Some(l) = slot {
+            if l.published_at.elapsed() >= timeout && !due.iter().any(|(j, _)| *j == i) {
+                sim.health.count(Counter::ActionTimeouts, 1);
+                tracing::warn!(target: "pqm", episode = l.ep.id, step = l.ep.step, "no action within {:.2} s: applying zero", timeout.as_secs_f64());
+                sim.holding = true;
+                sim.health
+                    .status(level::WARN, "holding: no action from pqm_node");
+                due.push((i, vec![0.0; ACTION_DIM]));
+            }
+        }
+    }
 }
