@@ -15,7 +15,7 @@ mod ros;
 mod study;
 mod train;
 mod train_args;
-mod train_fetch;
+mod train_jobs;
 
 use clap::{Parser, Subcommand};
 

@@ -56,11 +56,9 @@ fn job(args: &StudyArgs, name: &str, algo: Algo, task: &str, transfer: bool, see
     if transfer {
         config.transfer_from = Some(run_dir(&args.out, "pqm-last", seed));
     }
-    Job {
-        config,
-        out: run_dir(&args.out, name, seed),
-        label: format!("{name}-seed{seed}"),
-    }
+    let mut job = Job::bitflip(config, run_dir(&args.out, name, seed), 50);
+    job.label = format!("{name}-seed{seed}");
+    job
 }
 
 fn run_dir(out: &Path, variant: &str, seed: u64) -> PathBuf {
@@ -102,7 +100,7 @@ pub fn run(args: StudyArgs) -> Result<()> {
     let workers = args.jobs.unwrap_or_else(|| default_workers(phase1.len()));
     let mut results: Vec<(Job, Vec<EpochRecord>)> = Vec::new();
     for phase in [phase1, phase2] {
-        for (job, r) in phase.iter().zip(train_many(&phase, workers, 50)) {
+        for (job, r) in phase.iter().zip(train_many(&phase, workers)) {
             let records = r.with_context(|| format!("run {} failed", job.label))?;
             results.push((job.clone(), records));
         }

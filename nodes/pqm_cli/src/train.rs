@@ -1,21 +1,227 @@
-//! `pqm train`: one run per seed, side by side on the available cores.
+//! `pqm train`: one run per seed, side by side on the available cores,
+//! every run — bit-flip or Fetch, new or resumed — through one epoch
+//! driver ([`train_one`]) over the core's one training loop.
 
 use crate::plot;
 pub use crate::train_args::{AlgoArg, TrainArgs};
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
+use pqm_core::continuous::trainer::{EnvFactory, TaskRecord};
+use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, ResumeOverrides};
 use pqm_core::curve::{write_csv, EpochRecord};
-use pqm_core::{BitFlipTrainer, EnvSpec, TrainConfig};
+use pqm_core::{BitFlipTrainer, TrainConfig};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-#[derive(Debug, Clone)]
+/// A run in progress, of either environment family: what the epoch
+/// driver needs of it.
+pub trait EpochRun {
+    fn run_epoch(&mut self) -> pqm_core::Result<EpochRecord>;
+    /// Epochs completed.
+    fn epoch(&self) -> usize;
+    /// Epochs the run is to have.
+    fn planned(&self) -> usize;
+    fn records(&self) -> &[EpochRecord];
+    /// Per task, its success after each epoch (runs of several tasks).
+    fn task_records(&self) -> &[TaskRecord] {
+        &[]
+    }
+    fn save(&self, out: &Path) -> pqm_core::Result<()>;
+    /// The closing line's figures after the run's `label`.
+    fn summary(&self, last: &EpochRecord) -> String;
+    /// Whether each epoch is logged (Fetch epochs take minutes).
+    fn logs_epochs(&self) -> bool {
+        false
+    }
+}
+
+impl EpochRun for BitFlipTrainer {
+    fn run_epoch(&mut self) -> pqm_core::Result<EpochRecord> {
+        BitFlipTrainer::run_epoch(self)
+    }
+    fn epoch(&self) -> usize {
+        BitFlipTrainer::epoch(self)
+    }
+    fn planned(&self) -> usize {
+        self.config().epochs
+    }
+    fn records(&self) -> &[EpochRecord] {
+        BitFlipTrainer::records(self)
+    }
+    fn save(&self, out: &Path) -> pqm_core::Result<()> {
+        BitFlipTrainer::save(self, out)
+    }
+    fn summary(&self, last: &EpochRecord) -> String {
+        format!(
+            "final success_rate={:.3} median_time_to_goal={:.1} wall_s={:.1}",
+            last.success_rate, last.median_time_to_goal, last.wall_s
+        )
+    }
+}
+
+impl EpochRun for ContinuousTrainer {
+    fn run_epoch(&mut self) -> pqm_core::Result<EpochRecord> {
+        ContinuousTrainer::run_epoch(self)
+    }
+    fn epoch(&self) -> usize {
+        ContinuousTrainer::epoch(self)
+    }
+    fn planned(&self) -> usize {
+        self.config().epochs
+    }
+    fn records(&self) -> &[EpochRecord] {
+        ContinuousTrainer::records(self)
+    }
+    fn task_records(&self) -> &[TaskRecord] {
+        ContinuousTrainer::task_records(self)
+    }
+    fn save(&self, out: &Path) -> pqm_core::Result<()> {
+        ContinuousTrainer::save(self, out)
+    }
+    fn summary(&self, last: &EpochRecord) -> String {
+        let (env_steps, opt_steps) = self.steps();
+        format!(
+            "final success_rate={:.3} median_time_to_goal={:.1} env_steps={env_steps} opt_steps={opt_steps} wall_s={:.1} dropped_episodes={}",
+            last.success_rate,
+            last.median_time_to_goal,
+            last.wall_s,
+            self.dropped_episodes()
+        )
+    }
+    fn logs_epochs(&self) -> bool {
+        true
+    }
+}
+
+/// What the Fetch runs of one command line share: how their environments
+/// are made and where their networks train.
+pub struct FetchContext {
+    pub factory: EnvFactory,
+    pub device: candle_core::Device,
+}
+
+/// How a run starts.
+#[derive(Clone)]
+pub enum Start {
+    BitFlip(Box<TrainConfig>),
+    /// A new Fetch run, maybe from another run's metric (and aimers).
+    New {
+        config: Box<ContinuousTrainConfig>,
+        transfer: Option<PathBuf>,
+        aimer_from: Vec<(String, String)>,
+    },
+    /// A Fetch run folder continued.
+    Resume(ResumeOverrides),
+}
+
+/// One run to train: how it starts, its output folder and name.
+#[derive(Clone)]
 pub struct Job {
-    pub config: TrainConfig,
-    pub out: PathBuf,
     pub label: String,
+    pub out: PathBuf,
+    pub start: Start,
+    /// Epochs planned, for the progress bar (a resumed run: from its folder).
+    pub epochs: usize,
+    /// Every this many epochs (and at the end) the checkpoint is written.
+    pub checkpoint_every: usize,
+    fetch: Option<Arc<FetchContext>>,
+}
+
+impl Job {
+    /// A bit-flip run of `config` into `out`.
+    pub fn bitflip(config: TrainConfig, out: PathBuf, checkpoint_every: usize) -> Self {
+        Self {
+            label: format!(
+                "{}-{}-seed{}",
+                config.algo.name(),
+                config.env.task,
+                config.seed
+            ),
+            epochs: config.epochs,
+            out,
+            start: Start::BitFlip(Box::new(config)),
+            checkpoint_every,
+            fetch: None,
+        }
+    }
+
+    /// A Fetch run (new or resumed), checkpointed with its resume state
+    /// every epoch.
+    pub fn fetch(label: String, out: PathBuf, start: Start, ctx: Arc<FetchContext>) -> Self {
+        let epochs = match &start {
+            Start::New { config, .. } => config.epochs,
+            Start::Resume(o) => o.epochs.unwrap_or(0),
+            Start::BitFlip(c) => c.epochs,
+        };
+        Self {
+            label,
+            out,
+            start,
+            epochs,
+            checkpoint_every: 1,
+            fetch: Some(ctx),
+        }
+    }
+
+    /// The run, started or continued.
+    fn open(&self) -> Result<Box<dyn EpochRun>> {
+        let fetch = || self.fetch.as_ref().expect("a Fetch job has its context");
+        Ok(match &self.start {
+            Start::BitFlip(config) => Box::new(
+                BitFlipTrainer::new((**config).clone(), &candle_core::Device::Cpu)
+                    .with_context(|| format!("cannot start run {}", self.label))?,
+            ),
+            Start::New {
+                config,
+                transfer,
+                aimer_from,
+            } => {
+                let ctx = fetch();
+                let mut t = ContinuousTrainer::new((**config).clone(), &ctx.factory, &ctx.device)?;
+                if let Some(source) = transfer {
+                    t.transfer_with_aimers(source, aimer_from)
+                        .with_context(|| format!("--transfer-from {}", source.display()))?;
+                    tracing::info!(run = %self.label, from = %source.display(), "metric and actor transferred");
+                }
+                Box::new(t)
+            }
+            Start::Resume(overrides) => Box::new(self.resume(overrides, fetch())?),
+        })
+    }
+
+    fn resume(&self, overrides: &ResumeOverrides, ctx: &FetchContext) -> Result<ContinuousTrainer> {
+        let t = ContinuousTrainer::resume(&self.out, overrides.clone(), &ctx.factory, &ctx.device)
+            .with_context(|| format!("cannot resume {}", self.out.display()))?;
+        if let Some(lr) = overrides.lr {
+            tracing::info!(run = %self.label, from_epoch = t.epoch() + 1, lr, "learning rate stepped");
+        }
+        if let Some(turns) = t.config().task_turns.last() {
+            tracing::info!(run = %self.label, from_epoch = turns.from_epoch, turns = ?turns.turns, "optimisation turns per task");
+        }
+        Ok(t)
+    }
+}
+
+/// The mean curve of several seeds' runs: `root/curve_mean.csv` and
+/// `root/curve.png`.
+pub struct MeanPlot {
+    pub root: PathBuf,
+    pub title: String,
+    pub label: String,
+}
+
+impl MeanPlot {
+    fn write(self, curves: Vec<Vec<EpochRecord>>) -> Result<()> {
+        plot::write_mean_csv(&self.root.join("curve_mean.csv"), &curves)?;
+        plot::band_curves(
+            &self.root.join("curve.png"),
+            &self.title,
+            &[(self.label, curves)],
+        )?;
+        println!("mean curve: {}", self.root.join("curve.png").display());
+        Ok(())
+    }
 }
 
 /// A progress bar (hidden when stdout is not a terminal).
@@ -27,47 +233,82 @@ pub fn progress_group() -> MultiProgress {
     }
 }
 
-/// Trains one run, writing curve.csv, curve.png and model/ under `job.out`.
-pub fn train_one(
-    job: &Job,
-    bar: &ProgressBar,
-    checkpoint_every: usize,
-) -> Result<Vec<EpochRecord>> {
-    let device = candle_core::Device::Cpu;
-    let mut trainer = BitFlipTrainer::new(job.config.clone(), &device)
-        .with_context(|| format!("cannot start run {}", job.label))?;
+/// Trains (or continues) one run to its planned epochs: the curve
+/// (`curve.csv`, and `task_curve.csv` of several tasks) and the checkpoint
+/// are written every `checkpoint_every` epochs and at the end, so a run cut
+/// short keeps its partial curve; then `curve.png` and the closing line.
+pub fn train_one(job: &Job, bar: &ProgressBar) -> Result<Vec<EpochRecord>> {
+    let mut run = job.open()?;
     std::fs::create_dir_all(&job.out)
         .with_context(|| format!("cannot create {}", job.out.display()))?;
-    let mut records = Vec::with_capacity(job.config.epochs);
-    for epoch in 1..=job.config.epochs {
-        let rec = trainer.run_epoch()?;
+    let planned = run.planned();
+    bar.set_length(planned as u64);
+    bar.set_position(run.epoch() as u64);
+    if run.epoch() > 0 {
+        tracing::info!(run = %job.label, epoch = run.epoch(), planned, "resumed");
+    }
+    while run.epoch() < planned {
+        let rec = run.run_epoch()?;
+        if run.logs_epochs() {
+            tracing::info!(run = %job.label, epoch = rec.epoch, success = rec.success_rate, time_to_goal = rec.median_time_to_goal, wall_s = format!("{:.1}", rec.wall_s), "epoch");
+        }
         bar.set_message(format!(
             "{} success {:.2} time-to-goal {:.1}",
             job.label, rec.success_rate, rec.median_time_to_goal
         ));
         bar.inc(1);
-        records.push(rec);
-        if epoch % checkpoint_every.max(1) == 0 || epoch == job.config.epochs {
-            trainer.save(&job.out)?;
-            write_csv(&job.out.join("curve.csv"), &records)?;
+        if rec.epoch % job.checkpoint_every.max(1) == 0 || rec.epoch == planned {
+            write_curves(job, run.as_ref())?;
+            run.save(&job.out)?;
         }
     }
+    let records = run.records().to_vec();
     plot::single_curve(&job.out.join("curve.png"), &job.label, &records)?;
+    if let Some(last) = records.last() {
+        println!(
+            "{}: {} -> {}",
+            job.label,
+            run.summary(last),
+            job.out.display()
+        );
+    }
     Ok(records)
 }
 
+/// `curve.csv`, and of several tasks `task_curve.csv` (with a log line of
+/// the latest epoch's success per task).
+fn write_curves(job: &Job, run: &dyn EpochRun) -> Result<()> {
+    write_csv(&job.out.join("curve.csv"), run.records())?;
+    let tasks = run.task_records();
+    if tasks.is_empty() {
+        return Ok(());
+    }
+    let mut s = String::from("epoch,task,success_rate,median_time_to_goal\n");
+    for r in tasks {
+        s.push_str(&format!(
+            "{},{},{:.4},{:.2}\n",
+            r.epoch, r.task, r.success_rate, r.median_time_to_goal
+        ));
+    }
+    pqm_core::checkpoint::write_atomic(&job.out.join("task_curve.csv"), s.as_bytes())?;
+    let epoch = run.epoch();
+    let last: Vec<String> = tasks
+        .iter()
+        .filter(|t| t.epoch == epoch)
+        .map(|t| format!("{} {:.2}", t.task, t.success_rate))
+        .collect();
+    tracing::info!(run = %job.label, epoch, tasks = %last.join(", "), "task success");
+    Ok(())
+}
+
 /// Trains `jobs` with `workers` at a time; results are in job order.
-pub fn train_many(
-    jobs: &[Job],
-    workers: usize,
-    checkpoint_every: usize,
-) -> Vec<Result<Vec<EpochRecord>>> {
+pub fn train_many(jobs: &[Job], workers: usize) -> Vec<Result<Vec<EpochRecord>>> {
     in_parallel(
         jobs,
         workers,
-        |job| job.config.epochs as u64,
+        |job| job.epochs as u64,
         |job| job.label.clone(),
-        |job, bar| train_one(job, bar, checkpoint_every),
+        train_one,
     )
 }
 
@@ -141,97 +382,17 @@ pub fn transfer_source(dir: &Path, seed: u64) -> PathBuf {
 
 pub fn run(args: TrainArgs) -> Result<()> {
     crate::set_compute_threads(1);
-    if let Ok(task) = pqm_envs::fetch::FetchTask::parse(&args.env) {
-        args.refuse_inapplicable(true)?;
-        return crate::train_fetch::run(&args, task);
-    }
-    if args.resume.is_some() {
-        bail!("--resume is for Fetch runs; a bit-flip run is short enough to run again");
-    }
-    if args.device != "cpu" {
-        bail!(
-            "--device {}: bit-flip trains on the CPU (its networks are too small for a GPU to help); --device is for Fetch runs",
-            args.device
-        );
-    }
-    let out = args
-        .out
-        .clone()
-        .expect("clap requires --out without --resume");
-    let epochs = args.epochs.unwrap_or(BITFLIP_EPOCHS);
-    if !EnvSpec::VALID.contains(&args.env.as_str()) {
-        bail!(
-            "unknown environment `{}`: valid environments are {}, {}",
-            args.env,
-            EnvSpec::VALID.join(", "),
-            pqm_envs::fetch::FetchTask::NAMES.join(", ")
-        );
-    }
-    args.refuse_inapplicable(false)?;
-    let multi = args.seeds.is_some();
-    let seeds = args.seed_list();
-    let (bits, task) = (
-        args.bits.unwrap_or(BITFLIP_BITS),
-        args.task.clone().unwrap_or_else(|| "first".into()),
-    );
-    let jobs: Vec<Job> = seeds
-        .iter()
-        .map(|&seed| {
-            let mut config = TrainConfig::bitflip(bits, &task, args.algo.into(), seed, epochs);
-            config.env.name = args.env.clone();
-            config.epsilon = args.epsilon.unwrap_or(config.epsilon);
-            config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
-            config.transfer_from = args
-                .transfer_from
-                .as_deref()
-                .map(|d| transfer_source(d, seed));
-            let out = if multi {
-                out.join(format!("seed{seed}"))
-            } else {
-                out.clone()
-            };
-            Job {
-                label: format!("{}-{}-seed{seed}", config.algo.name(), config.env.task),
-                config,
-                out,
-            }
-        })
-        .collect();
-    // Fail fast on bad configuration before any thread starts.
-    for job in &jobs {
-        job.config.validate()?;
-        if let Some(src) = &job.config.transfer_from {
-            pqm_core::train::read_manifest(src)
-                .with_context(|| format!("--transfer-from {}", src.display()))?;
-        }
-    }
+    let (jobs, mean) = match pqm_envs::fetch::FetchTask::parse(&args.env) {
+        Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
+        Err(_) => crate::train_jobs::bitflip_jobs(&args)?,
+    };
     let workers = args.jobs.unwrap_or_else(|| default_workers(jobs.len()));
-    let results = train_many(&jobs, workers, args.checkpoint_every);
     let mut curves = Vec::new();
-    for (job, result) in jobs.iter().zip(results) {
-        let records = result.with_context(|| format!("run {} failed", job.label))?;
-        let last = records.last().copied();
-        if let Some(last) = last {
-            println!(
-                "{}: final success_rate={:.3} median_time_to_goal={:.1} wall_s={:.1} -> {}",
-                job.label,
-                last.success_rate,
-                last.median_time_to_goal,
-                last.wall_s,
-                job.out.display()
-            );
-        }
-        curves.push(records);
+    for (job, result) in jobs.iter().zip(train_many(&jobs, workers)) {
+        curves.push(result.with_context(|| format!("run {} failed", job.label))?);
     }
-    if multi {
-        let label = format!("{} {task}", args.algo_name());
-        plot::write_mean_csv(&out.join("curve_mean.csv"), &curves)?;
-        plot::band_curves(
-            &out.join("curve.png"),
-            &format!("bit-flip {bits} bits"),
-            &[(label, curves)],
-        )?;
-        println!("mean curve: {}", out.join("curve.png").display());
+    if let Some(mean) = mean {
+        mean.write(curves)?;
     }
     Ok(())
 }

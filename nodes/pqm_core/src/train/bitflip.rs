@@ -272,6 +272,11 @@ impl BitFlipTrainer {
         self.core.epoch()
     }
 
+    /// The curve so far, one record per epoch.
+    pub fn records(&self) -> &[EpochRecord] {
+        self.core.records()
+    }
+
     /// One epoch: rollouts, storage, optimisation, evaluation.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
         self.core.run_epoch()
