@@ -29,6 +29,7 @@ use pqm_nodes::model::Model;
 use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
 use pqm_nodes::topics;
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -101,37 +102,22 @@ fn field(log: &str, key: &str) -> Option<f64> {
         .ok()
 }
 
-pub fn run(args: SuiteArgs) -> Result<()> {
-    let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
-    let task = FetchTask::parse(&env_name)?;
-    let task_name = task.space_name().to_string();
-    let model = Model::load(&args.weights, task, Some(&task_name))?;
-    println!("{env_name}, networks of {}", args.weights.display());
-    let assets = find_assets(None)?;
-    let affinity = affinity_param(&args.cpu_affinity);
-    if let Some(a) = &affinity {
-        // The in-process loop runs on the same CPUs as the nodes.
-        pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
-        println!("nodes and in-process loop: {a}");
-    }
-    let aimer_affinity = match affinity_param(&args.aimer_cpu_affinity) {
-        Some(a) => {
-            println!("aimer_node: {a}");
-            Some(a)
-        }
-        None => affinity.clone(),
-    };
-    // In process.
-    let mut env = FetchEnv::new(task, &assets)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let steps = args.episodes * 50;
+/// The in-process loop's rate (step + aim + act), the faster of candle and
+/// the nodes' plain arrays, with each one's single-sample inference times.
+fn in_process(
+    model: &Model,
+    env: &mut FetchEnv,
+    rng: &mut ChaCha8Rng,
+    episodes: usize,
+) -> Result<f64> {
+    let steps = episodes * 50;
     let fast = model.fast();
-    let mut in_process = 0.0;
+    let mut best = 0.0;
     for (how, dense) in [("candle", false), ("plain arrays, as the nodes", true)] {
         let mut inference = Vec::with_capacity(steps);
         let t0 = Instant::now();
-        for _ in 0..args.episodes {
-            let (mut s, g) = env.reset(&mut rng);
+        for _ in 0..episodes {
+            let (mut s, g) = env.reset(rng);
             for _ in 0..50 {
                 let t = Instant::now();
                 let a = if dense {
@@ -150,145 +136,122 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         );
         println!("in-process loop (step + aim + act, {how}): {rate:.0} steps/s");
         // The ratio is against the faster loop.
-        in_process = f64::max(in_process, rate);
+        best = f64::max(best, rate);
     }
+    Ok(best)
+}
 
-    // Through the nodes, in both of pqm_node's target modes.
-    let bin = std::env::current_exe()?
-        .parent()
-        .map(Path::to_path_buf)
-        .ok_or_else(|| anyhow!("no binary folder"))?;
-    let dir = tempfile::tempdir()?;
-    let weights = format!("weights:={}", args.weights.display());
-    let env_param = format!("env:={env_name}");
-    let task_param = format!("task:={task_name}");
-    let spawn = |name: &str, extra: &[&str]| -> Result<std::process::Child> {
-        let log = std::fs::File::create(dir.path().join(format!("{name}.log")))?;
-        let mut cmd = Command::new(bin.join(name));
+/// The node binaries beside this one, started pinned as asked, each
+/// logging into a temporary folder.
+struct Nodes {
+    bin: PathBuf,
+    logs: tempfile::TempDir,
+    domain_id: u16,
+    affinity: Option<String>,
+    aimer_affinity: Option<String>,
+}
+
+impl Nodes {
+    fn spawn(&self, name: &str, extra: &[&str]) -> Result<std::process::Child> {
+        let log = std::fs::File::create(self.logs.path().join(format!("{name}.log")))?;
+        let mut cmd = Command::new(self.bin.join(name));
         cmd.arg("--ros-args").args(extra);
         let pin = if name == "aimer_node" {
-            &aimer_affinity
+            &self.aimer_affinity
         } else {
-            &affinity
+            &self.affinity
         };
         if let Some(a) = pin {
             cmd.args(["-p", a]);
         }
-        cmd.env("ROS_DOMAIN_ID", args.domain_id.to_string())
+        cmd.env("ROS_DOMAIN_ID", self.domain_id.to_string())
             .stdout(Stdio::null())
             .stderr(log);
         cmd.spawn().with_context(|| {
             format!(
                 "cannot start {} (build it: cargo build --release -p pqm_nodes)",
-                bin.join(name).display()
+                self.bin.join(name).display()
             )
         })
-    };
-    let stop = |child: &mut std::process::Child| {
-        let _ = Command::new("kill")
-            .args(["-TERM", &child.id().to_string()])
-            .status();
-        let _ = child.wait();
-    };
-    let episodes = format!("max_episodes:={}", args.episodes + 1);
-    let camera_hz = format!("camera_hz:={:?}", args.camera_hz);
-    let camera_cpus = affinity_param(&args.camera_cpu_affinity)
-        .map(|a| format!("camera_{a}"))
-        .unwrap_or_else(|| "camera_cpu_affinity:=[]".into());
-    if args.camera_hz > 0.0 {
-        println!("fetch_sim's camera: {camera_hz}, {camera_cpus}");
-    }
-    let mut aimer = spawn(
-        "aimer_node",
-        &["-p", &weights, "-p", &env_param, "-p", &task_param],
-    )?;
-    let mut rate = 0.0;
-    let modes: [(&str, &[&str]); 2] = [
-        ("this step's target", &[][..]),
-        (
-            "latest target",
-            &[
-                "-p",
-                "act_on_latest_target:=true",
-                "-p",
-                "max_target_lag_steps:=1",
-            ][..],
-        ),
-    ];
-    for (lanes, (mode, extra)) in args
-        .lanes
-        .iter()
-        .flat_map(|&n| modes.iter().map(move |m| (n, *m)))
-    {
-        let lanes_param = format!("lanes:={lanes}");
-        let mut pqm_args = vec!["-p", weights.as_str(), "-p", env_param.as_str()];
-        pqm_args.extend_from_slice(extra);
-        let mut pqm = spawn("pqm_node", &pqm_args)?;
-        std::thread::sleep(Duration::from_secs(2));
-        let mut sim = spawn(
-            "fetch_sim",
-            &[
-                "-p",
-                &env_param,
-                "-p",
-                "clock_mode:=lockstep",
-                "-p",
-                "mode:=training",
-                "-p",
-                "test_every:=1",
-                "-p",
-                &episodes,
-                "-p",
-                &lanes_param,
-                "-p",
-                &camera_hz,
-                "-p",
-                &camera_cpus,
-            ],
-        )?;
-        let status = sim.wait()?;
-        stop(&mut pqm);
-        let log = std::fs::read_to_string(dir.path().join("fetch_sim.log"))?;
-        if !status.success() {
-            stop(&mut aimer);
-            bail!("fetch_sim failed:\n{log}");
-        }
-        let (Some(r), Some(p50), Some(p99), Some(max)) = (
-            field(&log, "steps_per_s"),
-            field(&log, "latency_p50_us"),
-            field(&log, "latency_p99_us"),
-            field(&log, "latency_max_us"),
-        ) else {
-            stop(&mut aimer);
-            bail!("no state-to-action summary in the simulator's log:\n{log}");
-        };
-        println!(
-            "nodes, lockstep, {lanes} lane(s), pqm_node on {mode}: {r:.0} steps/s = {:.2} x in-process",
-            r / in_process
-        );
-        if let Some(line) = log.lines().rev().find(|l| l.contains("camera summary")) {
-            let frames = line
-                .split_whitespace()
-                .filter(|w| w.starts_with("camera_frames"))
-                .collect::<Vec<_>>();
-            println!("  camera: {}", frames.join(" "));
-        }
-        // With several lanes an action may also wait while another lane steps.
-        println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
-        // Each episode's first action also waits for the aimer's answer to
-        // the new goal; the other 49 are the steady control loop.
-        if let (Some(s50), Some(s99), Some(smax)) = (
-            field(&log, "steady_p50_us"),
-            field(&log, "steady_p99_us"),
-            field(&log, "steady_max_us"),
-        ) {
-            println!("  without each episode's first step: p50 {s50:.0} us, p99 {s99:.0} us, max {smax:.0} us");
-        }
-        rate = r;
     }
 
-    // Goal to first target, against the running aimer.
-    std::env::set_var("ROS_DOMAIN_ID", args.domain_id.to_string());
+    fn log(&self, name: &str) -> Result<String> {
+        Ok(std::fs::read_to_string(
+            self.logs.path().join(format!("{name}.log")),
+        )?)
+    }
+}
+
+/// Stops a node as SIGTERM does.
+fn stop(child: &mut std::process::Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+}
+
+/// One lockstep training run through the nodes (fetch_sim with `lanes`,
+/// pqm_node with `pqm_extra`, the running aimer); its steps per second and
+/// state-to-action latencies printed. Returns the rate.
+fn through_nodes(
+    nodes: &Nodes,
+    sim_params: &[&str],
+    pqm_params: &[&str],
+    title: &str,
+    in_process: f64,
+) -> Result<f64> {
+    let mut pqm = nodes.spawn("pqm_node", pqm_params)?;
+    std::thread::sleep(Duration::from_secs(2));
+    let mut sim = nodes.spawn("fetch_sim", sim_params)?;
+    let status = sim.wait()?;
+    stop(&mut pqm);
+    let log = nodes.log("fetch_sim")?;
+    if !status.success() {
+        bail!("fetch_sim failed:\n{log}");
+    }
+    let (Some(r), Some(p50), Some(p99), Some(max)) = (
+        field(&log, "steps_per_s"),
+        field(&log, "latency_p50_us"),
+        field(&log, "latency_p99_us"),
+        field(&log, "latency_max_us"),
+    ) else {
+        bail!("no state-to-action summary in the simulator's log:\n{log}");
+    };
+    println!(
+        "{title}: {r:.0} steps/s = {:.2} x in-process",
+        r / in_process
+    );
+    if let Some(line) = log.lines().rev().find(|l| l.contains("camera summary")) {
+        let frames = line
+            .split_whitespace()
+            .filter(|w| w.starts_with("camera_frames"))
+            .collect::<Vec<_>>();
+        println!("  camera: {}", frames.join(" "));
+    }
+    // With several lanes an action may also wait while another lane steps.
+    println!("  state-to-action latency: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us");
+    // Each episode's first action also waits for the aimer's answer to
+    // the new goal; the other 49 are the steady control loop.
+    if let (Some(s50), Some(s99), Some(smax)) = (
+        field(&log, "steady_p50_us"),
+        field(&log, "steady_p99_us"),
+        field(&log, "steady_max_us"),
+    ) {
+        println!("  without each episode's first step: p50 {s50:.0} us, p99 {s99:.0} us, max {smax:.0} us");
+    }
+    Ok(r)
+}
+
+/// Goal to first target against the running aimer: `goals` timed goals
+/// (the first answers also wait for discovery and are not timed).
+fn goal_latency(
+    env: &mut FetchEnv,
+    rng: &mut ChaCha8Rng,
+    task_name: &str,
+    goals: usize,
+    domain_id: u16,
+) -> Result<Vec<f64>> {
+    std::env::set_var("ROS_DOMAIN_ID", domain_id.to_string());
     let spec = NodeSpec {
         name: "pqm_bench",
         about: "benchmark client",
@@ -299,7 +262,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let state_pub = client.publisher::<State>(&topics::STATE)?;
     let goal_pub = client.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = client.subscription::<Target>(&topics::TARGET)?;
-    let (s, g) = env.reset(&mut rng);
+    let (s, g) = env.reset(rng);
     let state = State {
         episode: 1,
         observation: s,
@@ -307,16 +270,15 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     };
     let mut lat = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(60);
-    // The first answer also waits for discovery: not timed.
     let mut i = 0usize;
-    while lat.len() < args.goals && Instant::now() < deadline {
+    while lat.len() < goals && Instant::now() < deadline {
         i += 1;
         let _ = state_pub.publish(state.clone());
         let mut values: Vec<f64> = g.iter().map(|&x| f64::from(x)).collect();
         values[0] += 0.001 * (i % 200) as f64;
         let sent = Instant::now();
         let _ = goal_pub.publish(Goal {
-            task: task_name.clone(),
+            task: task_name.to_string(),
             values: values.clone(),
             ..Default::default()
         });
@@ -331,6 +293,117 @@ pub fn run(args: SuiteArgs) -> Result<()> {
             }
         }
     }
+    Ok(lat)
+}
+
+/// Lockstep training through the nodes, for every lane count of `--lanes`
+/// in both of pqm_node's target modes; the last one's steps per second.
+fn node_rates(
+    nodes: &Nodes,
+    args: &SuiteArgs,
+    weights: &str,
+    env_param: &str,
+    in_process: f64,
+) -> Result<f64> {
+    let episodes = format!("max_episodes:={}", args.episodes + 1);
+    let camera_hz = format!("camera_hz:={:?}", args.camera_hz);
+    let camera_cpus = affinity_param(&args.camera_cpu_affinity)
+        .map(|a| format!("camera_{a}"))
+        .unwrap_or_else(|| "camera_cpu_affinity:=[]".into());
+    if args.camera_hz > 0.0 {
+        println!("fetch_sim's camera: {camera_hz}, {camera_cpus}");
+    }
+    let modes: [(&str, &[&str]); 2] = [
+        ("this step's target", &[][..]),
+        (
+            "latest target",
+            &[
+                "-p",
+                "act_on_latest_target:=true",
+                "-p",
+                "max_target_lag_steps:=1",
+            ][..],
+        ),
+    ];
+    let mut rate = 0.0;
+    for &lanes in &args.lanes {
+        let lanes_param = format!("lanes:={lanes}");
+        let sim_params = [
+            "-p",
+            env_param,
+            "-p",
+            "clock_mode:=lockstep",
+            "-p",
+            "mode:=training",
+            "-p",
+            "test_every:=1",
+            "-p",
+            &episodes,
+            "-p",
+            &lanes_param,
+            "-p",
+            &camera_hz,
+            "-p",
+            &camera_cpus,
+        ];
+        for (mode, extra) in modes {
+            let mut pqm_params = vec!["-p", weights, "-p", env_param];
+            pqm_params.extend_from_slice(extra);
+            let title = format!("nodes, lockstep, {lanes} lane(s), pqm_node on {mode}");
+            rate = through_nodes(nodes, &sim_params, &pqm_params, &title, in_process)?;
+        }
+    }
+    Ok(rate)
+}
+
+pub fn run(args: SuiteArgs) -> Result<()> {
+    let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
+    let task = FetchTask::parse(&env_name)?;
+    let task_name = task.space_name().to_string();
+    let model = Model::load(&args.weights, task, Some(&task_name))?;
+    println!("{env_name}, networks of {}", args.weights.display());
+    let affinity = affinity_param(&args.cpu_affinity);
+    if let Some(a) = &affinity {
+        // The in-process loop runs on the same CPUs as the nodes.
+        pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
+        println!("nodes and in-process loop: {a}");
+    }
+    let aimer_affinity = match affinity_param(&args.aimer_cpu_affinity) {
+        Some(a) => {
+            println!("aimer_node: {a}");
+            Some(a)
+        }
+        None => affinity.clone(),
+    };
+    let mut env = FetchEnv::new(task, &find_assets(None)?)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let in_process = in_process(&model, &mut env, &mut rng, args.episodes)?;
+    // Through the nodes, in both of pqm_node's target modes.
+    let nodes = Nodes {
+        bin: std::env::current_exe()?
+            .parent()
+            .map(Path::to_path_buf)
+            .ok_or_else(|| anyhow!("no binary folder"))?,
+        logs: tempfile::tempdir()?,
+        domain_id: args.domain_id,
+        affinity,
+        aimer_affinity,
+    };
+    let weights = format!("weights:={}", args.weights.display());
+    let env_param = format!("env:={env_name}");
+    let task_param = format!("task:={task_name}");
+    let mut aimer = nodes.spawn(
+        "aimer_node",
+        &["-p", &weights, "-p", &env_param, "-p", &task_param],
+    )?;
+    let rate = match node_rates(&nodes, &args, &weights, &env_param, in_process) {
+        Ok(r) => r,
+        Err(e) => {
+            stop(&mut aimer);
+            return Err(e);
+        }
+    };
+    let lat = goal_latency(&mut env, &mut rng, &task_name, args.goals, args.domain_id)?;
     stop(&mut aimer);
     if lat.is_empty() {
         bail!("the aimer never answered a goal");

@@ -107,13 +107,32 @@ pub fn goal(args: GoalArgs) -> Result<()> {
     let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    let t = send_goal(&node, &args, &goal_pub, &target_sub, deadline)?;
+    println!(
+        "target for {} {:?}: {:?} (estimated steps to go {:.1})",
+        t.task, t.goal, t.target_state, t.steps_to_go
+    );
+    if !args.follow {
+        return Ok(());
+    }
+    follow(&node, &args, &state_sub, &t, deadline)
+}
+
+/// Publishes the goal until an aimer answers it (discovery takes a
+/// moment) and returns the aimer's target; the error says what to check.
+fn send_goal(
+    node: &RosNode,
+    args: &GoalArgs,
+    goal_pub: &pqm_nodes::Publisher<Goal>,
+    target_sub: &pqm_nodes::Subscription<Target>,
+    deadline: Instant,
+) -> Result<Target> {
     let goal = Goal {
         stamp: Time::now(),
         task: args.task.clone(),
         values: args.values.clone(),
     };
-    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
-    // Discovery takes a moment: republish until the aimer answers.
     let mut answered = None;
     while answered.is_none() && Instant::now() < deadline && node.running() {
         goal_pub
@@ -121,7 +140,7 @@ pub fn goal(args: GoalArgs) -> Result<()> {
             .map_err(|e| anyhow!("cannot publish the goal: {e:?}"))?;
         let until = Instant::now() + Duration::from_millis(500);
         while Instant::now() < until {
-            if let Some(Ok((t, _))) = take_timeout(&target_sub, Duration::from_millis(50)) {
+            if let Some(Ok((t, _))) = take_timeout(target_sub, Duration::from_millis(50)) {
                 let same = t.task == goal.task
                     && t.goal.len() == goal.values.len()
                     && t.goal
@@ -135,29 +154,31 @@ pub fn goal(args: GoalArgs) -> Result<()> {
             }
         }
     }
-    let Some(t) = answered else {
-        bail!(
+    answered.ok_or_else(|| {
+        anyhow!(
             "no aimer answered the goal within {:.0} s (is an aimer_node with task `{}` running on domain {}?)",
             args.timeout,
             args.task,
             node.domain_id()
-        );
-    };
-    println!(
-        "target for {} {:?}: {:?} (estimated steps to go {:.1})",
-        t.task, t.goal, t.target_state, t.steps_to_go
-    );
-    if !args.follow {
-        return Ok(());
-    }
-    // Follow the episode that pursues the goal, until the goal is reached
-    // or the episode ends (its states stop, or a new episode begins).
+        )
+    })
+}
+
+/// Follows the episode that pursues the target's goal until the goal is
+/// reached or the episode ends (its states stop, or a new episode begins).
+fn follow(
+    node: &RosNode,
+    args: &GoalArgs,
+    state_sub: &pqm_nodes::Subscription<State>,
+    t: &Target,
+    deadline: Instant,
+) -> Result<()> {
     let start = Instant::now();
     let mut episode = None;
     let (mut last, mut closest) = (None::<(u32, f32)>, f32::INFINITY);
     let mut quiet_since = Instant::now();
     while Instant::now() < deadline && node.running() {
-        let Some(Ok((s, _))) = take_timeout(&state_sub, Duration::from_millis(200)) else {
+        let Some(Ok((s, _))) = take_timeout(state_sub, Duration::from_millis(200)) else {
             if last.is_some() && quiet_since.elapsed() > Duration::from_secs(1) {
                 break;
             }

@@ -75,6 +75,35 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
+/// A seed and its in-task and random-pair accuracy tables.
+type AccuracyTable = (u64, Vec<DistanceRow>, Vec<DistanceRow>);
+
+/// Metric accuracy (figure 4) of every PQM `first` run: the tables of
+/// both kinds of pairs, written beside each run, the first seed's plotted.
+fn metric_accuracy(args: &StudyArgs) -> Result<Vec<AccuracyTable>> {
+    let mut accuracy_tables: Vec<AccuracyTable> = Vec::new();
+    for &seed in &args.seeds {
+        let dir = run_dir(&args.out, "pqm-first", seed);
+        let (_, in_task) = accuracy::table(&dir, Pairs::InTask, args.samples, seed)?;
+        let (_, random) = accuracy::table(&dir, Pairs::Random, args.samples, seed)?;
+        accuracy::write_csv(&dir.join("metric_accuracy_in_task.csv"), &in_task)?;
+        accuracy::write_csv(&dir.join("metric_accuracy_random.csv"), &random)?;
+        if seed == args.seeds[0] {
+            plot::accuracy(
+                &args.out.join("figure4_metric_accuracy.png"),
+                &format!("metric accuracy, PQM `first`, seed {seed}"),
+                plot::HAMMING_AXES,
+                &[
+                    ("in-task pairs".into(), in_task.clone()),
+                    ("random pairs".into(), random.clone()),
+                ],
+            )?;
+        }
+        accuracy_tables.push((seed, in_task, random));
+    }
+    Ok(accuracy_tables)
+}
+
 pub fn run(args: StudyArgs) -> Result<()> {
     crate::set_compute_threads(1);
     let started = Instant::now();
@@ -137,27 +166,7 @@ pub fn run(args: StudyArgs) -> Result<()> {
             plot::write_mean_csv(&args.out.join(name).join("curve_mean.csv"), seeds)?;
         }
     }
-    // Metric accuracy (figure 4) of every PQM `first` run.
-    let mut accuracy_tables: Vec<(u64, Vec<DistanceRow>, Vec<DistanceRow>)> = Vec::new();
-    for &seed in &args.seeds {
-        let dir = run_dir(&args.out, "pqm-first", seed);
-        let (_, in_task) = accuracy::table(&dir, Pairs::InTask, args.samples, seed)?;
-        let (_, random) = accuracy::table(&dir, Pairs::Random, args.samples, seed)?;
-        accuracy::write_csv(&dir.join("metric_accuracy_in_task.csv"), &in_task)?;
-        accuracy::write_csv(&dir.join("metric_accuracy_random.csv"), &random)?;
-        if seed == args.seeds[0] {
-            plot::accuracy(
-                &args.out.join("figure4_metric_accuracy.png"),
-                &format!("metric accuracy, PQM `first`, seed {seed}"),
-                plot::HAMMING_AXES,
-                &[
-                    ("in-task pairs".into(), in_task.clone()),
-                    ("random pairs".into(), random.clone()),
-                ],
-            )?;
-        }
-        accuracy_tables.push((seed, in_task, random));
-    }
+    let accuracy_tables = metric_accuracy(&args)?;
     let wall_s = started.elapsed().as_secs_f64();
     let summary = summarize(&args, &curves, &accuracy_tables, training_s, wall_s);
     std::fs::write(args.out.join("summary.md"), &summary)?;
@@ -166,31 +175,18 @@ pub fn run(args: StudyArgs) -> Result<()> {
     Ok(())
 }
 
-fn summarize(
-    args: &StudyArgs,
-    curves: &dyn Fn(&str) -> Vec<Vec<EpochRecord>>,
-    accuracy: &[(u64, Vec<DistanceRow>, Vec<DistanceRow>)],
-    training_s: f64,
-    wall_s: f64,
-) -> String {
-    let mut s = String::new();
-    let seeds: Vec<String> = args.seeds.iter().map(u64::to_string).collect();
-    let _ = writeln!(
-        s,
-        "# bit-flip study: {} bits, {} epochs, seeds {}, epsilon {}\n",
-        args.bits,
-        args.epochs,
-        seeds.join(","),
-        args.epsilon
-    );
-    let _ = writeln!(
-        s,
-        "| variant | final success (last epoch, per seed) | success, mean of last 10 epochs | median time to goal, mean of last 10 epochs | epochs to 0.9 (per seed) | wall s per run |"
-    );
-    let _ = writeln!(s, "|---|---|---|---|---|---|");
-    let mut ttg = std::collections::HashMap::new();
-    let mut to90 = std::collections::HashMap::new();
-    let mut finals = std::collections::HashMap::new();
+/// Per variant: mean time to goal and success of the last 10 epochs, and
+/// the epochs to 0.9 of each seed.
+#[derive(Default)]
+struct VariantStats {
+    ttg: std::collections::HashMap<&'static str, f64>,
+    to90: std::collections::HashMap<&'static str, Vec<Option<usize>>>,
+    finals: std::collections::HashMap<&'static str, Vec<f64>>,
+}
+
+/// The variants' table rows (appended to `s`) and their statistics.
+fn variant_table(s: &mut String, curves: &dyn Fn(&str) -> Vec<Vec<EpochRecord>>) -> VariantStats {
+    let mut stats = VariantStats::default();
     for (name, ..) in VARIANTS {
         let runs = curves(name);
         let last: Vec<String> = runs
@@ -222,14 +218,25 @@ fn summarize(
                 .join(", "),
             mean(&wall)
         );
-        ttg.insert(name, mean(&t));
-        finals.insert(name, succ);
-        to90.insert(name, e90);
+        stats.ttg.insert(name, mean(&t));
+        stats.finals.insert(name, succ);
+        stats.to90.insert(name, e90);
     }
-    let _ = writeln!(s, "\n## Checks against the issue's targets\n");
-    let check = |ok: bool| if ok { "PASS" } else { "FAIL" };
+    stats
+}
+
+fn check(ok: bool) -> &'static str {
+    if ok {
+        "PASS"
+    } else {
+        "FAIL"
+    }
+}
+
+/// The learning targets: success, time to goal against DQN+HER, transfer.
+fn learning_checks(s: &mut String, stats: &VariantStats, epochs: usize) {
     for name in ["dqn-first", "dqn-last", "pqm-first", "pqm-last"] {
-        let ok = finals[name].iter().all(|&x| x >= 0.95);
+        let ok = stats.finals[name].iter().all(|&x| x >= 0.95);
         let _ = writeln!(
             s,
             "- {}: {name} success (mean of last 10 epochs) >= 0.95 for every seed",
@@ -238,8 +245,8 @@ fn summarize(
     }
     for task in ["first", "last"] {
         let (p, d) = (
-            ttg[format!("pqm-{task}").as_str()],
-            ttg[format!("dqn-{task}").as_str()],
+            stats.ttg[format!("pqm-{task}").as_str()],
+            stats.ttg[format!("dqn-{task}").as_str()],
         );
         let _ = writeln!(
             s,
@@ -249,9 +256,9 @@ fn summarize(
         );
     }
     let epochs_mean = |name: &str| {
-        let v: Vec<f64> = to90[name]
+        let v: Vec<f64> = stats.to90[name]
             .iter()
-            .map(|e| e.map_or(args.epochs as f64, |e| e as f64))
+            .map(|e| e.map_or(epochs as f64, |e| e as f64))
             .collect();
         mean(&v)
     };
@@ -262,6 +269,16 @@ fn summarize(
         check(tr <= sc / 3.0),
         tr / sc
     );
+}
+
+/// The metric-accuracy targets of every seed.
+fn accuracy_checks(s: &mut String, accuracy: &[AccuracyTable]) {
+    let estimates = |rows: &[DistanceRow]| -> String {
+        rows.iter()
+            .map(|r| format!("{}:{:.2}", r.true_distance, r.mean))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     for (seed, in_task, random) in accuracy {
         let worst = in_task
             .iter()
@@ -269,27 +286,47 @@ fn summarize(
             .map(|r| (r.mean - r.true_distance as f64).abs())
             .fold(0.0, f64::max);
         let monotonic = random.windows(2).all(|w| w[1].mean > w[0].mean);
-        let ins: Vec<String> = in_task
-            .iter()
-            .map(|r| format!("{}:{:.2}", r.true_distance, r.mean))
-            .collect();
-        let rnd: Vec<String> = random
-            .iter()
-            .map(|r| format!("{}:{:.2}", r.true_distance, r.mean))
-            .collect();
         let _ = writeln!(
             s,
             "- {}: seed {seed} in-task |mean estimate - true distance| <= 1 for d = 1..15 (worst {worst:.3}); estimates {}",
             check(worst <= 1.0),
-            ins.join(" ")
+            estimates(in_task)
         );
         let _ = writeln!(
             s,
             "- {}: seed {seed} random pairs: mean estimate increases with the true distance; estimates {}",
             check(monotonic),
-            rnd.join(" ")
+            estimates(random)
         );
     }
+}
+
+fn summarize(
+    args: &StudyArgs,
+    curves: &dyn Fn(&str) -> Vec<Vec<EpochRecord>>,
+    accuracy: &[AccuracyTable],
+    training_s: f64,
+    wall_s: f64,
+) -> String {
+    let mut s = String::new();
+    let seeds: Vec<String> = args.seeds.iter().map(u64::to_string).collect();
+    let _ = writeln!(
+        s,
+        "# bit-flip study: {} bits, {} epochs, seeds {}, epsilon {}\n",
+        args.bits,
+        args.epochs,
+        seeds.join(","),
+        args.epsilon
+    );
+    let _ = writeln!(
+        s,
+        "| variant | final success (last epoch, per seed) | success, mean of last 10 epochs | median time to goal, mean of last 10 epochs | epochs to 0.9 (per seed) | wall s per run |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let stats = variant_table(&mut s, curves);
+    let _ = writeln!(s, "\n## Checks against the issue's targets\n");
+    learning_checks(&mut s, &stats, args.epochs);
+    accuracy_checks(&mut s, accuracy);
     let _ = writeln!(
         s,
         "- {}: whole study within 15 minutes of wall time ({wall_s:.1} s; training {training_s:.1} s)",

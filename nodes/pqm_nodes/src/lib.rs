@@ -23,3 +23,6 @@ pub mod sim_node;
 pub mod topics;
 pub mod trainer_node;
 pub mod transitions;
+
+/// The endpoint types [`node::RosNode`] hands out, for adapters that keep them.
+pub use ros2_client::{Publisher, Subscription};
