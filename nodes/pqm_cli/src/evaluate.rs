@@ -154,6 +154,32 @@ fn open_multitask_run(
     load_on(run, trained, env, env_name, task)
 }
 
+/// Pick-and-place: the success on goals this far above the object's start
+/// (they need it lifted) apart from the others (pushing it along the table
+/// can meet them). Object goals only: a reach goal's height is the gripper's.
+fn print_lifted(outcomes: &[pqm_core::eval::EpisodeOutcome], indices: &[usize], success: usize) {
+    let n = outcomes.len();
+    let object_goal = indices == [3, 4, 5];
+    let lifted = |o: &&pqm_core::eval::EpisodeOutcome| {
+        object_goal && o.goal[2] - o.start[indices[2]] > AIR_GOAL_M
+    };
+    let air: Vec<_> = outcomes.iter().filter(lifted).collect();
+    if !air.is_empty() {
+        let air_success = air.iter().filter(|o| o.success).count();
+        let table = n - air.len();
+        let table_success = success - air_success;
+        let (alo, ahi) = wilson_interval(air_success, air.len());
+        let (tlo, thi) = wilson_interval(table_success, table);
+        println!(
+            "  goals more than {:.0} cm above the object's start: {air_success}/{} = {:.3} (95% interval {alo:.3}-{ahi:.3}); the other goals: {table_success}/{table} = {:.3} ({tlo:.3}-{thi:.3})",
+            AIR_GOAL_M * 100.0,
+            air.len(),
+            air_success as f64 / air.len() as f64,
+            table_success as f64 / table.max(1) as f64
+        );
+    }
+}
+
 pub fn run(args: EvaluateArgs) -> Result<()> {
     crate::set_compute_threads(1);
     if args.episodes == 0 {
@@ -222,28 +248,7 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         moving.len(),
         moved_success as f64 / moving.len().max(1) as f64
     );
-    // Pick-and-place: goals this far above the object's start need it
-    // lifted; the others can be met by pushing it along the table.
-    // (Object goals only: a reach goal's height is the gripper's.)
-    let object_goal = indices == [3, 4, 5];
-    let lifted = |o: &&pqm_core::eval::EpisodeOutcome| {
-        object_goal && o.goal[2] - o.start[indices[2]] > AIR_GOAL_M
-    };
-    let air: Vec<_> = outcomes.iter().filter(lifted).collect();
-    if !air.is_empty() {
-        let air_success = air.iter().filter(|o| o.success).count();
-        let table = n - air.len();
-        let table_success = success - air_success;
-        let (alo, ahi) = wilson_interval(air_success, air.len());
-        let (tlo, thi) = wilson_interval(table_success, table);
-        println!(
-            "  goals more than {:.0} cm above the object's start: {air_success}/{} = {:.3} (95% interval {alo:.3}-{ahi:.3}); the other goals: {table_success}/{table} = {:.3} ({tlo:.3}-{thi:.3})",
-            AIR_GOAL_M * 100.0,
-            air.len(),
-            air_success as f64 / air.len() as f64,
-            table_success as f64 / table.max(1) as f64
-        );
-    }
+    print_lifted(&outcomes, &indices, success);
     println!(
         "started at the goal: {at_start}; simulation unstable: {unstable}; median time to goal: {median} steps"
     );

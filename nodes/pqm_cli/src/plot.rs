@@ -112,18 +112,29 @@ where
             ))
             .map_err(err)?;
     }
+    draw_legend(&legend_area, &entries, line_h)
+}
+
+/// The legend strip: one line per entry, its style's stroke then its label.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, ShapeStyle)],
+    line_h: u32,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e:?}");
     for (i, (label, style)) in entries.iter().enumerate() {
         let y = 2 + (line_h * i as u32) as i32 + line_h as i32 / 2;
-        legend_area
-            .draw(&PathElement::new([(62, y), (84, y)], *style))
+        area.draw(&PathElement::new([(62, y), (84, y)], *style))
             .map_err(err)?;
-        legend_area
-            .draw(&Text::new(
-                label.as_str(),
-                (90, y - 7),
-                ("sans-serif", 14).into_font(),
-            ))
-            .map_err(err)?;
+        area.draw(&Text::new(
+            label.as_str(),
+            (90, y - 7),
+            ("sans-serif", 14).into_font(),
+        ))
+        .map_err(err)?;
     }
     Ok(())
 }

@@ -313,6 +313,41 @@ fn play(
     Ok((recorder.steps, outcome))
 }
 
+/// Plays greedy episodes (only successful ones with
+/// `--only-successful`, giving up after 20 tries per episode asked for)
+/// and draws them; returns the episodes played and the drawn ones' reports.
+fn draw_episodes(
+    args: &RenderArgs,
+    painter: &mut Painter,
+    agent: &dyn ContinuousAgent,
+    env: &mut FetchEnv,
+) -> Result<(usize, Vec<EpisodeReport>)> {
+    let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
+        indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len} episodes {eta}")
+            .expect("valid template"),
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let (mut played, mut reports) = (0usize, Vec::new());
+    while reports.len() < args.episodes {
+        if played >= args.episodes * 20 {
+            bail!(
+                "only {} of {played} episodes succeeded; asked for {} successful ones",
+                reports.len(),
+                args.episodes
+            );
+        }
+        played += 1;
+        let (steps, outcome) = play(agent, env, &mut rng)?;
+        if args.only_successful && !outcome.success {
+            continue;
+        }
+        reports.push(painter.draw(reports.len(), &steps, &outcome)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok((played, reports))
+}
+
 pub fn run(args: RenderArgs) -> Result<()> {
     crate::set_compute_threads(1);
     if args.episodes == 0 {
@@ -351,29 +386,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
         draw_target: !args.no_target && trained.algo != pqm_core::agent::Algo::Ddpg,
         timings: Timings::default(),
     };
-    let bar = indicatif::ProgressBar::new(args.episodes as u64).with_style(
-        indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len} episodes {eta}")
-            .expect("valid template"),
-    );
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let (mut played, mut reports) = (0usize, Vec::new());
-    while reports.len() < args.episodes {
-        if played >= args.episodes * 20 {
-            bail!(
-                "only {} of {played} episodes succeeded; asked for {} successful ones",
-                reports.len(),
-                args.episodes
-            );
-        }
-        played += 1;
-        let (steps, outcome) = play(agent.as_ref(), &mut env, &mut rng)?;
-        if args.only_successful && !outcome.success {
-            continue;
-        }
-        reports.push(painter.draw(reports.len(), &steps, &outcome)?);
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
+    let (played, reports) = draw_episodes(&args, &mut painter, agent.as_ref(), &mut env)?;
     let t = &painter.timings;
     let report = Report {
         run: args.run.display().to_string(),

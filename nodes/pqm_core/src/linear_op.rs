@@ -211,78 +211,90 @@ impl CustomOp3 for FusedLinear {
                     .collect())
             })
         })?;
-        let dev = x.device();
         let dx = if x.track_op() {
-            // dx (n x k) = dz (n x m) * w^T (m x k)
-            let mut out = vec![0f32; n * k];
-            with_f32(&w.contiguous()?, "weight", |w| {
-                // SAFETY: dz is n x m row-major, w is k x m row-major (so
-                // w^T has row stride 1, column stride m); out holds n*k.
-                unsafe {
-                    gemm_rows(
-                        n,
-                        k,
-                        m,
-                        &mut out,
-                        false,
-                        Operand {
-                            ptr: dz.as_ptr(),
-                            rs: m as isize,
-                            cs: 1,
-                        },
-                        Operand {
-                            ptr: w.as_ptr(),
-                            rs: 1,
-                            cs: m as isize,
-                        },
-                    );
-                }
-                Ok(())
-            })?;
-            Some(Tensor::from_vec(out, (n, k), dev)?)
+            Some(input_grad(&dz, w, (n, k, m))?)
         } else {
             None
         };
         let (dw, db) = if w.track_op() {
-            // dw (k x m) = x^T (k x n) * dz (n x m); db = column sums of dz.
-            let mut out = vec![0f32; k * m];
-            with_f32(&x.contiguous()?, "input", |x| {
-                // SAFETY: x is n x k row-major (x^T: row stride 1, column
-                // stride k); dz is n x m row-major; out holds k*m.
-                unsafe {
-                    gemm_rows(
-                        k,
-                        m,
-                        n,
-                        &mut out,
-                        false,
-                        Operand {
-                            ptr: x.as_ptr(),
-                            rs: 1,
-                            cs: k as isize,
-                        },
-                        Operand {
-                            ptr: dz.as_ptr(),
-                            rs: m as isize,
-                            cs: 1,
-                        },
-                    );
-                }
-                Ok(())
-            })?;
-            let mut db = vec![0f32; m];
-            for row in dz.chunks_exact(m.max(1)) {
-                db.iter_mut().zip(row).for_each(|(s, v)| *s += v);
-            }
-            (
-                Some(Tensor::from_vec(out, (k, m), dev)?),
-                Some(Tensor::from_vec(db, m, dev)?),
-            )
+            let (dw, db) = weight_grads(&dz, x, (n, k, m))?;
+            (Some(dw), Some(db))
         } else {
             (None, None)
         };
         Ok((dx, dw, db))
     }
+}
+
+/// `dx (n x k) = dz (n x m) * w^T (m x k)`.
+fn input_grad(dz: &[f32], w: &Tensor, (n, k, m): (usize, usize, usize)) -> Result<Tensor> {
+    let mut out = vec![0f32; n * k];
+    with_f32(&w.contiguous()?, "weight", |w| {
+        // SAFETY: dz is n x m row-major, w is k x m row-major (so
+        // w^T has row stride 1, column stride m); out holds n*k.
+        unsafe {
+            gemm_rows(
+                n,
+                k,
+                m,
+                &mut out,
+                false,
+                Operand {
+                    ptr: dz.as_ptr(),
+                    rs: m as isize,
+                    cs: 1,
+                },
+                Operand {
+                    ptr: w.as_ptr(),
+                    rs: 1,
+                    cs: m as isize,
+                },
+            );
+        }
+        Ok(())
+    })?;
+    Tensor::from_vec(out, (n, k), w.device())
+}
+
+/// `dw (k x m) = x^T (k x n) * dz (n x m)`, and `db`, the column sums of `dz`.
+fn weight_grads(
+    dz: &[f32],
+    x: &Tensor,
+    (n, k, m): (usize, usize, usize),
+) -> Result<(Tensor, Tensor)> {
+    let mut out = vec![0f32; k * m];
+    with_f32(&x.contiguous()?, "input", |x| {
+        // SAFETY: x is n x k row-major (x^T: row stride 1, column
+        // stride k); dz is n x m row-major; out holds k*m.
+        unsafe {
+            gemm_rows(
+                k,
+                m,
+                n,
+                &mut out,
+                false,
+                Operand {
+                    ptr: x.as_ptr(),
+                    rs: 1,
+                    cs: k as isize,
+                },
+                Operand {
+                    ptr: dz.as_ptr(),
+                    rs: m as isize,
+                    cs: 1,
+                },
+            );
+        }
+        Ok(())
+    })?;
+    let mut db = vec![0f32; m];
+    for row in dz.chunks_exact(m.max(1)) {
+        db.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+    }
+    Ok((
+        Tensor::from_vec(out, (k, m), x.device())?,
+        Tensor::from_vec(db, m, x.device())?,
+    ))
 }
 
 #[cfg(test)]

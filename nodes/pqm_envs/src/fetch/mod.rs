@@ -112,6 +112,47 @@ pub struct FetchEnv {
     grasped_start_share: f64,
 }
 
+/// The robot's joints' qpos and qvel addresses (each 1-dof).
+fn robot_joints(sim: &Sim) -> Vec<(usize, usize)> {
+    sim.joint_names()
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| n.starts_with("robot"))
+        .map(|(j, _)| {
+            let (t, q, d) = sim.joint(j);
+            assert_eq!(
+                (joint_qpos_len(t), joint_qvel_len(t)),
+                (1, 1),
+                "robot joints are 1-dof"
+            );
+            (q, d)
+        })
+        .collect()
+}
+
+/// The weld constraints, each as the mocap it moves and the body welded to
+/// it; a weld joining no mocap body is refused, naming the model file.
+fn welds(sim: &Sim, xml: &str) -> Result<Vec<(usize, usize)>, EnvError> {
+    let mut welds = Vec::new();
+    for (t, o1, o2) in sim.equalities() {
+        if t != EQ_WELD {
+            continue;
+        }
+        let (mocap, body) = match sim.body_mocapid(o1) {
+            -1 => (sim.body_mocapid(o2), o1),
+            m => (m, o2),
+        };
+        if mocap == -1 {
+            return Err(EnvError::Model {
+                path: xml.into(),
+                reason: "a weld constraint joins no mocap body".into(),
+            });
+        }
+        welds.push((mocap as usize, body));
+    }
+    Ok(welds)
+}
+
 fn joint_qpos_len(jtype: i32) -> usize {
     match jtype {
         JNT_FREE => 7,
@@ -165,38 +206,8 @@ impl FetchEnv {
             finger(&sim, "robot0:l_gripper_finger_joint")?,
             finger(&sim, "robot0:r_gripper_finger_joint")?,
         ];
-        let robot_joints = sim
-            .joint_names()
-            .iter()
-            .enumerate()
-            .filter(|(_, n)| n.starts_with("robot"))
-            .map(|(j, _)| {
-                let (t, q, d) = sim.joint(j);
-                assert_eq!(
-                    (joint_qpos_len(t), joint_qvel_len(t)),
-                    (1, 1),
-                    "robot joints are 1-dof"
-                );
-                (q, d)
-            })
-            .collect();
-        let mut welds = Vec::new();
-        for (t, o1, o2) in sim.equalities() {
-            if t != EQ_WELD {
-                continue;
-            }
-            let (mocap, body) = match sim.body_mocapid(o1) {
-                -1 => (sim.body_mocapid(o2), o1),
-                m => (m, o2),
-            };
-            if mocap == -1 {
-                return Err(EnvError::Model {
-                    path: p.xml.into(),
-                    reason: "a weld constraint joins no mocap body".into(),
-                });
-            }
-            welds.push((mocap as usize, body));
-        }
+        let robot_joints = robot_joints(&sim);
+        let welds = welds(&sim, p.xml)?;
         let actuators = sim.actuators();
         let (nq, nv) = sim.dims();
         let goal_task = Task::new(&space.name, space.obs_indices(), task.obs_dim())?;

@@ -174,6 +174,30 @@ fn camera_names(model: &MjModel) -> Vec<String> {
         .collect()
 }
 
+/// The camera `choice` names in `model`: the default free view, or a
+/// camera of the model (an unknown name refused, listing the model's).
+fn camera_of(model: &MjModel, choice: &CameraChoice) -> Result<MjvCamera, RenderError> {
+    Ok(match choice {
+        CameraChoice::Default => {
+            let mut c = MjvCamera::new_free(model);
+            c.lookat = DEFAULT_LOOKAT;
+            c.distance = DEFAULT_DISTANCE;
+            c.azimuth = DEFAULT_AZIMUTH;
+            c.elevation = DEFAULT_ELEVATION;
+            c
+        }
+        CameraChoice::Named(name) => match model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name) {
+            Some(id) => MjvCamera::new_fixed(id),
+            None => {
+                return Err(RenderError::UnknownCamera {
+                    name: name.clone(),
+                    valid: camera_names(model).join(", "),
+                })
+            }
+        },
+    })
+}
+
 impl FetchRenderer {
     /// Loads `task`'s model from `assets` (see [`super::find_assets`]) and
     /// makes an offscreen renderer of `width` x `height` drawing through
@@ -198,25 +222,7 @@ impl FetchRenderer {
             path: path.display().to_string(),
             reason: e.to_string(),
         })?);
-        let cam = match camera {
-            CameraChoice::Default => {
-                let mut c = MjvCamera::new_free(&model);
-                c.lookat = DEFAULT_LOOKAT;
-                c.distance = DEFAULT_DISTANCE;
-                c.azimuth = DEFAULT_AZIMUTH;
-                c.elevation = DEFAULT_ELEVATION;
-                c
-            }
-            CameraChoice::Named(name) => match model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name) {
-                Some(id) => MjvCamera::new_fixed(id),
-                None => {
-                    return Err(RenderError::UnknownCamera {
-                        name: name.clone(),
-                        valid: camera_names(&model).join(", "),
-                    })
-                }
-            },
-        };
+        let cam = camera_of(&model, camera)?;
         // The offscreen buffer must hold the frame: enlarge it if needed.
         {
             // SAFETY: plain integer fields of the model's visual settings,
