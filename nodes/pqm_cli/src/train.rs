@@ -105,7 +105,14 @@ pub struct FetchContext {
 #[derive(Clone)]
 pub enum Start {
     BitFlip(Box<TrainConfig>),
-    /// A new Fetch run, maybe from another run's metric (and aimers).
+    /// A Fetch run, with what the command line's Fetch runs share.
+    Fetch(Arc<FetchContext>, FetchStart),
+}
+
+/// How a Fetch run starts.
+#[derive(Clone)]
+pub enum FetchStart {
+    /// A new run, maybe from another run's metric (and aimers).
     New {
         config: Box<ContinuousTrainConfig>,
         transfer: Option<PathBuf>,
@@ -125,7 +132,6 @@ pub struct Job {
     pub epochs: usize,
     /// Every this many epochs (and at the end) the checkpoint is written.
     pub checkpoint_every: usize,
-    fetch: Option<Arc<FetchContext>>,
 }
 
 impl Job {
@@ -142,42 +148,40 @@ impl Job {
             out,
             start: Start::BitFlip(Box::new(config)),
             checkpoint_every,
-            fetch: None,
         }
     }
 
     /// A Fetch run (new or resumed), checkpointed with its resume state
     /// every epoch.
-    pub fn fetch(label: String, out: PathBuf, start: Start, ctx: Arc<FetchContext>) -> Self {
+    pub fn fetch(label: String, out: PathBuf, start: FetchStart, ctx: Arc<FetchContext>) -> Self {
         let epochs = match &start {
-            Start::New { config, .. } => config.epochs,
-            Start::Resume(o) => o.epochs.unwrap_or(0),
-            Start::BitFlip(c) => c.epochs,
+            FetchStart::New { config, .. } => config.epochs,
+            FetchStart::Resume(o) => o.epochs.unwrap_or(0),
         };
         Self {
             label,
             out,
-            start,
+            start: Start::Fetch(ctx, start),
             epochs,
             checkpoint_every: 1,
-            fetch: Some(ctx),
         }
     }
 
     /// The run, started or continued.
     fn open(&self) -> Result<Box<dyn EpochRun>> {
-        let fetch = || self.fetch.as_ref().expect("a Fetch job has its context");
         Ok(match &self.start {
             Start::BitFlip(config) => Box::new(
                 BitFlipTrainer::new((**config).clone(), &candle_core::Device::Cpu)
                     .with_context(|| format!("cannot start run {}", self.label))?,
             ),
-            Start::New {
-                config,
-                transfer,
-                aimer_from,
-            } => {
-                let ctx = fetch();
+            Start::Fetch(
+                ctx,
+                FetchStart::New {
+                    config,
+                    transfer,
+                    aimer_from,
+                },
+            ) => {
                 let mut t = ContinuousTrainer::new((**config).clone(), &ctx.factory, &ctx.device)?;
                 if let Some(source) = transfer {
                     t.transfer_with_aimers(source, aimer_from)
@@ -186,7 +190,9 @@ impl Job {
                 }
                 Box::new(t)
             }
-            Start::Resume(overrides) => Box::new(self.resume(overrides, fetch())?),
+            Start::Fetch(ctx, FetchStart::Resume(overrides)) => {
+                Box::new(self.resume(overrides, ctx)?)
+            }
         })
     }
 

@@ -4,7 +4,7 @@
 //! an override of its preset. Bad combinations are refused here, before
 //! any training starts.
 
-use crate::train::{transfer_source, FetchContext, Job, MeanPlot, Start};
+use crate::train::{transfer_source, FetchContext, FetchStart, Job, MeanPlot};
 use crate::train_args::{AlgoArg, TrainArgs};
 use anyhow::{bail, Context, Result};
 use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
@@ -203,7 +203,7 @@ fn fetch_plan(args: &TrainArgs, task: FetchTask) -> Result<FetchPlan> {
 }
 
 /// A run folder to continue, with what may change.
-fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> Result<Start> {
+fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> Result<FetchStart> {
     let path = resume_path(out);
     if !path.exists() {
         bail!(
@@ -212,7 +212,7 @@ fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> 
             path.display()
         );
     }
-    Ok(Start::Resume(ResumeOverrides {
+    Ok(FetchStart::Resume(ResumeOverrides {
         epochs: args.epochs,
         lr: args.lr,
         task_turns: (!plan.task_turns.is_empty()).then(|| plan.task_turns.clone()),
@@ -220,7 +220,7 @@ fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> 
 }
 
 /// A new Fetch run of `seed`: the preset with the flags given.
-fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<Start> {
+fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart> {
     let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
     let mut config = ContinuousTrainConfig::fetch(plan.task.name(), args.algo.into(), seed, epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
@@ -265,7 +265,7 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<Start> {
         config.set_task_turns(1, &plan.task_turns)?;
     }
     config.validate()?;
-    Ok(Start::New {
+    Ok(FetchStart::New {
         config: Box::new(config),
         transfer,
         aimer_from: plan.aimer_from.clone(),
