@@ -158,9 +158,8 @@ impl Driver<'_> {
         if self.settings.mode == Mode::Training {
             return false;
         }
-        let health = self.node.health.clone();
         while let Ok(Some((g, _))) = self.goal_sub.take() {
-            match judge_one(&g, &self.settings.goals, &health) {
+            match judge_one(&g, &self.settings.goals, &self.node.health) {
                 Some(v) if Some(&v) != self.user_goal.as_ref() => {
                     self.next_goal = Some(v);
                     tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
