@@ -200,9 +200,9 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
 fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     use pqm_core::continuous::trainer::build_agent;
     use pqm_core::continuous::ContinuousTrainConfig;
-    use pqm_core::replay::{Episode, ReplayShape};
+    use pqm_core::replay::Episode;
     use pqm_core::Agent;
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM, EPISODE_STEPS};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
     use pqm_envs::GoalEnv;
     use rand::{Rng, SeedableRng};
     let Ok(task) = FetchTask::parse(&args.env) else {
@@ -221,19 +221,15 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     }
     let config = ContinuousTrainConfig::fetch(&args.env, algo, 1, 0);
     let batch = config.pqm.batch_size;
-    let indices = task.goal_indices();
-    let shape = ReplayShape {
-        state_dim: task.obs_dim(),
-        action_dim: ACTION_DIM,
-        goal_dim: indices.len(),
-        episode_len: EPISODE_STEPS,
-    };
+    // The replay's shape, goal coordinates and state layout: the env's.
+    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
+    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &args.env)?;
+    let indices = env.task().indices.clone();
     let device = pqm_core::device::parse_device(&args.device)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let differences = task.state_differences();
+    let differences = env.state_differences();
     let mut agent = build_agent(&config, shape, &indices, &differences, &mut rng, &device)?;
     let mut buffer = config.replay_buffer(shape, indices);
-    let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
     for _ in 0..args.episodes.unwrap_or(200) {
         let (s0, goal) = env.reset(&mut rng);
         let mut ep = Episode {
@@ -241,8 +237,8 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
             actions: Vec::new(),
             goal,
         };
-        for _ in 0..EPISODE_STEPS {
-            let a: Vec<f32> = (0..ACTION_DIM)
+        for _ in 0..shape.episode_len {
+            let a: Vec<f32> = (0..shape.action_dim)
                 .map(|_| rng.random_range(-1.0f32..1.0))
                 .collect();
             let step = env.step(&pqm_envs::Action::Continuous(a.clone()))?;
