@@ -341,7 +341,7 @@ fn a_corrupt_resume_file_is_refused() {
     let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
     t.run_epoch().unwrap();
     t.save(dir.path()).unwrap();
-    let path = pqm_core::continuous::trainer::resume_path(dir.path());
+    let path = pqm_core::run_folder::RunFolder::new(dir.path()).resume_path();
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
     let err = ContinuousTrainer::resume(
@@ -368,6 +368,55 @@ fn a_corrupt_resume_file_is_refused() {
     .unwrap()
     .to_string();
     assert!(err.contains("does not exist"), "{err}");
+}
+
+/// A run checkpointed twice keeps the checkpoint before the last: when
+/// the last is damaged, resume takes the previous one, exactly (its epoch,
+/// weights and optimiser moments), and says which it refused.
+#[test]
+fn a_damaged_last_checkpoint_falls_back_to_the_previous_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = pqm_core::run_folder::RunFolder::new(dir.path());
+    let factory = reach_factory();
+    let mut c = small(Algo::Pqm, 3);
+    c.cycles_per_epoch = 1;
+    c.test_episodes = 1;
+    let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
+    t.run_epoch().unwrap();
+    t.save(dir.path()).unwrap();
+    let at_first = fingerprint(&t);
+    assert!(!folder.previous_resume_path().exists());
+    t.run_epoch().unwrap();
+    t.save(dir.path()).unwrap();
+    assert!(folder.previous_resume_path().exists());
+    assert_ne!(fingerprint(&t), at_first);
+    let bytes = std::fs::read(folder.resume_path()).unwrap();
+    std::fs::write(folder.resume_path(), &bytes[..bytes.len() / 3]).unwrap();
+    let resumed = ContinuousTrainer::resume(
+        dir.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert_eq!(resumed.epoch(), 1);
+    assert_eq!(fingerprint(&resumed), at_first);
+    // Both damaged: refused, both files named.
+    std::fs::write(folder.previous_resume_path(), b"not safetensors").unwrap();
+    let err = ContinuousTrainer::resume(
+        dir.path(),
+        ResumeOverrides::default(),
+        &factory,
+        &Device::Cpu,
+    )
+    .err()
+    .expect("two damaged checkpoints must be refused")
+    .to_string();
+    assert!(
+        err.contains("resume.safetensors refused")
+            && err.contains("resume.previous.safetensors refused"),
+        "{err}"
+    );
 }
 
 /// Transfer (figure 6): a push run started from a pick-and-place run has

@@ -4,7 +4,8 @@
 use candle_core::Device;
 use pqm_core::checkpoint::load_tensors;
 use pqm_core::curve::epochs_to_reach;
-use pqm_core::train::{load_agent, model_dir};
+use pqm_core::run_folder::{RunConfig, RunFolder, Written};
+use pqm_core::train::load_agent;
 use pqm_core::{Agent, Algo, AnyAgent, BitFlipTrainer, TrainConfig};
 
 fn config(bits: usize, task: &str, algo: Algo, seed: u64, epochs: usize) -> TrainConfig {
@@ -63,10 +64,18 @@ fn checkpoints_round_trip_bit_exactly_and_record_progress() {
     let (trainer, _) = train(config(6, "first", Algo::Pqm, 3, 3));
     trainer.save(dir.path()).unwrap();
     let saved = trainer.agent().weights().unwrap();
-    let (manifest, loaded) = load_agent(dir.path(), &Device::Cpu).unwrap();
-    assert_eq!(manifest.epoch, 3);
-    assert_eq!(manifest.opt_steps, 120);
-    assert_eq!(&manifest.config, trainer.config());
+    let (config, loaded) = load_agent(dir.path(), &Device::Cpu).unwrap();
+    assert_eq!(&config, trainer.config());
+    let manifest = RunFolder::new(dir.path()).read_manifest().unwrap();
+    assert_eq!(manifest.format, pqm_core::run_folder::MANIFEST_FORMAT);
+    assert_eq!(manifest.run, RunConfig::Bitflip(config));
+    let Some(Written::Train {
+        epoch, opt_steps, ..
+    }) = manifest.written_by
+    else {
+        panic!("a bit-flip run folder records its progress: {manifest:?}")
+    };
+    assert_eq!((epoch, opt_steps), (3, 120));
     let reloaded = loaded.weights().unwrap();
     assert_eq!(saved.len(), reloaded.len());
     for ((name_a, a), (name_b, b)) in saved.iter().zip(&reloaded) {
@@ -98,11 +107,7 @@ fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
     let mut cfg = config(6, "first", Algo::Pqm, 5, 1);
     cfg.transfer_from = Some(dir.path().to_path_buf());
     let target = BitFlipTrainer::new(cfg.clone(), &Device::Cpu).unwrap();
-    let src = load_tensors(
-        &model_dir(dir.path()).join("weights.safetensors"),
-        &Device::Cpu,
-    )
-    .unwrap();
+    let src = load_tensors(&RunFolder::new(dir.path()).weights_path(), &Device::Cpu).unwrap();
     let AnyAgent::Pqm(_) = target.agent() else {
         panic!("expected PQM")
     };

@@ -625,6 +625,35 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
         format!("{err:#}").contains("fetch-push, fetch-pick-and-place"),
         "{err:#}"
     );
+    // The run folder: each task's replay under its task's name, the
+    // manifest naming the trainer and its counts; a restart restores both.
+    let folder = pqm_core::run_folder::RunFolder::new(&ckpt);
+    let resume =
+        pqm_core::checkpoint::load_tensors(&folder.resume_path(), &candle_core::Device::Cpu)
+            .unwrap();
+    for key in ["replay@push", "replay@pick_and_place"] {
+        let cursor: Vec<f64> = resume[&format!("{key}.cursor")].to_vec1().unwrap();
+        assert_eq!(cursor[0], 15.0, "{key}: episodes stored");
+    }
+    let manifest = folder.read_manifest().unwrap();
+    assert!(
+        matches!(
+            manifest.written_by,
+            Some(pqm_core::run_folder::Written::TrainerNode { episodes: 30, .. })
+        ),
+        "{manifest:?}"
+    );
+    let mut again = Proc::start(TRAINER, domain, d, "trainer_again", &trainer_args);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !again.log().contains("resumed") && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(again.stop().map(|s| s.success()), Some(true));
+    let log = again.log();
+    assert!(
+        log.contains("resumed") && log.contains("replay_episodes=30"),
+        "{log}"
+    );
 }
 
 /// `fetch_sim` with two lanes: episodes run side by side with their own

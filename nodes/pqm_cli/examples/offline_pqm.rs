@@ -12,9 +12,10 @@
 //! (FIRST_EPISODES: keep only the source's oldest that many stored episodes)
 //! (PQM_YAML: the `pqm:` section, as for `pqm train --pqm-config`)
 use anyhow::Result;
-use pqm_core::checkpoint::{load_tensors_with_metadata, save_tensors};
+use pqm_core::checkpoint::load_tensors_with_metadata;
 use pqm_core::continuous::{ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig};
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
+use pqm_core::run_folder::{Manifest, RunConfig, RunFolder, Written};
 use pqm_core::Agent;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::{Action, GoalEnv};
@@ -128,12 +129,20 @@ fn main() -> Result<()> {
                 vsum / n as f64, asum / n as f64, fsum / tried as f32, hgap / tried as f32, mingap / tried as f32, t0.elapsed().as_secs_f64()
             );
             (vsum, asum, n) = (0.0, 0.0, 0);
-            let model = Path::new(out).join("model");
-            std::fs::create_dir_all(&model)?;
-            save_tensors(&model.join("weights.safetensors"), &pqm.weights()?)?;
+            let folder = RunFolder::new(out);
+            folder.write_weights(&pqm.weights()?)?;
             let mut run = ContinuousTrainConfig::fetch("fetch-push", pqm_core::Algo::Pqm, 1, 0);
             run.pqm = pqm_config.clone();
-            std::fs::write(model.join("config.yaml"), serde_norway::to_string(&run)?)?;
+            let written = Written::Train {
+                epoch: 0,
+                env_steps: 0,
+                opt_steps: step as u64,
+                dropped_episodes: 0,
+            };
+            folder.write_manifest(
+                &Manifest::new(RunConfig::Fetch(run), written),
+                "offline PQM on recorded push episodes",
+            )?;
         }
     }
     Ok(())

@@ -10,7 +10,6 @@
 use anyhow::Result;
 use pqm_core::checkpoint::load_tensors;
 use pqm_core::continuous::trainer::build_agent;
-use pqm_core::continuous::ContinuousTrainConfig;
 use pqm_core::replay::ReplayShape;
 use pqm_core::Agent;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
@@ -32,8 +31,7 @@ fn main() -> Result<()> {
     let task = FetchTask::parse("fetch-push")?;
     let model = pqm_nodes::model::Model::load(Path::new(pqm_run), task, None)?;
     let pqm = model.agent();
-    let text = std::fs::read_to_string(Path::new(ddpg_run).join("model/config.yaml"))?;
-    let cfg: ContinuousTrainConfig = serde_norway::from_str(&text)?;
+    let cfg = pqm_core::continuous::trainer::read_run_config(Path::new(ddpg_run))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let shape = ReplayShape {
         state_dim: 25,

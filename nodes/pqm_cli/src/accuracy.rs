@@ -64,7 +64,7 @@ pub fn table(
     samples: usize,
     seed: u64,
 ) -> Result<(String, Vec<DistanceRow>)> {
-    let (manifest, agent) = load_agent(run, &candle_core::Device::Cpu)
+    let (config, agent) = load_agent(run, &candle_core::Device::Cpu)
         .with_context(|| format!("cannot load run {}", run.display()))?;
     let AnyAgent::Pqm(pqm) = agent else {
         bail!(
@@ -72,7 +72,7 @@ pub fn table(
             run.display()
         );
     };
-    let env = manifest.config.env.make()?;
+    let env = config.env.make()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let rows = metric_accuracy(
         &pqm,
@@ -82,7 +82,7 @@ pub fn table(
         samples,
         &mut rng,
     )?;
-    Ok((manifest.config.env.task, rows))
+    Ok((config.env.task, rows))
 }
 
 /// The Fetch environment of a continuous-control run, if it is one.

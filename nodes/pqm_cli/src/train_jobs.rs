@@ -8,10 +8,11 @@ use crate::train::{transfer_source, FetchContext, FetchStart, Job, MeanPlot};
 use crate::train_args::{AlgoArg, TrainArgs};
 use anyhow::{bail, Context, Result};
 use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
-use pqm_core::continuous::trainer::{resume_path, EnvFactory};
+use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{
     ContinuousPqmConfig, ContinuousTrainConfig, ResumeOverrides, FETCH_EPOCHS,
 };
+use pqm_core::run_folder::RunFolder;
 use pqm_core::{EnvSpec, TrainConfig};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
@@ -68,7 +69,8 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
         // Fail fast on bad configuration before any thread starts.
         config.validate()?;
         if let Some(src) = &config.transfer_from {
-            pqm_core::train::read_manifest(src)
+            RunFolder::new(src)
+                .read_bitflip()
                 .with_context(|| format!("--transfer-from {}", src.display()))?;
         }
         jobs.push(Job::bitflip(
@@ -204,12 +206,12 @@ fn fetch_plan(args: &TrainArgs, task: FetchTask) -> Result<FetchPlan> {
 
 /// A run folder to continue, with what may change.
 fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> Result<FetchStart> {
-    let path = resume_path(out);
-    if !path.exists() {
+    let folder = RunFolder::new(out);
+    if !folder.has_resume() {
         bail!(
             "--resume {}: {} does not exist (a run folder written by `pqm train --env fetch-*` holds it)",
             root.display(),
-            path.display()
+            folder.resume_path().display()
         );
     }
     Ok(FetchStart::Resume(ResumeOverrides {

@@ -17,6 +17,7 @@ pub mod mlp;
 pub mod normalizer;
 pub mod optim;
 pub mod replay;
+pub mod run_folder;
 pub mod train;
 
 pub use agent::{Agent, Algo, GoalTest};
@@ -33,6 +34,8 @@ pub enum CoreError {
     Checkpoint(#[from] checkpoint::CheckpointError),
     #[error(transparent)]
     Env(#[from] pqm_envs::EnvError),
+    #[error(transparent)]
+    RunFolder(#[from] run_folder::RunFolderError),
     #[error("invalid configuration: {0}")]
     Config(String),
     #[error("{0}")]

@@ -10,6 +10,7 @@ use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
 use pqm_core::continuous::inference::PqmInference;
 use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
+use pqm_core::run_folder::RunFolder;
 use pqm_core::Agent;
 use pqm_envs::fetch::{FetchTask, ACTION_DIM};
 use pqm_envs::GoalSpace;
@@ -169,7 +170,7 @@ impl Model {
             );
         }
         let mut model = Self::fresh_on(task, space, config.pqm.clone(), config.seed)?;
-        let path = run.join("model").join("weights.safetensors");
+        let path = RunFolder::new(run).weights_path();
         let map = load_tensors(&path, &Device::Cpu)?;
         model
             .agent
@@ -211,7 +212,7 @@ impl Model {
         })
     }
 
-    /// A run folder's networks (`model/config.yaml` gives their sizes), with
+    /// A run folder's networks (its manifest gives their sizes), with
     /// `aimer_task`'s aimer when the run trained one per task.
     pub fn load(run: &Path, task: FetchTask, aimer_task: Option<&str>) -> Result<Self> {
         let config = pqm_core::continuous::trainer::read_run_config(run)
@@ -228,7 +229,7 @@ impl Model {
         let space = served_space(&config, task, aimer_task)
             .map_err(|e| anyhow!("weights: {}: {e}", run.display()))?;
         let mut model = Self::fresh_on(task, space, config.pqm.clone(), config.seed)?;
-        let path = run.join("model").join("weights.safetensors");
+        let path = RunFolder::new(run).weights_path();
         let mut map = load_tensors(&path, &Device::Cpu)?;
         if let Some(t) = aimer_task {
             map = aimer_for(&map, t).map_err(|e| anyhow!("weights: {}: {e}", path.display()))?;

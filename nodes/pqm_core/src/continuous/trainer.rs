@@ -11,19 +11,17 @@
 //!
 //! Episodes during which the simulation became unstable are dropped (and
 //! counted), never stored: the learner never sees such states. The run
-//! folder holds `model/weights.safetensors` (serving, transfer),
-//! `model/config.yaml` (the [`ContinuousTrainConfig`]) and
-//! `model/resume.safetensors` (everything exact resume needs).
+//! folder ([`RunFolder`]) holds the weights (serving, transfer), the
+//! manifest with the [`ContinuousTrainConfig`], and the resume file
+//! (everything exact resume needs, the previous one kept as a fallback).
 
 pub use super::config::{ContinuousTrainConfig, LrStep, ResumeOverrides, TaskTurns};
 use super::{ContinuousAgent, ContinuousPqm, Ddpg};
 use crate::agent::{Algo, GoalTest, RandomOrGaussian};
-use crate::checkpoint::{
-    load_tensors_with_metadata, save_tensors, save_tensors_with_metadata, write_atomic,
-    CheckpointError, LoadError,
-};
+use crate::checkpoint::{CheckpointError, LoadError};
 use crate::curve::EpochRecord;
 use crate::replay::{ReplayBuffer, ReplayShape};
+use crate::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
 use crate::train::local::{LocalEnvs, SuccessAt};
 pub use crate::train::TaskRecord;
 use crate::train::{Plan, Progress, Schedule, Score, Trainer};
@@ -38,14 +36,6 @@ use std::path::Path;
 /// Builds one environment instance: of its own task (`None`), or of the
 /// arm taking the goals of a given goal space (multi-task runs).
 pub type EnvFactory = Box<dyn Fn(Option<&GoalSpace>) -> Result<Box<dyn GoalEnv>> + Send + Sync>;
-
-/// The resume-file prefix of a task's replay.
-fn replay_prefix(task: &Option<String>) -> String {
-    match task {
-        None => "replay".into(),
-        Some(t) => format!("replay@{t}"),
-    }
-}
 
 /// One continuous-control run in progress: its configuration and the one loop.
 pub struct ContinuousTrainer {
@@ -110,28 +100,11 @@ const RESUME_KEY: &str = "pqm.resume";
 /// Current resume-file format.
 const RESUME_FORMAT: u32 = 1;
 
-/// The resume file of a run folder: everything `--resume` needs.
-pub fn resume_path(run: &Path) -> std::path::PathBuf {
-    run.join("model").join("resume.safetensors")
-}
-
-/// The configuration of a Fetch run folder: `RUN/model/config.yaml`, as
-/// [`ContinuousTrainer::save`] writes it (the sizes serving and transfer
-/// build their networks with). The error names the file and what is wrong.
+/// The configuration of a Fetch run folder (written by `pqm train` or
+/// trainer_node: the sizes serving and transfer build their networks
+/// with). The error names the file and what is wrong.
 pub fn read_run_config(run: &Path) -> Result<ContinuousTrainConfig> {
-    let path = run.join("model").join("config.yaml");
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        CoreError::Config(format!(
-            "cannot read {} (is it a Fetch run folder?): {e}",
-            path.display()
-        ))
-    })?;
-    serde_norway::from_str(&text).map_err(|e| {
-        CoreError::Config(format!(
-            "{} is not a Fetch run configuration: {e}",
-            path.display()
-        ))
-    })
+    Ok(RunFolder::new(run).read_fetch()?)
 }
 
 /// What a continuous-control learner stores of `env`'s episodes (`name`
@@ -167,8 +140,9 @@ pub fn load_run_agent(
 ) -> Result<Box<dyn ContinuousAgent>> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut agent = build_agent(config, shape, indices, differences, &mut rng, device)?;
-    let path = run.join("model").join("weights.safetensors");
-    let mut map = crate::checkpoint::load_tensors(&path, device)?;
+    let folder = RunFolder::new(run);
+    let mut map = folder.read_weights(device)?;
+    let path = folder.weights_path();
     let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
     if config.algo == Algo::Pqm {
         map = super::pqm::aimer_for(&map, aimer_task).map_err(mismatch)?;
@@ -381,39 +355,58 @@ impl ContinuousTrainer {
         make_env: &EnvFactory,
         device: &Device,
     ) -> Result<Self> {
-        let path = resume_path(run);
-        let (map, metadata) = load_tensors_with_metadata(&path, device)?;
-        let corrupt = |reason: String| {
-            CoreError::from(CheckpointError::Corrupt {
-                path: path.clone(),
-                reason,
-            })
-        };
-        let meta: ResumeMeta = serde_json::from_str(
-            metadata
-                .get(RESUME_KEY)
-                .ok_or_else(|| corrupt(format!("no `{RESUME_KEY}` metadata")))?,
-        )
-        .map_err(|e| corrupt(format!("`{RESUME_KEY}` metadata: {e}")))?;
-        if meta.format != RESUME_FORMAT {
-            return Err(corrupt(format!(
-                "format {} (this build reads {RESUME_FORMAT})",
-                meta.format
-            )));
-        }
-        let config = overrides.apply(meta.config.clone(), meta.epoch)?;
-        let mut trainer = Self::new(config, make_env, device)?;
-        let prefixes: Vec<String> = trainer.core.tasks().iter().map(replay_prefix).collect();
-        let (agent, buffers) = trainer.core.agent_and_buffers_mut();
-        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = prefixes
+        let folder = RunFolder::new(run);
+        let restored = folder.resume_with(RESUME_KEY, device, |path, map, json| {
+            let corrupt = |reason: String| {
+                CoreError::from(CheckpointError::Corrupt {
+                    path: path.to_path_buf(),
+                    reason,
+                })
+            };
+            let meta: ResumeMeta = serde_json::from_str(json)
+                .map_err(|e| corrupt(format!("`{RESUME_KEY}` metadata: {e}")))?;
+            if meta.format != RESUME_FORMAT {
+                return Err(corrupt(format!(
+                    "format {} (this build reads {RESUME_FORMAT})",
+                    meta.format
+                )));
+            }
+            let config = overrides.apply(meta.config.clone(), meta.epoch)?;
+            let mut trainer = Self::new(config, make_env, device)?;
+            trainer
+                .restore_tensors(&map)
+                .map_err(|reason| CoreError::from(CheckpointError::mismatch(path, reason)))?;
+            trainer.core.restore(meta.progress());
+            Ok(trainer)
+        })?;
+        let (_, trainer) = restored.ok_or_else(|| CheckpointError::Missing {
+            path: folder.resume_path(),
+        })?;
+        Ok(trainer)
+    }
+
+    /// The replay keys of this run's tasks, in task order.
+    fn replay_keys(&self) -> Vec<String> {
+        self.core
+            .tasks()
+            .iter()
+            .map(|t| replay_key(t.as_deref()))
+            .collect()
+    }
+
+    /// Takes networks, optimiser moments and replay from resume tensors.
+    fn restore_tensors(
+        &mut self,
+        map: &crate::checkpoint::TensorMap,
+    ) -> std::result::Result<(), LoadError> {
+        let keys = self.replay_keys();
+        let (agent, buffers) = self.core.agent_and_buffers_mut();
+        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = keys
             .iter()
             .map(String::as_str)
             .zip(buffers.iter_mut())
             .collect();
-        load_resume_tensors(agent.as_mut(), &mut buffers, &map)
-            .map_err(|reason| CoreError::from(CheckpointError::mismatch(&path, reason)))?;
-        trainer.core.restore(meta.progress());
-        Ok(trainer)
+        load_resume_tensors(agent.as_mut(), &mut buffers, map)
     }
 
     /// Transfer (paper section 3.2): starts this fresh PQM run from the
@@ -440,8 +433,9 @@ impl ContinuousTrainer {
                 "transfer applies to a fresh run, before its first epoch".into(),
             ));
         }
-        let path = source.join("model").join("weights.safetensors");
-        let map = crate::checkpoint::load_tensors(&path, &Device::Cpu)?;
+        let folder = RunFolder::new(source);
+        let map = folder.read_weights(&Device::Cpu)?;
+        let path = folder.weights_path();
         let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
         let tasks = self.core.tasks().len();
         let agent = self.core.agent_mut();
@@ -537,39 +531,34 @@ impl ContinuousTrainer {
         self.core.run_epoch()
     }
 
-    /// Writes `run/model/`: `weights.safetensors` (networks and
-    /// normalisers: what serving and transfer read), `config.yaml`, and
-    /// `resume.safetensors` (one atomic file: networks, optimiser moments,
-    /// replay buffer, and in its metadata the counters, RNG streams and the
-    /// curve so far).
+    /// Writes the run folder `run`: the weights (networks and
+    /// normalisers: what serving and transfer read), the manifest, and the
+    /// resume file (one atomic file, the previous one kept: networks,
+    /// optimiser moments, replay buffers, and in its metadata the
+    /// counters, RNG streams and the curve so far).
     pub fn save(&self, run: &Path) -> Result<()> {
-        let dir = run.join("model");
+        let folder = RunFolder::new(run);
         let agent = self.core.agent().as_ref();
-        let weights = agent.weights()?;
-        let prefixes: Vec<String> = self.core.tasks().iter().map(replay_prefix).collect();
-        let buffers: Vec<(&str, &ReplayBuffer)> = prefixes
+        let keys = self.replay_keys();
+        let buffers: Vec<(&str, &ReplayBuffer)> = keys
             .iter()
             .map(String::as_str)
             .zip(self.core.buffers())
             .collect();
         let resume = resume_tensors(agent, &buffers)?;
         let meta = ResumeMeta::new(self.config.clone(), self.core.progress());
-        let json = serde_json::to_string(&meta).map_err(|e| CoreError::Config(e.to_string()))?;
-        save_tensors_with_metadata(
-            &resume_path(run),
-            &resume,
-            [(RESUME_KEY.to_string(), json)].into(),
-        )?;
-        save_tensors(&dir.join("weights.safetensors"), &weights)?;
-        let yaml =
-            serde_norway::to_string(&self.config).map_err(|e| CoreError::Config(e.to_string()))?;
+        folder.write_resume(&resume, RESUME_KEY, to_json(&meta)?)?;
+        folder.write_weights(&agent.weights()?)?;
         let (env_steps, opt_steps) = self.core.steps();
-        let text = format!(
-            "# pqm continuous-control run: epoch {}, env steps {env_steps}, optimisation steps {opt_steps}, dropped episodes {}\n{yaml}",
-            self.core.epoch(),
-            self.core.dropped_episodes()
-        );
-        write_atomic(&dir.join("config.yaml"), text.as_bytes())?;
-        Ok(())
+        let written = Written::Train {
+            epoch: self.core.epoch(),
+            env_steps,
+            opt_steps,
+            dropped_episodes: self.core.dropped_episodes(),
+        };
+        folder.write_manifest(
+            &Manifest::new(RunConfig::Fetch(self.config.clone()), written),
+            "pqm continuous-control run: weights.safetensors (networks, normalisers), resume.safetensors (what --resume continues from)",
+        )
     }
 }

@@ -1,27 +1,24 @@
 //! Bit-flip runs (ALGORITHM.md, bit-flip) on the one training loop: an
 //! epoch is one cycle of `episodes_per_epoch` epsilon-greedy episodes side
 //! by side and `opt_steps_per_epoch` optimisation steps, then greedy test
-//! episodes (success: the goal reached at any step). The run folder holds
-//! `model/weights.safetensors`, `model/optimizer.safetensors` and
-//! `model/config.yaml` (a [`RunManifest`]).
+//! episodes (success: the goal reached at any step). The run folder
+//! ([`RunFolder`]) holds the weights, the optimiser state and the manifest.
 
 use super::local::{LocalEnvs, SuccessAt};
 use super::{Plan, Progress, Schedule, Score, Trainer};
 use crate::agent::{no_task, Agent, Algo, EpsilonGreedy, StepLosses};
-use crate::checkpoint::{
-    load_tensors, save_tensors, write_atomic, CheckpointError, LoadError, TensorMap,
-};
+use crate::checkpoint::{save_tensors, CheckpointError, LoadError, TensorMap};
 use crate::config::TrainConfig;
 use crate::curve::EpochRecord;
 use crate::discrete::{DiscretePqm, Dqn};
 use crate::replay::{Episode, ReplayBuffer, ReplayShape};
+use crate::run_folder::{Manifest, RunConfig, RunFolder, Written};
 use crate::{CoreError, Result};
 use candle_core::{Device, Tensor};
 use pqm_envs::{ActionSpace, GoalEnv};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A discrete learner of either kind (boxed: the agents are large).
 pub enum AnyAgent {
@@ -164,48 +161,17 @@ impl Agent for AnyAgent {
     }
 }
 
-/// What `model/config.yaml` holds: the run's configuration and how far it got.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RunManifest {
-    /// Checkpoint format version.
-    pub format: u32,
-    pub config: TrainConfig,
-    pub epoch: usize,
-    pub env_steps: u64,
-    pub opt_steps: u64,
-}
-
-/// Files of a run folder's checkpoint.
-pub fn model_dir(run: &Path) -> PathBuf {
-    run.join("model")
-}
-
-/// Reads a run's manifest.
-pub fn read_manifest(run: &Path) -> Result<RunManifest> {
-    let path = model_dir(run).join("config.yaml");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|_| CheckpointError::Missing { path: path.clone() })?;
-    serde_norway::from_str(&text).map_err(|e| {
-        CheckpointError::Corrupt {
-            path,
-            reason: e.to_string(),
-        }
-        .into()
-    })
-}
-
-/// Loads a trained agent from a run folder.
-pub fn load_agent(run: &Path, device: &Device) -> Result<(RunManifest, AnyAgent)> {
-    let manifest = read_manifest(run)?;
+/// Loads a trained agent from a bit-flip run folder, with its configuration.
+pub fn load_agent(run: &Path, device: &Device) -> Result<(TrainConfig, AnyAgent)> {
+    let folder = RunFolder::new(run);
+    let (_, config) = folder.read_bitflip()?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = AnyAgent::new(&manifest.config, &mut rng, device)?;
-    let path = model_dir(run).join("weights.safetensors");
-    let map = load_tensors(&path, device)?;
+    let mut agent = AnyAgent::new(&config, &mut rng, device)?;
+    let map = folder.read_weights(device)?;
     agent
         .load_weights(&map)
-        .map_err(|reason| CheckpointError::mismatch(&path, reason))?;
-    Ok((manifest, agent))
+        .map_err(|reason| CheckpointError::mismatch(&folder.weights_path(), reason))?;
+    Ok((config, agent))
 }
 
 /// One bit-flip run in progress: its configuration and the one loop.
@@ -308,31 +274,25 @@ impl BitFlipTrainer {
         Ok(())
     }
 
-    /// Writes `run/model/`: weights and optimiser state (safetensors) and
-    /// `config.yaml` (this run's configuration and progress).
+    /// Writes the run folder `run`: weights and optimiser state
+    /// (safetensors) and the manifest (this run's configuration and
+    /// progress).
     pub fn save(&self, run: &Path) -> Result<()> {
-        let dir = model_dir(run);
+        let folder = RunFolder::new(run);
         let agent = self.core.agent();
-        save_tensors(&dir.join("weights.safetensors"), &agent.weights()?)?;
-        save_tensors(
-            &dir.join("optimizer.safetensors"),
-            &agent.optimizer_state()?,
-        )?;
+        folder.write_weights(&agent.weights()?)?;
+        save_tensors(&folder.optimizer_path(), &agent.optimizer_state()?)?;
         let (env_steps, opt_steps) = self.core.steps();
-        let manifest = RunManifest {
-            format: 1,
-            config: self.config.clone(),
+        let written = Written::Train {
             epoch: self.core.epoch(),
             env_steps,
             opt_steps,
+            dropped_episodes: 0,
         };
-        let yaml =
-            serde_norway::to_string(&manifest).map_err(|e| CoreError::Config(e.to_string()))?;
-        let text = format!(
-            "# pqm run checkpoint: weights.safetensors (networks, normalisers), optimizer.safetensors (Adam moments)\n{yaml}"
-        );
-        write_atomic(&dir.join("config.yaml"), text.as_bytes())?;
-        Ok(())
+        folder.write_manifest(
+            &Manifest::new(RunConfig::Bitflip(self.config.clone()), written),
+            "pqm run checkpoint: weights.safetensors (networks, normalisers), optimizer.safetensors (Adam moments)",
+        )
     }
 }
 
@@ -344,23 +304,21 @@ fn transfer(
     agent: &mut AnyAgent,
     device: &Device,
 ) -> Result<()> {
-    let source_manifest = read_manifest(source)?;
-    if source_manifest.config.env.name != config.env.name
-        || source_manifest.config.env.bits != config.env.bits
-    {
+    let folder = RunFolder::new(source);
+    let (_, source_config) = folder.read_bitflip()?;
+    if source_config.env.name != config.env.name || source_config.env.bits != config.env.bits {
         return Err(CoreError::Config(format!(
             "cannot transfer from {}: it was trained on {} with {} bits, this run is {} with {} bits",
             source.display(),
-            source_manifest.config.env.name,
-            source_manifest.config.env.bits,
+            source_config.env.name,
+            source_config.env.bits,
             config.env.name,
             config.env.bits
         )));
     }
-    let path = model_dir(source).join("weights.safetensors");
-    let map = load_tensors(&path, device)?;
+    let map = folder.read_weights(device)?;
     agent
         .load_transfer(&map)
-        .map_err(|reason| CheckpointError::mismatch(&path, reason))?;
+        .map_err(|reason| CheckpointError::mismatch(&folder.weights_path(), reason))?;
     Ok(())
 }

@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-pub use bitflip::{load_agent, model_dir, read_manifest, AnyAgent, BitFlipTrainer, RunManifest};
+pub use bitflip::{load_agent, AnyAgent, BitFlipTrainer};
 
 /// How an epoch is divided (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -36,13 +36,11 @@ use crate::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use online::Online;
-use pqm_core::checkpoint::{
-    load_tensors, load_tensors_with_metadata, save_tensors, save_tensors_with_metadata,
-    write_atomic,
-};
+use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
 use pqm_core::replay::{ReplayBuffer, ReplayShape};
+use pqm_core::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
 use pqm_core::Agent;
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
@@ -101,11 +99,8 @@ struct Meta {
     held: Option<u64>,
 }
 
+/// The resume file's metadata key.
 const META_KEY: &str = "pqm.trainer_node";
-/// The checkpoint resumed from, and the one before it (the fallback when
-/// the last is unreadable).
-const RESUME: &str = "resume.safetensors";
-const RESUME_PREVIOUS: &str = "resume.previous.safetensors";
 
 /// One task's episodes.
 struct TaskReplay {
@@ -113,15 +108,29 @@ struct TaskReplay {
     env: String,
     /// The task the transitions name (`new_task`), or empty: the env's own.
     task: String,
+    /// The task's goal space (`push`, or `new_task`'s): its replay key.
+    space: String,
     /// The agent's aimer for these episodes.
     aimer: usize,
     buffer: ReplayBuffer,
 }
 
-/// Checkpoint prefix of task `k`'s replay.
-fn replay_prefix(k: usize, env: &str) -> String {
+/// The key under which a checkpoint holds a lane's replay: `key`, or the
+/// old spelling `legacy` in a checkpoint written before the one spelling.
+fn saved_key(key: String, legacy: String, map: &TensorMap) -> String {
+    let saved = |key: &str| map.contains_key(&format!("{key}.cursor"));
+    if !saved(&key) && saved(&legacy) {
+        legacy
+    } else {
+        key
+    }
+}
+
+/// The replay key of lane `k` (of the simulators' `env`) that trainers
+/// before the one spelling wrote: `replay`, then `replay@<env>`.
+fn legacy_replay_key(k: usize, env: &str) -> String {
     if k == 0 {
-        "replay".into()
+        replay_key(None)
     } else {
         format!("replay@{env}")
     }
@@ -139,14 +148,15 @@ struct Trainer {
     opt_steps: u64,
     version: u64,
     seq: SeqBook,
-    dir: PathBuf,
+    folder: RunFolder,
     /// The test episodes' record (`hold_success`).
     score: TestScore,
 }
 
 impl Trainer {
+    /// Writes the run folder: the resume file (the last one kept as the
+    /// previous), the weights served and the manifest.
     fn save(&self) -> Result<()> {
-        let model = self.dir.join("model");
         let meta = Meta {
             format: 1,
             config: self.config.clone(),
@@ -157,110 +167,87 @@ impl Trainer {
             rng: self.rng.clone(),
             held: self.score.held(),
         };
-        let json = serde_json::to_string(&meta)?;
-        // The last checkpoint becomes the previous one: linked (or copied)
-        // under a temporary name, then renamed, so that at every instant
-        // the last checkpoint is on disk whole.
-        let (current, previous) = (model.join(RESUME), model.join(RESUME_PREVIOUS));
-        if current.exists() {
-            let tmp = model.join(format!("{RESUME_PREVIOUS}.tmp"));
-            let _ = std::fs::remove_file(&tmp);
-            std::fs::hard_link(&current, &tmp)
-                .or_else(|_| std::fs::copy(&current, &tmp).map(|_| ()))?;
-            std::fs::rename(&tmp, &previous)?;
-        }
-        let prefixes = self.replay_prefixes();
-        let buffers: Vec<(&str, &ReplayBuffer)> = prefixes
+        let keys = self.replay_keys();
+        let buffers: Vec<(&str, &ReplayBuffer)> = keys
             .iter()
             .map(String::as_str)
             .zip(self.tasks.iter().map(|t| &t.buffer))
             .collect();
         let tensors = resume_tensors(&self.agent, &buffers)?;
-        save_tensors_with_metadata(&current, &tensors, [(META_KEY.to_string(), json)].into())?;
-        save_tensors(&model.join("weights.safetensors"), &self.agent.weights()?)?;
-        let yaml = serde_norway::to_string(&self.config)?;
-        write_atomic(
-            &model.join("config.yaml"),
-            format!(
-                "# trainer_node checkpoint: episodes {}, optimisation steps {}, weights version {}\n{yaml}",
-                self.episodes, self.opt_steps, self.version
-            )
-            .as_bytes(),
+        self.folder
+            .write_resume(&tensors, META_KEY, to_json(&meta)?)?;
+        self.folder.write_weights(&self.agent.weights()?)?;
+        let written = Written::TrainerNode {
+            episodes: self.episodes,
+            opt_steps: self.opt_steps,
+            weights_version: self.version,
+        };
+        self.folder.write_manifest(
+            &Manifest::new(RunConfig::Fetch(self.config.clone()), written),
+            "trainer_node checkpoint: weights.safetensors (served), resume.safetensors (what a restart continues from)",
         )?;
         Ok(())
     }
 
-    /// Checkpoint prefix of each task's replay, in task order.
-    fn replay_prefixes(&self) -> Vec<String> {
+    /// Each lane's replay key, in lane order: `replay` for a trainer of
+    /// one lane, else `replay@<task>`.
+    fn replay_keys(&self) -> Vec<String> {
+        if let [_] = &self.tasks[..] {
+            return vec![replay_key(None)];
+        }
         self.tasks
             .iter()
-            .enumerate()
-            .map(|(k, t)| replay_prefix(k, &t.env))
+            .map(|t| replay_key(Some(&t.space)))
             .collect()
     }
 
-    /// Restores the last checkpoint of `dir`, or the one before it when the
-    /// last is refused (truncated, corrupt, another network); `Ok(None)`
-    /// when there is none; the error names both files when neither loads.
-    fn resume(&mut self, dir: &Path) -> Result<Option<PathBuf>> {
-        let model = dir.join("model");
-        let mut refused = Vec::new();
-        for path in [model.join(RESUME), model.join(RESUME_PREVIOUS)] {
-            match self.load(&path) {
-                Ok(true) => return Ok(Some(path)),
-                Ok(false) => {}
-                Err(e) => {
-                    tracing::error!(target: "pqm", path = %path.display(), "checkpoint refused: {e:#}");
-                    refused.push(format!("{e:#}"));
-                }
-            }
-        }
-        if refused.is_empty() {
-            Ok(None)
-        } else {
-            anyhow::bail!(
-                "no usable checkpoint in {}: {}",
-                model.display(),
-                refused.join("; ")
-            )
-        }
+    /// Restores the last checkpoint of the run folder, or the one before
+    /// it when the last is refused (truncated, corrupt, another network);
+    /// `Ok(None)` when there is none; the error names both files when
+    /// neither loads.
+    fn resume(&mut self) -> Result<Option<PathBuf>> {
+        let folder = self.folder.clone();
+        let restored = folder.resume_with(META_KEY, &Device::Cpu, |path, map, json| {
+            self.load(path, &map, json)
+        })?;
+        Ok(restored.map(|(path, ())| path))
     }
 
-    /// Restores a checkpoint; `Ok(false)` when there is none. Nothing is
-    /// changed unless the whole file checks out.
-    fn load(&mut self, path: &Path) -> Result<bool> {
-        if !path.exists() {
-            return Ok(false);
-        }
-        let (map, meta) = load_tensors_with_metadata(path, &Device::Cpu)?;
-        let meta: Meta = serde_json::from_str(
-            meta.get(META_KEY)
-                .ok_or_else(|| anyhow!("{}: not a trainer_node checkpoint", path.display()))?,
-        )?;
-        if meta.config.pqm != self.config.pqm
-            || meta.config.env != self.config.env
-            || meta.config.extra_tasks != self.config.extra_tasks
-            || meta.config.tasks != self.config.tasks
+    /// Restores a checkpoint's tensors and metadata; nothing is changed
+    /// unless the whole file checks out.
+    fn load(&mut self, path: &Path, map: &TensorMap, json: &str) -> pqm_core::Result<()> {
+        let corrupt = |reason: String| CheckpointError::Corrupt {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let meta: Meta = serde_json::from_str(json)
+            .map_err(|e| corrupt(format!("`{META_KEY}` metadata: {e}")))?;
+        let (got, want) = (&meta.config, &self.config);
+        if got.pqm != want.pqm
+            || got.env != want.env
+            || got.extra_tasks != want.extra_tasks
+            || got.tasks != want.tasks
         {
-            anyhow::bail!(
-                "{}: checkpoint is for {} (further tasks {:?}) with {:?}, parameters say {} (tasks {:?}) with {:?}",
-                path.display(),
-                meta.config.env,
-                meta.config.extra_tasks,
-                meta.config.pqm.hidden,
-                self.config.env,
-                self.config.extra_tasks,
-                self.config.pqm.hidden
+            let reason = format!(
+                "it is for {} (further tasks {:?}) with {:?}, the parameters say {} (tasks {:?}) with {:?}",
+                got.env, got.extra_tasks, got.pqm.hidden, want.env, want.extra_tasks, want.pqm.hidden
             );
+            return Err(CheckpointError::mismatch(path, LoadError::Unfit(reason)).into());
         }
-        let prefixes = self.replay_prefixes();
-        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = prefixes
+        let keys: Vec<String> = self
+            .replay_keys()
+            .into_iter()
+            .zip(&self.tasks)
+            .enumerate()
+            .map(|(k, (key, t))| saved_key(key, legacy_replay_key(k, &t.env), map))
+            .collect();
+        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = keys
             .iter()
             .map(String::as_str)
             .zip(self.tasks.iter_mut().map(|t| &mut t.buffer))
             .collect();
-        load_resume_tensors(&mut self.agent, &mut buffers, &map)
-            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        load_resume_tensors(&mut self.agent, &mut buffers, map)
+            .map_err(|e| CheckpointError::mismatch(path, e))?;
         self.episodes = meta.episodes;
         self.opt_steps = meta.opt_steps;
         self.version = meta.version;
@@ -269,7 +256,7 @@ impl Trainer {
         if let Some(v) = meta.held {
             self.score.restore_hold(v);
         }
-        Ok(true)
+        Ok(())
     }
 }
 
@@ -332,13 +319,14 @@ fn all_task_learner(
     .with_state_differences(task.state_differences());
     // Named aimers: an aimer_node of another task refuses these weights.
     agent.name_task(task.space_name());
-    let replay = |env: &str, aimer: usize| TaskReplay {
-        env: env.to_string(),
+    let replay = |task: FetchTask, aimer: usize| TaskReplay {
+        env: task.name().to_string(),
         task: String::new(),
+        space: task.space_name().to_string(),
         aimer,
         buffer: config.replay_buffer(shape, task.goal_indices()),
     };
-    let mut tasks = vec![replay(&env, 0)];
+    let mut tasks = vec![replay(task, 0)];
     for extra in &config.extra_tasks {
         let other = FetchTask::of_space(extra)?;
         if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
@@ -354,7 +342,7 @@ fn all_task_learner(
             anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
         }
         let k = agent.add_aimer(extra, rng)?;
-        tasks.push(replay(other.name(), k));
+        tasks.push(replay(other, k));
     }
     Ok((agent, tasks))
 }
@@ -406,9 +394,10 @@ fn new_task_learner(
         rng,
         &Device::Cpu,
     )?;
-    let path = run.join("model").join("weights.safetensors");
-    let map = load_tensors(&path, &Device::Cpu)?;
-    let refused = |e| pqm_core::checkpoint::CheckpointError::mismatch(&path, e);
+    let init_folder = RunFolder::new(run);
+    let map = init_folder.read_weights(&Device::Cpu)?;
+    let path = init_folder.weights_path();
+    let refused = |e| CheckpointError::mismatch(&path, e);
     agent.load_shared(&map).map_err(refused)?;
     for (k, t) in config.tasks[..config.tasks.len() - 1].iter().enumerate() {
         let own = pqm_core::continuous::pqm::aimer_for(&map, &t.name).map_err(refused)?;
@@ -418,6 +407,7 @@ fn new_task_learner(
     let lane = TaskReplay {
         env: config.env.clone(),
         task: space.name.clone(),
+        space: space.name.clone(),
         aimer,
         buffer: config.replay_buffer(shape, space.obs_indices()),
     };
@@ -480,7 +470,7 @@ fn learner(p: &crate::params::Params) -> Result<(Trainer, ReplayShape)> {
         // nodes serving it hold as version 1: its first weights are 2.
         version: u64::from(frozen_metric),
         seq: SeqBook::default(),
-        dir: PathBuf::from(p.str("checkpoint_dir")),
+        folder: RunFolder::new(p.str("checkpoint_dir")),
         score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize),
     };
     Ok((trainer, shape))
@@ -490,9 +480,9 @@ fn learner(p: &crate::params::Params) -> Result<(Trainer, ReplayShape)> {
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
     let (mut t, shape) = learner(&p)?;
-    let dir = t.dir.clone();
+    let dir = t.folder.root().to_path_buf();
     if p.bool("resume") {
-        if let Some(path) = t.resume(&dir)? {
+        if let Some(path) = t.resume()? {
             let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
             tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
         }
@@ -565,4 +555,25 @@ fn hold_weights(
     t.save()?;
     tracing::info!(target: "pqm", tested_version = hold.version, published_as = t.version, success = hold.rate, "test goals reached: training stops, these weights are held");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
+        let cursor = candle_core::Tensor::new(&[0.0f64, 0.0], &Device::Cpu).unwrap();
+        let map = |key: &str| TensorMap::from([(format!("{key}.cursor"), cursor.clone())]);
+        let (new, old) = (replay_key(Some("push")), legacy_replay_key(1, "fetch-push"));
+        assert_eq!(
+            (new.as_str(), old.as_str()),
+            ("replay@push", "replay@fetch-push")
+        );
+        assert_eq!(saved_key(new.clone(), old.clone(), &map(&old)), old);
+        assert_eq!(saved_key(new.clone(), old.clone(), &map(&new)), new);
+        // Neither: the current spelling, which the error then names.
+        assert_eq!(saved_key(new.clone(), old, &map("replay@reach")), new);
+        assert_eq!(legacy_replay_key(0, "fetch-push"), "replay");
+    }
 }
