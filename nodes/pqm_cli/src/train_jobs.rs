@@ -276,10 +276,7 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
 
 /// Reads a `--pqm-config` file: the PQM's hyper-parameters in YAML.
 fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("--pqm-config {}: cannot read it", path.display()))?;
-    serde_norway::from_str(&text)
-        .with_context(|| format!("--pqm-config {}: not a PQM configuration", path.display()))
+    pqm_core::continuous::config::read_pqm_config(path).context("--pqm-config")
 }
 
 /// The goal spaces `--tasks` names: built-in ones, or those of `--task-file`

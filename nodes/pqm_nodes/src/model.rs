@@ -18,30 +18,49 @@ use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::WeightsChunk;
 use pqm_msgs::std_msgs::Header;
 use rand::SeedableRng;
-use ros2_client::ParameterValue as V;
 use std::path::Path;
 
 /// Bytes per `WeightsChunk` (under RustDDS's comfortable sample size).
 pub const CHUNK_BYTES: usize = 60_000;
 
-/// Parameters shared by every node that holds the networks.
-pub fn model_params() -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::new("env", V::String("fetch-reach".into()), Range::OneOf(&FetchTask::NAMES), "Fetch task the networks are for (sets the state size)"),
-        ParamSpec::new("weights", V::String(String::new()), Range::Any, "run folder written by `pqm train` or trainer_node (its model/weights.safetensors and model/config.yaml); empty: fresh networks, updated from pqm/weights"),
-        ParamSpec::new("hidden", V::IntegerArray(vec![512, 512, 512]), Range::Int(1, 8192), "critic and actor hidden layers (fresh networks)"),
-        ParamSpec::new("aimer_hidden", V::IntegerArray(vec![256, 256, 256]), Range::Int(1, 8192), "aimer hidden layers (fresh networks)"),
-        ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of fresh networks and exploration"),
-    ]
+crate::declare_params! {
+    /// The networks' parameters of every node that holds them.
+    pub struct NetParams {
+        /// Fetch task the networks are for (sets the state size)
+        env: String = "fetch-reach", Range::OneOf(&FetchTask::NAMES);
+        /// critic and actor hidden layers (fresh networks)
+        hidden: Vec<usize> = ContinuousPqmConfig::default().hidden, Range::Int(1, 8192);
+        /// aimer hidden layers (fresh networks)
+        aimer_hidden: Vec<usize> = ContinuousPqmConfig::default().aimer_hidden, Range::Int(1, 8192);
+        /// seed of fresh networks and exploration
+        seed: u64 = 1u64, Range::Int(0, i64::MAX);
+    }
 }
 
-/// The network configuration a node's parameters describe.
-pub fn pqm_config(p: &Params) -> ContinuousPqmConfig {
-    let sizes = |name: &str| p.i64s(name).iter().map(|&x| x as usize).collect();
-    ContinuousPqmConfig {
-        hidden: sizes("hidden"),
-        aimer_hidden: sizes("aimer_hidden"),
-        ..ContinuousPqmConfig::default()
+crate::declare_params! {
+    /// Where a serving node's first weights come from.
+    pub struct ServedWeights {
+        /// run folder written by `pqm train` or trainer_node (its
+        /// model/weights.safetensors and model/config.yaml); empty: fresh
+        /// networks, updated from pqm/weights
+        weights: String = "", Range::Any;
+    }
+}
+
+/// Parameters shared by every node that serves the networks.
+pub fn model_params() -> Vec<ParamSpec> {
+    [NetParams::specs(), ServedWeights::specs()].concat()
+}
+
+impl NetParams {
+    /// The network configuration these parameters describe (the other
+    /// hyper-parameters at their defaults).
+    pub fn pqm_config(&self) -> ContinuousPqmConfig {
+        ContinuousPqmConfig {
+            hidden: self.hidden.clone(),
+            aimer_hidden: self.aimer_hidden.clone(),
+            ..ContinuousPqmConfig::default()
+        }
     }
 }
 
@@ -123,8 +142,9 @@ impl Model {
     /// starts with the run's metric and actor and a fresh aimer, at version
     /// 0, so the trainer's first weights replace it.
     pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
-        let task = FetchTask::parse(p.str("env"))?;
-        let weights = p.str("weights");
+        let net = NetParams::read(p);
+        let weights = ServedWeights::read(p).weights;
+        let task = FetchTask::parse(&net.env)?;
         let own_space = || -> Result<GoalSpace> {
             match aimer_task {
                 Some(t) => Ok(crate::sim_node::resolve_spaces(
@@ -137,9 +157,9 @@ impl Model {
             }
         };
         let mut model = if weights.is_empty() {
-            Self::fresh_on(task, own_space()?, pqm_config(p), p.i64("seed") as u64)?
+            Self::fresh_on(task, own_space()?, net.pqm_config(), net.seed)?
         } else {
-            let run = Path::new(weights);
+            let run = Path::new(&weights);
             let config = pqm_core::continuous::trainer::read_run_config(run)
                 .map_err(|e| anyhow!("weights: {e}"))?;
             let new = aimer_task

@@ -5,10 +5,13 @@
 //! the parameter's name and what is allowed; an unknown name in a file is a
 //! warning (the file may serve other nodes too).
 
+mod typed;
+
 use ros2_client::ParameterValue;
 use serde_norway::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+pub use typed::ParamType;
 
 /// What values a parameter accepts beyond its type.
 #[derive(Debug, Clone, PartialEq)]

@@ -12,6 +12,21 @@ use serde::{Deserialize, Serialize};
 /// Epochs of a Fetch run (the HER baselines' 50).
 pub const FETCH_EPOCHS: usize = 50;
 
+/// Reads a file of the PQM's hyper-parameters: YAML of
+/// [`ContinuousPqmConfig`]'s fields (those left out at their defaults,
+/// unknown ones refused), as `pqm train --pqm-config` and trainer_node's
+/// `pqm_config` take it. The error names the file and what is wrong.
+pub fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CoreError::Config(format!("cannot read {}: {e}", path.display())))?;
+    serde_norway::from_str(&text).map_err(|e| {
+        CoreError::Config(format!(
+            "{} is not a PQM configuration: {e}",
+            path.display()
+        ))
+    })
+}
+
 /// Everything that defines a continuous-control run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

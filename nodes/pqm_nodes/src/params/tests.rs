@@ -238,3 +238,103 @@ fn namespaced_nodes_match_their_fully_qualified_name() {
     let (params, _) = Params::resolve(&specs(), "/robot2/other", &src).unwrap();
     assert_eq!(params.i64("episodes"), 10);
 }
+
+crate::declare_params! {
+    /// Every type a declared struct may hold.
+    struct Example {
+        /// a path
+        dir: String = "runs/x", Range::Any;
+        /// on or off,
+        /// said over two lines
+        on: bool = true, Range::Any;
+        /// a count
+        count: usize = 20usize, Range::Int(1, 100);
+        /// a big count
+        steps: u64 = 7u64, Range::Int(0, 1_000);
+        /// a rate
+        rate: f64 = 0.5, Range::Double(0.0, 1.0), dynamic;
+        /// metres, an f32 in the learner
+        metres: f32 = 0.05f32, Range::Double(0.0, 10.0);
+        /// layers
+        layers: Vec<usize> = vec![64usize, 64], Range::Int(1, 8192);
+        /// names
+        names: Vec<String> = Vec::new(), Range::OneOf(&["a", "b"]);
+    }
+}
+
+/// A struct declared once gives the table the node declares (names,
+/// ROS 2 types, defaults, ranges, descriptions, dynamic or not) and reads
+/// the resolved values back, overrides and all.
+#[test]
+fn a_declared_struct_is_its_parameter_table_and_reads_back_typed() {
+    let specs = Example::specs();
+    let names: Vec<_> = specs.iter().map(|s| s.name).collect();
+    assert_eq!(
+        names,
+        ["dir", "on", "count", "steps", "rate", "metres", "layers", "names"]
+    );
+    let types: Vec<_> = specs.iter().map(|s| s.type_name()).collect();
+    assert_eq!(
+        types,
+        [
+            "string",
+            "bool",
+            "integer",
+            "integer",
+            "double",
+            "double",
+            "integer[]",
+            "string[]"
+        ]
+    );
+    assert_eq!(specs[1].description, "on or off, said over two lines");
+    assert_eq!(
+        specs[5].default,
+        ParameterValue::Double(0.05),
+        "the f32's decimal"
+    );
+    assert_eq!(
+        specs.iter().map(|s| s.read_only).collect::<Vec<_>>(),
+        [true, true, true, true, false, true, true, true]
+    );
+    let (params, _) = Params::resolve(&specs, "/example", &ParamSources::default()).unwrap();
+    assert_eq!(
+        Example::read(&params),
+        Example {
+            dir: "runs/x".into(),
+            on: true,
+            count: 20,
+            steps: 7,
+            rate: 0.5,
+            metres: 0.05,
+            layers: vec![64, 64],
+            names: Vec::new(),
+        }
+    );
+    let overrides = [
+        ("count".to_string(), "3".to_string()),
+        ("metres".to_string(), "1.5".to_string()),
+        ("layers".to_string(), "[8]".to_string()),
+        ("names".to_string(), "[b]".to_string()),
+    ];
+    let sources = ParamSources {
+        files: &[],
+        overrides: &overrides,
+    };
+    let (params, _) = Params::resolve(&specs, "/example", &sources).unwrap();
+    let read = Example::read(&params);
+    assert_eq!(
+        (read.count, read.metres, read.layers, read.names),
+        (3, 1.5, vec![8], vec!["b".to_string()])
+    );
+    // The declared range still holds.
+    let bad = [("count".to_string(), "0".to_string())];
+    let sources = ParamSources {
+        files: &[],
+        overrides: &bad,
+    };
+    let err = Params::resolve(&specs, "/example", &sources)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("count") && err.contains("1..=100"), "{err}");
+}

@@ -28,17 +28,20 @@ mod online;
 
 use crate::counters::Counter;
 use crate::hold::{Hold, TestScore};
-use crate::model::{model_params, pqm_config, to_chunks};
+use crate::model::{to_chunks, NetParams};
 use crate::node::{take_timeout, Health, NodeSpec, RosNode};
-use crate::params::{ParamSpec, Range};
+use crate::params::Range;
 use crate::topics;
 use crate::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use online::Online;
 use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};
+use pqm_core::continuous::config::read_pqm_config;
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
-use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousTrainConfig};
+use pqm_core::continuous::{
+    ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig,
+};
 use pqm_core::replay::{ReplayBuffer, ReplayShape};
 use pqm_core::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
 use pqm_core::Agent;
@@ -48,39 +51,87 @@ use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use ros2_client::ParameterValue as V;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+/// The learner's preset (the HER baselines' Fetch set-up) that the
+/// parameters' defaults are read from.
+fn preset() -> ContinuousTrainConfig {
+    ContinuousTrainConfig::fetch(FetchTask::Reach.name(), Algo::Pqm, 1, 0)
+}
+
+crate::declare_params! {
+    /// trainer_node's own parameters (beside the networks' [`NetParams`]).
+    pub struct TrainerParams {
+        /// run folder: model/weights.safetensors (served), model/config.yaml,
+        /// model/resume.safetensors (and the one before it)
+        checkpoint_dir: String = "runs/trainer", Range::Any;
+        /// continue from checkpoint_dir's resume file when there is one
+        resume: bool = true, Range::Any;
+        /// optimisation steps per episode received (HER baselines: 40 per
+        /// 2-episode cycle)
+        opt_steps_per_episode: usize = preset().opt_steps_per_cycle / preset().episodes_per_cycle, Range::Int(0, 10_000);
+        /// episodes between target-network updates
+        episodes_per_cycle: usize = preset().episodes_per_cycle, Range::Int(1, 10_000);
+        /// minibatch size
+        batch_size: usize = preset().pqm.batch_size, Range::Int(1, 65_536);
+        /// replay capacity in transitions
+        buffer_size: usize = preset().buffer_size, Range::Int(1_000, 100_000_000);
+        /// seconds between weight publications (when they changed)
+        publish_period_s: f64 = 2.0, Range::Double(0.05, 3600.0);
+        /// seconds between checkpoints
+        checkpoint_period_s: f64 = 30.0, Range::Double(0.1, 86_400.0);
+        /// steps per episode of the simulators feeding this trainer
+        episode_len: usize = pqm_envs::fetch::EPISODE_STEPS, Range::Int(1, 100_000);
+        /// share of each batch drawn from episodes whose object moved more
+        /// than moved_min_motion (0: uniform, as the paper; push: 0.5, see
+        /// docs/RESULTS.md)
+        moved_share: f64 = preset().moved_share, Range::Double(0.0, 1.0);
+        /// metres an episode's object must move to count for moved_share
+        moved_min_motion: f32 = preset().moved_min_motion, Range::Double(0.0, 10.0);
+        /// further tasks, each with its own aimer and replay, trained on the
+        /// episodes of their simulators (env fetch-<task>, the same state
+        /// layout as `env`); critic and actor are shared
+        tasks: Vec<String> = Vec::new(), Range::OneOf(&pqm_envs::GoalSpace::BUILTIN);
+        /// a new task on the one arm of `init_weights` (a run of several
+        /// tasks, `pqm train --tasks`): built-in or defined in task_file;
+        /// only its aimer is trained, on the run's frozen metric and actor
+        /// (critic, actor, their targets, the state normaliser and the
+        /// other aimers never change), from the transitions that name it
+        /// (fetch_sim tasks:=[NAME]); empty: train everything
+        new_task: String = "", Range::Any;
+        /// with new_task: the run folder whose metric, actor and aimers the
+        /// trainer starts from
+        init_weights: String = "", Range::Any;
+        /// YAML task definitions (params/tasks.yaml) that new_task may name
+        task_file: String = "", Range::Any;
+        /// YAML of the PQM's hyper-parameters, as `pqm train --pqm-config`
+        /// reads it (lambda1, lambda2, action_l2, aimer_target_weight,
+        /// max_steps, other_targets, aimer_anchor_weight,
+        /// actor_aimer_weight, polyak, adam, ...); hidden, aimer_hidden,
+        /// batch_size and lr apply on top; empty: the defaults
+        pqm_config: String = "", Range::Any;
+        /// Adam learning rate of what trains (with new_task: the new aimer
+        /// alone); 0: the configuration's own (1e-3, or init_weights' with
+        /// new_task). Part of the checkpoint: a resumed trainer keeps its rate
+        lr: f64 = 0.0, Range::Double(0.0, 1.0);
+        /// early stopping on the test goals: once the success over the last
+        /// hold_window test episodes reaches this, training stops and the
+        /// weights those episodes ran on are kept and served (republished
+        /// as a new version; a restart keeps the hold); 0: train on
+        hold_success: f64 = 0.0, Range::Double(0.0, 1.0);
+        /// test episodes the hold_success rate is taken over
+        hold_window: usize = 20usize, Range::Int(1, 100_000);
+    }
+}
+
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
-    let mut params = model_params();
-    params.retain(|p| p.name != "weights");
-    params.extend([
-        ParamSpec::new("checkpoint_dir", V::String("runs/trainer".into()), Range::Any, "run folder: model/weights.safetensors (served), model/config.yaml, model/resume.safetensors"),
-        ParamSpec::new("resume", V::Boolean(true), Range::Any, "continue from checkpoint_dir's resume file when there is one"),
-        ParamSpec::new("opt_steps_per_episode", V::Integer(20), Range::Int(0, 10_000), "optimisation steps per episode received (HER baselines: 40 per 2-episode cycle)"),
-        ParamSpec::new("episodes_per_cycle", V::Integer(2), Range::Int(1, 10_000), "episodes between target-network updates"),
-        ParamSpec::new("batch_size", V::Integer(256), Range::Int(1, 65_536), "minibatch size"),
-        ParamSpec::new("buffer_size", V::Integer(1_000_000), Range::Int(1_000, 100_000_000), "replay capacity in transitions"),
-        ParamSpec::new("publish_period_s", V::Double(2.0), Range::Double(0.05, 3600.0), "seconds between weight publications (when they changed)"),
-        ParamSpec::new("checkpoint_period_s", V::Double(30.0), Range::Double(0.1, 86_400.0), "seconds between checkpoints"),
-        ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode of the simulators feeding this trainer"),
-        ParamSpec::new("moved_share", V::Double(0.0), Range::Double(0.0, 1.0), "share of each batch drawn from episodes whose object moved more than moved_min_motion (0: uniform, as the paper; push: 0.5, see docs/RESULTS.md)"),
-        ParamSpec::new("moved_min_motion", V::Double(0.05), Range::Double(0.0, 10.0), "metres an episode's object must move to count for moved_share"),
-        ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::OneOf(&pqm_envs::GoalSpace::BUILTIN), "further tasks, each with its own aimer and replay, trained on the episodes of their simulators (env fetch-<task>, the same state layout as `env`); critic and actor are shared"),
-        ParamSpec::new("new_task", V::String(String::new()), Range::Any, "a new task on the one arm of `init_weights` (a run of several tasks, `pqm train --tasks`): built-in or defined in task_file; only its aimer is trained, on the run's frozen metric and actor (critic, actor, their targets, the state normaliser and the other aimers never change), from the transitions that name it (fetch_sim tasks:=[NAME]); empty: train everything"),
-        ParamSpec::new("init_weights", V::String(String::new()), Range::Any, "with new_task: the run folder whose metric, actor and aimers the trainer starts from"),
-        ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML task definitions (params/tasks.yaml) that new_task may name"),
-        ParamSpec::new("lr", V::Double(0.0), Range::Double(0.0, 1.0), "Adam learning rate of what trains (with new_task: the new aimer alone); 0: the configuration's own (1e-3, or init_weights' with new_task). Part of the checkpoint: a resumed trainer keeps its rate"),
-        ParamSpec::new("hold_success", V::Double(0.0), Range::Double(0.0, 1.0), "early stopping on the test goals: once the success over the last hold_window test episodes reaches this, training stops and the weights those episodes ran on are kept and served (republished as a new version; a restart keeps the hold); 0: train on"),
-        ParamSpec::new("hold_window", V::Integer(20), Range::Int(1, 100_000), "test episodes the hold_success rate is taken over"),
-    ]);
     NodeSpec {
         name: "trainer_node",
         about: "online trainer: transitions from any number of simulators -> HER replay -> metric, actor and aimer updates -> weights",
-        params,
+        params: [NetParams::specs(), TrainerParams::specs()].concat(),
         topics: vec![&topics::TRANSITIONS, &topics::WEIGHTS, &topics::DIAGNOSTICS],
     }
 }
@@ -351,36 +402,37 @@ fn all_task_learner(
 /// configuration, metric, actor and aimers) with an aimer added for the
 /// new task, and one replay lane, for the transitions that name it.
 fn new_task_learner(
-    p: &crate::params::Params,
+    net: &NetParams,
+    tp: &TrainerParams,
     shape: ReplayShape,
     rng: &mut ChaCha8Rng,
 ) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<TaskReplay>)> {
     let bad = |msg: String| anyhow::Error::from(crate::node::BadParameter(msg));
-    let (name, init) = (p.str("new_task"), p.str("init_weights"));
+    let (name, init) = (&tp.new_task, &tp.init_weights);
     if init.is_empty() {
         return Err(bad(format!("parameter `new_task` = {name} needs `init_weights`: the run whose frozen metric the new aimer learns on")));
     }
     let run = Path::new(init);
     let mut config = pqm_core::continuous::trainer::read_run_config(run)
         .map_err(|e| bad(format!("parameter `init_weights` = {init}: {e}")))?;
-    if config.tasks.is_empty() || config.env != p.str("env") {
+    if config.tasks.is_empty() || config.env != net.env {
         return Err(bad(format!(
             "parameter `init_weights` = {init}: a run of one arm serving several tasks on env {} is needed (`pqm train --tasks`); it is a run of {}",
-            p.str("env"),
+            net.env,
             config.env
         )));
     }
     let space =
-        crate::sim_node::resolve_spaces(&[name.to_string()], p.str("task_file"), true)?.remove(0);
+        crate::sim_node::resolve_spaces(&[name.to_string()], &tp.task_file, true)?.remove(0);
     if config.tasks.iter().any(|t| t.name == space.name) {
         return Err(bad(format!(
             "parameter `new_task` = {name}: run {init} has an aimer for it already"
         )));
     }
     config.tasks.push(space.clone());
-    set_lr(&mut config, p);
-    config.pqm.batch_size = p.i64("batch_size") as usize;
-    config.buffer_size = p.i64("buffer_size") as usize;
+    set_lr(&mut config, tp);
+    config.pqm.batch_size = tp.batch_size;
+    config.buffer_size = tp.buffer_size;
     let shape = ReplayShape {
         state_dim: shape.state_dim,
         goal_dim: space.coordinates.len(),
@@ -418,38 +470,52 @@ fn new_task_learner(
 }
 
 /// The `lr` parameter, when set, as the learner's Adam rate.
-fn set_lr(config: &mut ContinuousTrainConfig, p: &crate::params::Params) {
-    let lr = p.f64("lr");
-    if lr > 0.0 {
-        config.pqm.adam.lr = lr;
+fn set_lr(config: &mut ContinuousTrainConfig, tp: &TrainerParams) {
+    if tp.lr > 0.0 {
+        config.pqm.adam.lr = tp.lr;
     }
+}
+
+/// The PQM of the trainer's parameters: `pqm_config`'s file (or the
+/// defaults), with the network sizes and batch size on top.
+fn pqm_of(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousPqmConfig> {
+    let mut pqm = if tp.pqm_config.is_empty() {
+        ContinuousPqmConfig::default()
+    } else {
+        read_pqm_config(Path::new(&tp.pqm_config)).map_err(|e| {
+            crate::node::BadParameter(format!("parameter `pqm_config` = {}: {e}", tp.pqm_config))
+        })?
+    };
+    pqm.hidden = net.hidden.clone();
+    pqm.aimer_hidden = net.aimer_hidden.clone();
+    pqm.batch_size = tp.batch_size;
+    Ok(pqm)
 }
 
 /// The learner and replay a trainer starts with, from its parameters
 /// (`new_task`: a new aimer on a frozen metric; else every network), and
 /// the replay's episode shape.
-fn learner(p: &crate::params::Params) -> Result<(Trainer, ReplayShape)> {
-    let env = p.str("env").to_string();
-    let task = FetchTask::parse(&env)?;
-    let seed = p.i64("seed") as u64;
-    let mut config = ContinuousTrainConfig::fetch(&env, Algo::Pqm, seed, 0);
-    config.pqm = pqm_config(p);
-    config.pqm.batch_size = p.i64("batch_size") as usize;
-    config.buffer_size = p.i64("buffer_size") as usize;
-    config.moved_share = p.f64("moved_share");
-    config.moved_min_motion = p.f64("moved_min_motion") as f32;
-    set_lr(&mut config, p);
+fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)> {
+    let task = FetchTask::parse(&net.env)?;
+    let mut config = ContinuousTrainConfig::fetch(&net.env, Algo::Pqm, net.seed, 0);
+    config.pqm = pqm_of(net, tp)?;
+    config.buffer_size = tp.buffer_size;
+    config.moved_share = tp.moved_share;
+    config.moved_min_motion = tp.moved_min_motion;
+    config.episodes_per_cycle = tp.episodes_per_cycle;
+    config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
+    set_lr(&mut config, tp);
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
         action_dim: pqm_envs::fetch::ACTION_DIM,
         goal_dim: task.goal_indices().len(),
-        episode_len: p.i64("episode_len") as usize,
+        episode_len: tp.episode_len,
     };
-    config.extra_tasks = p.strs("tasks").to_vec();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let frozen_metric = !p.str("new_task").is_empty();
+    config.extra_tasks = tp.tasks.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
+    let frozen_metric = !tp.new_task.is_empty();
     let (config, agent, tasks) = if frozen_metric {
-        new_task_learner(p, shape, &mut rng)?
+        new_task_learner(net, tp, shape, &mut rng)?
     } else {
         let (agent, tasks) = all_task_learner(&config, task, shape, &mut rng)?;
         (config, agent, tasks)
@@ -470,18 +536,21 @@ fn learner(p: &crate::params::Params) -> Result<(Trainer, ReplayShape)> {
         // nodes serving it hold as version 1: its first weights are 2.
         version: u64::from(frozen_metric),
         seq: SeqBook::default(),
-        folder: RunFolder::new(p.str("checkpoint_dir")),
-        score: TestScore::new(p.f64("hold_success"), p.i64("hold_window") as usize),
+        folder: RunFolder::new(&tp.checkpoint_dir),
+        score: TestScore::new(tp.hold_success, tp.hold_window),
     };
     Ok((trainer, shape))
 }
 
 /// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
 pub fn run(mut node: RosNode) -> Result<()> {
-    let p = node.params.clone();
-    let (mut t, shape) = learner(&p)?;
+    let (net, tp) = (
+        NetParams::read(&node.params),
+        TrainerParams::read(&node.params),
+    );
+    let (mut t, shape) = learner(&net, &tp)?;
     let dir = t.folder.root().to_path_buf();
-    if p.bool("resume") {
+    if tp.resume {
         if let Some(path) = t.resume()? {
             let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
             tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
@@ -490,7 +559,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
     let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
     let health = node.health.clone();
-    let mut online = Online::new(&p, &t, shape);
+    let mut online = Online::new(&tp, &t, shape);
     tracing::info!(target: "pqm", envs = ?online.envs, tasks = ?online.names, frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
@@ -560,6 +629,7 @@ fn hold_weights(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::Params;
 
     #[test]
     fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
@@ -575,5 +645,73 @@ mod tests {
         // Neither: the current spelling, which the error then names.
         assert_eq!(saved_key(new.clone(), old, &map("replay@reach")), new);
         assert_eq!(legacy_replay_key(0, "fetch-push"), "replay");
+    }
+
+    fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
+        let overrides: Vec<(String, String)> = overrides
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        let sources = crate::params::ParamSources {
+            files: &[],
+            overrides: &overrides,
+        };
+        let specs = spec().params;
+        let (p, _) = Params::resolve(&specs, "/trainer_node", &sources).unwrap();
+        (NetParams::read(&p), TrainerParams::read(&p))
+    }
+
+    /// Every learner option `pqm train` takes reaches the trainer's
+    /// learner: the PQM's hyper-parameters from `pqm_config`'s file (as
+    /// `--pqm-config`), the sizes, batch, rate and schedule on top; the
+    /// defaults are the preset's.
+    #[test]
+    fn the_parameters_set_every_learner_option() {
+        let (net, tp) = params(&[]);
+        let (t, _) = learner(&net, &tp).unwrap();
+        let preset = preset();
+        assert_eq!(t.config.pqm, ContinuousPqmConfig::default());
+        assert_eq!(
+            (t.config.episodes_per_cycle, t.config.opt_steps_per_cycle),
+            (preset.episodes_per_cycle, preset.opt_steps_per_cycle)
+        );
+        assert_eq!(
+            (t.config.buffer_size, t.config.moved_min_motion),
+            (preset.buffer_size, preset.moved_min_motion)
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("pqm.yaml");
+        std::fs::write(&file, "lambda1: 7.0\npolyak: 0.9\nbatch_size: 4\n").unwrap();
+        let file_arg = file.display().to_string();
+        let (net, tp) = params(&[
+            ("pqm_config", &file_arg),
+            ("hidden", "[8]"),
+            ("aimer_hidden", "[8]"),
+            ("batch_size", "32"),
+            ("lr", "0.0005"),
+            ("episodes_per_cycle", "4"),
+            ("moved_share", "0.5"),
+        ]);
+        let (t, _) = learner(&net, &tp).unwrap();
+        let pqm = &t.config.pqm;
+        assert_eq!((pqm.lambda1, pqm.polyak), (7.0, 0.9));
+        assert_eq!(
+            (pqm.hidden.clone(), pqm.batch_size, pqm.adam.lr),
+            (vec![8], 32, 0.0005)
+        );
+        assert_eq!(
+            (
+                t.config.episodes_per_cycle,
+                t.config.opt_steps_per_cycle,
+                t.config.moved_share
+            ),
+            (4, 80, 0.5)
+        );
+        std::fs::write(&file, "lambda_one: 7.0\n").unwrap();
+        let err = learner(&net, &tp).err().unwrap().to_string();
+        assert!(
+            err.contains("pqm_config") && err.contains("lambda_one"),
+            "{err}"
+        );
     }
 }

@@ -3,7 +3,7 @@
 //! episodes received and taken in slices, weights published and
 //! checkpoints written on their periods.
 
-use super::{hold_weights, lanes_text, publish_weights, Trainer};
+use super::{hold_weights, lanes_text, publish_weights, Trainer, TrainerParams};
 use crate::counters::Counter;
 use crate::model::weights_bytes;
 use crate::node::RosNode;
@@ -33,15 +33,15 @@ pub(super) struct Online {
 }
 
 impl Online {
-    pub(super) fn new(p: &crate::params::Params, t: &Trainer, shape: ReplayShape) -> Self {
+    pub(super) fn new(tp: &TrainerParams, t: &Trainer, shape: ReplayShape) -> Self {
         Self {
             shape,
             envs: t.tasks.iter().map(|r| r.env.clone()).collect(),
             names: t.tasks.iter().map(|r| r.task.clone()).collect(),
-            per_episode: p.i64("opt_steps_per_episode") as u64,
-            per_cycle: p.i64("episodes_per_cycle") as u64,
-            publish_every: Duration::from_secs_f64(p.f64("publish_period_s")),
-            checkpoint_every: Duration::from_secs_f64(p.f64("checkpoint_period_s")),
+            per_episode: tp.opt_steps_per_episode as u64,
+            per_cycle: tp.episodes_per_cycle as u64,
+            publish_every: Duration::from_secs_f64(tp.publish_period_s),
+            checkpoint_every: Duration::from_secs_f64(tp.checkpoint_period_s),
             owed: 0,
             published_at: u64::MAX,
             last_publish: Instant::now(),
