@@ -10,7 +10,7 @@ use crate::counters::Counter;
 use crate::goal_policy::{goal_params, judge_one, GoalPolicy, ServedTask};
 use crate::model::{model_params, Assembler, Model};
 use crate::node::{take_either, Either, Health, NodeSpec, RosNode};
-use crate::params::{ParamSpec, Range};
+use crate::params::Range;
 use crate::policy_node::{apply_weights, check_state};
 use crate::scene::{target_markers, MarkerPace};
 use crate::topics;
@@ -18,27 +18,27 @@ use anyhow::Result;
 use pqm_msgs::msg::{Goal, State, Target, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::visualization_msgs::MarkerArray;
-use ros2_client::{ParameterValue as V, Publisher, Subscription};
+use ros2_client::{Publisher, Subscription};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+crate::declare_params! {
+    /// aimer_node's own parameters (beside the networks' and the goal checks').
+    pub struct AimerParams {
+        /// the task whose goals this aimer answers: built-in (reach, push,
+        /// slide, pick_and_place) or defined in task_file; of a one-arm run
+        /// (`pqm train --tasks`) without an aimer for it, the run's metric
+        /// and a fresh aimer, awaiting a trainer_node new_task's weights
+        task: String = "reach", Range::Any;
+        /// YAML task definitions (params/tasks.yaml) that `task` may name
+        task_file: String = "", Range::Any;
+    }
+}
+
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
-    let mut params = model_params();
-    params.push(ParamSpec::new(
-        "task",
-        V::String("reach".into()),
-        Range::Any,
-        "the task whose goals this aimer answers: built-in (reach, push, slide, pick_and_place) or defined in task_file; of a one-arm run (`pqm train --tasks`) without an aimer for it, the run's metric and a fresh aimer, awaiting a trainer_node new_task's weights",
-    ));
-    params.push(ParamSpec::new(
-        "task_file",
-        V::String(String::new()),
-        Range::Any,
-        "YAML task definitions (params/tasks.yaml) that `task` may name",
-    ));
-    params.extend(goal_params());
+    let params = [model_params(), AimerParams::specs(), goal_params()].concat();
     NodeSpec {
         name: "aimer_node",
         about: "aimer of one task: goal + state -> target state h(s, g)",
@@ -140,9 +140,10 @@ impl Goals {
 fn goal_policy(p: &crate::params::Params, model: &Model) -> Result<GoalPolicy> {
     let own = vec![ServedTask::of(model.goal_space())];
     let mut others = GoalPolicy::builtin_others(&own);
-    if !p.str("task_file").is_empty() {
+    let task_file = AimerParams::read(p).task_file;
+    if !task_file.is_empty() {
         // The file's tasks are other aimers' too (read at start-up above).
-        let text = std::fs::read_to_string(p.str("task_file"))?;
+        let text = std::fs::read_to_string(&task_file)?;
         let defined = pqm_envs::goal_space::parse_goal_spaces(&text, true)?;
         others.extend(
             defined
@@ -253,7 +254,8 @@ fn gather(
 /// Runs the node until SIGINT/SIGTERM.
 pub fn run(mut node: RosNode) -> Result<()> {
     let p = node.params.clone();
-    let mut model = Model::from_params(&p, Some(p.str("task")))?;
+    let own = AimerParams::read(&p);
+    let mut model = Model::from_params(&p, Some((&own.task, &own.task_file)))?;
     let (d, _, _) = model.agent().dims();
     let policy = goal_policy(&p, &model)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;

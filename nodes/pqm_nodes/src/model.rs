@@ -47,6 +47,17 @@ crate::declare_params! {
     }
 }
 
+/// The learner's Fetch preset (the HER baselines' set-up): where the
+/// nodes' learning and exploration parameters take their defaults.
+pub fn learner_preset() -> pqm_core::continuous::ContinuousTrainConfig {
+    pqm_core::continuous::ContinuousTrainConfig::fetch(
+        FetchTask::Reach.name(),
+        pqm_core::Algo::Pqm,
+        1,
+        0,
+    )
+}
+
 /// Parameters shared by every node that serves the networks.
 pub fn model_params() -> Vec<ParamSpec> {
     [NetParams::specs(), ServedWeights::specs()].concat()
@@ -135,21 +146,23 @@ impl Model {
     }
 
     /// From the node's parameters: the `weights` run folder, or fresh
-    /// networks; `aimer_task` for an aimer_node.
+    /// networks; for an aimer_node, its task and the `task_file` that may
+    /// define it.
     ///
     /// An aimer_node's task may be one the run has no aimer for (a task of
     /// `task_file`, learned online by a trainer_node `new_task`): it then
     /// starts with the run's metric and actor and a fresh aimer, at version
     /// 0, so the trainer's first weights replace it.
-    pub fn from_params(p: &Params, aimer_task: Option<&str>) -> Result<Self> {
+    pub fn from_params(p: &Params, aimer: Option<(&str, &str)>) -> Result<Self> {
+        let aimer_task = aimer.map(|(task, _)| task);
         let net = NetParams::read(p);
         let weights = ServedWeights::read(p).weights;
         let task = FetchTask::parse(&net.env)?;
         let own_space = || -> Result<GoalSpace> {
-            match aimer_task {
-                Some(t) => Ok(crate::sim_node::resolve_spaces(
+            match aimer {
+                Some((t, task_file)) => Ok(crate::sim_node::resolve_spaces(
                     &[t.to_string()],
-                    p.str("task_file"),
+                    task_file,
                     task.obs_dim() > 10,
                 )?
                 .remove(0)),

@@ -10,9 +10,9 @@
 //! at all.
 
 use crate::counters::Counter;
-use crate::model::{model_params, Assembler, Model};
+use crate::model::{learner_preset, model_params, Assembler, Model, NetParams};
 use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
-use crate::params::{ParamSpec, Range};
+use crate::params::Range;
 use crate::topics;
 use anyhow::Result;
 use pqm_core::agent::{PolicyAction, RandomOrGaussian};
@@ -24,22 +24,44 @@ use ros2_client::{ParameterValue as V, Subscription};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+crate::declare_params! {
+    /// pqm_node's own parameters (beside the networks' [`NetParams`] and
+    /// [`ServedWeights`]).
+    pub struct PolicyParams {
+        /// training: probability of a uniform random action
+        random_eps: f64 = learner_preset().random_eps, Range::Double(0.0, 1.0), dynamic;
+        /// training: std of the gaussian action noise
+        noise_eps: f64 = learner_preset().noise_eps, Range::Double(0.0, 1.0), dynamic;
+        /// how long a state waits for the aimer's target of the same step
+        target_wait_s: f64 = 0.5, Range::Double(0.0, 60.0);
+        /// after target_wait_s (or at once with act_on_latest_target),
+        /// accept a target this many steps older than the state (real time:
+        /// a few; lockstep: 0)
+        max_target_lag_steps: u32 = 0u32, Range::Int(0, 1000);
+        /// greedy states whose achieved goal is within goal_tolerance_m of
+        /// their desired goal get no gripper motion (the actor's finger
+        /// command kept) instead of the actor's action: keeps a pushed
+        /// object at the goal (ours, not the paper's; `pqm evaluate
+        /// --hold-at-goal` measures it)
+        hold_at_goal: bool = false, Range::Any, dynamic;
+        /// hold_at_goal: distance (m) between achieved and desired goal
+        /// within which the goal holds (Fetch's success threshold)
+        goal_tolerance_m: f64 = pqm_envs::fetch::DISTANCE_THRESHOLD, Range::Double(0.0, 1.0), dynamic;
+        /// act at once on the newest target of the episode up to
+        /// max_target_lag_steps old instead of waiting for this step's:
+        /// takes the aimer off the control loop's critical path, the action
+        /// then aims at a target computed from an earlier state (each
+        /// episode's first step still waits)
+        act_on_latest_target: bool = false, Range::Any;
+    }
+}
+
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
-    let mut params = model_params();
-    params.extend([
-        ParamSpec::new("random_eps", V::Double(0.3), Range::Double(0.0, 1.0), "training: probability of a uniform random action").dynamic(),
-        ParamSpec::new("noise_eps", V::Double(0.2), Range::Double(0.0, 1.0), "training: std of the gaussian action noise").dynamic(),
-        ParamSpec::new("target_wait_s", V::Double(0.5), Range::Double(0.0, 60.0), "how long a state waits for the aimer's target of the same step"),
-        ParamSpec::new("max_target_lag_steps", V::Integer(0), Range::Int(0, 1000), "after target_wait_s (or at once with act_on_latest_target), accept a target this many steps older than the state (real time: a few; lockstep: 0)"),
-        ParamSpec::new("hold_at_goal", V::Boolean(false), Range::Any, "greedy states whose achieved goal is within goal_tolerance_m of their desired goal get no gripper motion (the actor's finger command kept) instead of the actor's action: keeps a pushed object at the goal (ours, not the paper's; `pqm evaluate --hold-at-goal` measures it)").dynamic(),
-        ParamSpec::new("goal_tolerance_m", V::Double(pqm_envs::fetch::DISTANCE_THRESHOLD), Range::Double(0.0, 1.0), "hold_at_goal: distance (m) between achieved and desired goal within which the goal holds (Fetch's success threshold)").dynamic(),
-        ParamSpec::new("act_on_latest_target", V::Boolean(false), Range::Any, "act at once on the newest target of the episode up to max_target_lag_steps old instead of waiting for this step's: takes the aimer off the control loop's critical path, the action then aims at a target computed from an earlier state (each episode's first step still waits)"),
-    ]);
     NodeSpec {
         name: "pqm_node",
         about: "quasi-metric and actor: state + the aimer's target -> action a(s, s') and estimated steps f",
-        params,
+        params: [model_params(), PolicyParams::specs()].concat(),
         topics: vec![&topics::STATE, &topics::TARGET, &topics::ACTION, &topics::WEIGHTS, &topics::DIAGNOSTICS],
     }
 }
@@ -240,12 +262,13 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;
     let action_pub = node.publisher::<Action>(&topics::ACTION)?;
     let health = node.health.clone();
-    let mut rng = ChaCha8Rng::seed_from_u64(p.i64("seed") as u64 ^ 0xac70);
+    let own = PolicyParams::read(&p);
+    let mut rng = ChaCha8Rng::seed_from_u64(NetParams::read(&p).seed ^ 0xac70);
     let matching = Matching {
         state_dim: d,
-        wait: Duration::from_secs_f64(p.f64("target_wait_s")),
-        max_lag: p.i64("max_target_lag_steps") as u32,
-        latest: p.bool("act_on_latest_target"),
+        wait: Duration::from_secs_f64(own.target_wait_s),
+        max_lag: own.max_target_lag_steps,
+        latest: own.act_on_latest_target,
     };
     let mut asm = Assembler::default();
     let mut w = Waiting::default();

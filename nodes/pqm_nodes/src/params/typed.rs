@@ -49,6 +49,7 @@ param_type!(String, String, "string", |x| x, |v| v.clone());
 param_type!(i64, Integer, "integer", |x| x, |v| *v);
 param_type!(u64, Integer, "integer", |x| x as i64, |v| *v as u64);
 param_type!(usize, Integer, "integer", |x| x as i64, |v| *v as usize);
+param_type!(u32, Integer, "integer", |x| i64::from(x), |v| *v as u32);
 param_type!(f64, Double, "double", |x| x, |v| *v);
 // The shortest decimal of an f32 as the double declared: 0.05, not
 // 0.05000000074505806.
@@ -123,6 +124,62 @@ macro_rules! declare_params {
                         stringify!($field),
                         params.get(stringify!($field)),
                     ), )*
+                }
+            }
+        }
+    };
+}
+
+/// Declares an enum a string parameter names, one spelling per variant:
+///
+/// ```ignore
+/// param_enum! {
+///     /// When a step is taken.
+///     pub enum ClockMode {
+///         /// after the step's action arrived
+///         Lockstep = "lockstep",
+///         Realtime = "realtime",
+///     }
+/// }
+/// ```
+///
+/// gives the enum with `NAMES` (for `Range::OneOf`), `as_str` and its
+/// [`ParamType`], so a node matches on variants, never on strings.
+#[macro_export]
+macro_rules! param_enum {
+    (
+        $(#[$meta:meta])*
+        $vis:vis enum $name:ident {
+            $( $(#[doc = $doc:literal])* $variant:ident = $text:literal ),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        $vis enum $name {
+            $( $(#[doc = $doc])* $variant, )*
+        }
+
+        impl $name {
+            /// Every spelling, in declaration order.
+            pub const NAMES: &'static [&'static str] = &[$($text),*];
+
+            /// The parameter's spelling of this variant.
+            pub fn as_str(self) -> &'static str {
+                match self { $( $name::$variant => $text, )* }
+            }
+        }
+
+        impl $crate::params::ParamType for $name {
+            fn to_value(self) -> ros2_client::ParameterValue {
+                ros2_client::ParameterValue::String(self.as_str().to_string())
+            }
+            fn from_value(name: &str, value: &ros2_client::ParameterValue) -> Self {
+                match value {
+                    $( ros2_client::ParameterValue::String(s) if s == $text => $name::$variant, )*
+                    other => panic!(
+                        "parameter `{name}` is {other:?}, declared one of {:?}",
+                        Self::NAMES
+                    ),
                 }
             }
         }

@@ -50,7 +50,7 @@ pub(super) struct Driver<'a> {
 impl Driver<'_> {
     /// Episodes until the node stops or `max_episodes` have started.
     pub(super) fn run(&mut self) -> Result<()> {
-        let max = self.settings.max_episodes;
+        let max = self.settings.params.max_episodes;
         while self.node.running() && (max == 0 || self.sim.count < max) {
             let Some((state, goal)) = self.start()? else {
                 break;
@@ -69,7 +69,7 @@ impl Driver<'_> {
     /// the serving robot's next goal from where the arm is (`None`: the
     /// node stopped while idle).
     fn start(&mut self) -> Result<Option<(Vec<f32>, Vec<f32>)>> {
-        if self.settings.mode == Mode::Training {
+        if self.settings.params.mode == Mode::Training {
             return Ok(Some(self.sim.reset(&mut self.env, &mut self.rng)));
         }
         let goal = match self.next_goal.take() {
@@ -121,7 +121,7 @@ impl Driver<'_> {
             self.sim.indices = space.obs_indices();
             self.sim.task_name = space.name.clone();
         }
-        if self.settings.reset_on_goal {
+        if self.settings.params.reset_on_goal {
             self.env.reset(&mut self.rng);
         }
         let mut s = self.env.state();
@@ -155,7 +155,7 @@ impl Driver<'_> {
 
     /// Serving: a new goal of a served task replaces the one pursued.
     fn goal_replaced(&mut self, ep: &Episode) -> bool {
-        if self.settings.mode == Mode::Training {
+        if self.settings.params.mode == Mode::Training {
             return false;
         }
         while let Ok(Some((g, _))) = self.goal_sub.take() {
@@ -175,8 +175,8 @@ impl Driver<'_> {
     /// and, in real time, keeps the period.
     fn steps(&mut self, ep: &mut Episode) -> Result<Ended> {
         let s = self.settings;
-        let mut actions = ActionSource::new(s.policy, s.clock, s.action_timeout);
-        let mut pacer = Pacer::start(s.clock, s.period);
+        let mut actions = ActionSource::new(s.params.policy, s.params.clock_mode, s.action_timeout);
+        let mut pacer = Pacer::start(s.params.clock_mode, s.period);
         let shutdown = self.node.shutdown_flag();
         let mut published_at = Instant::now();
         loop {

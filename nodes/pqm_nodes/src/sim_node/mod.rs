@@ -31,7 +31,7 @@ mod sim;
 
 use crate::goal_policy::{goal_params, GoalPolicy, ServedTask};
 use crate::node::{BadParameter, NodeSpec, RosNode};
-use crate::params::{ParamSpec, Range};
+use crate::params::Range;
 use crate::scene::SimClock;
 use crate::topics;
 use anyhow::{Context, Result};
@@ -43,37 +43,115 @@ use pqm_msgs::rosgraph_msgs::Clock;
 use pqm_msgs::sensor_msgs::JointState;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use ros2_client::ParameterValue as V;
 use sim::Sim;
 use std::io::Write;
 use std::time::{Duration, Instant};
+
+crate::param_enum! {
+    /// How the simulator is driven.
+    pub enum Mode {
+        /// Own goals, resets and transitions.
+        Training = "training",
+        /// A live robot taking goals from `pqm/goal`.
+        Serve = "serve",
+    }
+}
+
+crate::param_enum! {
+    /// When a step is taken.
+    pub enum ClockMode {
+        /// After the step's action arrived (or timed out).
+        Lockstep = "lockstep",
+        /// Every `1 / rate_hz` with the latest action.
+        Realtime = "realtime",
+    }
+}
+
+crate::param_enum! {
+    /// Where actions come from.
+    pub enum PolicySource {
+        /// `pqm/action` (pqm_node).
+        External = "external",
+        /// Uniformly random (plumbing tests).
+        Random = "random",
+        /// Zero (plumbing tests).
+        Zero = "zero",
+    }
+}
+
+crate::declare_params! {
+    /// fetch_sim's own parameters (beside the goal checks' and the camera's).
+    pub struct SimParams {
+        /// Fetch task to simulate
+        env: String = FetchTask::Reach.name(), Range::OneOf(&FetchTask::NAMES);
+        /// training: own goals, resets, transitions; serve: goals from pqm/goal
+        mode: Mode = Mode::Training, Range::OneOf(Mode::NAMES);
+        /// lockstep: wait for each step's action; realtime: step at rate_hz
+        /// with the latest action
+        clock_mode: ClockMode = ClockMode::Lockstep, Range::OneOf(ClockMode::NAMES);
+        /// realtime step rate (Fetch control period 0.04 s = 25 Hz)
+        rate_hz: f64 = 25.0, Range::Double(1.0, 1000.0);
+        /// realtime: hold a zero action when no action came for this long;
+        /// lockstep: give up waiting for a step's action after this long and
+        /// apply zero
+        action_timeout_s: f64 = 0.5, Range::Double(0.001, 60.0);
+        /// steps per episode (training) or per goal (serve)
+        episode_len: u32 = pqm_envs::fetch::EPISODE_STEPS as u32, Range::Int(1, 100_000);
+        /// training: every n-th episode is a greedy test episode (0: never)
+        test_every: u64 = 10u64, Range::Int(0, 1_000_000);
+        /// training, pick-and-place: share of the training episodes (never
+        /// test ones) that start with the object already held a few cm above
+        /// the table, after a scripted grasp (the HER paper's exploration
+        /// aid; `pqm train --grasped-start`); 0 = the paper's set-up
+        grasped_start_share: f64 = crate::model::learner_preset().grasped_start_share, Range::Double(0.0, 1.0);
+        /// stop after this many episodes (0: run until SIGINT)
+        max_episodes: u64 = 0u64, Range::Int(0, i64::MAX);
+        /// seed of resets and goals
+        seed: u64 = 1u64, Range::Int(0, i64::MAX);
+        /// external: actions from pqm/action; random/zero: no policy node
+        /// (plumbing tests)
+        policy: PolicySource = PolicySource::External, Range::OneOf(PolicySource::NAMES);
+        /// serve: a new goal starts from a fresh scene (false: from where the
+        /// arm and the object are, as on a real robot; `~/reset` gives a new
+        /// scene)
+        reset_on_goal: bool = false, Range::Any;
+        /// the tasks whose goals the one arm of `env` takes, by name:
+        /// built-in (reach, push, slide, pick_and_place) or defined in
+        /// task_file; serve: each answered by its own aimer_node (e.g.
+        /// reach, push, pick_and_place on fetch-pick-and-place, gripper
+        /// free), a goal of any other task refused and counted; training:
+        /// one task, whose goals it draws (its transitions name it); empty:
+        /// the env's own task, other tasks' goals being other simulators'
+        tasks: Vec<String> = Vec::new(), Range::Any;
+        /// YAML list of task definitions (name, coordinates, region,
+        /// tolerance: params/tasks.yaml) that `tasks` may name beside the
+        /// built-in ones
+        task_file: String = "", Range::Any;
+        /// identity on transitions (default: node name and process id)
+        sim_id: String = "", Range::Any;
+        /// CSV of finished episodes (episode, test, success, final distance,
+        /// steps, wall_s: the episode's seconds, ended_s: seconds from
+        /// start-up to its end); empty: none
+        stats_file: String = "", Range::Any;
+        /// fault injection (tests, drills): every n-th episode's 10th step
+        /// is made unstable (joint velocities 1e30); 0: off
+        fault_every: u64 = 0u64, Range::Int(0, i64::MAX);
+        /// lockstep training: episodes run side by side, each on its own
+        /// simulation; while one waits for its action the others step, so
+        /// the DDS round trips overlap the physics (more than 1 needs mode
+        /// training, clock_mode lockstep, policy external)
+        lanes: usize = 1usize, Range::Int(1, 16);
+        /// folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)
+        assets: String = "", Range::Any;
+    }
+}
 
 /// The node's declaration.
 pub fn spec() -> NodeSpec {
     NodeSpec {
         name: "fetch_sim",
         about: "MuJoCo Fetch simulation: publishes states, /clock and joint states, applies actions, manages episodes and goals, publishes transitions",
-        params: [vec![
-            ParamSpec::new("env", V::String("fetch-reach".into()), Range::OneOf(&FetchTask::NAMES), "Fetch task to simulate"),
-            ParamSpec::new("mode", V::String("training".into()), Range::OneOf(&["training", "serve"]), "training: own goals, resets, transitions; serve: goals from pqm/goal"),
-            ParamSpec::new("clock_mode", V::String("lockstep".into()), Range::OneOf(&["lockstep", "realtime"]), "lockstep: wait for each step's action; realtime: step at rate_hz with the latest action"),
-            ParamSpec::new("rate_hz", V::Double(25.0), Range::Double(1.0, 1000.0), "realtime step rate (Fetch control period 0.04 s = 25 Hz)"),
-            ParamSpec::new("action_timeout_s", V::Double(0.5), Range::Double(0.001, 60.0), "realtime: hold a zero action when no action came for this long; lockstep: give up waiting for a step's action after this long and apply zero"),
-            ParamSpec::new("episode_len", V::Integer(50), Range::Int(1, 100_000), "steps per episode (training) or per goal (serve)"),
-            ParamSpec::new("test_every", V::Integer(10), Range::Int(0, 1_000_000), "training: every n-th episode is a greedy test episode (0: never)"),
-            ParamSpec::new("grasped_start_share", V::Double(0.0), Range::Double(0.0, 1.0), "training, pick-and-place: share of the training episodes (never test ones) that start with the object already held a few cm above the table, after a scripted grasp (the HER paper's exploration aid; `pqm train --grasped-start`); 0 = the paper's set-up"),
-            ParamSpec::new("max_episodes", V::Integer(0), Range::Int(0, i64::MAX), "stop after this many episodes (0: run until SIGINT)"),
-            ParamSpec::new("seed", V::Integer(1), Range::Int(0, i64::MAX), "seed of resets and goals"),
-            ParamSpec::new("policy", V::String("external".into()), Range::OneOf(&["external", "random", "zero"]), "external: actions from pqm/action; random/zero: no policy node (plumbing tests)"),
-            ParamSpec::new("reset_on_goal", V::Boolean(false), Range::Any, "serve: a new goal starts from a fresh scene (false: from where the arm and the object are, as on a real robot; `~/reset` gives a new scene)"),
-            ParamSpec::new("tasks", V::StringArray(Vec::new()), Range::Any, "the tasks whose goals the one arm of `env` takes, by name: built-in (reach, push, slide, pick_and_place) or defined in task_file; serve: each answered by its own aimer_node (e.g. reach, push, pick_and_place on fetch-pick-and-place, gripper free), a goal of any other task refused and counted; training: one task, whose goals it draws (its transitions name it); empty: the env's own task, other tasks' goals being other simulators'"),
-            ParamSpec::new("task_file", V::String(String::new()), Range::Any, "YAML list of task definitions (name, coordinates, region, tolerance: params/tasks.yaml) that `tasks` may name beside the built-in ones"),
-            ParamSpec::new("sim_id", V::String(String::new()), Range::Any, "identity on transitions (default: node name and process id)"),
-            ParamSpec::new("stats_file", V::String(String::new()), Range::Any, "CSV of finished episodes (episode, test, success, final distance, steps, wall_s: the episode's seconds, ended_s: seconds from start-up to its end); empty: none"),
-            ParamSpec::new("fault_every", V::Integer(0), Range::Int(0, i64::MAX), "fault injection (tests, drills): every n-th episode's 10th step is made unstable (joint velocities 1e30); 0: off"),
-            ParamSpec::new("lanes", V::Integer(1), Range::Int(1, 16), "lockstep training: episodes run side by side, each on its own simulation; while one waits for its action the others step, so the DDS round trips overlap the physics (more than 1 needs mode training, clock_mode lockstep, policy external)"),
-            ParamSpec::new("assets", V::String(String::new()), Range::Any, "folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)"),
-        ], goal_params(), crate::camera::params()].concat(),
+        params: [SimParams::specs(), goal_params(), crate::camera::params()].concat(),
         topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::TF, &topics::TF_STATIC, &topics::MARKERS, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
     }
 }
@@ -85,13 +163,14 @@ pub fn spec() -> NodeSpec {
 /// built-in tasks to other simulators.
 fn served_goals(
     p: &crate::params::Params,
+    sp: &SimParams,
     task: FetchTask,
 ) -> Result<(Vec<GoalSpace>, GoalPolicy)> {
-    let names = p.strs("tasks");
+    let names = &sp.tasks;
     let spaces: Vec<GoalSpace> = if names.is_empty() {
         vec![task.goal_space()]
     } else {
-        resolve_spaces(names, p.str("task_file"), task.obs_dim() > 10)?
+        resolve_spaces(names, &sp.task_file, task.obs_dim() > 10)?
     };
     pqm_envs::goal_space::check_goal_spaces(&spaces, task.obs_dim() > 10).map_err(|e| {
         BadParameter(format!(
@@ -135,109 +214,59 @@ pub fn resolve_spaces(
     })
 }
 
-/// How the simulator is driven, read once from the parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
-    /// Own goals, resets and transitions.
-    Training,
-    /// A live robot taking goals from `pqm/goal`.
-    Serve,
-}
-
-/// When a step is taken.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum ClockMode {
-    /// After the step's action arrived (or timed out).
-    Lockstep,
-    /// Every `1 / rate_hz` with the latest action.
-    Realtime,
-}
-
-/// Where actions come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum PolicySource {
-    /// `pqm/action` (pqm_node).
-    External,
-    /// Uniformly random (plumbing tests).
-    Random,
-    /// Zero (plumbing tests).
-    Zero,
-}
-
 /// The parameters `run` acts on, typed and checked together.
 struct Settings {
-    env_name: String,
+    params: SimParams,
     task: FetchTask,
     spaces: Vec<GoalSpace>,
     goals: GoalPolicy,
     assets: std::path::PathBuf,
-    mode: Mode,
-    clock: ClockMode,
-    policy: PolicySource,
-    lanes: usize,
-    grasped_start_share: f64,
-    max_episodes: u64,
     action_timeout: Duration,
     period: Duration,
-    reset_on_goal: bool,
-    seed: u64,
 }
 
 impl Settings {
     fn read(p: &crate::params::Params) -> Result<Self> {
-        let env_name = p.str("env").to_string();
-        let task = FetchTask::parse(&env_name)?;
-        let (spaces, goals) = served_goals(p, task)?;
-        let assets = find_assets(
-            (!p.str("assets").is_empty()).then(|| std::path::Path::new(p.str("assets"))),
-        )?;
+        let params = SimParams::read(p);
+        let task = FetchTask::parse(&params.env)?;
+        let (spaces, goals) = served_goals(p, &params, task)?;
+        let assets =
+            find_assets((!params.assets.is_empty()).then(|| std::path::Path::new(&params.assets)))?;
         let settings = Self {
-            mode: match p.str("mode") {
-                "training" => Mode::Training,
-                _ => Mode::Serve,
-            },
-            clock: match p.str("clock_mode") {
-                "lockstep" => ClockMode::Lockstep,
-                _ => ClockMode::Realtime,
-            },
-            policy: match p.str("policy") {
-                "random" => PolicySource::Random,
-                "zero" => PolicySource::Zero,
-                _ => PolicySource::External,
-            },
-            lanes: p.i64("lanes") as usize,
-            grasped_start_share: p.f64("grasped_start_share"),
-            max_episodes: p.i64("max_episodes") as u64,
-            action_timeout: Duration::from_secs_f64(p.f64("action_timeout_s")),
-            period: Duration::from_secs_f64(1.0 / p.f64("rate_hz")),
-            reset_on_goal: p.bool("reset_on_goal"),
-            seed: p.i64("seed") as u64,
-            env_name,
+            action_timeout: Duration::from_secs_f64(params.action_timeout_s),
+            period: Duration::from_secs_f64(1.0 / params.rate_hz),
+            params,
             task,
             spaces,
             goals,
             assets,
         };
-        settings.check(p)?;
+        settings.check()?;
         Ok(settings)
     }
 
     /// Refuses the combinations the simulator cannot run, naming them.
-    fn check(&self, p: &crate::params::Params) -> Result<()> {
-        let lanes = self.lanes;
-        let lane_ready = self.mode == Mode::Training
-            && self.clock == ClockMode::Lockstep
-            && self.policy == PolicySource::External;
+    fn check(&self) -> Result<()> {
+        let SimParams {
+            lanes,
+            mode,
+            clock_mode,
+            policy,
+            ..
+        } = self.params;
+        let lane_ready = mode == Mode::Training
+            && clock_mode == ClockMode::Lockstep
+            && policy == PolicySource::External;
         if lanes > 1 && !lane_ready {
             return Err(BadParameter(format!(
                 "parameter `lanes` = {lanes}: more than 1 lane needs mode:=training, clock_mode:=lockstep and policy:=external (got mode {}, clock_mode {}, policy {})",
-                p.str("mode"),
-                p.str("clock_mode"),
-                p.str("policy")
+                mode.as_str(),
+                clock_mode.as_str(),
+                policy.as_str()
             ))
             .into());
         }
-        if self.spaces.len() > 1 && self.mode == Mode::Training {
+        if self.spaces.len() > 1 && mode == Mode::Training {
             return Err(BadParameter(
                 "parameter `tasks`: an arm serving several tasks needs mode:=serve (training runs one task per simulator)".into(),
             )
@@ -249,7 +278,7 @@ impl Settings {
     /// A simulation of the first task's goal space.
     fn new_env(&self) -> Result<FetchEnv> {
         let mut env = FetchEnv::with_goal_space(self.task, self.spaces[0].clone(), &self.assets)?;
-        env.set_grasped_start_share(self.grasped_start_share)?;
+        env.set_grasped_start_share(self.params.grasped_start_share)?;
         Ok(env)
     }
 }
@@ -269,8 +298,8 @@ fn open_stats(path: &str) -> Result<Option<(std::fs::File, Instant)>> {
 
 /// The simulator's publishers, schedules and counters for `env`.
 fn new_sim(node: &mut RosNode, s: &Settings, env: &FetchEnv) -> Result<Sim> {
-    let p = node.params.clone();
-    let sim_id = match p.str("sim_id") {
+    let p = &s.params;
+    let sim_id = match p.sim_id.as_str() {
         "" => format!("{}#{}", node.fqn(), std::process::id()),
         id => id.to_string(),
     };
@@ -282,15 +311,15 @@ fn new_sim(node: &mut RosNode, s: &Settings, env: &FetchEnv) -> Result<Sim> {
         joints_pub: node.publisher::<JointState>(&topics::JOINT_STATES)?,
         health: node.health.clone(),
         indices: env.task().indices.clone(),
-        training: s.mode == Mode::Training,
-        env_name: s.env_name.clone(),
+        training: p.mode == Mode::Training,
+        env_name: p.env.clone(),
         task_name: s.spaces[0].name.clone(),
-        named_tasks: !p.strs("tasks").is_empty(),
+        named_tasks: !p.tasks.is_empty(),
         sim_id,
-        episode_len: p.i64("episode_len") as u32,
-        test_every: p.i64("test_every") as u64,
-        fault_every: p.i64("fault_every") as u64,
-        stats: open_stats(p.str("stats_file"))?,
+        episode_len: p.episode_len,
+        test_every: p.test_every,
+        fault_every: p.fault_every,
+        stats: open_stats(&p.stats_file)?,
         id_base: (std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap_or_default()
@@ -319,12 +348,13 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut sim = new_sim(&mut node, &settings, &env)?;
     let action_sub = node.subscription::<Action>(&topics::ACTION)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+    let sp = &settings.params;
+    let mut rng = ChaCha8Rng::seed_from_u64(sp.seed);
     let loop_started = Instant::now();
-    tracing::info!(target: "pqm", env = %settings.env_name, task = %sim.task_name, mode = node.params.str("mode"), clock = node.params.str("clock_mode"), lanes = settings.lanes, sim_id = %sim.sim_id, "simulating");
-    if settings.lanes > 1 {
+    tracing::info!(target: "pqm", env = %sp.env, task = %sim.task_name, mode = sp.mode.as_str(), clock = sp.clock_mode.as_str(), lanes = sp.lanes, sim_id = %sim.sim_id, "simulating");
+    if sp.lanes > 1 {
         let mut envs = vec![env];
-        for _ in 1..settings.lanes {
+        for _ in 1..sp.lanes {
             envs.push(settings.new_env()?);
         }
         lanes::run_lanes(
@@ -333,13 +363,13 @@ pub fn run(mut node: RosNode) -> Result<()> {
             &action_sub,
             &node,
             &mut rng,
-            settings.max_episodes,
+            sp.max_episodes,
             settings.action_timeout,
         )?;
     } else {
         // Serving is a live robot: a scene from start-up, and `~/reset`.
         let mut env = env;
-        let reset_service = match settings.mode {
+        let reset_service = match sp.mode {
             Mode::Training => None,
             Mode::Serve => {
                 env.reset(&mut rng);

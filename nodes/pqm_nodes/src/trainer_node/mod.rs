@@ -28,7 +28,7 @@ mod online;
 
 use crate::counters::Counter;
 use crate::hold::{Hold, TestScore};
-use crate::model::{to_chunks, NetParams};
+use crate::model::{learner_preset as preset, to_chunks, NetParams};
 use crate::node::{take_timeout, Health, NodeSpec, RosNode};
 use crate::params::Range;
 use crate::topics;
@@ -54,12 +54,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-
-/// The learner's preset (the HER baselines' Fetch set-up) that the
-/// parameters' defaults are read from.
-fn preset() -> ContinuousTrainConfig {
-    ContinuousTrainConfig::fetch(FetchTask::Reach.name(), Algo::Pqm, 1, 0)
-}
 
 crate::declare_params! {
     /// trainer_node's own parameters (beside the networks' [`NetParams`]).
