@@ -7,8 +7,8 @@ trainer_node:
     seed: 1                   # integer, 0..
     checkpoint_dir: runs/trainer   # string: run folder (model/weights.safetensors, config.yaml, resume.safetensors)
     resume: true              # bool: continue from checkpoint_dir when it holds a resume file
-    opt_steps_per_episode: 20 # integer, 0..10000: optimisation steps per episode received
-    episodes_per_cycle: 2     # integer, 1..10000: episodes between target-network updates
+    opt_steps_per_episode: 20 # integer, 0..10000: optimisation steps per episode received; a cycle owes episodes_per_cycle times as many, taken once its episodes have come
+    episodes_per_cycle: 2     # integer, 1..10000: episodes per cycle: its optimisation steps, then a target-network update
     batch_size: 256           # integer, 1..65536
     buffer_size: 1000000      # integer, 1000..1e8: replay capacity in transitions
     publish_period_s: 2.0     # double, 0.05..3600: seconds between weight publications

@@ -1248,6 +1248,25 @@ fn flags_that_do_not_apply_to_the_environment_are_refused_by_name() {
         err.contains("--moved-share does not apply to a bit-flip run"),
         "{err}"
     );
+    // Every flag under the Fetch headings is refused for bit-flip, in
+    // `--help` order; the run's own flags are not.
+    let err = fails(&[
+        "train",
+        "--seed",
+        "3",
+        "--tasks",
+        "reach,push",
+        "--lr",
+        "0.001",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        err.contains("--lr, --tasks do not apply to a bit-flip run"),
+        "{err}"
+    );
     assert!(
         !out.exists(),
         "nothing is written for a refused command line"

@@ -863,6 +863,10 @@ fn the_serving_simulator_publishes_camera_frames_on_its_clock() {
         );
     }
     assert!(log.contains("camera on"), "{log}");
+    // The first simulator's last frames, still in flight when it stopped,
+    // are its own: taken before the quiet one starts.
+    std::thread::sleep(Duration::from_millis(300));
+    while let Ok(Some(_)) = images.take() {}
 
     // Off (the default): no renderer, no frame. The quiet simulator also
     // gets the latched first goal when it joins; each new goal ends the

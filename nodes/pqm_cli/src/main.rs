@@ -17,7 +17,7 @@ mod train;
 mod train_args;
 mod train_jobs;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -89,9 +89,15 @@ fn main() {
                 }),
         )
         .init();
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
-        Command::Train(args) => train::run(*args),
+        Command::Train(mut args) => {
+            if let Some(("train", train)) = matches.subcommand() {
+                args.given = train_args::TrainArgs::given_flags(train);
+            }
+            train::run(*args)
+        }
         Command::MetricAccuracy(args) => accuracy::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Compare(args) => compare::run(args),

@@ -144,7 +144,7 @@ pub struct TrainArgs {
     /// Where the networks train: cpu, cuda or cuda:N (CUDA needs a build
     /// with `--features cuda`). Environments, replay and normalisers stay
     /// on the CPU; a resumed run may change device.
-    #[arg(long, default_value = "cpu", help_heading = FETCH)]
+    #[arg(long, default_value = "cpu", help_heading = OUTPUT)]
     pub device: String,
 
     /// The tasks, each with its own aimer on the one metric and actor (e.g.
@@ -187,6 +187,18 @@ pub struct TrainArgs {
     /// end); Fetch runs write theirs, with the resume state, every epoch.
     #[arg(long, default_value_t = 50, help_heading = OUTPUT)]
     pub checkpoint_every: usize,
+
+    /// The flags given on the command line, each under its help heading
+    /// (from clap's matches: [`TrainArgs::given_flags`]).
+    #[arg(skip)]
+    pub given: Vec<GivenFlag>,
+}
+
+/// A flag given on the command line, and the `--help` heading it is under.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GivenFlag {
+    pub heading: &'static str,
+    pub flag: String,
 }
 
 impl TrainArgs {
@@ -201,37 +213,39 @@ impl TrainArgs {
             .unwrap_or_else(|| vec![self.seed.unwrap_or(bitflip().seed)])
     }
 
-    /// Refuses the flags that do not apply to the chosen environment,
-    /// naming them (`fetch`: a Fetch environment).
+    /// The flags of `pqm train` given on its command line (`matches`),
+    /// with their headings, in the order `--help` lists them.
+    pub fn given_flags(matches: &clap::ArgMatches) -> Vec<GivenFlag> {
+        let command = <Self as Args>::augment_args(clap::Command::new("train"));
+        command
+            .get_arguments()
+            .filter(|a| {
+                matches.value_source(a.get_id().as_str())
+                    == Some(clap::parser::ValueSource::CommandLine)
+            })
+            .filter_map(|a| {
+                let heading = [RUN, BITFLIP, FETCH, TASKS, OUTPUT]
+                    .into_iter()
+                    .find(|h| a.get_help_heading() == Some(*h))?;
+                Some(GivenFlag {
+                    heading,
+                    flag: format!("--{}", a.get_long()?),
+                })
+            })
+            .collect()
+    }
+
+    /// Refuses the flags that do not apply to the chosen environment (those
+    /// under the other family's `--help` headings), naming them (`fetch`: a
+    /// Fetch environment).
     pub fn refuse_inapplicable(&self, fetch: bool) -> anyhow::Result<()> {
-        let given = |set: bool, flag: &'static str| set.then_some(flag);
-        let wrong: Vec<&str> = if fetch {
-            [
-                given(self.bits.is_some(), "--bits"),
-                given(self.task.is_some(), "--task"),
-                given(self.epsilon.is_some(), "--epsilon"),
-            ]
-            .into_iter()
-            .flatten()
-            .collect()
-        } else {
-            [
-                given(self.episodes_per_cycle.is_some(), "--episodes-per-cycle"),
-                given(self.hidden.is_some(), "--hidden"),
-                given(self.aimer_hidden.is_some(), "--aimer-hidden"),
-                given(self.pqm_config.is_some(), "--pqm-config"),
-                given(self.moved_share.is_some(), "--moved-share"),
-                given(self.moved_min_motion.is_some(), "--moved-min-motion"),
-                given(self.grasped_start.is_some(), "--grasped-start"),
-                given(self.lr.is_some(), "--lr"),
-                given(self.assets.is_some(), "--assets"),
-                given(self.tasks.is_some(), "--tasks"),
-                given(!self.task_turns.is_empty(), "--task-turns"),
-            ]
-            .into_iter()
-            .flatten()
-            .collect()
-        };
+        let other: &[&str] = if fetch { &[BITFLIP] } else { &[FETCH, TASKS] };
+        let wrong: Vec<&str> = self
+            .given
+            .iter()
+            .filter(|g| other.contains(&g.heading))
+            .map(|g| g.flag.as_str())
+            .collect();
         if wrong.is_empty() {
             return Ok(());
         }

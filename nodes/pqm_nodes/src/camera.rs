@@ -10,7 +10,7 @@
 
 use crate::counters::Counter;
 use crate::node::{BadParameter, Health, RosNode};
-use crate::params::{ParamSpec, Params, Range};
+use crate::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::{anyhow, Result};
 use pqm_envs::fetch::render::{CameraChoice, FetchRenderer, Intrinsics, MAX_SIDE};
@@ -18,7 +18,6 @@ use pqm_envs::fetch::{FetchEnv, FetchState, FetchTask};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::sensor_msgs::{CameraInfo, Image, RegionOfInterest};
 use pqm_msgs::std_msgs::Header;
-use ros2_client::ParameterValue as V;
 use std::path::Path;
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::sync::Arc;
@@ -27,15 +26,30 @@ use std::time::{Duration, Instant};
 /// The camera's frame in `/tf` and in its messages' headers.
 pub const FRAME_ID: &str = "camera";
 
-/// The camera's parameters (part of `fetch_sim`'s).
+crate::declare_params! {
+    /// The camera's parameters (part of `fetch_sim`'s).
+    pub struct CameraParams {
+        /// frames per second on camera/image_raw and camera/camera_info,
+        /// rendered on their own thread (0: off, no renderer made; the
+        /// suite's serving launch turns it on)
+        camera_hz: f64 = 0.0, Range::Double(0.0, 60.0);
+        /// camera image width in pixels
+        camera_width: u32 = 320u32, Range::Int(1, i64::from(MAX_SIDE));
+        /// camera image height in pixels
+        camera_height: u32 = 240u32, Range::Int(1, i64::from(MAX_SIDE));
+        /// a camera of the MuJoCo model (e.g. head_camera_rgb); empty: a
+        /// fixed view of the table, the arm and the goal
+        camera_name: String = "", Range::Any;
+        /// CPUs of the camera's rendering thread ([] = the node's
+        /// cpu_affinity); it always runs as SCHED_IDLE, below every other
+        /// thread
+        camera_cpu_affinity: Vec<usize> = Vec::new(), Range::Int(0, 1023);
+    }
+}
+
+/// The declarations of [`CameraParams`].
 pub fn params() -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::new("camera_hz", V::Double(0.0), Range::Double(0.0, 60.0), "frames per second on camera/image_raw and camera/camera_info, rendered on their own thread (0: off, no renderer made; the suite's serving launch turns it on)"),
-        ParamSpec::new("camera_width", V::Integer(320), Range::Int(1, i64::from(MAX_SIDE)), "camera image width in pixels"),
-        ParamSpec::new("camera_height", V::Integer(240), Range::Int(1, i64::from(MAX_SIDE)), "camera image height in pixels"),
-        ParamSpec::new("camera_name", V::String(String::new()), Range::Any, "a camera of the MuJoCo model (e.g. head_camera_rgb); empty: a fixed view of the table, the arm and the goal"),
-        ParamSpec::new("camera_cpu_affinity", V::IntegerArray(vec![]), Range::Int(0, 1023), "CPUs of the camera's rendering thread ([] = the node's cpu_affinity); it always runs as SCHED_IDLE, below every other thread"),
-    ]
+    CameraParams::specs()
 }
 
 /// What the control loop hands the camera thread.
@@ -93,18 +107,14 @@ impl Camera {
     /// make it — no GL driver, an unknown camera — stops start-up with the
     /// reason. `None` when the camera is off.
     pub fn start(node: &mut RosNode, task: FetchTask, assets: &Path) -> Result<Option<Self>> {
-        let p: Params = node.params.clone();
-        let hz = p.f64("camera_hz");
+        let p = CameraParams::read(&node.params);
+        let hz = p.camera_hz;
         if hz <= 0.0 {
             return Ok(None);
         }
-        let (width, height) = (p.i64("camera_width") as u32, p.i64("camera_height") as u32);
-        let choice = CameraChoice::parse(p.str("camera_name"));
-        let cpus: Vec<usize> = p
-            .i64s("camera_cpu_affinity")
-            .iter()
-            .map(|&c| c as usize)
-            .collect();
+        let (width, height) = (p.camera_width, p.camera_height);
+        let choice = CameraChoice::parse(&p.camera_name);
+        let cpus = p.camera_cpu_affinity.clone();
         let image_pub = node.publisher::<Image>(&topics::CAMERA_IMAGE)?;
         let info_pub = node.publisher::<CameraInfo>(&topics::CAMERA_INFO)?;
         let health = node.health.clone();
@@ -157,7 +167,7 @@ impl Camera {
                 ))
             }
         }
-        tracing::info!(target: "pqm", hz, width, height, camera = p.str("camera_name"), "camera on");
+        tracing::info!(target: "pqm", hz, width, height, camera = %p.camera_name, "camera on");
         Ok(Some(Self {
             shots,
             period: Duration::from_secs_f64(1.0 / hz),

@@ -7,36 +7,35 @@ use crate::node::Health;
 use crate::params::{ParamSpec, Params, Range};
 use pqm_envs::GoalSpace;
 use pqm_msgs::msg::Goal;
-use ros2_client::ParameterValue as V;
 
-/// The parameters of [`GoalPolicy`], declared by every node that takes goals.
+crate::param_enum! {
+    /// What becomes of a goal outside the workspace.
+    pub enum OutOfWorkspace {
+        /// Refused and counted.
+        Reject = "reject",
+        /// Clamped into the workspace, with a warning.
+        Clamp = "clamp",
+    }
+}
+
+crate::declare_params! {
+    /// The parameters of [`GoalPolicy`], declared by every node that takes goals.
+    pub struct GoalParams {
+        /// lowest reachable goal (x, y, z in metres)
+        workspace_min: Vec<f64> = vec![1.0, 0.3, 0.35], Range::Len(3);
+        /// highest reachable goal (x, y, z in metres)
+        workspace_max: Vec<f64> = vec![1.7, 1.2, 1.0], Range::Len(3);
+        /// a goal outside the workspace is rejected, or clamped into it with
+        /// a warning
+        out_of_workspace: OutOfWorkspace = OutOfWorkspace::Reject, Range::OneOf(OutOfWorkspace::NAMES);
+        /// goals with more values are refused before any other check
+        max_goal_values: usize = 64usize, Range::Int(1, 1_000_000);
+    }
+}
+
+/// The declarations of [`GoalParams`].
 pub fn goal_params() -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::new(
-            "workspace_min",
-            V::DoubleArray(vec![1.0, 0.3, 0.35]),
-            Range::Len(3),
-            "lowest reachable goal (x, y, z in metres)",
-        ),
-        ParamSpec::new(
-            "workspace_max",
-            V::DoubleArray(vec![1.7, 1.2, 1.0]),
-            Range::Len(3),
-            "highest reachable goal (x, y, z in metres)",
-        ),
-        ParamSpec::new(
-            "out_of_workspace",
-            V::String("reject".into()),
-            Range::OneOf(&["reject", "clamp"]),
-            "a goal outside the workspace is rejected, or clamped into it with a warning",
-        ),
-        ParamSpec::new(
-            "max_goal_values",
-            V::Integer(64),
-            Range::Int(1, 1_000_000),
-            "goals with more values are refused before any other check",
-        ),
-    ]
+    GoalParams::specs()
 }
 
 /// A task whose goals a node takes: its name and, per goal value, the
@@ -162,13 +161,14 @@ impl GoalPolicy {
     /// The policy a node's [`goal_params`] describe, for goals of `tasks`
     /// (other tasks' goals being those of `others`).
     pub fn from_params(p: &Params, tasks: Vec<ServedTask>, others: Vec<String>) -> Self {
+        let g = GoalParams::read(p);
         Self {
             tasks,
             others,
-            min: p.f64s("workspace_min").to_vec(),
-            max: p.f64s("workspace_max").to_vec(),
-            clamp: p.str("out_of_workspace") == "clamp",
-            max_values: p.i64("max_goal_values") as usize,
+            min: g.workspace_min,
+            max: g.workspace_max,
+            clamp: g.out_of_workspace == OutOfWorkspace::Clamp,
+            max_values: g.max_goal_values,
         }
     }
 

@@ -34,10 +34,11 @@ pub struct NodeSpec {
 
 impl NodeSpec {
     /// Every parameter the node declares: its own, then the runner's
-    /// ([`crate::scheduling::params`]: `cpu_affinity`, `thread_priority`).
+    /// (`use_sim_time`, and [`crate::scheduling::params`]: `cpu_affinity`,
+    /// `thread_priority`).
     pub fn all_params(&self) -> Vec<ParamSpec> {
         let mut all = self.params.clone();
-        all.push(use_sim_time_param());
+        all.extend(TimeParams::specs());
         all.extend(crate::scheduling::params());
         all
     }
@@ -67,16 +68,14 @@ impl NodeSpec {
     }
 }
 
-/// `use_sim_time`, ROS's parameter of every node: the suite's stamps carry
-/// the simulator's running time from `/clock` (fetch_sim: its own), or wall
-/// time when false.
-fn use_sim_time_param() -> ParamSpec {
-    ParamSpec::new(
-        "use_sim_time",
-        ros2_client::ParameterValue::Boolean(true),
-        crate::params::Range::Any,
-        "stamps (states, targets, actions, /tf, /diagnostics, /rosout) carry simulation time from /clock, which fetch_sim publishes; false: wall time",
-    )
+crate::declare_params! {
+    /// ROS's own parameter of every node.
+    pub struct TimeParams {
+        /// stamps (states, targets, actions, /tf, /diagnostics, /rosout)
+        /// carry simulation time from /clock, which fetch_sim publishes;
+        /// false: wall time
+        use_sim_time: bool = true, crate::params::Range::Any;
+    }
 }
 
 /// A ROS time as a message stamp (times before the epoch read as 0).
@@ -393,7 +392,7 @@ impl RosNode {
 
     /// Whether stamps carry simulation time (`use_sim_time`).
     pub fn sim_time(&self) -> bool {
-        self.params.bool("use_sim_time")
+        TimeParams::read(&self.params).use_sim_time
     }
 
     /// False once SIGINT or SIGTERM arrived.

@@ -13,24 +13,25 @@
 
 use crate::params::{ParamSpec, Params, Range};
 use anyhow::{bail, Result};
-use ros2_client::ParameterValue as V;
 
-/// The scheduling parameters every node declares.
+crate::declare_params! {
+    /// The scheduling parameters every node declares.
+    pub struct SchedulingParams {
+        /// CPUs (as numbered by the OS) every thread of the node may run
+        /// on; [] = any CPU. The control path's nodes on one CPU and the
+        /// trainer on the others keep a control step's DDS hops on one CPU
+        cpu_affinity: Vec<usize> = Vec::new(), Range::Int(0, 1023);
+        /// 0 = the OS's default time-sharing; 1..99 = real-time SCHED_FIFO
+        /// at this priority for every thread of the node (needs
+        /// CAP_SYS_NICE or an rtprio limit; without it the node warns and
+        /// runs at the default)
+        thread_priority: u32 = 0u32, Range::Int(0, 99);
+    }
+}
+
+/// The declarations of [`SchedulingParams`].
 pub fn params() -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::new(
-            "cpu_affinity",
-            V::IntegerArray(vec![]),
-            Range::Int(0, 1023),
-            "CPUs (as numbered by the OS) every thread of the node may run on; [] = any CPU. The control path's nodes on one CPU and the trainer on the others keep a control step's DDS hops on one CPU",
-        ),
-        ParamSpec::new(
-            "thread_priority",
-            V::Integer(0),
-            Range::Int(0, 99),
-            "0 = the OS's default time-sharing; 1..99 = real-time SCHED_FIFO at this priority for every thread of the node (needs CAP_SYS_NICE or an rtprio limit; without it the node warns and runs at the default)",
-        ),
-    ]
+    SchedulingParams::specs()
 }
 
 /// What [`apply`] did, for the start-up log.
@@ -47,12 +48,11 @@ pub struct Applied {
 /// may not use stops start-up (naming the parameter and the CPUs it may
 /// use); a refused priority is a warning, as in ros2_control.
 pub fn apply(params: &Params) -> Result<Applied> {
-    let cpus: Vec<usize> = params
-        .i64s("cpu_affinity")
-        .iter()
-        .map(|&c| c as usize)
-        .collect();
-    let priority = params.i64("thread_priority") as i32;
+    let SchedulingParams {
+        cpu_affinity: cpus,
+        thread_priority,
+    } = SchedulingParams::read(params);
+    let priority = thread_priority as i32;
     let mut applied = Applied {
         cpus: Vec::new(),
         fifo_priority: None,

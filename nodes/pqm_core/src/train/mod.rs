@@ -16,6 +16,7 @@
 
 pub mod bitflip;
 pub mod local;
+pub mod stream;
 
 use crate::agent::{Agent, PolicyAction};
 use crate::curve::EpochRecord;
@@ -137,46 +138,63 @@ impl Progress {
     }
 }
 
-/// Sums of an epoch's losses, averaged into its [`EpochRecord`].
-#[derive(Debug, Default)]
-struct LossTally {
-    value: f64,
-    aimer: f64,
-    actor: f64,
-    steps: usize,
+/// Sums of optimisation steps' losses (an epoch's, averaged into its
+/// [`EpochRecord`]).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct LossTally {
+    pub value: f64,
+    pub aimer: f64,
+    pub actor: f64,
+    pub steps: usize,
 }
 
-/// One training run in progress: a learner, its episode source, one
-/// replay buffer per task, and the run's progress.
-pub struct Trainer<A: Agent, S: EpisodeSource<A>> {
+/// The learning half of every run, whatever brings its episodes: a
+/// learner, one replay buffer per task, the plan and the run's progress.
+/// Episodes are stored ([`Learner::store`]), optimisation steps taken in
+/// turn ([`Learner::optimise`]) and cycles ended ([`Learner::end_cycle`])
+/// here alone: by [`Trainer::run_epoch`] for episodes it collects, and by
+/// [`stream::Stream`] for episodes pushed as they come (trainer_node).
+pub struct Learner<A: Agent> {
     agent: A,
-    source: S,
     /// One per task, in the source's task order.
     buffers: Vec<ReplayBuffer>,
+    /// The learner's task (aimer) of each buffer: `0, 1, ..` unless
+    /// [`Learner::with_aimers`] says otherwise.
+    aimers: Vec<usize>,
     plan: Plan<Exploration<A>>,
     progress: Progress,
     started: Instant,
+    /// Turns of the current cycle taken so far (see [`Learner::optimise`]).
+    cycle_step: usize,
 }
 
-impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
-    /// A trainer of `agent` on `source`'s episodes, one buffer per task of
-    /// the source, starting from `progress` (a fresh run's, or a saved one).
+impl<A: Agent> Learner<A> {
+    /// A learner of `agent` with one buffer per task, starting from
+    /// `progress` (a fresh run's, or a saved one).
     pub fn new(
         agent: A,
-        source: S,
         buffers: Vec<ReplayBuffer>,
         plan: Plan<Exploration<A>>,
         progress: Progress,
     ) -> Self {
-        debug_assert_eq!(buffers.len(), source.tasks().len());
+        let aimers = (0..buffers.len()).collect();
         Self {
             agent,
-            source,
             buffers,
+            aimers,
             plan,
             progress,
             started: Instant::now(),
+            cycle_step: 0,
         }
+    }
+
+    /// The same learner, buffer `k` training the agent's task `aimers[k]`
+    /// (a new task's aimer added to a trained agent).
+    pub fn with_aimers(mut self, aimers: Vec<usize>) -> Self {
+        debug_assert_eq!(aimers.len(), self.buffers.len());
+        self.aimers = aimers;
+        self
     }
 
     /// The learner.
@@ -194,6 +212,11 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
         &self.plan.exploration
     }
 
+    /// How an epoch is divided.
+    pub fn schedule(&self) -> Schedule {
+        self.plan.schedule
+    }
+
     /// The replay buffers, one per task.
     pub fn buffers(&self) -> &[ReplayBuffer] {
         &self.buffers
@@ -202,11 +225,6 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
     /// The learner and the replay buffers, to restore together.
     pub fn agent_and_buffers_mut(&mut self) -> (&mut A, &mut [ReplayBuffer]) {
         (&mut self.agent, &mut self.buffers)
-    }
-
-    /// The tasks, first aimer first (one `None` for a single task).
-    pub fn tasks(&self) -> Vec<Option<String>> {
-        self.source.tasks()
     }
 
     /// Counters, RNG streams and curves as a checkpoint saves them (wall
@@ -222,6 +240,17 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
     pub fn restore(&mut self, progress: Progress) {
         self.progress = progress;
         self.started = Instant::now();
+    }
+
+    /// Turns of the current cycle taken (a checkpoint between a cycle's
+    /// optimisation steps keeps it).
+    pub fn cycle_step(&self) -> usize {
+        self.cycle_step
+    }
+
+    /// Continues a cycle after `step` of its turns (a saved position).
+    pub fn restore_cycle_step(&mut self, step: usize) {
+        self.cycle_step = step;
     }
 
     /// Epochs completed.
@@ -254,25 +283,137 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
         self.progress.wall_s + self.started.elapsed().as_secs_f64()
     }
 
+    /// Stores a training episode of `task` in its replay and lets the
+    /// learner observe it (its normalisers).
+    pub fn store(&mut self, task: usize, episode: &Episode) -> Result<()> {
+        self.buffers[task].push(episode);
+        self.agent.observe(self.aimers[task], episode)
+    }
+
+    /// Stores a training episode without the learner observing it (held
+    /// weights stay as they were tested, normalisers included).
+    pub fn store_only(&mut self, task: usize, episode: &Episode) {
+        self.buffers[task].push(episode);
+    }
+
+    /// Up to `steps` of the current cycle's optimisation steps (at most
+    /// what is left of its [`Schedule::opt_steps_per_cycle`]), the tasks
+    /// taking turns in the plan's order; a turn whose task has no stored
+    /// episode yet goes to the next task in the order that has one.
+    /// Returns the turns taken.
+    pub fn optimise(&mut self, steps: usize, losses: &mut LossTally) -> Result<usize> {
+        let left = self
+            .plan
+            .schedule
+            .opt_steps_per_cycle
+            .saturating_sub(self.cycle_step);
+        let order = &self.plan.turn_order;
+        let turns = steps.min(left);
+        for _ in 0..turns {
+            let step = self.cycle_step;
+            self.cycle_step += 1;
+            let ready = (0..order.len())
+                .map(|j| order[(step + j) % order.len()])
+                .find(|&task| self.buffers[task].episodes() > 0);
+            let Some(task) = ready else {
+                continue;
+            };
+            let l = self.agent.train_step(
+                self.aimers[task],
+                &self.buffers[task],
+                &mut self.progress.rng,
+            )?;
+            losses.value += f64::from(l.value);
+            losses.aimer += f64::from(l.aimer);
+            losses.actor += f64::from(l.actor);
+            losses.steps += 1;
+            self.progress.opt_steps += 1;
+        }
+        Ok(turns)
+    }
+
+    /// Whether the current cycle's optimisation steps are all taken.
+    pub fn cycle_trained(&self) -> bool {
+        self.cycle_step >= self.plan.schedule.opt_steps_per_cycle
+    }
+
+    /// Ends the cycle: the learner's target update.
+    pub fn end_cycle(&mut self) -> Result<()> {
+        self.cycle_step = 0;
+        self.agent.end_cycle()
+    }
+
+    /// One optimisation step on task 0's replay (for benchmarks).
+    pub fn train_step(&mut self) -> Result<()> {
+        self.agent
+            .train_step(self.aimers[0], &self.buffers[0], &mut self.progress.rng)?;
+        Ok(())
+    }
+}
+
+/// One training run whose episodes a source brings: the [`Learner`] and
+/// its [`EpisodeSource`] (the learner's methods are the trainer's).
+pub struct Trainer<A: Agent, S: EpisodeSource<A>> {
+    learner: Learner<A>,
+    source: S,
+}
+
+impl<A: Agent, S: EpisodeSource<A>> std::ops::Deref for Trainer<A, S> {
+    type Target = Learner<A>;
+    fn deref(&self) -> &Learner<A> {
+        &self.learner
+    }
+}
+
+impl<A: Agent, S: EpisodeSource<A>> std::ops::DerefMut for Trainer<A, S> {
+    fn deref_mut(&mut self) -> &mut Learner<A> {
+        &mut self.learner
+    }
+}
+
+impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
+    /// A trainer of `agent` on `source`'s episodes, one buffer per task of
+    /// the source, starting from `progress` (a fresh run's, or a saved one).
+    pub fn new(
+        agent: A,
+        source: S,
+        buffers: Vec<ReplayBuffer>,
+        plan: Plan<Exploration<A>>,
+        progress: Progress,
+    ) -> Self {
+        debug_assert_eq!(buffers.len(), source.tasks().len());
+        Self {
+            learner: Learner::new(agent, buffers, plan, progress),
+            source,
+        }
+    }
+
+    /// The tasks, first aimer first (one `None` for a single task).
+    pub fn tasks(&self) -> Vec<Option<String>> {
+        self.source.tasks()
+    }
+
     /// One epoch: its cycles, then the greedy tests; its record is
     /// appended to the curve and returned.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
         let mut losses = LossTally::default();
-        for _ in 0..self.plan.schedule.cycles_per_epoch {
-            let n = self.plan.schedule.episodes_per_cycle;
-            let exploration = self.plan.exploration.clone();
-            self.collect(n, &exploration)?;
-            if self.buffers.iter().all(|b| b.episodes() == 0) {
+        let schedule = self.learner.plan.schedule;
+        for _ in 0..schedule.cycles_per_epoch {
+            let exploration = self.learner.plan.exploration.clone();
+            self.collect(schedule.episodes_per_cycle, &exploration)?;
+            if self.learner.buffers.iter().all(|b| b.episodes() == 0) {
                 continue;
             }
-            self.optimise_cycle(&mut losses)?;
-            self.agent.end_cycle()?;
+            self.learner
+                .optimise(schedule.opt_steps_per_cycle, &mut losses)?;
+            self.learner.end_cycle()?;
         }
         let score = self.evaluate()?;
-        self.progress.epoch += 1;
-        for (task, buffer) in self.tasks().iter().zip(&self.buffers) {
+        let progress = &mut self.learner.progress;
+        progress.epoch += 1;
+        for (task, buffer) in self.source.tasks().iter().zip(&self.learner.buffers) {
             tracing::debug!(
-                epoch = self.progress.epoch,
+                epoch = progress.epoch,
                 task = task.as_deref().unwrap_or("-"),
                 episodes = buffer.episodes(),
                 "replay: stored episodes"
@@ -280,17 +421,17 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
         }
         let k = losses.steps.max(1) as f64;
         let record = EpochRecord {
-            epoch: self.progress.epoch,
-            env_steps: self.progress.env_steps,
-            opt_steps: self.progress.opt_steps,
+            epoch: progress.epoch,
+            env_steps: progress.env_steps,
+            opt_steps: progress.opt_steps,
             success_rate: score.success_rate,
             median_time_to_goal: score.median_time_to_goal,
             value_loss: losses.value / k,
             aimer_loss: losses.aimer / k,
             actor_loss: losses.actor / k,
-            wall_s: self.wall_s(),
+            wall_s: self.learner.wall_s(),
         };
-        self.progress.records.push(record);
+        self.learner.progress.records.push(record);
         Ok(record)
     }
 
@@ -298,45 +439,21 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
     /// says: each task's are stored in its replay and observed by the
     /// learner before the next task's are run.
     pub fn collect(&mut self, n: usize, exploration: &Exploration<A>) -> Result<()> {
-        for k in 0..self.buffers.len() {
-            let got =
-                self.source
-                    .collect(&self.agent, k, n, exploration, &mut self.progress.rng)?;
-            self.progress.env_steps += got.env_steps;
-            self.progress.dropped_episodes += got.dropped;
+        let learner = &mut self.learner;
+        for k in 0..learner.buffers.len() {
+            let got = self.source.collect(
+                &learner.agent,
+                k,
+                n,
+                exploration,
+                &mut learner.progress.rng,
+            )?;
+            learner.progress.env_steps += got.env_steps;
+            learner.progress.dropped_episodes += got.dropped;
             for ep in &got.episodes {
-                self.buffers[k].push(ep);
-                self.agent.observe(k, ep)?;
+                learner.store(k, ep)?;
             }
         }
-        Ok(())
-    }
-
-    /// A cycle's optimisation steps, the tasks taking turns (a task with
-    /// no stored episode yet skips its turn).
-    fn optimise_cycle(&mut self, losses: &mut LossTally) -> Result<()> {
-        let order = &self.plan.turn_order;
-        for step in 0..self.plan.schedule.opt_steps_per_cycle {
-            let task = order[step % order.len()];
-            if self.buffers[task].episodes() == 0 {
-                continue;
-            }
-            let l = self
-                .agent
-                .train_step(task, &self.buffers[task], &mut self.progress.rng)?;
-            losses.value += f64::from(l.value);
-            losses.aimer += f64::from(l.aimer);
-            losses.actor += f64::from(l.actor);
-            losses.steps += 1;
-            self.progress.opt_steps += 1;
-        }
-        Ok(())
-    }
-
-    /// One optimisation step on task 0's replay (for benchmarks).
-    pub fn train_step(&mut self) -> Result<()> {
-        self.agent
-            .train_step(0, &self.buffers[0], &mut self.progress.rng)?;
         Ok(())
     }
 
@@ -344,21 +461,22 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
     /// their means, each task's recorded as a [`TaskRecord`] of the coming
     /// epoch.
     pub fn evaluate(&mut self) -> Result<Score> {
-        let n = self.plan.test_episodes;
-        let tasks = self.tasks();
+        let learner = &mut self.learner;
+        let n = learner.plan.test_episodes;
+        let tasks = self.source.tasks();
         let mut scores = Vec::with_capacity(tasks.len());
         for k in 0..tasks.len() {
             scores.push(
                 self.source
-                    .test(&self.agent, k, n, &mut self.progress.test_rng)?,
+                    .test(&learner.agent, k, n, &mut learner.progress.test_rng)?,
             );
         }
         if let [only] = scores[..] {
             return Ok(only);
         }
         for (task, s) in tasks.iter().zip(&scores) {
-            self.progress.task_records.push(TaskRecord {
-                epoch: self.progress.epoch + 1,
+            learner.progress.task_records.push(TaskRecord {
+                epoch: learner.progress.epoch + 1,
                 task: task.clone().unwrap_or_default(),
                 success_rate: s.success_rate,
                 median_time_to_goal: s.median_time_to_goal,

@@ -1,9 +1,11 @@
 //! `trainer_node`: consumes finished episodes on `pqm/transitions` from any
 //! number of simulators (on this machine or others: DDS is the
 //! distribution layer), checks and stores them in the HER replay buffer,
-//! trains the metric, actor and aimer online (`opt_steps_per_episode`
-//! optimisation steps per episode received, target networks updated every
-//! `episodes_per_cycle` episodes, as the offline trainer's cycle), publishes
+//! trains the metric, actor and aimer online on the offline trainer's
+//! [`Learner`] and cycle ([`Stream`]: once a cycle's `episodes_per_cycle`
+//! episodes have come, its `opt_steps_per_episode` x `episodes_per_cycle`
+//! optimisation steps are taken, in slices between arrivals, then the
+//! target networks are updated), publishes
 //! the weights on `pqm/weights` every `publish_period_s`, and checkpoints
 //! atomically every `checkpoint_period_s` (networks, optimisers, replay,
 //! RNG, per-simulator sequence numbers), resuming from it on restart.
@@ -36,6 +38,7 @@ use crate::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use online::Online;
+use pqm_core::agent::RandomOrGaussian;
 use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};
 use pqm_core::continuous::config::read_pqm_config;
 use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
@@ -44,6 +47,8 @@ use pqm_core::continuous::{
 };
 use pqm_core::replay::{ReplayBuffer, ReplayShape};
 use pqm_core::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
+use pqm_core::train::stream::Stream;
+use pqm_core::train::{Learner, Plan, Progress, Schedule};
 use pqm_core::Agent;
 use pqm_core::Algo;
 use pqm_envs::fetch::FetchTask;
@@ -63,10 +68,13 @@ crate::declare_params! {
         checkpoint_dir: String = "runs/trainer", Range::Any;
         /// continue from checkpoint_dir's resume file when there is one
         resume: bool = true, Range::Any;
-        /// optimisation steps per episode received (HER baselines: 40 per
-        /// 2-episode cycle)
+        /// optimisation steps per episode received: a cycle of
+        /// episodes_per_cycle episodes owes this many times as many, taken
+        /// once its episodes have come (HER baselines: 40 per 2-episode
+        /// cycle)
         opt_steps_per_episode: usize = preset().opt_steps_per_cycle / preset().episodes_per_cycle, Range::Int(0, 10_000);
-        /// episodes between target-network updates
+        /// episodes per cycle: its optimisation steps, then a
+        /// target-network update
         episodes_per_cycle: usize = preset().episodes_per_cycle, Range::Int(1, 10_000);
         /// minibatch size
         batch_size: usize = preset().pqm.batch_size, Range::Int(1, 65_536);
@@ -142,6 +150,12 @@ struct Meta {
     /// The weights version held (`hold_success`), once training stopped.
     #[serde(default)]
     held: Option<u64>,
+    /// Where the stream stands in its cycles, and the turns taken of the
+    /// cycle being trained (absent before checkpoints kept them).
+    #[serde(default)]
+    stream: Stream,
+    #[serde(default)]
+    cycle_step: usize,
 }
 
 /// The resume file's metadata key.
@@ -181,16 +195,30 @@ fn legacy_replay_key(k: usize, env: &str) -> String {
     }
 }
 
+/// What a replay lane takes: the simulators' `env` and the task their
+/// transitions name.
+struct Lane {
+    /// The simulators' `env` (`fetch-push`).
+    env: String,
+    /// The task the transitions name (`new_task`), or empty: the env's own.
+    task: String,
+    /// The task's goal space (`push`, or `new_task`'s): its replay key.
+    space: String,
+}
+
 struct Trainer {
     config: ContinuousTrainConfig,
     /// `new_task`: only that task's aimer trains; the metric is frozen.
     frozen_metric: bool,
-    agent: ContinuousPqm,
-    /// The env's own task first, then `tasks`.
-    tasks: Vec<TaskReplay>,
-    rng: ChaCha8Rng,
+    /// The learner, one replay per lane, the optimisation steps and RNG:
+    /// the offline trainer's own.
+    learner: Learner<ContinuousPqm>,
+    /// The env's own task first, then `tasks` (one replay each, in order).
+    lanes: Vec<Lane>,
+    /// Where the transition stream stands in its cycles.
+    stream: Stream,
+    /// Training episodes received.
     episodes: u64,
-    opt_steps: u64,
     version: u64,
     seq: SeqBook,
     folder: RunFolder,
@@ -202,29 +230,33 @@ impl Trainer {
     /// Writes the run folder: the resume file (the last one kept as the
     /// previous), the weights served and the manifest.
     fn save(&self) -> Result<()> {
+        let progress = self.learner.progress();
         let meta = Meta {
             format: 1,
             config: self.config.clone(),
             episodes: self.episodes,
-            opt_steps: self.opt_steps,
+            opt_steps: progress.opt_steps,
             version: self.version,
             seq: self.seq.clone(),
-            rng: self.rng.clone(),
+            rng: progress.rng,
             held: self.score.held(),
+            stream: self.stream,
+            cycle_step: self.learner.cycle_step(),
         };
         let keys = self.replay_keys();
         let buffers: Vec<(&str, &ReplayBuffer)> = keys
             .iter()
             .map(String::as_str)
-            .zip(self.tasks.iter().map(|t| &t.buffer))
+            .zip(self.learner.buffers())
             .collect();
-        let tensors = resume_tensors(&self.agent, &buffers)?;
+        let agent = self.learner.agent();
+        let tensors = resume_tensors(agent, &buffers)?;
         self.folder
             .write_resume(&tensors, META_KEY, to_json(&meta)?)?;
-        self.folder.write_weights(&self.agent.weights()?)?;
+        self.folder.write_weights(&agent.weights()?)?;
         let written = Written::TrainerNode {
             episodes: self.episodes,
-            opt_steps: self.opt_steps,
+            opt_steps: progress.opt_steps,
             weights_version: self.version,
         };
         self.folder.write_manifest(
@@ -237,10 +269,10 @@ impl Trainer {
     /// Each lane's replay key, in lane order: `replay` for a trainer of
     /// one lane, else `replay@<task>`.
     fn replay_keys(&self) -> Vec<String> {
-        if let [_] = &self.tasks[..] {
+        if let [_] = &self.lanes[..] {
             return vec![replay_key(None)];
         }
-        self.tasks
+        self.lanes
             .iter()
             .map(|t| replay_key(Some(&t.space)))
             .collect()
@@ -282,22 +314,24 @@ impl Trainer {
         let keys: Vec<String> = self
             .replay_keys()
             .into_iter()
-            .zip(&self.tasks)
+            .zip(&self.lanes)
             .enumerate()
             .map(|(k, (key, t))| saved_key(key, legacy_replay_key(k, &t.env), map))
             .collect();
-        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = keys
-            .iter()
-            .map(String::as_str)
-            .zip(self.tasks.iter_mut().map(|t| &mut t.buffer))
-            .collect();
-        load_resume_tensors(&mut self.agent, &mut buffers, map)
+        let (agent, buffers) = self.learner.agent_and_buffers_mut();
+        let mut buffers: Vec<(&str, &mut ReplayBuffer)> =
+            keys.iter().map(String::as_str).zip(buffers).collect();
+        load_resume_tensors(agent, &mut buffers, map)
             .map_err(|e| CheckpointError::mismatch(path, e))?;
+        let mut progress = self.learner.progress();
+        progress.opt_steps = meta.opt_steps;
+        progress.rng = meta.rng;
+        self.learner.restore(progress);
+        self.learner.restore_cycle_step(meta.cycle_step);
+        self.stream = meta.stream;
         self.episodes = meta.episodes;
-        self.opt_steps = meta.opt_steps;
         self.version = meta.version;
         self.seq = meta.seq;
-        self.rng = meta.rng;
         if let Some(v) = meta.held {
             self.score.restore_hold(v);
         }
@@ -307,7 +341,7 @@ impl Trainer {
 
 fn report(health: &Health, t: &Trainer) {
     health.set(Counter::EpisodesTrainedOn, t.episodes);
-    health.set(Counter::OptSteps, t.opt_steps);
+    health.set(Counter::OptSteps, t.learner.steps().1);
     health.set(Counter::WeightsVersion, t.version);
     health.set(Counter::TransitionsReceived, t.seq.received);
     health.set(Counter::TransitionsLost, t.seq.lost);
@@ -317,13 +351,14 @@ fn report(health: &Health, t: &Trainer) {
     if let Some(rate) = t.score.rate() {
         health.set(Counter::TestSuccessPercent, (rate * 100.0).round() as u64);
     }
+    let buffers = t.learner.buffers();
     health.set(
         Counter::ReplayEpisodes,
-        t.tasks.iter().map(|r| r.buffer.episodes()).sum::<usize>(),
+        buffers.iter().map(ReplayBuffer::episodes).sum::<usize>(),
     );
-    if t.tasks.len() > 1 {
-        for r in &t.tasks {
-            health.set_at(Counter::ReplayEpisodes, &r.env, r.buffer.episodes());
+    if t.lanes.len() > 1 {
+        for (lane, buffer) in t.lanes.iter().zip(buffers) {
+            health.set_at(Counter::ReplayEpisodes, &lane.env, buffer.episodes());
         }
     }
 }
@@ -496,8 +531,6 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
     config.buffer_size = tp.buffer_size;
     config.moved_share = tp.moved_share;
     config.moved_min_motion = tp.moved_min_motion;
-    config.episodes_per_cycle = tp.episodes_per_cycle;
-    config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
     set_lr(&mut config, tp);
     let shape = ReplayShape {
         state_dim: task.obs_dim(),
@@ -508,24 +541,55 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
     config.extra_tasks = tp.tasks.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
     let frozen_metric = !tp.new_task.is_empty();
-    let (config, agent, tasks) = if frozen_metric {
+    let (mut config, agent, tasks) = if frozen_metric {
         new_task_learner(net, tp, shape, &mut rng)?
     } else {
         let (agent, tasks) = all_task_learner(&config, task, shape, &mut rng)?;
         (config, agent, tasks)
     };
+    // The trainer's cycle is its parameters' (a new task's too, whatever
+    // the run it starts from trained with).
+    config.episodes_per_cycle = tp.episodes_per_cycle;
+    config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
     let shape = ReplayShape {
         goal_dim: tasks[0].buffer.shape().goal_dim,
         ..shape
     };
+    let plan = Plan {
+        schedule: Schedule {
+            cycles_per_epoch: 1,
+            episodes_per_cycle: config.episodes_per_cycle,
+            opt_steps_per_cycle: config.opt_steps_per_cycle,
+        },
+        // The simulators' policy nodes explore; the trainer never acts.
+        exploration: RandomOrGaussian {
+            random_eps: config.random_eps,
+            noise_eps: config.noise_eps,
+        },
+        test_episodes: 0,
+        turn_order: (0..tasks.len()).collect(),
+    };
+    let mut progress = Progress::new(net.seed);
+    progress.rng = rng;
+    let aimers = tasks.iter().map(|t| t.aimer).collect();
+    let (lanes, buffers) = tasks
+        .into_iter()
+        .map(|t| {
+            let lane = Lane {
+                env: t.env,
+                task: t.task,
+                space: t.space,
+            };
+            (lane, t.buffer)
+        })
+        .unzip();
     let trainer = Trainer {
         config,
         frozen_metric,
-        agent,
-        tasks,
-        rng,
+        learner: Learner::new(agent, buffers, plan, progress).with_aimers(aimers),
+        lanes,
+        stream: Stream::default(),
         episodes: 0,
-        opt_steps: 0,
         // A new task's trainer continues the run's weights, which the
         // nodes serving it hold as version 1: its first weights are 2.
         version: u64::from(frozen_metric),
@@ -546,8 +610,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let dir = t.folder.root().to_path_buf();
     if tp.resume {
         if let Some(path) = t.resume()? {
-            let replay: usize = t.tasks.iter().map(|r| r.buffer.episodes()).sum();
-            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.opt_steps, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
+            let replay: usize = t.learner.buffers().iter().map(ReplayBuffer::episodes).sum();
+            tracing::info!(target: "pqm", path = %path.display(), episodes = t.episodes, opt_steps = t.learner.steps().1, version = t.version, replay_episodes = replay, held = ?t.score.held(), "resumed");
         }
     }
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
@@ -557,7 +621,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     tracing::info!(target: "pqm", envs = ?online.envs, tasks = ?online.names, frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
-        let wait = if online.owed > 0 {
+        let wait = if t.stream.owes() {
             Duration::ZERO
         } else {
             Duration::from_millis(50)
@@ -579,7 +643,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     if t.episodes > 0 {
         t.save()?;
     }
-    tracing::info!(target: "pqm", episodes = t.episodes, opt_steps = t.opt_steps, received = t.seq.received, lost = t.seq.lost, duplicates = t.seq.duplicates, "stopping");
+    tracing::info!(target: "pqm", episodes = t.episodes, opt_steps = t.learner.steps().1, received = t.seq.received, lost = t.seq.lost, duplicates = t.seq.duplicates, "stopping");
     Ok(())
 }
 
@@ -610,7 +674,8 @@ fn hold_weights(
 ) -> Result<()> {
     let map = pqm_core::checkpoint::tensors_from_bytes(&hold.bytes, &Device::Cpu)
         .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
-    t.agent
+    t.learner
+        .agent_mut()
         .load_weights(&map)
         .map_err(|e| anyhow!("held weights of version {}: {e}", hold.version))?;
     t.version += 1;

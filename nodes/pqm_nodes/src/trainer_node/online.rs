@@ -1,7 +1,9 @@
 //! The trainer's online loop: batches taken as they come (checked,
-//! de-duplicated, test scores kept), optimisation steps owed to the
-//! episodes received and taken in slices, weights published and
-//! checkpoints written on their periods.
+//! de-duplicated, test scores kept), their episodes handed to the core's
+//! [`Stream`](pqm_core::train::stream::Stream) (stored at once; a cycle's
+//! optimisation steps owed once its episodes have come, taken in slices,
+//! then its target update, as offline), weights published and checkpoints
+//! written on their periods.
 
 use super::{hold_weights, lanes_text, publish_weights, Trainer, TrainerParams};
 use crate::counters::Counter;
@@ -10,22 +12,19 @@ use crate::node::RosNode;
 use crate::transitions::{check_batch, BadBatch};
 use anyhow::Result;
 use pqm_core::replay::{Episode, ReplayShape};
-use pqm_core::Agent;
+use pqm_core::train::LossTally;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use std::time::{Duration, Instant};
 
-/// The online loop's schedule and where it stands: optimisation steps
-/// owed to the episodes received, weights publication and checkpoints.
+/// The online loop's checks and periods: which lanes batches may name,
+/// weights publication and checkpoints.
 pub(super) struct Online {
     pub(super) shape: ReplayShape,
     /// Each replay lane's environment and task name (what batches name).
     pub(super) envs: Vec<String>,
     pub(super) names: Vec<String>,
-    pub(super) per_episode: u64,
-    pub(super) per_cycle: u64,
     pub(super) publish_every: Duration,
     pub(super) checkpoint_every: Duration,
-    pub(super) owed: u64,
     /// The optimisation step count of the last weights published.
     pub(super) published_at: u64,
     pub(super) last_publish: Instant,
@@ -36,13 +35,10 @@ impl Online {
     pub(super) fn new(tp: &TrainerParams, t: &Trainer, shape: ReplayShape) -> Self {
         Self {
             shape,
-            envs: t.tasks.iter().map(|r| r.env.clone()).collect(),
-            names: t.tasks.iter().map(|r| r.task.clone()).collect(),
-            per_episode: tp.opt_steps_per_episode as u64,
-            per_cycle: tp.episodes_per_cycle as u64,
+            envs: t.lanes.iter().map(|r| r.env.clone()).collect(),
+            names: t.lanes.iter().map(|r| r.task.clone()).collect(),
             publish_every: Duration::from_secs_f64(tp.publish_period_s),
             checkpoint_every: Duration::from_secs_f64(tp.checkpoint_period_s),
-            owed: 0,
             published_at: u64::MAX,
             last_publish: Instant::now(),
             last_checkpoint: Instant::now(),
@@ -66,7 +62,7 @@ impl Online {
 
     /// Takes one batch: refused (counted), a duplicate, a test episode's
     /// score (which may hold the weights), or a training episode stored and
-    /// observed, owing its optimisation steps.
+    /// observed (the last of a cycle owing the cycle's steps).
     pub(super) fn receive(
         &mut self,
         t: &mut Trainer,
@@ -86,8 +82,8 @@ impl Online {
                 node.health.count(Counter::TestEpisodesReceived, 1);
                 if let Some(hold) = t.score.record(b.weights_version, b.success) {
                     hold_weights(t, &hold, weights_pub, node.now())?;
-                    self.owed = 0;
-                    self.published_at = t.opt_steps;
+                    t.stream.stop();
+                    self.published_at = t.learner.steps().1;
                 }
             }
             Ok(k) => {
@@ -96,15 +92,12 @@ impl Online {
                     actions: b.actions,
                     goal: b.goal,
                 };
-                t.tasks[k].buffer.push(&ep);
                 t.episodes += 1;
                 // Held weights stay as tested: normalisers and targets included.
                 if t.score.held().is_none() {
-                    t.agent.observe(t.tasks[k].aimer, &ep)?;
-                    self.owed += self.per_episode;
-                    if t.episodes.is_multiple_of(self.per_cycle) {
-                        t.agent.end_cycle()?;
-                    }
+                    t.stream.receive(&mut t.learner, k, &ep)?;
+                } else {
+                    t.learner.store_only(k, &ep);
                 }
             }
         }
@@ -112,21 +105,10 @@ impl Online {
     }
 
     /// A slice of the owed optimisation steps (at most 10, so that new
-    /// transitions are taken up promptly), the tasks with episodes in turn.
+    /// transitions are taken up promptly).
     pub(super) fn train(&mut self, t: &mut Trainer) -> Result<()> {
-        let slice = self.owed.min(10);
-        for _ in 0..slice {
-            let ready: Vec<usize> = (0..t.tasks.len())
-                .filter(|&k| t.tasks[k].buffer.episodes() > 0)
-                .collect();
-            let Some(&k) = ready.get(t.opt_steps as usize % ready.len().max(1)) else {
-                break;
-            };
-            let (aimer, buffer) = (t.tasks[k].aimer, &t.tasks[k].buffer);
-            t.agent.train_step(aimer, buffer, &mut t.rng)?;
-            t.opt_steps += 1;
-        }
-        self.owed -= slice;
+        t.stream
+            .train(&mut t.learner, 10, &mut LossTally::default())?;
         Ok(())
     }
 
@@ -138,14 +120,15 @@ impl Online {
         weights_pub: &ros2_client::Publisher<WeightsChunk>,
         node: &RosNode,
     ) -> Result<()> {
-        let changed = t.opt_steps != self.published_at;
+        let opt_steps = t.learner.steps().1;
+        let changed = opt_steps != self.published_at;
         if changed && self.last_publish.elapsed() >= self.publish_every && t.episodes > 0 {
             t.version += 1;
-            let bytes = weights_bytes(&t.agent)?;
+            let bytes = weights_bytes(t.learner.agent())?;
             publish_weights(weights_pub, t.version, &bytes, node.now())?;
             tracing::debug!(target: "pqm", version = t.version, bytes = bytes.len(), "weights published");
             t.score.published(t.version, bytes);
-            self.published_at = t.opt_steps;
+            self.published_at = opt_steps;
             self.last_publish = Instant::now();
         }
         if self.last_checkpoint.elapsed() >= self.checkpoint_every && t.episodes > 0 {
