@@ -1,0 +1,88 @@
+//! Tests of trainer_node's learner, parameters and checkpoint keys.
+
+use super::*;
+use crate::params::Params;
+
+#[test]
+fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
+    let cursor = candle_core::Tensor::new(&[0.0f64, 0.0], &Device::Cpu).unwrap();
+    let map = |key: &str| TensorMap::from([(format!("{key}.cursor"), cursor.clone())]);
+    let (new, old) = (replay_key(Some("push")), legacy_replay_key(1, "fetch-push"));
+    assert_eq!(
+        (new.as_str(), old.as_str()),
+        ("replay@push", "replay@fetch-push")
+    );
+    assert_eq!(saved_key(new.clone(), old.clone(), &map(&old)), old);
+    assert_eq!(saved_key(new.clone(), old.clone(), &map(&new)), new);
+    // Neither: the current spelling, which the error then names.
+    assert_eq!(saved_key(new.clone(), old, &map("replay@reach")), new);
+    assert_eq!(legacy_replay_key(0, "fetch-push"), "replay");
+}
+
+fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
+    let overrides: Vec<(String, String)> = overrides
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    let sources = crate::params::ParamSources {
+        files: &[],
+        overrides: &overrides,
+    };
+    let specs = spec().params;
+    let (p, _) = Params::resolve(&specs, "/trainer_node", &sources).unwrap();
+    (NetParams::read(&p), TrainerParams::read(&p))
+}
+
+/// Every learner option `pqm train` takes reaches the trainer's
+/// learner: the PQM's hyper-parameters from `pqm_config`'s file (as
+/// `--pqm-config`), the sizes, batch, rate and schedule on top; the
+/// defaults are the preset's.
+#[test]
+fn the_parameters_set_every_learner_option() {
+    let (net, tp) = params(&[]);
+    let (t, _) = learner(&net, &tp).unwrap();
+    let preset = preset();
+    assert_eq!(t.config.pqm, ContinuousPqmConfig::default());
+    assert_eq!(
+        (t.config.episodes_per_cycle, t.config.opt_steps_per_cycle),
+        (preset.episodes_per_cycle, preset.opt_steps_per_cycle)
+    );
+    assert_eq!(
+        (t.config.buffer_size, t.config.moved_min_motion),
+        (preset.buffer_size, preset.moved_min_motion)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("pqm.yaml");
+    std::fs::write(&file, "lambda1: 7.0\npolyak: 0.9\nbatch_size: 4\n").unwrap();
+    let file_arg = file.display().to_string();
+    let (net, tp) = params(&[
+        ("pqm_config", &file_arg),
+        ("hidden", "[8]"),
+        ("aimer_hidden", "[8]"),
+        ("batch_size", "32"),
+        ("lr", "0.0005"),
+        ("episodes_per_cycle", "4"),
+        ("moved_share", "0.5"),
+    ]);
+    let (t, _) = learner(&net, &tp).unwrap();
+    let pqm = &t.config.pqm;
+    assert_eq!((pqm.lambda1, pqm.polyak), (7.0, 0.9));
+    assert_eq!(
+        (pqm.hidden.clone(), pqm.batch_size, pqm.adam.lr),
+        (vec![8], 32, 0.0005)
+    );
+    assert_eq!(
+        (
+            t.config.episodes_per_cycle,
+            t.config.opt_steps_per_cycle,
+            t.config.moved_share
+        ),
+        (4, 80, 0.5)
+    );
+    std::fs::write(&file, "lambda_one: 7.0\n").unwrap();
+    let err = learner(&net, &tp).err().unwrap().to_string();
+    assert!(
+        err.contains("pqm_config") && err.contains("lambda_one"),
+        "{err}"
+    );
+}
