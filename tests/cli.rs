@@ -65,10 +65,10 @@ fn help_explains_every_training_flag() {
             "train --help lacks {heading}:\n{help}"
         );
     }
-    let preset = pqm_core::TrainConfig::bitflip(30, "first", pqm_core::Algo::Pqm, 1, 500);
+    let preset = pqm_core::TrainConfig::bitflip(30, "first", pqm_core::DiscreteAlgo::Pqm, 1, 500);
     let fetch = pqm_core::continuous::ContinuousTrainConfig::fetch(
         "fetch-reach",
-        pqm_core::Algo::Pqm,
+        pqm_core::ContinuousAlgo::Pqm,
         1,
         50,
     );
@@ -1267,6 +1267,24 @@ fn flags_that_do_not_apply_to_the_environment_are_refused_by_name() {
         err.contains("--lr, --tasks do not apply to a bit-flip run"),
         "{err}"
     );
+    // A learner of the other action space is refused by name.
+    let err = fails(&["train", "--algo", "ddpg", "--epochs", "1", "--out", out_s]);
+    assert!(
+        err.contains("--algo ddpg needs continuous actions"),
+        "{err}"
+    );
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-reach",
+        "--algo",
+        "dqn",
+        "--epochs",
+        "1",
+        "--out",
+        out_s,
+    ]);
+    assert!(err.contains("--algo dqn needs discrete actions"), "{err}");
     assert!(
         !out.exists(),
         "nothing is written for a refused command line"

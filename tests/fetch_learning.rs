@@ -4,7 +4,7 @@
 use candle_core::Device;
 use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
-use pqm_core::Algo;
+use pqm_core::ContinuousAlgo;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
 use rand_chacha::ChaCha8Rng;
@@ -16,7 +16,7 @@ fn reach_factory() -> EnvFactory {
 }
 
 /// Small networks and short epochs: 10 cycles of 2 episodes and 40 steps.
-fn small(algo: Algo, seed: u64) -> ContinuousTrainConfig {
+fn small(algo: ContinuousAlgo, seed: u64) -> ContinuousTrainConfig {
     let mut c = ContinuousTrainConfig::fetch("fetch-reach", algo, seed, 3);
     c.cycles_per_epoch = 10;
     c.test_episodes = 20;
@@ -36,7 +36,7 @@ fn best_success(config: ContinuousTrainConfig) -> Vec<f64> {
 #[test]
 fn ddpg_learns_fetch_reach() {
     // An untrained policy reaches the goal in about 5-10 % of test episodes.
-    let s = best_success(small(Algo::Ddpg, 1));
+    let s = best_success(small(ContinuousAlgo::Ddpg, 1));
     assert!(
         s.iter().any(|&x| x >= 0.8),
         "DDPG+HER success per epoch {s:?}"
@@ -46,7 +46,7 @@ fn ddpg_learns_fetch_reach() {
 #[test]
 fn pqm_learns_fetch_reach() {
     // PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256).
-    let mut c = small(Algo::Pqm, 1);
+    let mut c = small(ContinuousAlgo::Pqm, 1);
     c.pqm.hidden = vec![128, 128, 128];
     c.pqm.aimer_hidden = vec![128, 128];
     c.cycles_per_epoch = 25;
@@ -57,7 +57,7 @@ fn pqm_learns_fetch_reach() {
 
 #[test]
 fn bad_configurations_are_refused_with_the_field_named() {
-    let mut c = small(Algo::Ddpg, 1);
+    let mut c = small(ContinuousAlgo::Ddpg, 1);
     c.random_eps = 2.0;
     let err = ContinuousTrainer::new(c, &reach_factory(), &Device::Cpu)
         .err()
@@ -67,10 +67,13 @@ fn bad_configurations_are_refused_with_the_field_named() {
         err.contains("`random_eps` = 2") && err.contains("0.0..=1.0"),
         "{err}"
     );
-    let c = small(Algo::Dqn, 1);
-    let err = ContinuousTrainer::new(c, &reach_factory(), &Device::Cpu)
-        .err()
+    // A Fetch configuration cannot name a learner of discrete actions: it
+    // is refused where it is read, naming the variants it may take.
+    let yaml = serde_norway::to_string(&small(ContinuousAlgo::Pqm, 1))
         .unwrap()
+        .replace("algo: pqm", "algo: dqn");
+    let err = serde_norway::from_str::<ContinuousTrainConfig>(&yaml)
+        .unwrap_err()
         .to_string();
     assert!(err.contains("dqn") && err.contains("ddpg"), "{err}");
 }
@@ -112,7 +115,7 @@ fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
 /// N epochs in one go and N/2 + resume + N/2 take exactly the same steps.
 #[test]
 fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
-    for algo in [Algo::Pqm, Algo::Ddpg] {
+    for algo in [ContinuousAlgo::Pqm, ContinuousAlgo::Ddpg] {
         let mut c = small(algo, 7);
         c.cycles_per_epoch = 2;
         c.opt_steps_per_cycle = 5;
@@ -184,7 +187,7 @@ fn largest_weight_change(before: &ContinuousTrainer, after: &ContinuousTrainer) 
 /// is refused with the field named.
 #[test]
 fn a_resumed_run_can_step_its_learning_rate() {
-    for algo in [Algo::Pqm, Algo::Ddpg] {
+    for algo in [ContinuousAlgo::Pqm, ContinuousAlgo::Ddpg] {
         let mut c = small(algo, 3);
         c.cycles_per_epoch = 2;
         c.opt_steps_per_cycle = 5;
@@ -217,7 +220,7 @@ fn a_resumed_run_can_step_its_learning_rate() {
             }]
         );
         let lr = match algo {
-            Algo::Ddpg => slow.config().ddpg.adam.lr,
+            ContinuousAlgo::Ddpg => slow.config().ddpg.adam.lr,
             _ => slow.config().pqm.adam.lr,
         };
         assert_eq!(lr, 1e-12, "{algo:?}");
@@ -292,7 +295,7 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
             shares: recorded.clone(),
         }) as Box<dyn GoalEnv>)
     });
-    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Ddpg, 5, 2);
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Ddpg, 5, 2);
     c.cycles_per_epoch = 1;
     c.opt_steps_per_cycle = 1;
     c.episodes_per_cycle = 2;
@@ -329,18 +332,30 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
     assert!(err.contains("grasped_start_share"), "{err}");
 }
 
+/// A small reach run of one epoch (one cycle, one test episode), saved
+/// in `dir`.
+fn one_epoch_saved(
+    algo: ContinuousAlgo,
+    seed: u64,
+    factory: &EnvFactory,
+    dir: &std::path::Path,
+) -> ContinuousTrainer {
+    let mut c = small(algo, seed);
+    c.cycles_per_epoch = 1;
+    c.test_episodes = 1;
+    let mut t = ContinuousTrainer::new(c, factory, &Device::Cpu).unwrap();
+    t.run_epoch().unwrap();
+    t.save(dir).unwrap();
+    t
+}
+
 /// A damaged resume file is refused with its path named, and nothing is
 /// started from it.
 #[test]
 fn a_corrupt_resume_file_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let factory = reach_factory();
-    let mut c = small(Algo::Ddpg, 1);
-    c.cycles_per_epoch = 1;
-    c.test_episodes = 1;
-    let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
-    t.run_epoch().unwrap();
-    t.save(dir.path()).unwrap();
+    one_epoch_saved(ContinuousAlgo::Ddpg, 1, &factory, dir.path());
     let path = pqm_core::run_folder::RunFolder::new(dir.path()).resume_path();
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
@@ -378,12 +393,7 @@ fn a_damaged_last_checkpoint_falls_back_to_the_previous_one() {
     let dir = tempfile::tempdir().unwrap();
     let folder = pqm_core::run_folder::RunFolder::new(dir.path());
     let factory = reach_factory();
-    let mut c = small(Algo::Pqm, 3);
-    c.cycles_per_epoch = 1;
-    c.test_episodes = 1;
-    let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
-    t.run_epoch().unwrap();
-    t.save(dir.path()).unwrap();
+    let mut t = one_epoch_saved(ContinuousAlgo::Pqm, 3, &factory, dir.path());
     let at_first = fingerprint(&t);
     assert!(!folder.previous_resume_path().exists());
     t.run_epoch().unwrap();
@@ -429,7 +439,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
         let assets = assets.clone();
         Box::new(move |_| Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>))
     };
-    let tiny = |env: &str, algo: Algo| {
+    let tiny = |env: &str, algo: ContinuousAlgo| {
         let mut c = ContinuousTrainConfig::fetch(env, algo, 3, 1);
         c.cycles_per_epoch = 2;
         c.opt_steps_per_cycle = 5;
@@ -442,7 +452,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     let pnp_dir = tempfile::tempdir().unwrap();
     let pnp_factory = factory_for(FetchTask::PickAndPlace);
     let mut pnp = ContinuousTrainer::new(
-        tiny("fetch-pick-and-place", Algo::Pqm),
+        tiny("fetch-pick-and-place", ContinuousAlgo::Pqm),
         &pnp_factory,
         &Device::Cpu,
     )
@@ -450,7 +460,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     pnp.run_epoch().unwrap();
     pnp.save(pnp_dir.path()).unwrap();
     let push_factory = factory_for(FetchTask::Push);
-    let mut c = tiny("fetch-push", Algo::Pqm);
+    let mut c = tiny("fetch-push", ContinuousAlgo::Pqm);
     c.seed = 4; // other initial weights than the source's
     let mut push = ContinuousTrainer::new(c.clone(), &push_factory, &Device::Cpu).unwrap();
     let fresh_aimer: Vec<_> = fingerprint(&push)
@@ -494,7 +504,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     // A DDPG run has no metric to give.
     let ddpg_dir = tempfile::tempdir().unwrap();
     let ddpg = ContinuousTrainer::new(
-        tiny("fetch-pick-and-place", Algo::Ddpg),
+        tiny("fetch-pick-and-place", ContinuousAlgo::Ddpg),
         &pnp_factory,
         &Device::Cpu,
     )
@@ -520,7 +530,7 @@ fn arm_factory() -> EnvFactory {
 /// exactly with a replay buffer per task.
 #[test]
 fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
-    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 3, 2);
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 3, 2);
     c.tasks = ["reach", "push"]
         .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
         .to_vec();
@@ -616,7 +626,7 @@ fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
 /// targets and the state normaliser stay the source's bit for bit.
 #[test]
 fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
-    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 5, 1);
+    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 5, 1);
     c.tasks = vec![pqm_envs::GoalSpace::builtin("reach").unwrap()];
     c.cycles_per_epoch = 2;
     c.opt_steps_per_cycle = 4;

@@ -6,9 +6,9 @@ use pqm_core::checkpoint::load_tensors;
 use pqm_core::curve::epochs_to_reach;
 use pqm_core::run_folder::{RunConfig, RunFolder, Written};
 use pqm_core::train::load_agent;
-use pqm_core::{Agent, Algo, AnyAgent, BitFlipTrainer, TrainConfig};
+use pqm_core::{Agent, AnyAgent, BitFlipTrainer, DiscreteAlgo, TrainConfig};
 
-fn config(bits: usize, task: &str, algo: Algo, seed: u64, epochs: usize) -> TrainConfig {
+fn config(bits: usize, task: &str, algo: DiscreteAlgo, seed: u64, epochs: usize) -> TrainConfig {
     TrainConfig::bitflip(bits, task, algo, seed, epochs)
 }
 
@@ -34,7 +34,7 @@ fn flat(t: &candle_core::Tensor) -> Vec<u32> {
 fn pqm_learns_8_bit_flip() {
     // Random greedy play reaches a 4-bit goal in 4 steps far less often; PQM
     // must reach 0.9 success within 60 epochs.
-    let (_, records) = train(config(8, "first", Algo::Pqm, 1, 60));
+    let (_, records) = train(config(8, "first", DiscreteAlgo::Pqm, 1, 60));
     let reached = epochs_to_reach(&records, 0.9);
     assert!(
         reached.is_some(),
@@ -50,7 +50,7 @@ fn pqm_learns_8_bit_flip() {
 
 #[test]
 fn dqn_learns_8_bit_flip() {
-    let (_, records) = train(config(8, "last", Algo::Dqn, 2, 60));
+    let (_, records) = train(config(8, "last", DiscreteAlgo::Dqn, 2, 60));
     let last10: f64 = records[50..].iter().map(|r| r.success_rate).sum::<f64>() / 10.0;
     assert!(
         last10 >= 0.9,
@@ -61,7 +61,7 @@ fn dqn_learns_8_bit_flip() {
 #[test]
 fn checkpoints_round_trip_bit_exactly_and_record_progress() {
     let dir = tempfile::tempdir().unwrap();
-    let (trainer, _) = train(config(6, "first", Algo::Pqm, 3, 3));
+    let (trainer, _) = train(config(6, "first", DiscreteAlgo::Pqm, 3, 3));
     trainer.save(dir.path()).unwrap();
     let saved = trainer.agent().weights().unwrap();
     let (config, loaded) = load_agent(dir.path(), &Device::Cpu).unwrap();
@@ -102,9 +102,9 @@ fn checkpoints_round_trip_bit_exactly_and_record_progress() {
 #[test]
 fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
     let dir = tempfile::tempdir().unwrap();
-    let (source, _) = train(config(6, "last", Algo::Pqm, 4, 2));
+    let (source, _) = train(config(6, "last", DiscreteAlgo::Pqm, 4, 2));
     source.save(dir.path()).unwrap();
-    let mut cfg = config(6, "first", Algo::Pqm, 5, 1);
+    let mut cfg = config(6, "first", DiscreteAlgo::Pqm, 5, 1);
     cfg.transfer_from = Some(dir.path().to_path_buf());
     let target = BitFlipTrainer::new(cfg.clone(), &Device::Cpu).unwrap();
     let src = load_tensors(&RunFolder::new(dir.path()).weights_path(), &Device::Cpu).unwrap();
@@ -135,9 +135,9 @@ fn transfer_takes_the_metric_and_trains_a_fresh_aimer() {
 #[test]
 fn transfer_from_a_run_of_another_size_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let (source, _) = train(config(6, "last", Algo::Pqm, 4, 1));
+    let (source, _) = train(config(6, "last", DiscreteAlgo::Pqm, 4, 1));
     source.save(dir.path()).unwrap();
-    let mut cfg = config(8, "first", Algo::Pqm, 5, 1);
+    let mut cfg = config(8, "first", DiscreteAlgo::Pqm, 5, 1);
     cfg.transfer_from = Some(dir.path().to_path_buf());
     let err = BitFlipTrainer::new(cfg, &Device::Cpu)
         .err()
@@ -148,7 +148,7 @@ fn transfer_from_a_run_of_another_size_is_refused() {
 
 #[test]
 fn bad_configuration_names_the_field_and_range() {
-    let mut cfg = config(8, "first", Algo::Pqm, 1, 1);
+    let mut cfg = config(8, "first", DiscreteAlgo::Pqm, 1, 1);
     cfg.epsilon = 1.5;
     let err = BitFlipTrainer::new(cfg, &Device::Cpu)
         .err()
@@ -158,7 +158,7 @@ fn bad_configuration_names_the_field_and_range() {
         err.contains("`epsilon` = 1.5") && err.contains("0.0..=1.0"),
         "{err}"
     );
-    let err = BitFlipTrainer::new(config(8, "3,9", Algo::Pqm, 1, 1), &Device::Cpu)
+    let err = BitFlipTrainer::new(config(8, "3,9", DiscreteAlgo::Pqm, 1, 1), &Device::Cpu)
         .err()
         .unwrap()
         .to_string();
@@ -166,7 +166,7 @@ fn bad_configuration_names_the_field_and_range() {
         err.contains("coordinate 9 is out of range") && err.contains("0..=7"),
         "{err}"
     );
-    let err = BitFlipTrainer::new(config(8, "middle", Algo::Dqn, 1, 1), &Device::Cpu)
+    let err = BitFlipTrainer::new(config(8, "middle", DiscreteAlgo::Dqn, 1, 1), &Device::Cpu)
         .err()
         .unwrap()
         .to_string();

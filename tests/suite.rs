@@ -1141,7 +1141,8 @@ fn tiny_one_arm_run(dir: &Path) {
         let env = FetchEnv::with_goal_space(FetchTask::PickAndPlace, space, &assets)?;
         Ok(Box::new(env) as Box<dyn pqm_envs::GoalEnv>)
     });
-    let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", pqm_core::Algo::Pqm, 5, 1);
+    let mut c =
+        ContinuousTrainConfig::fetch("fetch-pick-and-place", pqm_core::ContinuousAlgo::Pqm, 5, 1);
     c.tasks = ["reach", "push"]
         .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
         .to_vec();

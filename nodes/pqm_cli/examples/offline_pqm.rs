@@ -131,7 +131,8 @@ fn main() -> Result<()> {
             (vsum, asum, n) = (0.0, 0.0, 0);
             let folder = RunFolder::new(out);
             folder.write_weights(&pqm.weights()?)?;
-            let mut run = ContinuousTrainConfig::fetch("fetch-push", pqm_core::Algo::Pqm, 1, 0);
+            let mut run =
+                ContinuousTrainConfig::fetch("fetch-push", pqm_core::ContinuousAlgo::Pqm, 1, 0);
             run.pqm = pqm_config.clone();
             let written = Written::Train {
                 epoch: 0,

@@ -166,7 +166,7 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
             args.device
         );
     }
-    let config = TrainConfig::bitflip(args.bits, "first", args.algo.into(), 1, 0);
+    let config = TrainConfig::bitflip(args.bits, "first", args.algo.discrete()?, 1, 0);
     let batch = config.pqm.batch_size;
     let mut trainer = BitFlipTrainer::new(config, &candle_core::Device::Cpu)?;
     trainer.collect(args.episodes.unwrap_or(2000))?;
@@ -212,13 +212,7 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
             FetchTask::NAMES.join(", ")
         );
     };
-    let algo: pqm_core::Algo = args.algo.into();
-    if !matches!(algo, pqm_core::Algo::Pqm | pqm_core::Algo::Ddpg) {
-        bail!(
-            "--algo {} is for bit-flip; on Fetch use pqm or ddpg",
-            algo.name()
-        );
-    }
+    let algo = args.algo.continuous()?;
     let config = ContinuousTrainConfig::fetch(&args.env, algo, 1, 0);
     let batch = config.pqm.batch_size;
     // The replay's shape, goal coordinates and state layout: the env's.

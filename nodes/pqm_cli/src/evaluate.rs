@@ -228,7 +228,7 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     let (mlo, mhi) = wilson_interval(moved_success, moving.len());
     let median = median_time_to_goal(outcomes.iter().map(|o| o.first_reached), env.episode_len());
     let hidden = match trained.algo {
-        pqm_core::agent::Algo::Ddpg => &trained.ddpg.hidden,
+        pqm_core::agent::ContinuousAlgo::Ddpg => &trained.ddpg.hidden,
         _ => &trained.pqm.hidden,
     };
     println!(

@@ -383,7 +383,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
         renderer,
         indices: env.task().indices.clone(),
         // DDPG has no aimer, hence no target to draw.
-        draw_target: !args.no_target && trained.algo != pqm_core::agent::Algo::Ddpg,
+        draw_target: !args.no_target && trained.algo != pqm_core::agent::ContinuousAlgo::Ddpg,
         timings: Timings::default(),
     };
     let (played, reports) = draw_episodes(&args, &mut painter, agent.as_ref(), &mut env)?;

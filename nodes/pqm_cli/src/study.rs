@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pqm_core::curve::{epochs_to_reach, EpochRecord};
 use pqm_core::eval::{DistanceRow, Pairs};
-use pqm_core::{Algo, TrainConfig};
+use pqm_core::{DiscreteAlgo, TrainConfig};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -42,15 +42,22 @@ pub struct StudyArgs {
 }
 
 /// The variants of the study, in plotting order.
-const VARIANTS: [(&str, Algo, &str, bool); 5] = [
-    ("dqn-first", Algo::Dqn, "first", false),
-    ("pqm-first", Algo::Pqm, "first", false),
-    ("pqm-transfer-first", Algo::Pqm, "first", true),
-    ("dqn-last", Algo::Dqn, "last", false),
-    ("pqm-last", Algo::Pqm, "last", false),
+const VARIANTS: [(&str, DiscreteAlgo, &str, bool); 5] = [
+    ("dqn-first", DiscreteAlgo::Dqn, "first", false),
+    ("pqm-first", DiscreteAlgo::Pqm, "first", false),
+    ("pqm-transfer-first", DiscreteAlgo::Pqm, "first", true),
+    ("dqn-last", DiscreteAlgo::Dqn, "last", false),
+    ("pqm-last", DiscreteAlgo::Pqm, "last", false),
 ];
 
-fn job(args: &StudyArgs, name: &str, algo: Algo, task: &str, transfer: bool, seed: u64) -> Job {
+fn job(
+    args: &StudyArgs,
+    name: &str,
+    algo: DiscreteAlgo,
+    task: &str,
+    transfer: bool,
+    seed: u64,
+) -> Job {
     let mut config = TrainConfig::bitflip(args.bits, task, algo, seed, args.epochs);
     config.epsilon = args.epsilon;
     if transfer {
@@ -124,7 +131,16 @@ pub fn run(args: StudyArgs) -> Result<()> {
     let phase2: Vec<Job> = args
         .seeds
         .iter()
-        .map(|&s| job(&args, "pqm-transfer-first", Algo::Pqm, "first", true, s))
+        .map(|&s| {
+            job(
+                &args,
+                "pqm-transfer-first",
+                DiscreteAlgo::Pqm,
+                "first",
+                true,
+                s,
+            )
+        })
         .collect();
     let workers = args.jobs.unwrap_or_else(|| default_workers(phase1.len()));
     let mut results: Vec<(Job, Vec<EpochRecord>)> = Vec::new();

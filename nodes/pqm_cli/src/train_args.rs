@@ -7,7 +7,7 @@
 use clap::{Args, ValueEnum};
 use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
 use pqm_core::continuous::{ContinuousTrainConfig, FETCH_EPOCHS};
-use pqm_core::{Algo, TrainConfig};
+use pqm_core::{ContinuousAlgo, DiscreteAlgo, TrainConfig};
 use std::path::PathBuf;
 
 /// Learner choice on the command line.
@@ -21,24 +21,51 @@ pub enum AlgoArg {
     Ddpg,
 }
 
-impl From<AlgoArg> for Algo {
-    fn from(a: AlgoArg) -> Self {
-        match a {
-            AlgoArg::Pqm => Algo::Pqm,
-            AlgoArg::Dqn => Algo::Dqn,
-            AlgoArg::Ddpg => Algo::Ddpg,
+impl AlgoArg {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            AlgoArg::Pqm => "pqm",
+            AlgoArg::Dqn => "dqn",
+            AlgoArg::Ddpg => "ddpg",
+        }
+    }
+
+    /// The bit-flip learner this names; DDPG is refused, named.
+    pub fn discrete(self) -> anyhow::Result<DiscreteAlgo> {
+        match self {
+            AlgoArg::Pqm => Ok(DiscreteAlgo::Pqm),
+            AlgoArg::Dqn => Ok(DiscreteAlgo::Dqn),
+            AlgoArg::Ddpg => {
+                anyhow::bail!(
+                    "--algo ddpg needs continuous actions (Fetch); bit-flip takes pqm or dqn"
+                )
+            }
+        }
+    }
+
+    /// The Fetch learner this names; DQN is refused, named.
+    pub fn continuous(self) -> anyhow::Result<ContinuousAlgo> {
+        match self {
+            AlgoArg::Pqm => Ok(ContinuousAlgo::Pqm),
+            AlgoArg::Ddpg => Ok(ContinuousAlgo::Ddpg),
+            AlgoArg::Dqn => {
+                anyhow::bail!(
+                    "--algo dqn needs discrete actions (bit-flip); Fetch takes pqm or ddpg"
+                )
+            }
         }
     }
 }
 
 /// The bit-flip preset the defaults are read from.
 fn bitflip() -> TrainConfig {
-    TrainConfig::bitflip(BITFLIP_BITS, "first", Algo::Pqm, 1, BITFLIP_EPOCHS)
+    TrainConfig::bitflip(BITFLIP_BITS, "first", DiscreteAlgo::Pqm, 1, BITFLIP_EPOCHS)
 }
 
 /// The Fetch preset the defaults are read from.
 fn fetch() -> ContinuousTrainConfig {
-    ContinuousTrainConfig::fetch("fetch-reach", Algo::Pqm, 1, FETCH_EPOCHS)
+    ContinuousTrainConfig::fetch("fetch-reach", ContinuousAlgo::Pqm, 1, FETCH_EPOCHS)
 }
 
 /// `text` with the preset's default.
@@ -203,7 +230,7 @@ pub struct GivenFlag {
 
 impl TrainArgs {
     pub fn algo_name(&self) -> &'static str {
-        Algo::from(self.algo).name()
+        self.algo.name()
     }
 
     /// The seeds to run: --seeds, else --seed, else the preset's.

@@ -48,6 +48,7 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
         );
     }
     args.refuse_inapplicable(false)?;
+    let algo = args.algo.discrete()?;
     let out = args
         .out
         .clone()
@@ -58,7 +59,7 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
     let task = args.task.clone().unwrap_or_else(|| "first".into());
     let mut jobs = Vec::new();
     for seed in args.seed_list() {
-        let mut config = TrainConfig::bitflip(bits, &task, args.algo.into(), seed, epochs);
+        let mut config = TrainConfig::bitflip(bits, &task, algo, seed, epochs);
         config.env.name = args.env.clone();
         config.epsilon = args.epsilon.unwrap_or(config.epsilon);
         config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
@@ -109,6 +110,7 @@ fn pairs<T>(
 /// What every Fetch run of the command line shares.
 struct FetchPlan {
     task: FetchTask,
+    algo: pqm_core::ContinuousAlgo,
     tasks: Vec<pqm_envs::GoalSpace>,
     pqm_config: Option<ContinuousPqmConfig>,
     aimer_from: Vec<(String, String)>,
@@ -183,6 +185,7 @@ fn fetch_plan(args: &TrainArgs, task: FetchTask) -> Result<FetchPlan> {
     };
     Ok(FetchPlan {
         task,
+        algo: args.algo.continuous()?,
         tasks,
         pqm_config: args
             .pqm_config
@@ -224,7 +227,7 @@ fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> 
 /// A new Fetch run of `seed`: the preset with the flags given.
 fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart> {
     let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
-    let mut config = ContinuousTrainConfig::fetch(plan.task.name(), args.algo.into(), seed, epochs);
+    let mut config = ContinuousTrainConfig::fetch(plan.task.name(), plan.algo, seed, epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
     config.moved_share = args.moved_share.unwrap_or(config.moved_share);
     config.moved_min_motion = args.moved_min_motion.unwrap_or(config.moved_min_motion);
@@ -243,7 +246,7 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
         // The metric's sizes are the source's unless --hidden says otherwise.
         let src =
             pqm_core::continuous::trainer::read_run_config(source).context("--transfer-from")?;
-        if src.algo != pqm_core::Algo::Pqm {
+        if src.algo != pqm_core::ContinuousAlgo::Pqm {
             bail!(
                 "--transfer-from {}: a {} run has no metric to transfer (it needs a PQM run)",
                 source.display(),

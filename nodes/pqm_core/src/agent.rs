@@ -12,25 +12,44 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// Which learner.
+/// The learners of discrete actions (bit-flip): a bit-flip run can name
+/// no other, checked where its configuration is parsed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Algo {
+pub enum DiscreteAlgo {
     /// Planning quasi-metric + aimer (the paper's method).
     Pqm,
     /// DQN + HER (the bit-flip baseline).
     Dqn,
+}
+
+/// The learners of continuous actions (Fetch): a Fetch run can name no
+/// other, checked where its configuration is parsed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContinuousAlgo {
+    /// Planning quasi-metric + aimer (the paper's method).
+    Pqm,
     /// DDPG + HER (the Fetch baseline).
     Ddpg,
 }
 
-impl Algo {
+impl DiscreteAlgo {
     /// Lower-case name.
     pub fn name(self) -> &'static str {
         match self {
-            Algo::Pqm => "pqm",
-            Algo::Dqn => "dqn",
-            Algo::Ddpg => "ddpg",
+            DiscreteAlgo::Pqm => "pqm",
+            DiscreteAlgo::Dqn => "dqn",
+        }
+    }
+}
+
+impl ContinuousAlgo {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ContinuousAlgo::Pqm => "pqm",
+            ContinuousAlgo::Ddpg => "ddpg",
         }
     }
 }

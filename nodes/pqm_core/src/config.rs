@@ -1,6 +1,6 @@
 //! One typed configuration per run, written as YAML beside the checkpoint.
 
-use crate::agent::{Algo, GoalTest};
+use crate::agent::{DiscreteAlgo, GoalTest};
 use crate::discrete::{DqnConfig, PqmConfig};
 use crate::{CoreError, Result};
 use pqm_envs::{BitFlip, GoalEnv};
@@ -62,7 +62,7 @@ impl EnvSpec {
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub env: EnvSpec,
-    pub algo: Algo,
+    pub algo: DiscreteAlgo,
     pub seed: u64,
     pub epochs: usize,
     /// Training episodes per epoch (paper: 16), run side by side.
@@ -90,7 +90,7 @@ pub struct TrainConfig {
 
 impl TrainConfig {
     /// The paper's bit-flip set-up for one task, algorithm and seed.
-    pub fn bitflip(bits: usize, task: &str, algo: Algo, seed: u64, epochs: usize) -> Self {
+    pub fn bitflip(bits: usize, task: &str, algo: DiscreteAlgo, seed: u64, epochs: usize) -> Self {
         Self {
             env: EnvSpec {
                 name: "bitflip".into(),
@@ -132,13 +132,8 @@ impl TrainConfig {
             return bad("replay_k", self.replay_k.to_string(), ">= 0");
         }
         let batch = match self.algo {
-            Algo::Pqm => self.pqm.batch_size,
-            Algo::Dqn => self.dqn.batch_size,
-            Algo::Ddpg => {
-                return Err(CoreError::Config(
-                    "`algo` = ddpg needs continuous actions (a Fetch environment); bit-flip takes pqm or dqn".into(),
-                ))
-            }
+            DiscreteAlgo::Pqm => self.pqm.batch_size,
+            DiscreteAlgo::Dqn => self.dqn.batch_size,
         };
         if batch == 0 {
             return bad("batch_size", "0".into(), ">= 1");
@@ -150,7 +145,7 @@ impl TrainConfig {
                 ">= one episode",
             );
         }
-        if self.transfer_from.is_some() && self.algo != Algo::Pqm {
+        if self.transfer_from.is_some() && self.algo != DiscreteAlgo::Pqm {
             return Err(CoreError::Config(
                 "`transfer_from` needs `algo` = pqm: DQN's Q(s, g) is specific to one task".into(),
             ));

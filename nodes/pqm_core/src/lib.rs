@@ -20,7 +20,7 @@ pub mod replay;
 pub mod run_folder;
 pub mod train;
 
-pub use agent::{Agent, Algo, GoalTest};
+pub use agent::{Agent, ContinuousAlgo, DiscreteAlgo, GoalTest};
 pub use config::{EnvSpec, TrainConfig};
 pub use curve::EpochRecord;
 pub use train::{AnyAgent, BitFlipTrainer, Trainer};

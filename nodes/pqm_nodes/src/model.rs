@@ -52,7 +52,7 @@ crate::declare_params! {
 pub fn learner_preset() -> pqm_core::continuous::ContinuousTrainConfig {
     pqm_core::continuous::ContinuousTrainConfig::fetch(
         FetchTask::Reach.name(),
-        pqm_core::Algo::Pqm,
+        pqm_core::ContinuousAlgo::Pqm,
         1,
         0,
     )

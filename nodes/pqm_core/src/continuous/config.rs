@@ -3,7 +3,7 @@
 //! what a resumed run may change ([`ResumeOverrides`]).
 
 use super::{ContinuousPqmConfig, DdpgConfig};
-use crate::agent::Algo;
+use crate::agent::ContinuousAlgo;
 use crate::replay::{MovedPriority, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
 use pqm_envs::GoalSpace;
@@ -33,7 +33,7 @@ pub fn read_pqm_config(path: &std::path::Path) -> Result<ContinuousPqmConfig> {
 pub struct ContinuousTrainConfig {
     /// Environment name (`fetch-reach`, `fetch-push`, ...).
     pub env: String,
-    pub algo: Algo,
+    pub algo: ContinuousAlgo,
     pub seed: u64,
     pub epochs: usize,
     /// Cycles per epoch (HER baselines: 50).
@@ -168,7 +168,7 @@ impl ResumeOverrides {
         }
         if let Some(lr) = self.lr {
             match config.algo {
-                Algo::Ddpg => config.ddpg.adam.lr = lr,
+                ContinuousAlgo::Ddpg => config.ddpg.adam.lr = lr,
                 _ => config.pqm.adam.lr = lr,
             }
             config.lr_steps.push(LrStep {
@@ -185,7 +185,7 @@ impl ResumeOverrides {
 
 impl ContinuousTrainConfig {
     /// The HER baselines' Fetch set-up for one worker.
-    pub fn fetch(env: &str, algo: Algo, seed: u64, epochs: usize) -> Self {
+    pub fn fetch(env: &str, algo: ContinuousAlgo, seed: u64, epochs: usize) -> Self {
         Self {
             env: env.into(),
             algo,
@@ -334,7 +334,7 @@ impl ContinuousTrainConfig {
         if !self.tasks.is_empty() {
             pqm_envs::goal_space::check_goal_spaces(&self.tasks, true)
                 .map_err(|e| CoreError::Config(e.to_string()))?;
-            if self.algo != Algo::Pqm || !self.extra_tasks.is_empty() {
+            if self.algo != ContinuousAlgo::Pqm || !self.extra_tasks.is_empty() {
                 return Err(CoreError::Config(
                     "`tasks` (one arm, one aimer per task) needs `algo` = pqm and no `extra_tasks`"
                         .into(),
@@ -354,11 +354,6 @@ impl ContinuousTrainConfig {
                     "one number >= 1 per task of `tasks`",
                 );
             }
-        }
-        if self.algo == Algo::Dqn {
-            return Err(CoreError::Config(
-                "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
-            ));
         }
         Ok(())
     }
@@ -381,7 +376,7 @@ mod tests {
     use super::*;
 
     fn three_tasks() -> ContinuousTrainConfig {
-        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 1, 1);
+        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 1, 1);
         c.tasks = ["reach", "push", "pick_and_place"]
             .map(|t| pqm_envs::GoalSpace::builtin(t).unwrap())
             .to_vec();
@@ -433,7 +428,7 @@ mod tests {
         let e = err(&mut c, &[("push", 0)]);
         assert!(e.contains("`push` = 0"), "{e}");
         assert!(c.task_turns.is_empty());
-        let mut one = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        let mut one = ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 1);
         let e = err(&mut one, &[("push", 2)]);
         assert!(e.contains("several `tasks`"), "{e}");
         // A hand-edited configuration whose turns do not fit its tasks.
@@ -455,7 +450,7 @@ mod tests {
 
     #[test]
     fn max_steps_must_be_a_finite_bound_of_at_least_one_step() {
-        let mut c = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        let mut c = ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 1);
         c.pqm.max_steps = Some(50.0);
         c.validate().unwrap();
         for bad in [0.5, f32::NAN, f32::INFINITY] {
@@ -467,7 +462,7 @@ mod tests {
 
     #[test]
     fn moved_priority_settings_are_range_checked_by_name() {
-        let mut c = ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 1);
+        let mut c = ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 1);
         c.moved_share = 0.5;
         c.validate().unwrap();
         for bad in [-0.1, 1.5, f64::NAN] {
@@ -488,7 +483,7 @@ mod tests {
 
     #[test]
     fn the_grasped_start_share_is_range_checked_and_kept_in_the_run_config() {
-        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", Algo::Pqm, 1, 1);
+        let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 1, 1);
         // The paper's set-up writes no such field: older run folders read back.
         let plain = serde_norway::to_string(&c).unwrap();
         assert!(!plain.contains("grasped_start_share"), "{plain}");

@@ -17,7 +17,7 @@
 
 pub use super::config::{ContinuousTrainConfig, LrStep, ResumeOverrides, TaskTurns};
 use super::{ContinuousAgent, ContinuousPqm, Ddpg};
-use crate::agent::{Algo, GoalTest, RandomOrGaussian};
+use crate::agent::{ContinuousAlgo, GoalTest, RandomOrGaussian};
 use crate::checkpoint::{CheckpointError, LoadError};
 use crate::curve::EpochRecord;
 use crate::replay::{ReplayBuffer, ReplayShape};
@@ -144,7 +144,7 @@ pub fn load_run_agent(
     let mut map = folder.read_weights(device)?;
     let path = folder.weights_path();
     let mismatch = |reason| CoreError::from(CheckpointError::mismatch(&path, reason));
-    if config.algo == Algo::Pqm {
+    if config.algo == ContinuousAlgo::Pqm {
         map = super::pqm::aimer_for(&map, aimer_task).map_err(mismatch)?;
     }
     agent.load_weights(&map).map_err(mismatch)?;
@@ -165,7 +165,7 @@ pub fn build_agent(
 ) -> Result<Box<dyn ContinuousAgent>> {
     let (d, action_dim) = (shape.state_dim, shape.action_dim);
     Ok(match config.algo {
-        Algo::Pqm => Box::new(
+        ContinuousAlgo::Pqm => Box::new(
             ContinuousPqm::new(
                 d,
                 action_dim,
@@ -176,7 +176,7 @@ pub fn build_agent(
             )?
             .with_state_differences(differences.to_vec()),
         ),
-        Algo::Ddpg => Box::new(Ddpg::new(
+        ContinuousAlgo::Ddpg => Box::new(Ddpg::new(
             d,
             action_dim,
             GoalTest {
@@ -189,11 +189,6 @@ pub fn build_agent(
             rng,
             device,
         )?),
-        Algo::Dqn => {
-            return Err(CoreError::Config(
-                "`algo` = dqn needs discrete actions; Fetch takes pqm or ddpg".into(),
-            ))
-        }
     })
 }
 

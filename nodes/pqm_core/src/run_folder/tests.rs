@@ -1,13 +1,13 @@
 use super::*;
-use crate::agent::Algo;
+use crate::agent::{ContinuousAlgo, DiscreteAlgo};
 use crate::CoreError;
 
 fn bitflip() -> TrainConfig {
-    TrainConfig::bitflip(6, "first", Algo::Pqm, 3, 2)
+    TrainConfig::bitflip(6, "first", DiscreteAlgo::Pqm, 3, 2)
 }
 
 fn fetch() -> ContinuousTrainConfig {
-    ContinuousTrainConfig::fetch("fetch-push", Algo::Pqm, 1, 4)
+    ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 4)
 }
 
 fn written() -> Written {

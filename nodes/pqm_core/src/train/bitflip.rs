@@ -6,7 +6,7 @@
 
 use super::local::{LocalEnvs, SuccessAt};
 use super::{Plan, Progress, Schedule, Score, Trainer};
-use crate::agent::{no_task, Agent, Algo, EpsilonGreedy, StepLosses};
+use crate::agent::{no_task, Agent, DiscreteAlgo, EpsilonGreedy, StepLosses};
 use crate::checkpoint::{save_tensors, CheckpointError, LoadError, TensorMap};
 use crate::config::TrainConfig;
 use crate::curve::EpochRecord;
@@ -33,7 +33,7 @@ impl AnyAgent {
         let n_actions = discrete_actions(&env)?;
         let goal_test = config.env.goal_test()?;
         Ok(match config.algo {
-            Algo::Pqm => AnyAgent::Pqm(Box::new(DiscretePqm::new(
+            DiscreteAlgo::Pqm => AnyAgent::Pqm(Box::new(DiscretePqm::new(
                 env.state_dim(),
                 n_actions,
                 goal_test.indices,
@@ -41,12 +41,7 @@ impl AnyAgent {
                 rng,
                 device,
             )?)),
-            Algo::Ddpg => {
-                return Err(CoreError::Config(
-                    "DDPG needs continuous actions (Fetch)".into(),
-                ))
-            }
-            Algo::Dqn => AnyAgent::Dqn(Box::new(Dqn::new(
+            DiscreteAlgo::Dqn => AnyAgent::Dqn(Box::new(Dqn::new(
                 env.state_dim(),
                 n_actions,
                 goal_test,
@@ -58,10 +53,10 @@ impl AnyAgent {
     }
 
     /// Which algorithm this is.
-    pub fn algo(&self) -> Algo {
+    pub fn algo(&self) -> DiscreteAlgo {
         match self {
-            AnyAgent::Pqm(_) => Algo::Pqm,
-            AnyAgent::Dqn(_) => Algo::Dqn,
+            AnyAgent::Pqm(_) => DiscreteAlgo::Pqm,
+            AnyAgent::Dqn(_) => DiscreteAlgo::Dqn,
         }
     }
 

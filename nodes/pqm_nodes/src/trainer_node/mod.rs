@@ -50,7 +50,7 @@ use pqm_core::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, 
 use pqm_core::train::stream::Stream;
 use pqm_core::train::{Learner, Plan, Progress, Schedule};
 use pqm_core::Agent;
-use pqm_core::Algo;
+use pqm_core::ContinuousAlgo;
 use pqm_envs::fetch::FetchTask;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
@@ -526,7 +526,7 @@ fn pqm_of(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousPqmConfig> {
 /// the replay's episode shape.
 fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)> {
     let task = FetchTask::parse(&net.env)?;
-    let mut config = ContinuousTrainConfig::fetch(&net.env, Algo::Pqm, net.seed, 0);
+    let mut config = ContinuousTrainConfig::fetch(&net.env, ContinuousAlgo::Pqm, net.seed, 0);
     config.pqm = pqm_of(net, tp)?;
     config.buffer_size = tp.buffer_size;
     config.moved_share = tp.moved_share;
