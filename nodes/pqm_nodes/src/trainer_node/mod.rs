@@ -161,15 +161,10 @@ struct Meta {
 /// The resume file's metadata key.
 const META_KEY: &str = "pqm.trainer_node";
 
-/// One task's episodes.
+/// One task's lane as the learner is built: what it takes, the agent's
+/// aimer for its episodes, and its replay.
 struct TaskReplay {
-    /// The simulators' `env` (`fetch-push`).
-    env: String,
-    /// The task the transitions name (`new_task`), or empty: the env's own.
-    task: String,
-    /// The task's goal space (`push`, or `new_task`'s): its replay key.
-    space: String,
-    /// The agent's aimer for these episodes.
+    lane: Lane,
     aimer: usize,
     buffer: ReplayBuffer,
 }
@@ -400,9 +395,11 @@ fn all_task_learner(
     // Named aimers: an aimer_node of another task refuses these weights.
     agent.name_task(task.space_name());
     let replay = |task: FetchTask, aimer: usize| TaskReplay {
-        env: task.name().to_string(),
-        task: String::new(),
-        space: task.space_name().to_string(),
+        lane: Lane {
+            env: task.name().to_string(),
+            task: String::new(),
+            space: task.space_name().to_string(),
+        },
         aimer,
         buffer: config.replay_buffer(shape, task.goal_indices()),
     };
@@ -418,7 +415,7 @@ fn all_task_learner(
                 task.goal_indices()
             );
         }
-        if tasks.iter().any(|t| t.env == other.name()) {
+        if tasks.iter().any(|t| t.lane.env == other.name()) {
             anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
         }
         let k = agent.add_aimer(extra, rng)?;
@@ -486,9 +483,11 @@ fn new_task_learner(
     }
     let aimer = agent.task_index(&space.name).expect("added above");
     let lane = TaskReplay {
-        env: config.env.clone(),
-        task: space.name.clone(),
-        space: space.name.clone(),
+        lane: Lane {
+            env: config.env.clone(),
+            task: space.name.clone(),
+            space: space.name.clone(),
+        },
         aimer,
         buffer: config.replay_buffer(shape, space.obs_indices()),
     };
@@ -572,17 +571,7 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
     let mut progress = Progress::new(net.seed);
     progress.rng = rng;
     let aimers = tasks.iter().map(|t| t.aimer).collect();
-    let (lanes, buffers) = tasks
-        .into_iter()
-        .map(|t| {
-            let lane = Lane {
-                env: t.env,
-                task: t.task,
-                space: t.space,
-            };
-            (lane, t.buffer)
-        })
-        .unzip();
+    let (lanes, buffers) = tasks.into_iter().map(|t| (t.lane, t.buffer)).unzip();
     let trainer = Trainer {
         config,
         frozen_metric,
