@@ -1290,3 +1290,72 @@ fn flags_that_do_not_apply_to_the_environment_are_refused_by_name() {
         "nothing is written for a refused command line"
     );
 }
+
+/// `--config FILE` starts a run from a configuration: a run folder's
+/// manifest (train like that run, the flags given overriding it) or a
+/// configuration's YAML, which may set what no flag does; another `--env`
+/// and a missing file are refused, named.
+#[test]
+fn a_run_starts_from_a_configuration_file_with_the_flags_on_top() {
+    use pqm_core::run_folder::{RunConfig, RunFolder};
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    let (first, second, third) = (path("first"), path("second"), path("third"));
+    ok(&[
+        "train", "--bits", "6", "--task", "last", "--algo", "dqn", "--epochs", "2", "--seed", "4",
+        "--out", &first,
+    ]);
+    let manifest = format!("{first}/model/config.yaml");
+    ok(&[
+        "train", "--config", &manifest, "--epochs", "1", "--out", &second,
+    ]);
+    let config = |run: &str| RunFolder::new(run).read_manifest().unwrap().run;
+    let RunConfig::Bitflip(mut want) = config(&first) else {
+        panic!("a bit-flip run")
+    };
+    want.epochs = 1;
+    assert_eq!(config(&second), RunConfig::Bitflip(want));
+    let curve = std::fs::read_to_string(format!("{second}/curve.csv")).unwrap();
+    assert_eq!(curve.lines().count(), 2, "{curve}");
+
+    // A Fetch configuration written by hand: two cycles an epoch (no flag
+    // sets that), tiny networks; the seed given overrides the file's.
+    let mut fetch = pqm_core::continuous::ContinuousTrainConfig::fetch(
+        "fetch-reach",
+        pqm_core::ContinuousAlgo::Pqm,
+        2,
+        1,
+    );
+    fetch.cycles_per_epoch = 2;
+    fetch.test_episodes = 1;
+    fetch.pqm.hidden = vec![16];
+    fetch.pqm.aimer_hidden = vec![16];
+    let file = path("reach.yaml");
+    std::fs::write(&file, serde_norway::to_string(&fetch).unwrap()).unwrap();
+    ok(&["train", "--config", &file, "--seed", "5", "--out", &third]);
+    fetch.seed = 5;
+    assert_eq!(config(&third), RunConfig::Fetch(fetch));
+    let curve = std::fs::read_to_string(format!("{third}/curve.csv")).unwrap();
+    let row = curve.lines().nth(1).unwrap().to_string();
+    assert!(row.starts_with("1,200,80,"), "{row}");
+
+    let err = fails(&[
+        "train",
+        "--config",
+        &file,
+        "--env",
+        "fetch-push",
+        "--out",
+        &path("x"),
+    ]);
+    assert!(
+        err.contains("--env fetch-push but --config") && err.contains("fetch-reach"),
+        "{err}"
+    );
+    let missing = path("nothing.yaml");
+    let err = fails(&["train", "--config", &missing, "--out", &path("y")]);
+    assert!(
+        err.contains("nothing.yaml") && err.contains("does not exist"),
+        "{err}"
+    );
+}

@@ -61,7 +61,14 @@ fn the_suite_learns_fetch_reach_online_from_scratch() {
     let ckpt = d.join("trainer");
     let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
     let mut trainer_args = SMALL.to_vec();
-    trainer_args.extend(["-p", &ckpt_arg, "-p", "publish_period_s:=1.0"]);
+    trainer_args.extend([
+        "-p",
+        &ckpt_arg,
+        "-p",
+        "publish_period_s:=1.0",
+        "-p",
+        "cycles_per_epoch:=5",
+    ]);
     let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
     let _pqm = Proc::start(PQM, domain, d, "pqm", &SMALL);
     let mut aimer_args = SMALL.to_vec();
@@ -131,6 +138,29 @@ fn the_suite_learns_fetch_reach_online_from_scratch() {
     // The trainer checkpointed on shutdown, in the format pqm_node serves.
     assert!(ckpt.join("model/weights.safetensors").exists());
     assert!(ckpt.join("model/resume.safetensors").exists());
+    // Its curve, in the offline runs' format: a row per 5 cycles of 2
+    // episodes and 40 optimisation steps, scored on the test episodes that
+    // came meanwhile (episodes go on arriving while the cycles train: at
+    // least the epoch's own are counted).
+    let curve = pqm_core::curve::read_csv(&ckpt.join("curve.csv")).unwrap();
+    assert!(curve.len() >= 5, "{curve:?}");
+    for (k, r) in curve.iter().enumerate() {
+        assert_eq!(
+            (r.epoch, r.opt_steps),
+            (k + 1, 200 * (k as u64 + 1)),
+            "{r:?}"
+        );
+        assert!(r.env_steps >= 500 * (k as u64 + 1), "{r:?}");
+    }
+    let scored: Vec<f64> = curve
+        .iter()
+        .map(|r| r.success_rate)
+        .filter(|s| !s.is_nan())
+        .collect();
+    assert!(scored.len() >= curve.len() / 2, "{curve:?}");
+    // It rises as the simulator's own count does.
+    let best = scored.iter().copied().fold(0.0, f64::max);
+    assert!(scored[0] < 0.5 && best >= 0.5, "{curve:?}");
 }
 
 #[test]

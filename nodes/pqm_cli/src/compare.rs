@@ -132,9 +132,17 @@ pub fn run(args: CompareArgs) -> Result<()> {
         let runs = read_series(label, dirs, args.epochs)?;
         // Over the epochs every run of the series has, as the plot draws.
         let n = runs.iter().map(Vec::len).min().unwrap_or(0);
+        // Of the epochs scored (an online trainer's may have no test episode).
         let means: Vec<f64> = runs
             .iter()
-            .map(|r| r[..n].iter().map(|e| e.success_rate).sum::<f64>() / n as f64)
+            .map(|r| {
+                let scored: Vec<f64> = r[..n]
+                    .iter()
+                    .map(|e| e.success_rate)
+                    .filter(|s| s.is_finite())
+                    .collect();
+                plot::mean_std(&scored).0
+            })
             .collect();
         let (mean, sd) = plot::mean_std(&means);
         let best = runs
@@ -168,7 +176,11 @@ pub fn run(args: CompareArgs) -> Result<()> {
                     } else {
                         label.clone()
                     };
-                    let points = run.iter().map(|e| (e.wall_s, e.success_rate)).collect();
+                    let points = run
+                        .iter()
+                        .filter(|e| e.success_rate.is_finite())
+                        .map(|e| (e.wall_s, e.success_rate))
+                        .collect();
                     lines.push((name, points));
                 }
             }

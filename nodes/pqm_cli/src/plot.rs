@@ -168,14 +168,25 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
 pub type MeanPoint = (usize, (f64, f64), (f64, f64));
 
 /// Per-epoch mean and std over seeds of `(success, time to goal)`, over the
-/// epochs every seed has.
+/// epochs every seed has; an epoch no seed scored (an online trainer's
+/// epoch without test episodes: `NaN`) is left out.
 pub fn mean_curves(seeds: &[Vec<EpochRecord>]) -> Vec<MeanPoint> {
     let n = seeds.iter().map(Vec::len).min().unwrap_or(0);
     (0..n)
-        .map(|i| {
-            let s: Vec<f64> = seeds.iter().map(|r| r[i].success_rate).collect();
-            let t: Vec<f64> = seeds.iter().map(|r| r[i].median_time_to_goal).collect();
-            (seeds[0][i].epoch, mean_std(&s), mean_std(&t))
+        .filter_map(|i| {
+            let scored = |f: fn(&EpochRecord) -> f64| -> Vec<f64> {
+                seeds
+                    .iter()
+                    .map(|r| f(&r[i]))
+                    .filter(|v| v.is_finite())
+                    .collect()
+            };
+            let (s, t) = (
+                scored(|r| r.success_rate),
+                scored(|r| r.median_time_to_goal),
+            );
+            (!s.is_empty() && !t.is_empty())
+                .then(|| (seeds[0][i].epoch, mean_std(&s), mean_std(&t)))
         })
         .collect()
 }
@@ -307,4 +318,47 @@ pub fn accuracy(
         })
         .collect();
     draw_panels(path, title, &panels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(epoch: usize, success_rate: f64, median_time_to_goal: f64) -> EpochRecord {
+        EpochRecord {
+            epoch,
+            env_steps: 0,
+            opt_steps: 0,
+            success_rate,
+            median_time_to_goal,
+            value_loss: 0.0,
+            aimer_loss: 0.0,
+            actor_loss: 0.0,
+            wall_s: 0.0,
+        }
+    }
+
+    /// An epoch a seed did not score (`NaN`: an online trainer's epoch
+    /// without test episodes) is averaged over the seeds that did, and
+    /// left out when none did.
+    #[test]
+    fn unscored_epochs_are_left_out_of_the_mean() {
+        let seeds = vec![
+            vec![
+                record(1, f64::NAN, f64::NAN),
+                record(2, 0.5, 10.0),
+                record(3, 1.0, 4.0),
+            ],
+            vec![
+                record(1, f64::NAN, f64::NAN),
+                record(2, f64::NAN, f64::NAN),
+                record(3, 0.0, 8.0),
+            ],
+        ];
+        let m = mean_curves(&seeds);
+        assert_eq!(
+            m,
+            [(2, (0.5, 0.0), (10.0, 0.0)), (3, (0.5, 0.5), (6.0, 2.0))]
+        );
+    }
 }

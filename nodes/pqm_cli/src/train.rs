@@ -386,8 +386,11 @@ pub fn transfer_source(dir: &Path, seed: u64) -> PathBuf {
     }
 }
 
-pub fn run(args: TrainArgs) -> Result<()> {
+pub fn run(mut args: TrainArgs) -> Result<()> {
     crate::set_compute_threads(1);
+    if let Some(path) = args.config.clone() {
+        args.adopt_config(&path)?;
+    }
     let (jobs, mean) = match pqm_envs::fetch::FetchTask::parse(&args.env) {
         Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
         Err(_) => crate::train_jobs::bitflip_jobs(&args)?,

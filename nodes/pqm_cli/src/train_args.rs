@@ -7,6 +7,7 @@
 use clap::{Args, ValueEnum};
 use pqm_core::config::{BITFLIP_BITS, BITFLIP_EPOCHS};
 use pqm_core::continuous::{ContinuousTrainConfig, FETCH_EPOCHS};
+use pqm_core::run_folder::RunConfig;
 use pqm_core::{ContinuousAlgo, DiscreteAlgo, TrainConfig};
 use std::path::PathBuf;
 
@@ -122,6 +123,13 @@ pub struct TrainArgs {
     /// into RUN_DIR; with --seeds, RUN_DIR/seed<K> for each seed.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["out", "transfer_from"], help_heading = RUN)]
     pub resume: Option<PathBuf>,
+    /// Start from this run configuration instead of the preset: a run
+    /// folder's model/config.yaml (any run's manifest: "train like that
+    /// run") or a configuration's YAML, which may set what no flag does
+    /// (cycles_per_epoch, replay_k, ...). The environment and learner are
+    /// the file's; every flag given overrides it.
+    #[arg(long, value_name = "FILE", conflicts_with = "resume", help_heading = RUN)]
+    pub config: Option<PathBuf>,
 
     #[arg(long, help_heading = BITFLIP, help = with_default("Number of bits", BITFLIP_BITS))]
     pub bits: Option<usize>,
@@ -219,6 +227,9 @@ pub struct TrainArgs {
     /// (from clap's matches: [`TrainArgs::given_flags`]).
     #[arg(skip)]
     pub given: Vec<GivenFlag>,
+    /// The configuration read from --config ([`TrainArgs::adopt_config`]).
+    #[arg(skip)]
+    pub base: Option<pqm_core::run_folder::RunConfig>,
 }
 
 /// A flag given on the command line, and the `--help` heading it is under.
@@ -233,11 +244,56 @@ impl TrainArgs {
         self.algo.name()
     }
 
-    /// The seeds to run: --seeds, else --seed, else the preset's.
+    /// The seeds to run: --seeds, else --seed, else --config's, else the
+    /// preset's.
     pub fn seed_list(&self) -> Vec<u64> {
+        let base = match &self.base {
+            Some(RunConfig::Bitflip(c)) => c.seed,
+            Some(RunConfig::Fetch(c)) => c.seed,
+            None => bitflip().seed,
+        };
         self.seeds
             .clone()
-            .unwrap_or_else(|| vec![self.seed.unwrap_or(bitflip().seed)])
+            .unwrap_or_else(|| vec![self.seed.unwrap_or(base)])
+    }
+
+    /// Whether `flag` (`--env`) was given on the command line.
+    fn given(&self, flag: &str) -> bool {
+        self.given.iter().any(|g| g.flag == flag)
+    }
+
+    /// Takes `--config FILE` as the runs' start: its environment and
+    /// learner (a different `--env` given is refused, naming both), the
+    /// rest as the base the flags override.
+    pub fn adopt_config(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
+        use anyhow::Context;
+        let run = pqm_core::run_folder::read_manifest_file(path)
+            .with_context(|| format!("--config {}", path.display()))?
+            .run
+            .for_new_run();
+        if self.given("--env") && self.env != run.env() {
+            anyhow::bail!(
+                "--env {} but --config {} is a run of {}: give one of them",
+                self.env,
+                path.display(),
+                run.env()
+            );
+        }
+        self.env = run.env().to_string();
+        if !self.given("--algo") {
+            self.algo = match &run {
+                RunConfig::Bitflip(c) => match c.algo {
+                    DiscreteAlgo::Pqm => AlgoArg::Pqm,
+                    DiscreteAlgo::Dqn => AlgoArg::Dqn,
+                },
+                RunConfig::Fetch(c) => match c.algo {
+                    ContinuousAlgo::Pqm => AlgoArg::Pqm,
+                    ContinuousAlgo::Ddpg => AlgoArg::Ddpg,
+                },
+            };
+        }
+        self.base = Some(run);
+        Ok(())
     }
 
     /// The flags of `pqm train` given on its command line (`matches`),

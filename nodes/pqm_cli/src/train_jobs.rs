@@ -12,7 +12,7 @@ use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{
     ContinuousPqmConfig, ContinuousTrainConfig, ResumeOverrides, FETCH_EPOCHS,
 };
-use pqm_core::run_folder::RunFolder;
+use pqm_core::run_folder::{RunConfig, RunFolder};
 use pqm_core::{EnvSpec, TrainConfig};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::GoalEnv;
@@ -53,14 +53,21 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
         .out
         .clone()
         .expect("clap requires --out without --resume");
-    let epochs = args.epochs.unwrap_or(BITFLIP_EPOCHS);
     let multi = args.seeds.is_some();
-    let bits = args.bits.unwrap_or(BITFLIP_BITS);
-    let task = args.task.clone().unwrap_or_else(|| "first".into());
+    // The start: --config's configuration, else the preset.
+    let base = match &args.base {
+        Some(RunConfig::Bitflip(c)) => c.clone(),
+        _ => TrainConfig::bitflip(BITFLIP_BITS, "first", algo, 1, BITFLIP_EPOCHS),
+    };
     let mut jobs = Vec::new();
     for seed in args.seed_list() {
-        let mut config = TrainConfig::bitflip(bits, &task, algo, seed, epochs);
+        let mut config = base.clone();
+        config.seed = seed;
+        config.algo = algo;
         config.env.name = args.env.clone();
+        config.env.bits = args.bits.unwrap_or(config.env.bits);
+        config.env.task = args.task.clone().unwrap_or(config.env.task);
+        config.epochs = args.epochs.unwrap_or(config.epochs);
         config.epsilon = args.epsilon.unwrap_or(config.epsilon);
         config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
         config.transfer_from = args
@@ -80,6 +87,11 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
             args.checkpoint_every,
         ));
     }
+    let env = &base.env;
+    let (bits, task) = (
+        args.bits.unwrap_or(env.bits),
+        args.task.as_ref().unwrap_or(&env.task),
+    );
     let mean = multi.then(|| MeanPlot {
         root: out,
         title: format!("bit-flip {bits} bits"),
@@ -226,14 +238,22 @@ fn resume_start(args: &TrainArgs, plan: &FetchPlan, root: &Path, out: &Path) -> 
 
 /// A new Fetch run of `seed`: the preset with the flags given.
 fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart> {
-    let epochs = args.epochs.unwrap_or(FETCH_EPOCHS);
-    let mut config = ContinuousTrainConfig::fetch(plan.task.name(), plan.algo, seed, epochs);
+    // The start: --config's configuration, else the preset.
+    let mut config = match &args.base {
+        Some(RunConfig::Fetch(c)) => c.clone(),
+        _ => ContinuousTrainConfig::fetch(plan.task.name(), plan.algo, seed, FETCH_EPOCHS),
+    };
+    config.seed = seed;
+    config.algo = plan.algo;
+    config.epochs = args.epochs.unwrap_or(config.epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
     config.moved_share = args.moved_share.unwrap_or(config.moved_share);
     config.moved_min_motion = args.moved_min_motion.unwrap_or(config.moved_min_motion);
     config.grasped_start_share = args.grasped_start.unwrap_or(config.grasped_start_share);
     config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
-    config.tasks = plan.tasks.clone();
+    if args.tasks.is_some() {
+        config.tasks = plan.tasks.clone();
+    }
     config.frozen_metric = args.freeze_metric;
     if let Some(pqm) = &plan.pqm_config {
         config.pqm = pqm.clone();

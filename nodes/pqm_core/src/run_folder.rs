@@ -3,6 +3,7 @@
 //! and trainer_node) writes the same layout:
 //!
 //! ```text
+//! RUN/curve.csv                          one row per epoch
 //! RUN/model/config.yaml                  the manifest: who wrote it and how far
 //!                                        the run got, the run's configuration
 //! RUN/model/weights.safetensors          networks and normalisers (serving,
@@ -130,6 +131,29 @@ struct ManifestV1 {
 }
 
 impl RunConfig {
+    /// The environment the run trains on (`bitflip`, `fetch-push`, ...).
+    pub fn env(&self) -> &str {
+        match self {
+            RunConfig::Bitflip(c) => &c.env.name,
+            RunConfig::Fetch(c) => &c.env,
+        }
+    }
+
+    /// The configuration as a new run's start: what the run did (its
+    /// transfer, its resumed learning-rate steps) is not carried over.
+    pub fn for_new_run(mut self) -> Self {
+        match &mut self {
+            RunConfig::Bitflip(c) => c.transfer_from = None,
+            RunConfig::Fetch(c) => {
+                c.transferred_from = None;
+                c.transferred_aimers.clear();
+                c.lr_steps.clear();
+                c.frozen_metric = false;
+            }
+        }
+        self
+    }
+
     /// The family's name, as errors and the manifest say it.
     pub fn family(&self) -> &'static str {
         match self {
@@ -169,6 +193,11 @@ impl RunFolder {
         &self.root
     }
 
+    /// `RUN/curve.csv`: one row per epoch.
+    pub fn curve_path(&self) -> PathBuf {
+        self.root.join("curve.csv")
+    }
+
     /// `RUN/model`: the checkpoint's files.
     pub fn model_dir(&self) -> PathBuf {
         self.root.join("model")
@@ -206,18 +235,7 @@ impl RunFolder {
 
     /// Reads the manifest, of this format or an older one.
     pub fn read_manifest(&self) -> std::result::Result<Manifest, RunFolderError> {
-        let path = self.manifest_path();
-        let text = std::fs::read_to_string(&path).map_err(|source| {
-            if source.kind() == std::io::ErrorKind::NotFound {
-                RunFolderError::NoManifest { path: path.clone() }
-            } else {
-                RunFolderError::Unreadable {
-                    path: path.clone(),
-                    source,
-                }
-            }
-        })?;
-        parse_manifest(&text, &path)
+        read_manifest_file(&self.manifest_path())
     }
 
     /// The configuration of a bit-flip run folder.
@@ -342,8 +360,28 @@ fn read_resume(path: &Path, key: &str, device: &Device) -> Result<(TensorMap, St
     Ok((map, json))
 }
 
-/// A manifest from its text: format 2, the bit-flip format 1, or the bare
-/// Fetch configuration written before them.
+/// Reads a manifest from its file (a run folder's `model/config.yaml`,
+/// or a configuration written by hand: a bare configuration of either
+/// family is taken too).
+pub fn read_manifest_file(path: &Path) -> std::result::Result<Manifest, RunFolderError> {
+    let text = std::fs::read_to_string(path).map_err(|source| {
+        if source.kind() == std::io::ErrorKind::NotFound {
+            RunFolderError::NoManifest {
+                path: path.to_path_buf(),
+            }
+        } else {
+            RunFolderError::Unreadable {
+                path: path.to_path_buf(),
+                source,
+            }
+        }
+    })?;
+    parse_manifest(&text, path)
+}
+
+/// A manifest from its text: format 2, the bit-flip format 1, or a bare
+/// configuration (the Fetch one written before them, or either written by
+/// hand).
 fn parse_manifest(text: &str, path: &Path) -> std::result::Result<Manifest, RunFolderError> {
     let not_manifest = |reason: String| RunFolderError::NotAManifest {
         path: path.to_path_buf(),
@@ -376,6 +414,18 @@ fn parse_manifest(text: &str, path: &Path) -> std::result::Result<Manifest, RunF
             found,
         }),
         Some(None) => Err(not_manifest("`format` is not a whole number".into())),
+        None if fields.get("env").is_some_and(|e| e.is_mapping()) => {
+            let config: TrainConfig = serde_norway::from_value(value).map_err(|e| {
+                not_manifest(format!(
+                    "neither a manifest nor a bit-flip configuration: {e}"
+                ))
+            })?;
+            Ok(Manifest {
+                format: 0,
+                written_by: None,
+                run: RunConfig::Bitflip(config),
+            })
+        }
         None if fields.contains_key("env") => {
             let config: ContinuousTrainConfig = serde_norway::from_value(value).map_err(|e| {
                 not_manifest(format!("neither a manifest nor a Fetch configuration: {e}"))

@@ -140,7 +140,7 @@ impl Progress {
 
 /// Sums of optimisation steps' losses (an epoch's, averaged into its
 /// [`EpochRecord`]).
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LossTally {
     pub value: f64,
     pub aimer: f64,
@@ -337,6 +337,41 @@ impl<A: Agent> Learner<A> {
         self.cycle_step >= self.plan.schedule.opt_steps_per_cycle
     }
 
+    /// Counts environment steps taken for the episodes stored (pushed
+    /// episodes: their simulators took them).
+    pub fn count_env_steps(&mut self, steps: u64) {
+        self.progress.env_steps += steps;
+    }
+
+    /// Closes an epoch: its record (the score of its test episodes, the
+    /// mean losses of its optimisation steps `losses`) is appended to the
+    /// curve and returned. The one place an [`EpochRecord`] is made.
+    pub fn close_epoch(&mut self, score: Score, losses: &LossTally) -> EpochRecord {
+        let progress = &mut self.progress;
+        progress.epoch += 1;
+        let k = losses.steps.max(1) as f64;
+        let record = EpochRecord {
+            epoch: progress.epoch,
+            env_steps: progress.env_steps,
+            opt_steps: progress.opt_steps,
+            success_rate: score.success_rate,
+            median_time_to_goal: score.median_time_to_goal,
+            value_loss: losses.value / k,
+            aimer_loss: losses.aimer / k,
+            actor_loss: losses.actor / k,
+            wall_s: self.progress.wall_s + self.started.elapsed().as_secs_f64(),
+        };
+        self.progress.records.push(record);
+        record
+    }
+
+    /// Continues the curve of a run restarted without its progress saved
+    /// (trainer_node: its `curve.csv`).
+    pub fn restore_records(&mut self, records: Vec<EpochRecord>) {
+        self.progress.epoch = records.len();
+        self.progress.records = records;
+    }
+
     /// Ends the cycle: the learner's target update.
     pub fn end_cycle(&mut self) -> Result<()> {
         self.cycle_step = 0;
@@ -409,29 +444,15 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
             self.learner.end_cycle()?;
         }
         let score = self.evaluate()?;
-        let progress = &mut self.learner.progress;
-        progress.epoch += 1;
+        let record = self.learner.close_epoch(score, &losses);
         for (task, buffer) in self.source.tasks().iter().zip(&self.learner.buffers) {
             tracing::debug!(
-                epoch = progress.epoch,
+                epoch = record.epoch,
                 task = task.as_deref().unwrap_or("-"),
                 episodes = buffer.episodes(),
                 "replay: stored episodes"
             );
         }
-        let k = losses.steps.max(1) as f64;
-        let record = EpochRecord {
-            epoch: progress.epoch,
-            env_steps: progress.env_steps,
-            opt_steps: progress.opt_steps,
-            success_rate: score.success_rate,
-            median_time_to_goal: score.median_time_to_goal,
-            value_loss: losses.value / k,
-            aimer_loss: losses.aimer / k,
-            actor_loss: losses.actor / k,
-            wall_s: self.learner.wall_s(),
-        };
-        self.learner.progress.records.push(record);
         Ok(record)
     }
 

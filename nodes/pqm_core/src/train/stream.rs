@@ -6,21 +6,31 @@
 //! arrivals (so new episodes are taken up promptly), then the cycle ends
 //! (the target update), as an offline cycle does.
 
-use super::{Learner, LossTally};
+use super::{Learner, LossTally, Score};
 use crate::agent::Agent;
+use crate::curve::EpochRecord;
 use crate::replay::Episode;
 use crate::Result;
 use serde::{Deserialize, Serialize};
 
-/// Where a stream of episodes stands in its cycles (what a checkpoint
-/// keeps beside the learner's turn in the cycle,
-/// [`Learner::cycle_step`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// Where a stream of episodes stands in its cycles and epochs (what a
+/// checkpoint keeps beside the learner's turn in the cycle,
+/// [`Learner::cycle_step`]). An epoch is
+/// [`Schedule::cycles_per_epoch`](super::Schedule) cycles trained; its
+/// record is closed by [`Stream::close_epoch`] with the score of the test
+/// episodes that came meanwhile.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Stream {
     /// Training episodes stored towards the next cycle.
     pub in_cycle: usize,
     /// Cycles whose episodes have all come, not yet trained and ended.
     pub owed_cycles: usize,
+    /// Cycles trained and ended in the current epoch.
+    #[serde(default)]
+    pub cycles_in_epoch: usize,
+    /// The current epoch's optimisation losses.
+    #[serde(default)]
+    pub losses: LossTally,
 }
 
 impl Stream {
@@ -48,26 +58,37 @@ impl Stream {
 
     /// Up to `max` owed optimisation steps; a cycle whose steps are all
     /// taken ends (target update). Returns the turns taken.
-    pub fn train<A: Agent>(
-        &mut self,
-        learner: &mut Learner<A>,
-        max: usize,
-        losses: &mut LossTally,
-    ) -> Result<usize> {
+    pub fn train<A: Agent>(&mut self, learner: &mut Learner<A>, max: usize) -> Result<usize> {
         let mut taken = 0;
         while taken < max && self.owed_cycles > 0 {
-            taken += learner.optimise(max - taken, losses)?;
+            taken += learner.optimise(max - taken, &mut self.losses)?;
             if learner.cycle_trained() {
                 learner.end_cycle()?;
                 self.owed_cycles -= 1;
+                self.cycles_in_epoch += 1;
             }
         }
         Ok(taken)
     }
 
+    /// Whether the current epoch's cycles are all trained.
+    pub fn epoch_done<A: Agent>(&self, learner: &Learner<A>) -> bool {
+        self.cycles_in_epoch >= learner.schedule().cycles_per_epoch
+    }
+
+    /// Closes the epoch with `score` (of the test episodes that came
+    /// during it): its record, with the epoch's mean losses.
+    pub fn close_epoch<A: Agent>(&mut self, learner: &mut Learner<A>, score: Score) -> EpochRecord {
+        let record = learner.close_epoch(score, &self.losses);
+        self.cycles_in_epoch = 0;
+        self.losses = LossTally::default();
+        record
+    }
+
     /// Forgets the owed steps (training stopped: the weights are held).
     pub fn stop(&mut self) {
-        *self = Self::default();
+        self.in_cycle = 0;
+        self.owed_cycles = 0;
     }
 }
 
@@ -164,17 +185,18 @@ mod tests {
     fn a_cycle_trains_after_its_episodes_and_ends_after_its_steps() {
         let mut l = learner(2);
         let mut s = Stream::default();
-        let mut losses = LossTally::default();
         s.receive(&mut l, 0, &episode()).unwrap();
         assert!(!s.owes());
-        assert_eq!(s.train(&mut l, 10, &mut losses).unwrap(), 0);
+        assert_eq!(s.train(&mut l, 10).unwrap(), 0);
         s.receive(&mut l, 0, &episode()).unwrap();
         assert!(s.owes());
-        assert_eq!(s.train(&mut l, 3, &mut losses).unwrap(), 3);
+        assert_eq!(s.train(&mut l, 3).unwrap(), 3);
         assert_eq!(l.cycle_step(), 3);
+        assert!(!s.epoch_done(&l));
         s.receive(&mut l, 1, &episode()).unwrap();
-        assert_eq!(s.train(&mut l, 3, &mut losses).unwrap(), 1);
+        assert_eq!(s.train(&mut l, 3).unwrap(), 1);
         assert!(!s.owes());
+        assert!(s.epoch_done(&l), "one cycle an epoch");
         assert_eq!(
             l.agent().calls,
             [
@@ -188,7 +210,18 @@ mod tests {
                 "end"
             ]
         );
-        assert_eq!((losses.steps, l.steps().1), (4, 4));
+        assert_eq!((s.losses.steps, l.steps().1), (4, 4));
+        let score = Score {
+            success_rate: 0.5,
+            median_time_to_goal: 3.0,
+        };
+        let record = s.close_epoch(&mut l, score);
+        assert_eq!(
+            (record.epoch, record.opt_steps, record.success_rate),
+            (1, 4, 0.5)
+        );
+        assert_eq!((s.cycles_in_epoch, s.losses.steps), (0, 0));
+        assert_eq!(l.records(), &[record]);
     }
 
     /// Buffers may train another of the agent's tasks (a new aimer).
@@ -199,7 +232,7 @@ mod tests {
         for _ in 0..2 {
             s.receive(&mut l, 0, &episode()).unwrap();
         }
-        s.train(&mut l, 1, &mut LossTally::default()).unwrap();
+        s.train(&mut l, 1).unwrap();
         assert_eq!(l.agent().calls, ["observe 3", "observe 3", "step 3"]);
     }
 }

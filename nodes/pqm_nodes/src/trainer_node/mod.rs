@@ -26,6 +26,7 @@
 //! out-of-order sequence numbers are dropped and counted, never trained
 //! on; gaps in a simulator's sequence numbers are counted as lost.
 
+mod curve;
 mod online;
 
 use crate::counters::Counter;
@@ -37,6 +38,7 @@ use crate::topics;
 use crate::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
+use curve::EpochTests;
 use online::Online;
 use pqm_core::agent::RandomOrGaussian;
 use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};
@@ -52,6 +54,7 @@ use pqm_core::train::{Learner, Plan, Progress, Schedule};
 use pqm_core::Agent;
 use pqm_core::ContinuousAlgo;
 use pqm_envs::fetch::FetchTask;
+use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use rand::SeedableRng;
@@ -76,6 +79,9 @@ crate::declare_params! {
         /// episodes per cycle: its optimisation steps, then a
         /// target-network update
         episodes_per_cycle: usize = preset().episodes_per_cycle, Range::Int(1, 10_000);
+        /// cycles per row of RUN/curve.csv (the offline epoch's), scored on
+        /// the simulators' test episodes that came meanwhile
+        cycles_per_epoch: usize = preset().cycles_per_epoch, Range::Int(1, 1_000_000);
         /// minibatch size
         batch_size: usize = preset().pqm.batch_size, Range::Int(1, 65_536);
         /// replay capacity in transitions
@@ -156,6 +162,9 @@ struct Meta {
     stream: Stream,
     #[serde(default)]
     cycle_step: usize,
+    /// The current epoch's test episodes.
+    #[serde(default)]
+    tests: EpochTests,
 }
 
 /// The resume file's metadata key.
@@ -197,8 +206,9 @@ struct Lane {
     env: String,
     /// The task the transitions name (`new_task`), or empty: the env's own.
     task: String,
-    /// The task's goal space (`push`, or `new_task`'s): its replay key.
-    space: String,
+    /// The task's goal space (`push`, or `new_task`'s): its replay key, and
+    /// what its test episodes are scored on.
+    goal: GoalSpace,
 }
 
 struct Trainer {
@@ -210,8 +220,10 @@ struct Trainer {
     learner: Learner<ContinuousPqm>,
     /// The env's own task first, then `tasks` (one replay each, in order).
     lanes: Vec<Lane>,
-    /// Where the transition stream stands in its cycles.
+    /// Where the transition stream stands in its cycles and epochs.
     stream: Stream,
+    /// The current epoch's test episodes.
+    tests: EpochTests,
     /// Training episodes received.
     episodes: u64,
     version: u64,
@@ -237,6 +249,7 @@ impl Trainer {
             held: self.score.held(),
             stream: self.stream,
             cycle_step: self.learner.cycle_step(),
+            tests: self.tests.clone(),
         };
         let keys = self.replay_keys();
         let buffers: Vec<(&str, &ReplayBuffer)> = keys
@@ -261,6 +274,16 @@ impl Trainer {
         Ok(())
     }
 
+    /// Closes an epoch: its record, scored on its test episodes, appended
+    /// to `RUN/curve.csv`.
+    fn close_epoch(&mut self, episode_len: usize) -> Result<()> {
+        let score = self.tests.take_score(episode_len);
+        let record = self.stream.close_epoch(&mut self.learner, score);
+        pqm_core::curve::write_csv(&self.folder.curve_path(), self.learner.records())?;
+        tracing::info!(target: "pqm", epoch = record.epoch, success_rate = record.success_rate, median_time_to_goal = record.median_time_to_goal, opt_steps = record.opt_steps, value_loss = record.value_loss, "epoch");
+        Ok(())
+    }
+
     /// Each lane's replay key, in lane order: `replay` for a trainer of
     /// one lane, else `replay@<task>`.
     fn replay_keys(&self) -> Vec<String> {
@@ -269,7 +292,7 @@ impl Trainer {
         }
         self.lanes
             .iter()
-            .map(|t| replay_key(Some(&t.space)))
+            .map(|t| replay_key(Some(&t.goal.name)))
             .collect()
     }
 
@@ -282,6 +305,10 @@ impl Trainer {
         let restored = folder.resume_with(META_KEY, &Device::Cpu, |path, map, json| {
             self.load(path, &map, json)
         })?;
+        if restored.is_some() && folder.curve_path().exists() {
+            self.learner
+                .restore_records(pqm_core::curve::read_csv(&folder.curve_path())?);
+        }
         Ok(restored.map(|(path, ())| path))
     }
 
@@ -324,6 +351,7 @@ impl Trainer {
         self.learner.restore(progress);
         self.learner.restore_cycle_step(meta.cycle_step);
         self.stream = meta.stream;
+        self.tests = meta.tests;
         self.episodes = meta.episodes;
         self.version = meta.version;
         self.seq = meta.seq;
@@ -398,7 +426,7 @@ fn all_task_learner(
         lane: Lane {
             env: task.name().to_string(),
             task: String::new(),
-            space: task.space_name().to_string(),
+            goal: task.goal_space(),
         },
         aimer,
         buffer: config.replay_buffer(shape, task.goal_indices()),
@@ -486,7 +514,7 @@ fn new_task_learner(
         lane: Lane {
             env: config.env.clone(),
             task: space.name.clone(),
-            space: space.name.clone(),
+            goal: space.clone(),
         },
         aimer,
         buffer: config.replay_buffer(shape, space.obs_indices()),
@@ -556,7 +584,7 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
     };
     let plan = Plan {
         schedule: Schedule {
-            cycles_per_epoch: 1,
+            cycles_per_epoch: tp.cycles_per_epoch,
             episodes_per_cycle: config.episodes_per_cycle,
             opt_steps_per_cycle: config.opt_steps_per_cycle,
         },
@@ -578,6 +606,7 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
         learner: Learner::new(agent, buffers, plan, progress).with_aimers(aimers),
         lanes,
         stream: Stream::default(),
+        tests: EpochTests::default(),
         episodes: 0,
         // A new task's trainer continues the run's weights, which the
         // nodes serving it hold as version 1: its first weights are 2.
@@ -626,6 +655,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
             }
         }
         online.train(&mut t)?;
+        if t.stream.epoch_done(&t.learner) {
+            t.close_epoch(shape.episode_len)?;
+        }
         online.publish_and_save(&mut t, &weights_pub, &node)?;
         report(&health, &t);
     }

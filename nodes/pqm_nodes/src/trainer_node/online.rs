@@ -12,7 +12,6 @@ use crate::node::RosNode;
 use crate::transitions::{check_batch, BadBatch};
 use anyhow::Result;
 use pqm_core::replay::{Episode, ReplayShape};
-use pqm_core::train::LossTally;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use std::time::{Duration, Instant};
 
@@ -78,8 +77,9 @@ impl Online {
             Ok(_) if !t.seq.accept(&b.sim_id, b.seq, b.episode) => {
                 tracing::warn!(target: "pqm", sim = %b.sim_id, seq = b.seq, "duplicate or out-of-order batch dropped");
             }
-            Ok(_) if b.test => {
+            Ok(k) if b.test => {
                 node.health.count(Counter::TestEpisodesReceived, 1);
+                t.tests.record(&t.lanes[k].goal, &b);
                 if let Some(hold) = t.score.record(b.weights_version, b.success) {
                     hold_weights(t, &hold, weights_pub, node.now())?;
                     t.stream.stop();
@@ -93,6 +93,7 @@ impl Online {
                     goal: b.goal,
                 };
                 t.episodes += 1;
+                t.learner.count_env_steps(self.shape.episode_len as u64);
                 // Held weights stay as tested: normalisers and targets included.
                 if t.score.held().is_none() {
                     t.stream.receive(&mut t.learner, k, &ep)?;
@@ -107,8 +108,7 @@ impl Online {
     /// A slice of the owed optimisation steps (at most 10, so that new
     /// transitions are taken up promptly).
     pub(super) fn train(&mut self, t: &mut Trainer) -> Result<()> {
-        t.stream
-            .train(&mut t.learner, 10, &mut LossTally::default())?;
+        t.stream.train(&mut t.learner, 10)?;
         Ok(())
     }
 
