@@ -133,13 +133,7 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
         }
         first.save(dir.path()).unwrap();
         drop(first);
-        let mut second = ContinuousTrainer::resume(
-            dir.path(),
-            ResumeOverrides::default(),
-            &factory,
-            &Device::Cpu,
-        )
-        .unwrap();
+        let mut second = resume_plain(dir.path(), &factory).unwrap();
         assert_eq!(second.epoch(), 2);
         for _ in 0..2 {
             second.run_epoch().unwrap();
@@ -312,13 +306,7 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
     let dir = tempfile::tempdir().unwrap();
     first.save(dir.path()).unwrap();
     shares.lock().unwrap().clear();
-    let resumed = ContinuousTrainer::resume(
-        dir.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .unwrap();
+    let resumed = resume_plain(dir.path(), &factory).unwrap();
     assert_eq!(resumed.config().grasped_start_share, 0.25);
     assert_eq!(*shares.lock().unwrap(), vec![0.25; 3], "kept on resume");
     // An environment without grasped starts refuses a share, by name.
@@ -330,6 +318,14 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
         .unwrap_err()
         .to_string();
     assert!(err.contains("grasped_start_share"), "{err}");
+}
+
+/// Resumes the run in `dir` as it was saved (no overrides), on the CPU.
+fn resume_plain(
+    dir: &std::path::Path,
+    factory: &EnvFactory,
+) -> pqm_core::Result<ContinuousTrainer> {
+    ContinuousTrainer::resume(dir, ResumeOverrides::default(), factory, &Device::Cpu)
 }
 
 /// A small reach run of one epoch (one cycle, one test episode), saved
@@ -359,29 +355,19 @@ fn a_corrupt_resume_file_is_refused() {
     let path = pqm_core::run_folder::RunFolder::new(dir.path()).resume_path();
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-    let err = ContinuousTrainer::resume(
-        dir.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .err()
-    .expect("a truncated resume file must be refused")
-    .to_string();
+    let err = resume_plain(dir.path(), &factory)
+        .err()
+        .expect("a truncated resume file must be refused")
+        .to_string();
     assert!(
         err.contains("resume.safetensors") && err.contains("corrupt"),
         "{err}"
     );
     let missing = tempfile::tempdir().unwrap();
-    let err = ContinuousTrainer::resume(
-        missing.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .err()
-    .unwrap()
-    .to_string();
+    let err = resume_plain(missing.path(), &factory)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("does not exist"), "{err}");
 }
 
@@ -402,26 +388,15 @@ fn a_damaged_last_checkpoint_falls_back_to_the_previous_one() {
     assert_ne!(fingerprint(&t), at_first);
     let bytes = std::fs::read(folder.resume_path()).unwrap();
     std::fs::write(folder.resume_path(), &bytes[..bytes.len() / 3]).unwrap();
-    let resumed = ContinuousTrainer::resume(
-        dir.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .unwrap();
+    let resumed = resume_plain(dir.path(), &factory).unwrap();
     assert_eq!(resumed.epoch(), 1);
     assert_eq!(fingerprint(&resumed), at_first);
     // Both damaged: refused, both files named.
     std::fs::write(folder.previous_resume_path(), b"not safetensors").unwrap();
-    let err = ContinuousTrainer::resume(
-        dir.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .err()
-    .expect("two damaged checkpoints must be refused")
-    .to_string();
+    let err = resume_plain(dir.path(), &factory)
+        .err()
+        .expect("two damaged checkpoints must be refused")
+        .to_string();
     assert!(
         err.contains("resume.safetensors refused")
             && err.contains("resume.previous.safetensors refused"),
@@ -549,13 +524,7 @@ fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
     first.save(dir.path()).unwrap();
     drop(first);
     whole.run_epoch().unwrap();
-    let mut second = ContinuousTrainer::resume(
-        dir.path(),
-        ResumeOverrides::default(),
-        &factory,
-        &Device::Cpu,
-    )
-    .unwrap();
+    let mut second = resume_plain(dir.path(), &factory).unwrap();
     second.run_epoch().unwrap();
     // 2 tasks x 2 cycles x 2 episodes x 50 steps per epoch.
     assert_eq!(whole.steps(), (800, 16));

@@ -119,6 +119,31 @@ fn expand_seeds(dir: &Path) -> Vec<PathBuf> {
     }
 }
 
+/// A series' line of the table: runs, epochs, mean success over the
+/// epochs every run has (as the plot draws) and its spread over the runs,
+/// best success. Epochs without a score (an online trainer's without test
+/// episodes) are left out of the means.
+fn summary(runs: &[Vec<EpochRecord>]) -> String {
+    let n = runs.iter().map(Vec::len).min().unwrap_or(0);
+    let means: Vec<f64> = runs
+        .iter()
+        .map(|r| {
+            let scored: Vec<f64> = r[..n]
+                .iter()
+                .map(|e| e.success_rate)
+                .filter(|s| s.is_finite())
+                .collect();
+            plot::mean_std(&scored).0
+        })
+        .collect();
+    let (mean, sd) = plot::mean_std(&means);
+    let best = runs
+        .iter()
+        .flat_map(|r| r[..n].iter().map(|e| e.success_rate))
+        .fold(0.0, f64::max);
+    format!("{} {n} {mean:.3} {sd:.3} {best:.2}", runs.len())
+}
+
 pub fn run(args: CompareArgs) -> Result<()> {
     if args.epochs == Some(0) {
         bail!("--epochs must be at least 1");
@@ -130,26 +155,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
     println!("run runs epochs mean_success sd_over_runs best_success");
     for (label, dirs) in &args.runs {
         let runs = read_series(label, dirs, args.epochs)?;
-        // Over the epochs every run of the series has, as the plot draws.
-        let n = runs.iter().map(Vec::len).min().unwrap_or(0);
-        // Of the epochs scored (an online trainer's may have no test episode).
-        let means: Vec<f64> = runs
-            .iter()
-            .map(|r| {
-                let scored: Vec<f64> = r[..n]
-                    .iter()
-                    .map(|e| e.success_rate)
-                    .filter(|s| s.is_finite())
-                    .collect();
-                plot::mean_std(&scored).0
-            })
-            .collect();
-        let (mean, sd) = plot::mean_std(&means);
-        let best = runs
-            .iter()
-            .flat_map(|r| r[..n].iter().map(|e| e.success_rate))
-            .fold(0.0, f64::max);
-        println!("{label} {} {n} {mean:.3} {sd:.3} {best:.2}", runs.len());
+        println!("{label} {}", summary(&runs));
         series.push((label.clone(), runs));
     }
     match args.x {

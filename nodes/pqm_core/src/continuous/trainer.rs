@@ -224,15 +224,16 @@ pub fn build_multitask_pqm(
 
 /// What exact resume needs of a learner and its replay buffers: networks
 /// and normalisers, optimiser moments, and each buffer's stored episodes
-/// under its prefix (`replay`; the online trainer has one per task).
+/// under its key (`keys[k]`: [`crate::run_folder::replay_key`]).
 pub fn resume_tensors(
     agent: &dyn ContinuousAgent,
-    buffers: &[(&str, &ReplayBuffer)],
+    keys: &[String],
+    buffers: &[ReplayBuffer],
 ) -> Result<Vec<(String, candle_core::Tensor)>> {
     let mut out = agent.weights()?;
     out.extend(agent.optimizer_state()?);
-    for (prefix, buffer) in buffers {
-        out.extend(buffer.named_tensors(prefix)?);
+    for (key, buffer) in keys.iter().zip(buffers) {
+        out.extend(buffer.named_tensors(key)?);
     }
     Ok(out)
 }
@@ -242,19 +243,20 @@ pub fn resume_tensors(
 /// replay does not fit leaves them unchanged.
 pub fn load_resume_tensors(
     agent: &mut dyn ContinuousAgent,
-    buffers: &mut [(&str, &mut ReplayBuffer)],
+    keys: &[String],
+    buffers: &mut [ReplayBuffer],
     map: &crate::checkpoint::TensorMap,
 ) -> std::result::Result<(), LoadError> {
     let mut loaded = Vec::with_capacity(buffers.len());
-    for (prefix, buffer) in buffers.iter() {
-        let mut copy = (**buffer).clone();
-        copy.load_named(map, prefix)?;
+    for (key, buffer) in keys.iter().zip(buffers.iter()) {
+        let mut copy = buffer.clone();
+        copy.load_named(map, key)?;
         loaded.push(copy);
     }
     agent.load_weights(map)?;
     agent.load_optimizer_state(map)?;
-    for ((_, buffer), copy) in buffers.iter_mut().zip(loaded) {
-        **buffer = copy;
+    for (buffer, copy) in buffers.iter_mut().zip(loaded) {
+        *buffer = copy;
     }
     Ok(())
 }
@@ -396,12 +398,7 @@ impl ContinuousTrainer {
     ) -> std::result::Result<(), LoadError> {
         let keys = self.replay_keys();
         let (agent, buffers) = self.core.agent_and_buffers_mut();
-        let mut buffers: Vec<(&str, &mut ReplayBuffer)> = keys
-            .iter()
-            .map(String::as_str)
-            .zip(buffers.iter_mut())
-            .collect();
-        load_resume_tensors(agent.as_mut(), &mut buffers, map)
+        load_resume_tensors(agent.as_mut(), &keys, buffers, map)
     }
 
     /// Transfer (paper section 3.2): starts this fresh PQM run from the
@@ -534,13 +531,7 @@ impl ContinuousTrainer {
     pub fn save(&self, run: &Path) -> Result<()> {
         let folder = RunFolder::new(run);
         let agent = self.core.agent().as_ref();
-        let keys = self.replay_keys();
-        let buffers: Vec<(&str, &ReplayBuffer)> = keys
-            .iter()
-            .map(String::as_str)
-            .zip(self.core.buffers())
-            .collect();
-        let resume = resume_tensors(agent, &buffers)?;
+        let resume = resume_tensors(agent, &self.replay_keys(), self.core.buffers())?;
         let meta = ResumeMeta::new(self.config.clone(), self.core.progress());
         folder.write_resume(&resume, RESUME_KEY, to_json(&meta)?)?;
         folder.write_weights(&agent.weights()?)?;

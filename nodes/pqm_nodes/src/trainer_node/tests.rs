@@ -1,7 +1,10 @@
 //! Tests of trainer_node's learner, parameters and checkpoint keys.
 
+use super::checkpoint::{legacy_replay_key, saved_key};
 use super::*;
 use crate::params::Params;
+use pqm_core::checkpoint::TensorMap;
+use pqm_core::run_folder::replay_key;
 
 #[test]
 fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
