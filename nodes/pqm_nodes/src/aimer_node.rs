@@ -137,13 +137,12 @@ impl Goals {
 
 /// The goal checks of this aimer: its own task's goals; the other
 /// built-in tasks, and those of `task_file`, are other aimers'.
-fn goal_policy(p: &crate::params::Params, model: &Model) -> Result<GoalPolicy> {
+fn goal_policy(p: &crate::params::Params, task_file: &str, model: &Model) -> Result<GoalPolicy> {
     let own = vec![ServedTask::of(model.goal_space())];
     let mut others = GoalPolicy::builtin_others(&own);
-    let task_file = AimerParams::read(p).task_file;
     if !task_file.is_empty() {
         // The file's tasks are other aimers' too (read at start-up above).
-        let text = std::fs::read_to_string(&task_file)?;
+        let text = std::fs::read_to_string(task_file)?;
         let defined = pqm_envs::goal_space::parse_goal_spaces(&text, true)?;
         others.extend(
             defined
@@ -257,7 +256,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let own = AimerParams::read(&p);
     let mut model = Model::from_params(&p, Some((&own.task, &own.task_file)))?;
     let (d, _, _) = model.agent().dims();
-    let policy = goal_policy(&p, &model)?;
+    let policy = goal_policy(&p, &own.task_file, &model)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
     let weights_sub = node.subscription::<WeightsChunk>(&topics::WEIGHTS)?;

@@ -347,6 +347,7 @@ impl<A: Agent> Learner<A> {
     /// mean losses of its optimisation steps `losses`) is appended to the
     /// curve and returned. The one place an [`EpochRecord`] is made.
     pub fn close_epoch(&mut self, score: Score, losses: &LossTally) -> EpochRecord {
+        let wall_s = self.wall_s();
         let progress = &mut self.progress;
         progress.epoch += 1;
         let k = losses.steps.max(1) as f64;
@@ -359,7 +360,7 @@ impl<A: Agent> Learner<A> {
             value_loss: losses.value / k,
             aimer_loss: losses.aimer / k,
             actor_loss: losses.actor / k,
-            wall_s: self.progress.wall_s + self.started.elapsed().as_secs_f64(),
+            wall_s,
         };
         self.progress.records.push(record);
         record

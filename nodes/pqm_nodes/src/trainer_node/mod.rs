@@ -222,14 +222,14 @@ fn report(health: &Health, t: &Trainer) {
 }
 
 /// "fetch-push, fetch-pick-and-place task `lift`": what a trainer's lanes take.
-fn lanes_text(envs: &[String], names: &[String]) -> String {
-    envs.iter()
-        .zip(names)
-        .map(|(e, t)| {
-            if t.is_empty() {
-                e.clone()
+fn lanes_text(lanes: &[Lane]) -> String {
+    lanes
+        .iter()
+        .map(|l| {
+            if l.task.is_empty() {
+                l.env.clone()
             } else {
-                format!("{e} task `{t}`")
+                format!("{} task `{}`", l.env, l.task)
             }
         })
         .collect::<Vec<_>>()
@@ -470,8 +470,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let trans_sub = node.subscription::<TransitionBatch>(&topics::TRANSITIONS)?;
     let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
     let health = node.health.clone();
-    let mut online = Online::new(&tp, &t, shape);
-    tracing::info!(target: "pqm", envs = ?online.envs, tasks = ?online.names, frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
+    let mut online = Online::new(&tp, shape);
+    tracing::info!(target: "pqm", lanes = %lanes_text(&t.lanes), frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
     while node.running() {
         // Take everything that arrived, then train a slice, then repeat.
         let wait = if t.stream.owes() {

@@ -5,7 +5,7 @@
 //! then its target update, as offline), weights published and checkpoints
 //! written on their periods.
 
-use super::{hold_weights, lanes_text, publish_weights, Trainer, TrainerParams};
+use super::{hold_weights, lanes_text, publish_weights, Lane, Trainer, TrainerParams};
 use crate::counters::Counter;
 use crate::model::weights_bytes;
 use crate::node::RosNode;
@@ -15,13 +15,10 @@ use pqm_core::replay::{Episode, ReplayShape};
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use std::time::{Duration, Instant};
 
-/// The online loop's checks and periods: which lanes batches may name,
-/// weights publication and checkpoints.
+/// The online loop's checks and periods: the episodes' shape, weights
+/// publication and checkpoints.
 pub(super) struct Online {
     pub(super) shape: ReplayShape,
-    /// Each replay lane's environment and task name (what batches name).
-    pub(super) envs: Vec<String>,
-    pub(super) names: Vec<String>,
     pub(super) publish_every: Duration,
     pub(super) checkpoint_every: Duration,
     /// The optimisation step count of the last weights published.
@@ -31,11 +28,9 @@ pub(super) struct Online {
 }
 
 impl Online {
-    pub(super) fn new(tp: &TrainerParams, t: &Trainer, shape: ReplayShape) -> Self {
+    pub(super) fn new(tp: &TrainerParams, shape: ReplayShape) -> Self {
         Self {
             shape,
-            envs: t.lanes.iter().map(|r| r.env.clone()).collect(),
-            names: t.lanes.iter().map(|r| r.task.clone()).collect(),
             publish_every: Duration::from_secs_f64(tp.publish_period_s),
             checkpoint_every: Duration::from_secs_f64(tp.checkpoint_period_s),
             published_at: u64::MAX,
@@ -44,18 +39,19 @@ impl Online {
         }
     }
 
-    /// The replay lane a batch is for, checked.
-    pub(super) fn lane_of(&self, b: &TransitionBatch) -> Result<usize, BadBatch> {
-        let k = (0..self.envs.len())
-            .position(|k| self.envs[k] == b.env && self.names[k] == b.task)
+    /// The replay lane of `lanes` a batch is for, checked.
+    pub(super) fn lane_of(&self, lanes: &[Lane], b: &TransitionBatch) -> Result<usize, BadBatch> {
+        let k = lanes
+            .iter()
+            .position(|l| l.env == b.env && l.task == b.task)
             .ok_or_else(|| BadBatch::NoLane {
                 seq: b.seq,
                 sim: b.sim_id.clone(),
                 env: b.env.clone(),
                 task: b.task.clone(),
-                trains: lanes_text(&self.envs, &self.names),
+                trains: lanes_text(lanes),
             })?;
-        check_batch(b, &self.envs[k], self.shape)?;
+        check_batch(b, &lanes[k].env, self.shape)?;
         Ok(k)
     }
 
@@ -69,7 +65,7 @@ impl Online {
         weights_pub: &ros2_client::Publisher<WeightsChunk>,
         node: &RosNode,
     ) -> Result<()> {
-        match self.lane_of(&b) {
+        match self.lane_of(&t.lanes, &b) {
             Err(e) => node.health.warn(
                 Counter::TransitionsRejected,
                 format_args!("transitions dropped: {e}"),
