@@ -991,11 +991,14 @@ fn a_cyclone_dds_peer_decodes_the_camera_images() {
     );
     sim.stop();
     let infos = summary["infos"].as_array().unwrap();
-    let last_info = infos
+    let info_stamps: Vec<u64> = infos
         .iter()
         .filter_map(|i| i["stamp_ns"].as_u64())
-        .max()
-        .unwrap();
+        .collect();
+    let (first_info, last_info) = (
+        *info_stamps.iter().min().unwrap(),
+        *info_stamps.iter().max().unwrap(),
+    );
     for image in summary["images"].as_array().unwrap() {
         assert_eq!(image["encoding"], "rgb8");
         assert_eq!(
@@ -1007,11 +1010,12 @@ fn a_cyclone_dds_peer_decodes_the_camera_images() {
         assert_eq!(image["frame_id"], "camera");
         assert!(image["distinct_values"].as_u64().unwrap() > 5, "{image}");
         // Each image's camera_info follows it; the last image taken may be
-        // ahead of its info.
+        // ahead of its info, and one sent before the info writer matched
+        // the peer (each topic matches on its own) has none.
+        let stamp = image["stamp_ns"].as_u64().unwrap();
         assert!(
-            image["stamp_ns"].as_u64().unwrap() > last_info
-                || infos.iter().any(|i| i["stamp_ns"] == image["stamp_ns"]),
-            "no camera_info with the stamp of {image}"
+            stamp > last_info || stamp < first_info || info_stamps.contains(&stamp),
+            "no camera_info with the stamp of {image}; infos stamped {info_stamps:?}"
         );
     }
     // The default view's fovy is 45 degrees: fy = 120 / tan(22.5 deg).

@@ -79,6 +79,13 @@ def main():
     goals = DataWriter(dp, Topic(dp, "rt/pqm/goal", peer.Goal), qos=latched)
     images = DataReader(dp, Topic(dp, "rt/camera/image_raw", Image), qos=reliable)
     infos = DataReader(dp, Topic(dp, "rt/camera/camera_info", CameraInfo), qos=reliable)
+    # Both readers matched before the goal, so the first frames the goal
+    # brings find both of them (each topic is matched on its own).
+    deadline = time.time() + timeout
+    while time.time() < deadline and not all(
+        r.get_subscription_matched_status().current_count > 0 for r in (images, infos)
+    ):
+        time.sleep(0.02)
     now = time.time()
     goals.write(peer.Goal(peer.Time(int(now), 0), "push", [1.3, 0.75, 0.42]))
     got_images, got_infos = [], []
