@@ -95,14 +95,21 @@ fn the_suite_learns_fetch_reach_online_from_scratch() {
             &stats_arg,
         ],
     );
-    // Bounded: at most 800 episodes (160 of them greedy tests) or 20 minutes.
+    // Until the simulator's count and the trainer's curve both show it
+    // learned (a curve row closes after its cycles train, so it lags the
+    // simulator's count by up to an epoch). Bounded: at most 800 episodes
+    // (160 of them greedy tests) or 20 minutes.
+    let curve_rose = || {
+        pqm_core::curve::read_csv(&ckpt.join("curve.csv"))
+            .is_ok_and(|c| c.iter().any(|r| r.success_rate >= 0.5))
+    };
     let started = Instant::now();
     let limit = Duration::from_secs(1200);
     let (mut tests, mut rate) = (0, 0.0);
     while started.elapsed() < limit {
         std::thread::sleep(Duration::from_secs(5));
         (tests, rate) = test_success(&stats, 10);
-        if tests >= 10 && rate >= 0.9 || tests >= 160 {
+        if tests >= 10 && rate >= 0.9 && curve_rose() || tests >= 160 {
             break;
         }
         assert!(
