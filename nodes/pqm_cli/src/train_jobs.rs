@@ -54,22 +54,23 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
         .clone()
         .expect("clap requires --out without --resume");
     let multi = args.seeds.is_some();
-    // The start: --config's configuration, else the preset.
-    let base = match &args.base {
+    // The start: --config's configuration, else the preset; then the
+    // flags given, the same for every seed.
+    let mut base = match &args.base {
         Some(RunConfig::Bitflip(c)) => c.clone(),
         _ => TrainConfig::bitflip(BITFLIP_BITS, "first", algo, 1, BITFLIP_EPOCHS),
     };
+    base.algo = algo;
+    base.env.name = args.env.clone();
+    base.env.bits = args.bits.unwrap_or(base.env.bits);
+    base.env.task = args.task.clone().unwrap_or(base.env.task);
+    base.epochs = args.epochs.unwrap_or(base.epochs);
+    base.epsilon = args.epsilon.unwrap_or(base.epsilon);
+    base.test_episodes = args.test_episodes.unwrap_or(base.test_episodes);
     let mut jobs = Vec::new();
     for seed in args.seed_list() {
         let mut config = base.clone();
         config.seed = seed;
-        config.algo = algo;
-        config.env.name = args.env.clone();
-        config.env.bits = args.bits.unwrap_or(config.env.bits);
-        config.env.task = args.task.clone().unwrap_or(config.env.task);
-        config.epochs = args.epochs.unwrap_or(config.epochs);
-        config.epsilon = args.epsilon.unwrap_or(config.epsilon);
-        config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
         config.transfer_from = args
             .transfer_from
             .as_deref()
@@ -87,15 +88,10 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
             args.checkpoint_every,
         ));
     }
-    let env = &base.env;
-    let (bits, task) = (
-        args.bits.unwrap_or(env.bits),
-        args.task.as_ref().unwrap_or(&env.task),
-    );
     let mean = multi.then(|| MeanPlot {
         root: out,
-        title: format!("bit-flip {bits} bits"),
-        label: format!("{} {task}", args.algo_name()),
+        title: format!("bit-flip {} bits", base.env.bits),
+        label: format!("{} {}", args.algo_name(), base.env.task),
     });
     Ok((jobs, mean))
 }
