@@ -25,6 +25,12 @@ struct Meta {
     config: ContinuousTrainConfig,
     episodes: u64,
     opt_steps: u64,
+    /// The curve's counts: environment steps of the training episodes
+    /// received and the run's wall time (absent before the curve).
+    #[serde(default)]
+    env_steps: u64,
+    #[serde(default)]
+    wall_s: f64,
     version: u64,
     seq: SeqBook,
     rng: ChaCha8Rng,
@@ -76,6 +82,8 @@ impl Trainer {
             config: self.config.clone(),
             episodes: self.episodes,
             opt_steps: progress.opt_steps,
+            env_steps: progress.env_steps,
+            wall_s: progress.wall_s,
             version: self.version,
             seq: self.seq.clone(),
             rng: progress.rng,
@@ -162,6 +170,8 @@ impl Trainer {
             .map_err(|e| CheckpointError::mismatch(path, e))?;
         let mut progress = self.learner.progress();
         progress.opt_steps = meta.opt_steps;
+        progress.env_steps = meta.env_steps;
+        progress.wall_s = meta.wall_s;
         progress.rng = meta.rng;
         self.learner.restore(progress);
         self.learner.restore_cycle_step(meta.cycle_step);

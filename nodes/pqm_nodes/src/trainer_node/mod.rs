@@ -47,7 +47,7 @@ use pqm_core::continuous::config::read_pqm_config;
 use pqm_core::continuous::{
     ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig,
 };
-use pqm_core::replay::{ReplayBuffer, ReplayShape};
+use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::run_folder::RunFolder;
 use pqm_core::train::stream::Stream;
 use pqm_core::train::{Learner, Plan, Progress, Schedule};
@@ -186,6 +186,21 @@ struct Trainer {
 }
 
 impl Trainer {
+    /// Takes a training episode of lane `k` (its simulator took `steps`
+    /// environment steps): stored in the lane's replay and, unless the
+    /// weights are held, observed towards the stream's cycle (held weights
+    /// stay as tested: normalisers and targets included).
+    fn take_episode(&mut self, k: usize, episode: &Episode, steps: u64) -> Result<()> {
+        self.episodes += 1;
+        self.learner.count_env_steps(steps);
+        if self.score.held().is_none() {
+            self.stream.receive(&mut self.learner, k, episode)?;
+        } else {
+            self.learner.store_only(k, episode);
+        }
+        Ok(())
+    }
+
     /// Closes an epoch: its record, scored on its test episodes, appended
     /// to `RUN/curve.csv`.
     fn close_epoch(&mut self, episode_len: usize) -> Result<()> {

@@ -88,14 +88,7 @@ impl Online {
                     actions: b.actions,
                     goal: b.goal,
                 };
-                t.episodes += 1;
-                t.learner.count_env_steps(self.shape.episode_len as u64);
-                // Held weights stay as tested: normalisers and targets included.
-                if t.score.held().is_none() {
-                    t.stream.receive(&mut t.learner, k, &ep)?;
-                } else {
-                    t.learner.store_only(k, &ep);
-                }
+                t.take_episode(k, &ep, self.shape.episode_len as u64)?;
             }
         }
         Ok(())

@@ -4,6 +4,7 @@ use super::checkpoint::{legacy_replay_key, saved_key};
 use super::*;
 use crate::params::Params;
 use pqm_core::checkpoint::TensorMap;
+use pqm_core::curve::EpochRecord;
 use pqm_core::run_folder::replay_key;
 
 #[test]
@@ -88,4 +89,60 @@ fn the_parameters_set_every_learner_option() {
         err.contains("pqm_config") && err.contains("lambda_one"),
         "{err}"
     );
+}
+
+/// A restarted trainer continues its curve where it stopped: its epochs,
+/// and in the next row the environment steps, optimisation steps and wall
+/// time counted on from the checkpoint's, not from zero.
+#[test]
+fn a_restart_continues_the_curve_and_its_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("trainer").display().to_string();
+    let (net, tp) = params(&[
+        ("checkpoint_dir", &run),
+        ("hidden", "[8]"),
+        ("aimer_hidden", "[8]"),
+        ("batch_size", "4"),
+        ("episodes_per_cycle", "1"),
+        ("opt_steps_per_episode", "2"),
+        ("cycles_per_epoch", "1"),
+    ]);
+    let (mut t, shape) = learner(&net, &tp).unwrap();
+    let steps = shape.episode_len as u64;
+    let episode = Episode {
+        states: vec![0.5; (shape.episode_len + 1) * shape.state_dim],
+        actions: vec![0.0; shape.episode_len * shape.action_dim],
+        goal: vec![1.3; shape.goal_dim],
+    };
+    let epoch = |t: &mut Trainer| {
+        t.take_episode(0, &episode, steps).unwrap();
+        t.stream.train(&mut t.learner, 10).unwrap();
+        assert!(t.stream.epoch_done(&t.learner));
+        t.close_epoch(shape.episode_len).unwrap();
+    };
+    epoch(&mut t);
+    epoch(&mut t);
+    t.save().unwrap();
+    let counts = |r: &[EpochRecord]| -> Vec<(usize, u64, u64)> {
+        r.iter()
+            .map(|e| (e.epoch, e.env_steps, e.opt_steps))
+            .collect()
+    };
+    assert_eq!(
+        counts(t.learner.records()),
+        [(1, steps, 2), (2, 2 * steps, 4)]
+    );
+
+    let (mut again, _) = learner(&net, &tp).unwrap();
+    assert!(again.resume().unwrap().is_some());
+    let before = again.learner.records().to_vec();
+    assert_eq!(counts(&before), counts(t.learner.records()));
+    epoch(&mut again);
+    let (last, next) = (before[1], again.learner.records()[2]);
+    assert_eq!(
+        (next.epoch, next.env_steps, next.opt_steps),
+        (3, last.env_steps + steps, last.opt_steps + 2),
+        "{before:?} then {next:?}"
+    );
+    assert!(next.wall_s >= last.wall_s, "{before:?} then {next:?}");
 }
