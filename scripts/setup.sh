@@ -72,6 +72,12 @@ if ! "$py" -c 'import cyclonedds' 2>/dev/null; then
     echo "setup: installing cyclonedds 11.0.1 (ROS 2 interop peer) into $venv"
     "$venv/bin/pip" install -q --disable-pip-version-check "cyclonedds==11.0.1"
 fi
+# yourdfpy (with trimesh): the independent URDF reader of the robot
+# description test.
+if ! "$py" -c 'import yourdfpy, trimesh' 2>/dev/null; then
+    echo "setup: installing yourdfpy 0.0.60 (URDF checker) into $venv"
+    "$venv/bin/pip" install -q --disable-pip-version-check "yourdfpy==0.0.60"
+fi
 assets=$("$py" -c 'import os, gymnasium_robotics; print(os.path.join(os.path.dirname(gymnasium_robotics.__file__), "envs", "assets"))')
 [ -f "$assets/fetch/push.xml" ] || { echo "setup: Fetch assets not found in $assets" >&2; exit 1; }
 ln -sfn "$(realpath "$assets")" "$deps/assets"

@@ -1,10 +1,13 @@
 //! MuJoCo's renderer on the Fetch scenes (EGL; Mesa's software rasteriser
 //! on a machine without a GPU, as `scripts/setup.sh` installs it): frames
-//! show the scene, the goal where the camera's projection puts it, the
+//! show the scene, the goal where the camera's projection puts it (and
+//! still visible under the aimer's translucent target), the
 //! object where the state puts it, and the aimer's target only when one is
 //! given; bad cameras and sizes are refused naming what is allowed.
 
-use pqm_envs::fetch::render::{CameraChoice, FetchRenderer, Frame, RenderError, TargetMarks};
+use pqm_envs::fetch::render::{
+    CameraChoice, FetchRenderer, Frame, RenderError, TargetMarks, GOAL_PIN_HEIGHT,
+};
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -64,22 +67,70 @@ fn a_frame_shows_the_scene_and_the_goal_where_the_camera_projects_it() {
         / frame.rgb.len() as f64;
     assert!(var > 200.0, "a blank frame (pixel variance {var})");
 
-    // The goal sphere (the model's target0 site) on the table's near
-    // half, clear of the arm, then out of view under the floor: what
-    // changed is the sphere.
+    // The goal (the model's target0 site, its disc and its pin) on the
+    // table's near half, clear of the arm, then out of view under the
+    // floor: what changed is the goal's marks, around the goal and up to
+    // the pin's head.
     let goal = [1.20, 0.95, 0.43];
     state.goal = goal.to_vec();
     let with_goal = r.render(&state, None).unwrap();
     let predicted = r.project(goal).expect("the goal is in front of the camera");
+    let head = r
+        .project([goal[0], goal[1], goal[2] + GOAL_PIN_HEIGHT])
+        .unwrap();
     state.goal = vec![1.30, 0.85, -2.0];
     let without = r.render(&state, None).unwrap();
-    let sphere = changed(&with_goal, &without);
+    let marks = changed(&with_goal, &without);
 
-    assert!(sphere.len() > 10, "the goal drew {} pixels", sphere.len());
-    let seen = centroid(&sphere);
+    assert!(marks.len() > 10, "the goal drew {} pixels", marks.len());
+    for (what, at) in [("goal", predicted), ("pin head", head)] {
+        assert!(
+            marks.iter().any(|p| near(*p, at, 2.0)),
+            "nothing drawn at the {what} {at:?}"
+        );
+    }
+    let far = marks
+        .iter()
+        .filter(|p| !near(**p, predicted, 30.0) && !near(**p, head, 30.0))
+        .count();
     assert!(
-        near(seen, predicted, 3.0),
-        "goal drawn at {seen:?}, the projection predicts {predicted:?}"
+        far * 20 < marks.len(),
+        "{far} of {} pixels far from the goal",
+        marks.len()
+    );
+}
+
+/// Whether the pixel at `at` is red: red well above green and blue.
+fn red_at(frame: &Frame, at: (f64, f64)) -> bool {
+    let i = 3 * (at.1 as usize * W as usize + at.0 as usize);
+    let [r, g, b] = [frame.rgb[i], frame.rgb[i + 1], frame.rgb[i + 2]].map(i32::from);
+    r > 120 && r > 2 * g && r > 2 * b
+}
+
+#[test]
+fn the_goal_stays_visible_when_the_target_covers_it() {
+    let mut r = renderer(FetchTask::PickAndPlace);
+    let assets = find_assets(None).unwrap();
+    let mut env = FetchEnv::new(FetchTask::PickAndPlace, &assets).unwrap();
+    let obs = env.reset_f64(&mut ChaCha8Rng::seed_from_u64(2)).observation;
+    let mut state = env.state();
+    // A push-like target: the object copy exactly on the goal, on the table.
+    let goal = [1.25, 0.70, 0.425];
+    state.goal = goal.to_vec();
+    let mut target: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+    target[3..6].copy_from_slice(&goal.map(|v| v as f32));
+    let marks = TargetMarks::from_observation(FetchTask::PickAndPlace, &target).unwrap();
+    let covered = r.render(&state, Some(&marks)).unwrap();
+    let head = r
+        .project([goal[0], goal[1], goal[2] + GOAL_PIN_HEIGHT])
+        .unwrap();
+    let around = (-2..=2)
+        .flat_map(|dx| (-2..=2).map(move |dy| (head.0 + f64::from(dx), head.1 + f64::from(dy))))
+        .filter(|p| red_at(&covered, *p))
+        .count();
+    assert!(
+        around >= 5,
+        "the pin's head at {head:?} shows {around} red pixels of 25"
     );
 }
 

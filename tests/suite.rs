@@ -411,7 +411,9 @@ fn a_cyclone_dds_peer_sends_a_goal_and_the_arm_reaches_it() {
 /// Cyclone DDS as the peer (tests/python/ros2_conformance.py) and
 /// `RMW_IMPLEMENTATION=rmw_cyclonedds_cpp` for the nodes: the idle robot
 /// publishes state, `/joint_states` (URDF names), `/tf` and `/clock` before
-/// any goal, `/tf_static` its fixed frames; one type per topic, a type hash
+/// any goal, `/tf_static` its fixed frames; `/robot_description` read as a
+/// late joiner parses (yourdfpy) and its kinematics from `/joint_states`
+/// is `/tf`'s link frames of the same stamp; one type per topic, a type hash
 /// in every endpoint's USER_DATA, every endpoint in some node's
 /// `ros_discovery_info`; the parameter services answer list, get, set and
 /// describe in Cyclone's request layout; across two goals `/clock` and the

@@ -25,6 +25,7 @@ fn add_rust_types(registry: &mut type_hash::Registry) {
     registry.add::<builtin_interfaces::Duration>();
     registry.add::<std_msgs::Header>();
     registry.add::<std_msgs::ColorRGBA>();
+    registry.add::<std_msgs::String>();
     registry.add::<rosgraph_msgs::Clock>();
     registry.add::<geometry_msgs::Vector3>();
     registry.add::<geometry_msgs::Point>();
@@ -138,13 +139,13 @@ macro_rules! message {
         impl $crate::Message for $name {
             const PACKAGE: &'static str = $package;
             const NAME: &'static str = stringify!($name);
-            fn fields() -> Vec<(&'static str, String)> {
+            fn fields() -> Vec<(&'static str, ::std::string::String)> {
                 vec![$((stringify!($field), <$ty as $crate::RosType>::ros_type())),*]
             }
         }
 
         impl $crate::RosType for $name {
-            fn ros_type() -> String {
+            fn ros_type() -> ::std::string::String {
                 format!("{}/{}", $package, stringify!($name))
             }
         }
@@ -188,11 +189,16 @@ pub mod builtin_interfaces {
 }
 
 pub mod std_msgs {
-    //! `std_msgs/Header`.
+    //! `std_msgs/Header`, `ColorRGBA` and `String` (`/robot_description`).
+    //! Inside this module `String` is the message; Rust's is spelled out.
     use crate::builtin_interfaces::Time;
     crate::message!(
         /// Stamp and frame of a message.
-        "std_msgs" / Header { stamp: Time, frame_id: String }
+        "std_msgs" / Header { stamp: Time, frame_id: std::string::String }
+    );
+    crate::message!(
+        /// A text (the robot's URDF on `/robot_description`).
+        "std_msgs" / String { data: std::string::String }
     );
     crate::message!(
         /// A colour, each channel in [0, 1].

@@ -427,8 +427,7 @@ mod tests {
 
     #[test]
     fn hashes_equal_those_ros2_jazzy_generates() {
-        let mut r = registry().clone();
-        r.add_msg("std_msgs/msg/String", "string data");
+        let r = registry();
         let wrong: Vec<String> = JAZZY
             .iter()
             .filter_map(|(name, want)| match r.hash(name) {

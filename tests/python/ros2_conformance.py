@@ -4,7 +4,11 @@ Eclipse Cyclone DDS (the DDS under rmw_cyclonedds) as the peer. The suite
 RMW_IMPLEMENTATION=rmw_cyclonedds_cpp. Checked:
 
 - the idle robot publishes state (episode 0), /joint_states, /tf and /clock
-  before any goal; /tf_static holds base_link and table;
+  before any goal; /tf_static holds base_link and table in world;
+- /robot_description (a late joiner gets it) parses as URDF with yourdfpy,
+  its joints are /joint_states' names, each of its joints is on /tf
+  (moving) or /tf_static (fixed), and its forward kinematics from
+  /joint_states gives /tf's link frames of the same stamp (robot_tf.py);
 - one type per topic; every endpoint's USER_DATA is `typehash=RIHS01_<hex>;`
   (and /clock's is Jazzy's rosgraph_msgs/Clock hash); every endpoint of the
   suite is listed in some node's ros_discovery_info entry;
@@ -56,6 +60,7 @@ from cyclonedds.idl.types import (  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
+import robot_tf  # noqa: E402
 
 JAZZY_CLOCK_HASH = "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564"
 
@@ -169,6 +174,11 @@ class Marker(IdlStruct, typename="visualization_msgs::msg::dds_::Marker_"):
 @dataclass
 class MarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArray_"):
     markers: sequence[Marker]
+
+
+@dataclass
+class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str
 
 
 @dataclass
@@ -481,6 +491,9 @@ def main():
     tf = peer.reader("rt/tf", TFMessage)
     tf_static = peer.reader("rt/tf_static", TFMessage, Qos(
         Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1)))
+    latched_one = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal,
+                      Policy.History.KeepLast(1))
+    description = peer.reader("rt/robot_description", String, latched_one)
     markers = peer.reader("rt/pqm/markers", MarkerArray)
     diagnostics = peer.reader("rt/diagnostics", DiagnosticArray)
     rosout = peer.reader("rt/rosout", Log, Qos(
@@ -491,7 +504,7 @@ def main():
         Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.TransientLocal, Policy.History.KeepLast(1)))
 
     log = {"states": [], "targets": [], "clocks": [], "joints": 0, "tf": [], "markers": set(), "static": [],
-           "other_stamps": []}
+           "other_stamps": [], "static_msg": [], "tf_by_stamp": {}, "joints_by_stamp": {}, "urdf": ""}
 
     def drain():
         log["states"] += states.take(N=512)
@@ -500,10 +513,16 @@ def main():
         for j in joints.take(N=512):
             log["joints"] += 1
             log["joint_names"] = list(j.name)
+            log["joints_by_stamp"][stamp_ns(j.header.stamp)] = dict(zip(j.name, j.position))
         for m in tf.take(N=512):
             log["tf"] += [(t.header.frame_id, t.child_frame_id) for t in m.transforms]
+            if m.transforms:
+                log["tf_by_stamp"][stamp_ns(m.transforms[0].header.stamp)] = list(m.transforms)
         for m in tf_static.take(N=4):
             log["static"] = [(t.header.frame_id, t.child_frame_id) for t in m.transforms]
+            log["static_msg"] = list(m.transforms)
+        for m in description.take(N=4):
+            log["urdf"] = m.data
         for m in markers.take(N=64):
             log["markers"].update(mk.ns for mk in m.markers)
             log["other_stamps"] += [("markers", stamp_ns(mk.header.stamp)) for mk in m.markers]
@@ -527,7 +546,7 @@ def main():
         failed.append("states of an episode before any goal")
     if ("world", "gripper") not in log["tf"]:
         failed.append(f"/tf: no world -> gripper in {sorted(set(log['tf']))[:6]}")
-    if sorted(log["static"]) != [("world", "base_link"), ("world", "table")]:
+    if sorted(p for p in log["static"] if p[0] == "world") != [("world", "base_link"), ("world", "table")]:
         failed.append(f"/tf_static: {log['static']}")
     names = log.get("joint_names", [])
     if "shoulder_pan_joint" not in names or any(":" in n or n.startswith("slide") for n in names):
@@ -594,6 +613,7 @@ def main():
                             "sources": sorted({w for w, _ in log["other_stamps"]})}
     if wall or not any(t > 1_000_000_000 for _, t in log["other_stamps"]):
         failed.append(f"stamps not in simulation time: {seen['other_stamps']}")
+    robot_tf.check(log["urdf"], log["static_msg"], log["tf_by_stamp"], log["joints_by_stamp"], failed, seen)
     seen["marker_namespaces"] = sorted(log["markers"])
     for ns in ("goal", "target/reach"):
         if ns not in log["markers"]:

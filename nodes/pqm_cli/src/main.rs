@@ -16,6 +16,7 @@ mod study;
 mod train;
 mod train_args;
 mod train_jobs;
+mod urdf;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
@@ -67,6 +68,9 @@ enum Command {
     Goal(ros::GoalArgs),
     /// Print a suite topic's messages as JSON lines (like `ros2 topic echo`).
     Echo(ros::EchoArgs),
+    /// Print the Fetch robot's URDF, generated from the MuJoCo model the
+    /// simulation loads (what fetch_sim publishes on /robot_description).
+    Urdf(urdf::UrdfArgs),
 }
 
 fn main() {
@@ -107,6 +111,7 @@ fn main() {
         Command::Render(args) => render::run(args),
         Command::Goal(args) => ros::goal(args),
         Command::Echo(args) => ros::echo(args),
+        Command::Urdf(args) => urdf::run(args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

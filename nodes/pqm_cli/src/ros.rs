@@ -45,7 +45,8 @@ pub struct GoalArgs {
 pub struct EchoArgs {
     /// Topic: pqm/goal, pqm/state, pqm/target, pqm/action, pqm/transitions,
     /// pqm/weights, /clock, joint_states, camera/image_raw,
-    /// camera/camera_info, /diagnostics, /tf, /tf_static, pqm/markers.
+    /// camera/camera_info, /diagnostics, /tf, /tf_static,
+    /// /robot_description, pqm/markers.
     /// Images print without their pixels
     /// (`data_bytes` instead), as `ros2 topic echo --no-arr` does.
     pub topic: String,
@@ -370,7 +371,7 @@ pub fn echo(args: EchoArgs) -> Result<()> {
         args.enclave.as_deref(),
     )?;
     use pqm_msgs::{
-        diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs, tf2_msgs, visualization_msgs,
+        diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
     };
     match topic.type_name {
         "pqm_msgs/Goal" => echo_as::<msg::Goal>(&mut node, topic, &args),
@@ -387,6 +388,7 @@ pub fn echo(args: EchoArgs) -> Result<()> {
             echo_as::<diagnostic_msgs::DiagnosticArray>(&mut node, topic, &args)
         }
         "tf2_msgs/TFMessage" => echo_as::<tf2_msgs::TFMessage>(&mut node, topic, &args),
+        "std_msgs/String" => echo_as::<std_msgs::String>(&mut node, topic, &args),
         "visualization_msgs/MarkerArray" => {
             echo_as::<visualization_msgs::MarkerArray>(&mut node, topic, &args)
         }

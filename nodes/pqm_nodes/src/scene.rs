@@ -1,7 +1,9 @@
-//! The simulated scene as ROS 2 tools draw it: `/tf` (the gripper and the
-//! object in `world`, every step), `/tf_static` (the robot's base and the
-//! table), and markers on `pqm/markers` for rviz2 (the goal and the object
-//! from fetch_sim; an aimer's target from aimer_node, see
+//! The simulated scene as ROS 2 tools draw it: the robot's URDF on
+//! `/robot_description`; `/tf` (every link on a moving joint in its
+//! parent, the gripper and the object in `world`, every step);
+//! `/tf_static` (the robot's base and the table in `world`, every link on
+//! a fixed joint); and markers on `pqm/markers` for rviz2 (the goal and
+//! the object from fetch_sim; an aimer's target from aimer_node, see
 //! [`target_markers`]). Also the simulator's running clock, which `/clock`
 //! and every stamp of a `use_sim_time` suite carry.
 
@@ -9,10 +11,11 @@ use crate::node::RosNode;
 use crate::topics;
 use anyhow::Result;
 use pqm_envs::fetch::frames::{gripper_and_object, Frame, WORLD};
+use pqm_envs::fetch::urdf::MeshUris;
 use pqm_envs::fetch::FetchEnv;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::geometry_msgs::{Point, Pose, Quaternion, Transform, TransformStamped, Vector3};
-use pqm_msgs::std_msgs::{ColorRGBA, Header};
+use pqm_msgs::std_msgs::{self, ColorRGBA, Header};
 use pqm_msgs::tf2_msgs::TFMessage;
 use pqm_msgs::visualization_msgs::{shape, Marker, MarkerArray};
 use ros2_client::Publisher;
@@ -46,8 +49,8 @@ fn transform(f: &Frame, stamp: &Time) -> TransformStamped {
     let [x, y, z] = f.translation;
     let [qx, qy, qz, qw] = f.rotation;
     TransformStamped {
-        header: Header::new(stamp.clone(), f.parent),
-        child_frame_id: f.child.to_string(),
+        header: Header::new(stamp.clone(), &f.parent),
+        child_frame_id: f.child.clone(),
         transform: Transform {
             translation: Vector3 { x, y, z },
             rotation: Quaternion {
@@ -143,17 +146,24 @@ impl MarkerPace {
 
 /// fetch_sim's scene publishers.
 pub struct Scene {
-    /// Kept for late joiners of `/tf_static` (transient-local).
+    /// Kept for late joiners of `/tf_static` and `/robot_description`
+    /// (transient-local).
     _fixed: Publisher<TFMessage>,
+    _description: Publisher<std_msgs::String>,
     tf: Publisher<TFMessage>,
     markers: Publisher<MarkerArray>,
     pace: MarkerPace,
 }
 
 impl Scene {
-    /// Creates the writers and publishes the fixed frames on `/tf_static`
+    /// Creates the writers and publishes the robot's URDF on
+    /// `/robot_description` and the fixed frames on `/tf_static`
     /// (transient-local: late joiners get them too).
     pub fn start(node: &mut RosNode, env: &FetchEnv, stamp: &Time) -> Result<Self> {
+        let description = node.publisher::<std_msgs::String>(&topics::ROBOT_DESCRIPTION)?;
+        let _ = description.publish(std_msgs::String {
+            data: env.urdf(&MeshUris::LocalFiles),
+        });
         let fixed = node.publisher::<TFMessage>(&topics::TF_STATIC)?;
         let _ = fixed.publish(TFMessage {
             transforms: env
@@ -164,6 +174,7 @@ impl Scene {
         });
         Ok(Self {
             _fixed: fixed,
+            _description: description,
             tf: node.publisher::<TFMessage>(&topics::TF)?,
             markers: node.publisher::<MarkerArray>(&topics::MARKERS)?,
             pace: MarkerPace::default(),

@@ -124,7 +124,7 @@ pub const TF: TopicSpec = TopicSpec {
     type_name: "tf2_msgs/TFMessage",
     writer: reliable(100),
     reader: reliable(100),
-    about: "fetch_sim -> tf2, rviz2: the gripper and the object in `world`, every step",
+    about: "fetch_sim -> tf2, rviz2: every link on a moving joint in its parent link, the gripper and the object in `world`, every step",
 };
 pub const TF_STATIC: TopicSpec = TopicSpec {
     name: "/tf_static",
@@ -133,7 +133,15 @@ pub const TF_STATIC: TopicSpec = TopicSpec {
     writer: latched(1),
     reader: latched(1),
     about:
-        "fetch_sim -> tf2, rviz2: the fixed frames (the robot's base_link, the table) in `world`",
+        "fetch_sim -> tf2, rviz2: the robot's base_link and the table in `world`, every link on a fixed joint in its parent link",
+};
+pub const ROBOT_DESCRIPTION: TopicSpec = TopicSpec {
+    name: "/robot_description",
+    type_name: "std_msgs/String",
+    // As robot_state_publisher: late joiners (rviz2, MoveIt) get the model.
+    writer: latched(1),
+    reader: latched(1),
+    about: "fetch_sim -> rviz2, MoveIt, robot_state_publisher's users: the robot's URDF, generated from the simulated MuJoCo model",
 };
 pub const MARKERS: TopicSpec = TopicSpec {
     name: "pqm/markers",
@@ -144,7 +152,7 @@ pub const MARKERS: TopicSpec = TopicSpec {
 };
 
 /// Every topic of the suite.
-pub const ALL: [&TopicSpec; 14] = [
+pub const ALL: [&TopicSpec; 15] = [
     &GOAL,
     &STATE,
     &TARGET,
@@ -158,6 +166,7 @@ pub const ALL: [&TopicSpec; 14] = [
     &DIAGNOSTICS,
     &TF,
     &TF_STATIC,
+    &ROBOT_DESCRIPTION,
     &MARKERS,
 ];
 

@@ -1,17 +1,28 @@
 //! Where the Fetch scene's parts are, as tf2 frames: what a simulator node
-//! publishes on `/tf` (the gripper and the object, moving) and `/tf_static`
-//! (the robot's base and the table, fixed), and where an observation puts
-//! the gripper and the object (for markers of a target state).
+//! publishes on `/tf` (every link on a moving joint in its parent, and the
+//! gripper and the object in `world`) and `/tf_static` (the robot's base
+//! and the table in `world`, every link on a fixed joint in its parent),
+//! and where an observation puts the gripper and the object (for markers
+//! of a target state).
+//!
+//! The links' frames come from the robot description ([`super::robot`])
+//! at the simulation's joint positions, so they agree with the URDF and
+//! `/joint_states` exactly. The `gripper` and `object` frames are the
+//! observation's sites, which gymnasium-robotics reads one physics
+//! sub-step (2 ms) behind the joint positions.
 
+use super::pose::Pose;
+use super::robot::{LinkFrame, Robot};
 use super::sim::Obj;
+use super::urdf::MeshUris;
 use super::FetchEnv;
 
 /// A frame placed in its parent: `translation` in metres, `rotation` a
 /// unit quaternion `[x, y, z, w]` (tf2's order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
-    pub parent: &'static str,
-    pub child: &'static str,
+    pub parent: String,
+    pub child: String,
     pub translation: [f64; 3],
     pub rotation: [f64; 4],
 }
@@ -20,32 +31,88 @@ pub struct Frame {
 pub const WORLD: &str = "world";
 
 impl FetchEnv {
-    /// The moving frames in `world`: `gripper` (the grip site, as the
-    /// observation's gripper position, oriented as the gripper link) and,
-    /// in the object tasks, `object`.
+    /// The moving frames: `gripper` (the grip site, as the observation's
+    /// gripper position, oriented as the gripper link) and, in the object
+    /// tasks, `object`, in `world`; then each link on a moving joint in
+    /// its parent link.
     pub fn moving_frames(&self) -> Vec<Frame> {
         let mut frames = vec![self.frame("gripper", self.grip_site, "robot0:gripper_link")];
         if let Some(site) = self.object_site {
             frames.push(self.frame("object", site, "object0"));
         }
+        let (moving, _) = self.robot.link_frames(self.sim.qpos());
+        frames.extend(moving.into_iter().map(Frame::from));
         frames
     }
 
-    /// The fixed frames in `world`: `base_link` (the Fetch robot's base,
-    /// where a robot description's links hang from) and `table`.
+    /// The fixed frames: `base_link` (the Fetch robot's base, the root of
+    /// the robot description) and `table` in `world`; then each link on a
+    /// fixed joint in its parent link.
     pub fn fixed_frames(&self) -> Vec<Frame> {
-        [("base_link", "robot0:base_link"), ("table", "table0")]
+        let mut frames: Vec<Frame> = [("base_link", "robot0:base_link"), ("table", "table0")]
             .into_iter()
             .filter_map(|(child, body)| {
                 let b = self.sim.id(Obj::Body, body).ok()?;
                 Some(Frame {
-                    parent: WORLD,
-                    child,
+                    parent: WORLD.into(),
+                    child: child.into(),
                     translation: self.body_xpos(b),
                     rotation: self.body_xquat(b),
                 })
             })
+            .collect();
+        let (_, fixed) = self.robot.link_frames(self.sim.qpos());
+        frames.extend(fixed.into_iter().map(Frame::from));
+        frames
+    }
+
+    /// The robot description read from the model.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// The robot's URDF, meshes named as `uris` says.
+    pub fn urdf(&self, uris: &MeshUris) -> String {
+        self.robot.urdf(uris)
+    }
+
+    /// Every link's pose in `world` as MuJoCo's kinematics last computed
+    /// it (its body's `xpos`, `xquat`): what the description must
+    /// reproduce.
+    pub fn link_world_poses(&self) -> Vec<(String, Pose)> {
+        self.robot
+            .links
+            .iter()
+            .map(|l| {
+                let [x, y, z, w] = self.body_xquat(l.body);
+                (
+                    l.name.clone(),
+                    Pose::new(self.body_xpos(l.body), [w, x, y, z]),
+                )
+            })
             .collect()
+    }
+
+    /// For each mesh visual, its link and the bounding box, in the link's
+    /// frame, of the vertices MuJoCo simulates (the compiled mesh at the
+    /// geom's pose): where the URDF's mesh must lie.
+    pub fn mesh_bounds(&self) -> Vec<(String, [f64; 3], [f64; 3])> {
+        let mut out = Vec::new();
+        for link in &self.robot.links {
+            for g in &link.geometry {
+                let Some(mesh) = g.mesh_id else { continue };
+                let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+                for v in self.sim.mesh_vertices(mesh) {
+                    let p = g.geom_pose.apply(v.map(f64::from));
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(p[k]);
+                        hi[k] = hi[k].max(p[k]);
+                    }
+                }
+                out.push((link.name.clone(), lo, hi));
+            }
+        }
+        out
     }
 
     /// `child` at site `site`, oriented as body `body` (identity if the
@@ -56,8 +123,8 @@ impl FetchEnv {
             .id(Obj::Body, body)
             .map_or([0.0, 0.0, 0.0, 1.0], |b| self.body_xquat(b));
         Frame {
-            parent: WORLD,
-            child,
+            parent: WORLD.into(),
+            child: child.into(),
             translation: self.site_xpos(site),
             rotation,
         }
@@ -72,6 +139,17 @@ impl FetchEnv {
     fn body_xquat(&self, body: usize) -> [f64; 4] {
         let q = &self.sim.xquat()[4 * body..4 * body + 4];
         [q[1], q[2], q[3], q[0]]
+    }
+}
+
+impl From<LinkFrame<'_>> for Frame {
+    fn from(f: LinkFrame<'_>) -> Self {
+        Frame {
+            parent: f.parent.to_string(),
+            child: f.child.to_string(),
+            translation: f.pose.translation,
+            rotation: f.pose.xyzw(),
+        }
     }
 }
 
@@ -108,9 +186,13 @@ mod tests {
         let obs = e.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
         let moving = e.moving_frames();
         assert_eq!(
-            moving.iter().map(|f| f.child).collect::<Vec<_>>(),
+            moving[..2]
+                .iter()
+                .map(|f| f.child.as_str())
+                .collect::<Vec<_>>(),
             ["gripper", "object"]
         );
+        assert!(moving[2..].iter().all(|f| f.parent != WORLD), "{moving:?}");
         for (f, at) in moving.iter().zip([0, 3]) {
             assert_eq!(f.parent, WORLD);
             for k in 0..3 {
@@ -125,12 +207,18 @@ mod tests {
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         let (g, o) = gripper_and_object(&obs32).unwrap();
         assert_eq!((g[0], o.unwrap()[0]), (obs32[0], obs32[3]));
-        let fixed: Vec<&str> = e.fixed_frames().iter().map(|f| f.child).collect();
-        assert_eq!(fixed, ["base_link", "table"]);
+        let fixed = e.fixed_frames();
+        let in_world: Vec<&str> = fixed
+            .iter()
+            .filter(|f| f.parent == WORLD)
+            .map(|f| f.child.as_str())
+            .collect();
+        assert_eq!(in_world, ["base_link", "table"]);
         // Reach has no object, and its observation (10 values) none either.
         let mut r = env(FetchTask::Reach);
         let obs = r.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
-        assert_eq!(r.moving_frames().len(), 1);
+        let in_world = r.moving_frames().into_iter().filter(|f| f.parent == WORLD);
+        assert_eq!(in_world.count(), 1);
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         assert_eq!(gripper_and_object(&obs32).unwrap().1, None);
         assert_eq!(gripper_and_object(&[1.0, 2.0]), None);

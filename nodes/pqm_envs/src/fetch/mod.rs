@@ -14,16 +14,20 @@
 //! then the observation.
 
 mod dynamics;
-#[cfg(feature = "render")]
 pub mod frames;
+pub mod pose;
+#[cfg(feature = "render")]
 pub mod render;
+pub mod robot;
 mod sim;
 mod task;
+pub mod urdf;
 
 pub use crate::goal_space::{Coordinate, GoalHeight, GoalRegion, GoalSpace};
 use crate::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use robot::Robot;
 use serde::{Deserialize, Serialize};
 use sim::{Obj, Sim, EQ_WELD, JNT_BALL, JNT_FREE};
 use std::path::{Path, PathBuf};
@@ -110,6 +114,8 @@ pub struct FetchEnv {
     callback_physics: std::time::Duration,
     reward_type: RewardType,
     grasped_start_share: f64,
+    /// The robot description read from the model (URDF, link frames).
+    robot: Robot,
 }
 
 /// The robot's joints' qpos and qvel addresses (each 1-dof).
@@ -191,7 +197,9 @@ impl FetchEnv {
         let task = model;
         let p = task.params();
         space.validate(p.has_object)?;
-        let sim = Sim::load(&assets.join("fetch").join(p.xml))?;
+        let xml = assets.join("fetch").join(p.xml);
+        let sim = Sim::load(&xml)?;
+        let robot = Robot::from_model(&sim, &xml)?;
         let grip_site = sim.id(Obj::Site, "robot0:grip")?;
         let (object_site, object_qpos) = if p.has_object {
             let j = sim.id(Obj::Joint, "object0:joint")?;
@@ -237,6 +245,7 @@ impl FetchEnv {
             callback_physics: std::time::Duration::ZERO,
             reward_type: RewardType::Sparse,
             grasped_start_share: 0.0,
+            robot,
         };
         env.env_setup()?;
         Ok(env)

@@ -7,7 +7,9 @@
 //! can live on another thread than the simulation (the camera of
 //! `fetch_sim`) and never touches the environment's physics. Besides the
 //! scene it draws the goal (the model's `target0` site, moved to the goal
-//! as gymnasium-robotics' render callback does) and, when given, the
+//! as gymnasium-robotics' render callback does, with a red pin above it and
+//! a disc of the success distance around it, which stay visible when the
+//! target covers the site) and, when given, the
 //! aimer's target state s' = h(s, g): a translucent copy of the object
 //! where s' puts it and a translucent ball where s' puts the gripper — extra
 //! geoms in MuJoCo's scene, not paint on the image.
@@ -35,6 +37,20 @@ pub const DEFAULT_LOOKAT: [f64; 3] = [1.2, 0.75, 0.6];
 pub const DEFAULT_DISTANCE: f64 = 1.45;
 pub const DEFAULT_AZIMUTH: f64 = 150.0;
 pub const DEFAULT_ELEVATION: f64 = -35.0;
+
+/// The goal's marks, drawn besides the model's goal site so that the goal
+/// stays visible where the aimer's translucent target covers it (a push
+/// target sits on its goal): an opaque red pin standing
+/// [`GOAL_PIN_HEIGHT`] above the goal with a ball on top, and a flat
+/// translucent red disc at the goal's height whose radius is the success
+/// distance.
+pub const GOAL_RGBA: [f32; 4] = [0.95, 0.05, 0.05, 1.0];
+pub const GOAL_DISC_RGBA: [f32; 4] = [0.95, 0.05, 0.05, 0.45];
+pub const GOAL_PIN_HEIGHT: f64 = 0.09;
+pub const GOAL_PIN_RADIUS: f64 = 0.003;
+pub const GOAL_PIN_HEAD_RADIUS: f64 = 0.012;
+/// Half the thickness of the goal's disc.
+const GOAL_DISC_HALF_HEIGHT: f64 = 0.001;
 
 /// Colour of the target object copy (translucent blue).
 pub const TARGET_OBJECT_RGBA: [f32; 4] = [0.15, 0.45, 1.0, 0.45];
@@ -243,7 +259,7 @@ impl FetchRenderer {
         let renderer = MjRenderer::builder()
             .width(width)
             .height(height)
-            .num_visual_user_geom(2)
+            .num_visual_user_geom(5)
             .camera(cam)
             .build(&model)
             .map_err(|e| match e {
@@ -337,7 +353,28 @@ impl FetchRenderer {
         target: Option<&TargetMarks>,
     ) -> Result<Frame, RenderError> {
         self.set_state(state)?;
-        let mut geoms = Vec::with_capacity(2);
+        let g = [state.goal[0], state.goal[1], state.goal[2]];
+        let above = |h: f64| [g[0], g[1], g[2] + h];
+        let mut geoms = vec![
+            (
+                MjtGeom::mjGEOM_CYLINDER,
+                [super::DISTANCE_THRESHOLD, GOAL_DISC_HALF_HEIGHT, 0.0],
+                g,
+                GOAL_DISC_RGBA,
+            ),
+            (
+                MjtGeom::mjGEOM_CAPSULE,
+                [GOAL_PIN_RADIUS, 0.5 * GOAL_PIN_HEIGHT, 0.0],
+                above(0.5 * GOAL_PIN_HEIGHT),
+                GOAL_RGBA,
+            ),
+            (
+                MjtGeom::mjGEOM_SPHERE,
+                [GOAL_PIN_HEAD_RADIUS; 3],
+                above(GOAL_PIN_HEIGHT),
+                GOAL_RGBA,
+            ),
+        ];
         if let Some(t) = target {
             if let (Some(at), Some(half)) = (t.object, self.object_half_size) {
                 geoms.push((MjtGeom::mjGEOM_BOX, half, at, TARGET_OBJECT_RGBA));
@@ -353,7 +390,7 @@ impl FetchRenderer {
         user.clear_geom();
         for (kind, size, at, rgba) in geoms {
             // SAFETY: plain geom types with finite sizes, positions and
-            // colours; the user scene holds the two geoms made for it.
+            // colours; the user scene holds the five geoms made for it.
             unsafe { user.try_create_geom(kind, Some(size), Some(at), None, Some(rgba)) }
                 .map_err(|e| RenderError::Draw(e.to_string()))?;
         }

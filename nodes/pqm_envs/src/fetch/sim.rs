@@ -25,6 +25,76 @@ pub const EQ_WELD: i32 = 1;
 /// Numbers per equality constraint's data (`mjNEQDATA`).
 pub const NEQDATA: usize = mj::mjNEQDATA as usize;
 
+/// A body of the model's kinematic tree, as compiled (MuJoCo's
+/// quaternions are `[w, x, y, z]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BodyInfo {
+    pub name: String,
+    /// Parent body id (the world body, 0, is its own parent).
+    pub parent: usize,
+    /// Pose in the parent's frame with every joint at its reference.
+    pub pos: [f64; 3],
+    pub quat: [f64; 4],
+    /// Its joints' ids.
+    pub joints: std::ops::Range<usize>,
+    /// Its geoms' ids.
+    pub geoms: std::ops::Range<usize>,
+    pub mass: f64,
+    /// Centre of mass and principal axes in the body frame, and the
+    /// diagonal inertia in those axes.
+    pub ipos: [f64; 3],
+    pub iquat: [f64; 4],
+    pub inertia: [f64; 3],
+}
+
+/// A joint, as compiled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointInfo {
+    pub name: String,
+    /// `mjtJoint`: free 0, ball 1, slide 2, hinge 3.
+    pub kind: i32,
+    pub qpos_adr: usize,
+    /// Axis and anchor in the body frame.
+    pub axis: [f64; 3],
+    pub anchor: [f64; 3],
+    /// `[lower, upper]`, meaningful when `limited`.
+    pub range: [f64; 2],
+    pub limited: bool,
+    /// The position at which the body sits at its compiled pose (`ref`).
+    pub qpos0: f64,
+}
+
+/// A geom, as compiled (a mesh geom's pose is that of the mesh's
+/// inertial frame, see [`MeshInfo`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeomInfo {
+    /// `mjtGeom`: plane 0, sphere 2, capsule 3, ellipsoid 4, cylinder 5,
+    /// box 6, mesh 7.
+    pub kind: i32,
+    pub size: [f64; 3],
+    pub pos: [f64; 3],
+    pub quat: [f64; 4],
+    pub rgba: [f32; 4],
+    /// The mesh id of a mesh geom.
+    pub mesh: Option<usize>,
+    /// Its material's colour, when it has a material.
+    pub material_rgba: Option<[f32; 4]>,
+    /// Whether it takes part in contacts (contype or conaffinity set).
+    pub collides: bool,
+}
+
+/// A mesh asset: MuJoCo moves a mesh's vertices to its inertial frame at
+/// compile time; `pos` and `quat` are that frame in the asset file's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshInfo {
+    pub name: String,
+    /// The asset file, as the model names it (relative to its `meshdir`).
+    pub file: Option<String>,
+    pub pos: [f64; 3],
+    pub quat: [f64; 4],
+    pub scale: [f64; 3],
+}
+
 /// One model and its data, owned.
 pub struct Sim {
     m: *mut mj::mjModel,
@@ -175,16 +245,128 @@ impl Sim {
     pub fn joint_names(&self) -> Vec<String> {
         let m = self.model();
         (0..m.njnt as usize)
+            .map(|j| self.name_of(m.name_jntadr, j))
+            .collect()
+    }
+
+    /// The NUL-terminated name at `adr[i]` in the model's `names`.
+    fn name_of(&self, adr: *mut i32, i: usize) -> String {
+        // SAFETY: name_*adr index NUL-terminated strings in `names`.
+        unsafe {
+            let at = *adr.add(i) as usize;
+            std::ffi::CStr::from_ptr(self.model().names.add(at))
+                .to_string_lossy()
+                .into_owned()
+        }
+    }
+
+    /// `N` values of row `i` of a model array of rows of `N`.
+    fn row<T: Copy, const N: usize>(&self, p: *mut T, i: usize) -> [T; N] {
+        // SAFETY: callers index rows within the array's model-defined length.
+        unsafe { std::array::from_fn(|k| *p.add(N * i + k)) }
+    }
+
+    /// Every body, in id order (a parent before its children).
+    pub fn bodies(&self) -> Vec<BodyInfo> {
+        let m = self.model();
+        let range = |adr: *mut i32, num: *mut i32, b: usize| {
+            let (a, n) = (
+                self.int_at(adr, b).max(0) as usize,
+                self.int_at(num, b) as usize,
+            );
+            a..a + n
+        };
+        (0..m.nbody as usize)
+            .map(|b| BodyInfo {
+                name: self.name_of(m.name_bodyadr, b),
+                parent: self.int_at(m.body_parentid, b) as usize,
+                pos: self.row(m.body_pos, b),
+                quat: self.row(m.body_quat, b),
+                joints: range(m.body_jntadr, m.body_jntnum, b),
+                geoms: range(m.body_geomadr, m.body_geomnum, b),
+                mass: self.row::<f64, 1>(m.body_mass, b)[0],
+                ipos: self.row(m.body_ipos, b),
+                iquat: self.row(m.body_iquat, b),
+                inertia: self.row(m.body_inertia, b),
+            })
+            .collect()
+    }
+
+    /// Every joint, in id order.
+    pub fn joints(&self) -> Vec<JointInfo> {
+        let m = self.model();
+        (0..m.njnt as usize)
             .map(|j| {
-                // SAFETY: name_jntadr indexes NUL-terminated strings in `names`.
-                unsafe {
-                    let adr = *m.name_jntadr.add(j) as usize;
-                    std::ffi::CStr::from_ptr(m.names.add(adr))
-                        .to_string_lossy()
-                        .into_owned()
+                let qpos_adr = self.int_at(m.jnt_qposadr, j) as usize;
+                JointInfo {
+                    name: self.name_of(m.name_jntadr, j),
+                    kind: self.int_at(m.jnt_type, j),
+                    qpos_adr,
+                    axis: self.row(m.jnt_axis, j),
+                    anchor: self.row(m.jnt_pos, j),
+                    range: self.row(m.jnt_range, j),
+                    limited: self.row::<bool, 1>(m.jnt_limited, j)[0],
+                    qpos0: self.row::<f64, 1>(m.qpos0, qpos_adr)[0],
                 }
             })
             .collect()
+    }
+
+    /// Every geom, in id order.
+    pub fn geoms(&self) -> Vec<GeomInfo> {
+        let m = self.model();
+        let id = |p: *mut i32, g: usize| usize::try_from(self.int_at(p, g)).ok();
+        (0..m.ngeom as usize)
+            .map(|g| {
+                let kind = self.int_at(m.geom_type, g);
+                GeomInfo {
+                    kind,
+                    size: self.row(m.geom_size, g),
+                    pos: self.row(m.geom_pos, g),
+                    quat: self.row(m.geom_quat, g),
+                    rgba: self.row(m.geom_rgba, g),
+                    // mjGEOM_MESH = 7; other types use dataid for hfields and sdfs.
+                    mesh: id(m.geom_dataid, g).filter(|_| kind == 7),
+                    material_rgba: id(m.geom_matid, g).map(|mat| self.row(m.mat_rgba, mat)),
+                    collides: self.int_at(m.geom_contype, g) != 0
+                        || self.int_at(m.geom_conaffinity, g) != 0,
+                }
+            })
+            .collect()
+    }
+
+    /// Every mesh asset, in id order.
+    pub fn meshes(&self) -> Vec<MeshInfo> {
+        let m = self.model();
+        (0..m.nmesh as usize)
+            .map(|i| {
+                let path = self.int_at(m.mesh_pathadr, i);
+                MeshInfo {
+                    name: self.name_of(m.name_meshadr, i),
+                    file: (path >= 0).then(|| {
+                        // SAFETY: a non-negative path address indexes a
+                        // NUL-terminated string in `paths`.
+                        unsafe {
+                            std::ffi::CStr::from_ptr(m.paths.add(path as usize))
+                                .to_string_lossy()
+                                .into_owned()
+                        }
+                    }),
+                    pos: self.row(m.mesh_pos, i),
+                    quat: self.row(m.mesh_quat, i),
+                    scale: self.row(m.mesh_scale, i),
+                }
+            })
+            .collect()
+    }
+
+    /// The compiled vertices of mesh `i` (in its inertial frame).
+    pub fn mesh_vertices(&self, i: usize) -> Vec<[f32; 3]> {
+        let m = self.model();
+        assert!(i < m.nmesh as usize);
+        let adr = self.int_at(m.mesh_vertadr, i) as usize;
+        let num = self.int_at(m.mesh_vertnum, i) as usize;
+        (adr..adr + num).map(|v| self.row(m.mesh_vert, v)).collect()
     }
 
     fn int_at(&self, p: *mut i32, i: usize) -> i32 {

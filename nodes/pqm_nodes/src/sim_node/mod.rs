@@ -19,8 +19,9 @@
 //! - `/clock` carries the simulator's running time (never going back:
 //!   it continues across episodes and resets), and with `use_sim_time`
 //!   every stamp fetch_sim writes is that time (wall time otherwise);
-//!   `joint_states` the joints (URDF names), `/tf` and `/tf_static` the
-//!   frames, `pqm/markers` the goal and the object ([`crate::scene`]); with
+//!   `joint_states` the joints (URDF names), `/robot_description` the
+//!   URDF, `/tf` and `/tf_static` every link's frame, the gripper and the
+//!   object, `pqm/markers` the goal and the object ([`crate::scene`]); with
 //!   `camera_hz` > 0, `camera/image_raw` and `camera/camera_info` a
 //!   rendered view of the scene ([`crate::camera`]).
 
