@@ -3,7 +3,9 @@
 # when already done:
 #  - .deps/venv: Python with mujoco==3.17.0 (the MuJoCo library mujoco-rs
 #    7.0.0 needs, and the reference simulator) and gymnasium-robotics==1.4.2
-#    (the Fetch MJCF assets and the reference environments);
+#    (the Fetch MJCF assets and the reference environments), and the tests'
+#    independent checkers: cyclonedds (a ROS 2 peer), yourdfpy (URDF),
+#    rosbags (rosbag2 bags);
 #  - .deps/mujoco: libmujoco.so links to the wheel's libmujoco.so.3.17.0
 #    (.cargo/config.toml points mujoco-rs there and sets the rpath);
 #  - .deps/assets: the gymnasium-robotics asset folder (fetch/, stls/,
@@ -72,11 +74,11 @@ if ! "$py" -c 'import cyclonedds' 2>/dev/null; then
     echo "setup: installing cyclonedds 11.0.1 (ROS 2 interop peer) into $venv"
     "$venv/bin/pip" install -q --disable-pip-version-check "cyclonedds==11.0.1"
 fi
-# yourdfpy (with trimesh): the independent URDF reader of the robot
-# description test.
-if ! "$py" -c 'import yourdfpy, trimesh' 2>/dev/null; then
-    echo "setup: installing yourdfpy 0.0.60 (URDF checker) into $venv"
-    "$venv/bin/pip" install -q --disable-pip-version-check "yourdfpy==0.0.60"
+# The independent readers of the tests: yourdfpy (with trimesh) for the
+# robot description, rosbags for the rosbag2 bags.
+if ! "$py" -c 'import yourdfpy, trimesh, rosbags' 2>/dev/null; then
+    echo "setup: installing yourdfpy 0.0.60 (URDF checker) and rosbags 0.11.9 (bag reader) into $venv"
+    "$venv/bin/pip" install -q --disable-pip-version-check "yourdfpy==0.0.60" "rosbags==0.11.9"
 fi
 assets=$("$py" -c 'import os, gymnasium_robotics; print(os.path.join(os.path.dirname(gymnasium_robotics.__file__), "envs", "assets"))')
 [ -f "$assets/fetch/push.xml" ] || { echo "setup: Fetch assets not found in $assets" >&2; exit 1; }

@@ -140,7 +140,11 @@ macro_rules! message {
             const PACKAGE: &'static str = $package;
             const NAME: &'static str = stringify!($name);
             fn fields() -> Vec<(&'static str, ::std::string::String)> {
-                vec![$((stringify!($field), <$ty as $crate::RosType>::ros_type())),*]
+                // A raw identifier (`r#type`) is the ROS field `type`.
+                vec![$((
+                    stringify!($field).trim_start_matches("r#"),
+                    <$ty as $crate::RosType>::ros_type(),
+                )),*]
             }
         }
 
@@ -536,7 +540,12 @@ mod tests {
     /// common_interfaces) declare them, comments left out.
     #[test]
     fn standard_types_match_their_upstream_definitions() {
-        let upstream: [(Vec<(&str, String)>, &str); 3] = [
+        let upstream: [(Vec<(&str, String)>, &str); 4] = [
+            (
+                // Its field `type` is the Rust raw identifier `r#type`.
+                visualization_msgs::Marker::fields(),
+                "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\nbool frame_locked\ngeometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring texture_resource\nsensor_msgs/CompressedImage texture\nvisualization_msgs/UVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\nvisualization_msgs/MeshFile mesh_file\nbool mesh_use_embedded_materials",
+            ),
             (
                 sensor_msgs::Image::fields(),
                 "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data",

@@ -194,6 +194,55 @@ impl Registry {
         self.types.keys().map(String::as_str)
     }
 
+    /// The definition of `full_name` as rosbag2 stores it in a bag (the
+    /// MCAP schema encoding `ros2msg`): its fields as `.msg` lines, then
+    /// each type it refers to (sorted) after a line of 80 `=` and
+    /// `MSG: pkg/Name`. Constants and comments are not kept by the
+    /// registry, so they are not in it; readers decode the same.
+    pub fn ros2msg(&self, full_name: &str) -> Result<String, TypeHashError> {
+        let mut referenced = BTreeSet::new();
+        self.collect_referenced(full_name, full_name, &mut referenced)?;
+        referenced.remove(full_name);
+        let text = |name: &str| -> String {
+            self.types[name]
+                .iter()
+                .map(|(field, ty)| format!("{} {field}\n", ty.replace("/msg/", "/")))
+                .collect()
+        };
+        let mut out = text(full_name);
+        for name in &referenced {
+            let _ = write!(
+                out,
+                "{}\nMSG: {}\n{}",
+                "=".repeat(80),
+                name.replace("/msg/", "/"),
+                text(name)
+            );
+        }
+        Ok(out)
+    }
+
+    /// The types a `ros2msg` definition text (as [`Self::ros2msg`] writes
+    /// it, or a bag recorded elsewhere) declares: the main type as
+    /// `full_name`, each `MSG: pkg/Name` section as `pkg/msg/Name`.
+    pub fn from_ros2msg(full_name: &str, text: &str) -> Self {
+        let mut r = Self::default();
+        let mut sections = text.split("\nMSG: ");
+        let main = sections.next().unwrap_or_default();
+        r.add_msg(full_name, main.trim_end_matches(['=', '\n']));
+        for section in sections {
+            let (name, body) = section.split_once('\n').unwrap_or((section, ""));
+            let body = body.trim_end_matches(['=', '\n']);
+            let name = name.trim();
+            let qualified = match name.split_once('/') {
+                Some((pkg, n)) if !n.contains('/') => format!("{pkg}/msg/{n}"),
+                _ => name.to_string(),
+            };
+            r.add_msg(&qualified, body);
+        }
+        r
+    }
+
     /// The type hash of `full_name` (`RIHS01_` and 64 hex digits).
     pub fn hash(&self, full_name: &str) -> Result<String, TypeHashError> {
         let json = self.hashable_json(full_name)?;
@@ -392,6 +441,10 @@ mod tests {
             "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
         ),
         (
+            "visualization_msgs/msg/MarkerArray",
+            "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf",
+        ),
+        (
             "tf2_msgs/msg/TFMessage",
             "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
         ),
@@ -436,6 +489,26 @@ mod tests {
             })
             .collect();
         assert!(wrong.is_empty(), "{wrong:#?}");
+    }
+
+    #[test]
+    fn a_ros2msg_definition_reads_back_to_the_same_hashes() {
+        let r = registry();
+        for name in [
+            "tf2_msgs/msg/TFMessage",
+            "visualization_msgs/msg/MarkerArray",
+            "pqm_msgs/msg/TransitionBatch",
+        ] {
+            let text = r.ros2msg(name).unwrap();
+            assert!(text.contains("\nMSG: "), "{text}");
+            let back = Registry::from_ros2msg(name, &text);
+            assert_eq!(back.hash(name), r.hash(name), "{text}");
+        }
+        let other = Registry::from_ros2msg("p/msg/A", "float32 x\n");
+        assert_ne!(
+            other.hash("p/msg/A"),
+            Registry::from_ros2msg("p/msg/A", "float64 x\n").hash("p/msg/A")
+        );
     }
 
     #[test]

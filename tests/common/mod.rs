@@ -40,8 +40,8 @@ pub const DOMAINS_PER_BINARY: u16 = 16;
 /// 36-51, security 52-67, two_hosts 68-83. All below 102: the RTPS ports of
 /// higher domains (7400 + 250 x domain) fall in Linux's ephemeral range,
 /// where another socket may hold them (ROS 2 advises 0-101 on Linux for
-/// that reason); 0, the default domain, 91 (the CLI tests') and 97 (`pqm
-/// bench suite`'s) are left out.
+/// that reason); 0, the default domain, 85-87 (the bag tests'), 91 (the
+/// CLI tests') and 97 (`pqm bench suite`'s) are left out.
 pub fn domain_range(binary: &str) -> u16 {
     let order = ["suite", "reliability", "security", "two_hosts"];
     let k = order

@@ -2,6 +2,7 @@
 //! learned metric, and benchmark the learning core.
 
 mod accuracy;
+mod bag;
 mod bench;
 mod bench_render;
 mod bench_suite;
@@ -71,6 +72,14 @@ enum Command {
     /// Print the Fetch robot's URDF, generated from the MuJoCo model the
     /// simulation loads (what fetch_sim publishes on /robot_description).
     Urdf(urdf::UrdfArgs),
+    /// Record the suite's topics into a rosbag2 bag (MCAP), as `ros2 bag
+    /// record --storage mcap` does: every topic found, or those named.
+    Record(bag::record::RecordArgs),
+    /// Read and replay rosbag2 bags: info, play, recover.
+    Bag {
+        #[command(subcommand)]
+        which: bag::info::BagCommand,
+    },
 }
 
 fn main() {
@@ -112,6 +121,8 @@ fn main() {
         Command::Goal(args) => ros::goal(args),
         Command::Echo(args) => ros::echo(args),
         Command::Urdf(args) => urdf::run(args),
+        Command::Record(args) => bag::record::run(args),
+        Command::Bag { which } => bag::info::run(which),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

@@ -76,7 +76,7 @@ pub struct EchoArgs {
     pub enclave: Option<String>,
 }
 
-fn client(
+pub(crate) fn client(
     name: &'static str,
     domain_id: Option<u16>,
     namespace: &str,

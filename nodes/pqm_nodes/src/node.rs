@@ -13,10 +13,12 @@ use anyhow::{anyhow, bail, Context as _, Result};
 use pqm_msgs::diagnostic_msgs::DiagnosticArray;
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::Message;
+use ros2_client::qos::QosProfile;
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
     ServiceMapping, Subscription,
 };
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -96,6 +98,25 @@ pub struct RosNode {
     domain_id: u16,
     /// The request layout of this node's services (`RMW_IMPLEMENTATION`).
     service_mapping: ServiceMapping,
+}
+
+/// A topic seen in DDS discovery, with what all its writers offer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DiscoveredTopic {
+    /// The ROS name (`/pqm/state`).
+    pub name: String,
+    /// `package/Type`.
+    pub type_name: String,
+    /// Whether every writer is reliable, and transient-local.
+    pub reliable: bool,
+    pub transient_local: bool,
+    pub writers: usize,
+}
+
+/// `package/Type` of a DDS message type name `package::msg::dds_::Type_`.
+fn ros_type_of_dds(dds: &str) -> Option<String> {
+    let (package, rest) = dds.split_once("::msg::dds_::")?;
+    Some(format!("{package}/{}", rest.strip_suffix('_')?))
 }
 
 /// `/ns/name` as a ros2-client `Name`.
@@ -370,6 +391,87 @@ impl RosNode {
         self.node
             .create_subscription(&t, Some(topic.reader.clone()))
             .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
+    }
+
+    /// A reader of `topic` named at run time (a recorder's, of a topic
+    /// found by discovery) with `qos`.
+    pub fn subscription_named<M: Message>(
+        &mut self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<Subscription<M>> {
+        let resolved = self.resolve(topic);
+        let t = self
+            .node
+            .create_topic(&to_name(&resolved)?, type_name::<M>(), qos)
+            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        self.node
+            .create_subscription(&t, Some(qos.clone()))
+            .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
+    }
+
+    /// A writer of `topic` named at run time (a bag player's) with `qos`.
+    pub fn publisher_named<M: Message>(
+        &mut self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<Publisher<M>> {
+        let resolved = self.resolve(topic);
+        let t = self
+            .node
+            .create_topic(&to_name(&resolved)?, type_name::<M>(), qos)
+            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        self.node
+            .create_publisher(&t, Some(qos.clone()))
+            .map_err(|e| anyhow!("writer on {resolved}: {e:?}"))
+    }
+
+    /// Readers of `topic` that discovery has seen, any participant's (a
+    /// count by name, usable before a writer's first match).
+    pub fn discovered_readers(&self, topic: &str) -> usize {
+        self.node.subscription_count(&self.resolve(topic))
+    }
+
+    /// The topics other participants write, as DDS discovery has seen them
+    /// so far (ROS topics only: `rt/` names, `pkg::msg::dds_::Name_` types).
+    pub fn discovered_topics(&self) -> Vec<DiscoveredTopic> {
+        use ros2_client::dds::rustdds::{self, RTPSEntity};
+        let participant = self._context.domain_participant();
+        let own = participant.guid().prefix;
+        let mut found: BTreeMap<(String, String), DiscoveredTopic> = BTreeMap::new();
+        for w in participant.discovered_writers() {
+            let p = &w.publication_topic_data;
+            if p.key.prefix == own {
+                continue;
+            }
+            let (Some(name), Some(type_name)) = (
+                p.topic_name.strip_prefix("rt"),
+                ros_type_of_dds(&p.type_name),
+            ) else {
+                continue;
+            };
+            let reliable = matches!(
+                p.reliability,
+                Some(rustdds::policy::Reliability::Reliable { .. })
+            );
+            let latched = matches!(
+                p.durability,
+                Some(rustdds::policy::Durability::TransientLocal)
+            );
+            let t = found
+                .entry((name.to_string(), type_name.clone()))
+                .or_insert(DiscoveredTopic {
+                    name: name.to_string(),
+                    type_name,
+                    reliable: true,
+                    transient_local: true,
+                    writers: 0,
+                });
+            t.reliable &= reliable;
+            t.transient_local &= latched;
+            t.writers += 1;
+        }
+        found.into_values().collect()
     }
 
     /// The ros2-client node underneath, for what the runner does not wrap
