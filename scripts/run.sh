@@ -3,7 +3,8 @@
 # real time, pqm_node, the task's aimer) serving the repository's trained
 # checkpoint; sends one goal of TASK on /pqm/goal, prints the arm's
 # progress to it, saves what fetch_sim's camera saw as
-# runs/demo-<time>/episode.gif, then stops every node.
+# runs/demo-<time>/episode.gif and records every topic of the episode as a
+# rosbag2 bag in runs/demo-<time>/bag/ (MCAP), then stops every node.
 #
 # With checkpoints/fetch-multitask-pqm present, the suite is one arm
 # serving reach, push and pick_and_place on one metric (suite.sh --tasks);
@@ -48,16 +49,27 @@ for _ in $(seq 100); do
   sleep 0.2
 done
 echo "goal for $task: ${goal[*]} (domain $domain, logs in $run)"
+# The episode as a rosbag2 bag: every topic of the suite (pqm record).
+./target/release/pqm record -o "$run/bag" --domain-id "$domain" >"$run/record.out" 2>&1 &
+recorder=$!
 # The camera's frames of the episode, kept until the goal is followed.
 ./target/release/pqm echo camera/image_raw --domain-id "$domain" --gif "$run/episode.gif" --timeout 60 >/dev/null 2>"$run/camera.err" &
 camera=$!
+sleep 2  # the recorder's readers match the suite's writers
 set +e
 ./target/release/pqm goal "$task" "${goal[@]}" --domain-id "$domain" --follow --every 5 --timeout 30
 status=$?
 sleep 2  # the camera keeps the arm holding the goal a moment longer
-kill -INT "$camera" 2>/dev/null
+kill -INT "$camera" "$recorder" 2>/dev/null
 wait "$camera"
+wait "$recorder"
 set -e
+if [ -f "$run/bag/metadata.yaml" ]; then
+  echo "run.sh: the episode recorded as a rosbag2 bag: $run/bag ($(tail -n 1 "$run/record.out" | sed 's/^recorded //'))"
+  echo "        pqm bag info $run/bag; ros2 bag info $run/bag; Foxglove opens $run/bag/bag_0.mcap"
+else
+  echo "run.sh: the bag was not closed ($(tail -n 1 "$run/record.out" 2>/dev/null))"
+fi
 if [ -s "$run/episode.gif" ]; then
   echo "run.sh: the camera's view of the episode: $run/episode.gif"
 else

@@ -417,3 +417,136 @@ fn bad_bags_and_topics_are_refused_naming_what_is_wrong() {
         text(&out)
     );
 }
+
+/// A training suite's episodes as a bag: fetch_sim training FetchReach
+/// with random actions (no policy node) on domain 88, its
+/// `/pqm/transitions` recorded.
+fn training_bag(dir: &Path) -> PathBuf {
+    let bag = dir.join("episodes");
+    let recorder = Command::new(env!("CARGO_BIN_EXE_pqm"))
+        .args(["record", "-o", bag.to_str().unwrap(), "/pqm/transitions"])
+        .args(["--wait", "20", "--duration", "12", "--domain-id", "88"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bin = Path::new(env!("CARGO_BIN_EXE_pqm")).parent().unwrap();
+    let log = std::fs::File::create(dir.join("training_sim.log")).unwrap();
+    let _sim = Node(
+        Command::new(bin.join("fetch_sim"))
+            .args([
+                "--ros-args",
+                "-p",
+                "env:=fetch-reach",
+                "-p",
+                "policy:=random",
+            ])
+            .args(["-p", "clock_mode:=realtime", "-p", "rate_hz:=200.0"])
+            .args(["-p", "max_episodes:=40"])
+            .env("ROS_DOMAIN_ID", "88")
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap(),
+    );
+    let recorded = recorder.wait_with_output().unwrap();
+    assert!(recorded.status.success(), "pqm record: {}", text(&recorded));
+    bag
+}
+
+#[test]
+fn training_from_a_bag_resumes_exactly_and_bad_bags_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = training_bag(dir.path());
+    let path = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+    // Two cycles of two recorded episodes an epoch, tiny networks.
+    let mut config = pqm_core::continuous::ContinuousTrainConfig::fetch(
+        "fetch-reach",
+        pqm_core::ContinuousAlgo::Pqm,
+        3,
+        2,
+    );
+    config.cycles_per_epoch = 2;
+    config.episodes_per_cycle = 2;
+    config.opt_steps_per_cycle = 5;
+    config.test_episodes = 2;
+    config.pqm.hidden = vec![16];
+    config.pqm.aimer_hidden = vec![16];
+    let file = path("reach.yaml");
+    std::fs::write(&file, serde_norway::to_string(&config).unwrap()).unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train"];
+        if !extra.contains(&"--resume") {
+            args.extend(["--config", &file]);
+        }
+        args.extend(extra);
+        let out = pqm(&args);
+        assert!(out.status.success(), "pqm train {extra:?}: {}", text(&out));
+    };
+    let (whole, halves) = (path("whole"), path("halves"));
+    let bag_arg = bag.to_str().unwrap();
+    train(&["--from-bag", bag_arg, "--out", &whole]);
+    train(&["--from-bag", bag_arg, "--epochs", "1", "--out", &halves]);
+    train(&["--env", "fetch-reach", "--resume", &halves, "--epochs", "2"]);
+    // Curves (wall time left out) and weights: the same bytes.
+    let curve = |run: &str| -> Vec<String> {
+        let text = std::fs::read_to_string(format!("{run}/curve.csv")).unwrap();
+        text.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    assert_eq!(curve(&whole), curve(&halves));
+    assert_eq!(curve(&whole).len(), 3, "{:?}", curve(&whole));
+    // 2 cycles x 2 recorded episodes x 50 steps an epoch.
+    assert!(
+        curve(&whole)[1].starts_with("1,200,10,"),
+        "{:?}",
+        curve(&whole)
+    );
+    assert!(
+        curve(&whole)[2].starts_with("2,400,20,"),
+        "{:?}",
+        curve(&whole)
+    );
+    let weights = |run: &str| std::fs::read(format!("{run}/model/weights.safetensors")).unwrap();
+    assert!(
+        weights(&whole) == weights(&halves),
+        "resumed weights differ"
+    );
+    let manifest = std::fs::read_to_string(format!("{whole}/model/config.yaml")).unwrap();
+    assert!(manifest.contains("recorded_from:"), "{manifest}");
+
+    // A bag without training episodes, a folder that is no bag, another
+    // environment: refused naming why, no run written.
+    let (serving, _) = serving_bag();
+    for (bag, env, why) in [
+        (
+            serving.to_str().unwrap(),
+            "fetch-reach",
+            "no training episode",
+        ),
+        (dir.path().to_str().unwrap(), "fetch-reach", "is not a bag"),
+        (bag_arg, "fetch-push", "this run trains fetch-push"),
+    ] {
+        let out_dir = path("refused");
+        let out = pqm(&[
+            "train",
+            "--env",
+            env,
+            "--from-bag",
+            bag,
+            "--epochs",
+            "1",
+            "--out",
+            &out_dir,
+        ]);
+        assert!(
+            !out.status.success() && text(&out).contains(why),
+            "{why}: {}",
+            text(&out)
+        );
+        assert!(!Path::new(&out_dir)
+            .join("model/weights.safetensors")
+            .exists());
+    }
+}

@@ -183,6 +183,7 @@ impl Job {
                 },
             ) => {
                 let mut t = ContinuousTrainer::new((**config).clone(), &ctx.factory, &ctx.device)?;
+                use_recorded(&mut t)?;
                 if let Some(source) = transfer {
                     t.transfer_with_aimers(source, aimer_from)
                         .with_context(|| format!("--transfer-from {}", source.display()))?;
@@ -197,8 +198,10 @@ impl Job {
     }
 
     fn resume(&self, overrides: &ResumeOverrides, ctx: &FetchContext) -> Result<ContinuousTrainer> {
-        let t = ContinuousTrainer::resume(&self.out, overrides.clone(), &ctx.factory, &ctx.device)
-            .with_context(|| format!("cannot resume {}", self.out.display()))?;
+        let mut t =
+            ContinuousTrainer::resume(&self.out, overrides.clone(), &ctx.factory, &ctx.device)
+                .with_context(|| format!("cannot resume {}", self.out.display()))?;
+        use_recorded(&mut t)?;
         if let Some(lr) = overrides.lr {
             tracing::info!(run = %self.label, from_epoch = t.epoch() + 1, lr, "learning rate stepped");
         }
@@ -207,6 +210,19 @@ impl Job {
         }
         Ok(t)
     }
+}
+
+/// A run trained from a bag (`recorded_from`) takes its episodes.
+fn use_recorded(t: &mut ContinuousTrainer) -> Result<()> {
+    let Some(bag) = t.config().recorded_from.clone() else {
+        return Ok(());
+    };
+    let episodes = crate::bag::episodes::read(std::path::Path::new(&bag), &t.config().env)
+        .with_context(|| format!("--from-bag {bag}"))?;
+    tracing::info!(bag = %bag, episodes = episodes.len(), "training from recorded episodes");
+    t.use_recorded(episodes)
+        .with_context(|| format!("--from-bag {bag}"))?;
+    Ok(())
 }
 
 /// The mean curve of several seeds' runs: `root/curve_mean.csv` and

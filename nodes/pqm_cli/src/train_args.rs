@@ -173,6 +173,14 @@ pub struct TrainArgs {
         "Adam learning rate of every network; with --resume, a step to this rate from the run's next epoch on (recorded in config.yaml as lr_steps)",
         fetch().pqm.adam.lr))]
     pub lr: Option<f64>,
+    /// Train from the episodes of a rosbag2 bag (its `/pqm/transitions`,
+    /// as `pqm record` writes it from a training suite) instead of running
+    /// the environment: each cycle takes the next --episodes-per-cycle
+    /// recorded episodes (greedy test episodes left out) until none are
+    /// left, then only optimises; the environment runs the tests. A
+    /// single-task run; --resume reads the bag again and continues exactly.
+    #[arg(long, value_name = "BAG_DIR", conflicts_with_all = ["resume", "tasks"], help_heading = FETCH)]
+    pub from_bag: Option<PathBuf>,
     /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long, help_heading = FETCH)]
     pub assets: Option<PathBuf>,

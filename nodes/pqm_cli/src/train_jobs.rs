@@ -251,6 +251,11 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
         config.tasks = plan.tasks.clone();
     }
     config.frozen_metric = args.freeze_metric;
+    if let Some(bag) = &args.from_bag {
+        let bag =
+            std::fs::canonicalize(bag).with_context(|| format!("--from-bag {}", bag.display()))?;
+        config.recorded_from = Some(bag.display().to_string());
+    }
     if let Some(pqm) = &plan.pqm_config {
         config.pqm = pqm.clone();
     }

@@ -9,6 +9,7 @@
 //! --from-bag` learns from the episodes a bag holds. The MCAP container is
 //! the `mcap` crate's; this module adds rosbag2's conventions.
 
+pub mod episodes;
 pub mod info;
 pub mod metadata;
 pub mod play;

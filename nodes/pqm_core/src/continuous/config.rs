@@ -116,6 +116,13 @@ pub struct ContinuousTrainConfig {
     /// Empty: the tasks take one step each in turn.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub task_turns: Vec<TaskTurns>,
+    /// Training episodes come from this recording (a rosbag2 bag of a
+    /// suite's `/pqm/transitions`, read by the command line and handed in
+    /// with [`ContinuousTrainer::use_recorded`]) instead of rollouts; the
+    /// environments run the greedy tests. A record, and what a resumed
+    /// run reads again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorded_from: Option<String>,
 }
 
 /// From `from_epoch` on, task `k` (in the order of
@@ -209,6 +216,7 @@ impl ContinuousTrainConfig {
             tasks: Vec::new(),
             transferred_from: None,
             frozen_metric: false,
+            recorded_from: None,
             transferred_aimers: Vec::new(),
             lr_steps: Vec::new(),
             task_turns: Vec::new(),
@@ -340,6 +348,11 @@ impl ContinuousTrainConfig {
                         .into(),
                 ));
             }
+        }
+        if self.recorded_from.is_some() && !self.tasks.is_empty() {
+            return Err(CoreError::Config(
+                "`recorded_from` trains a single-task run from recorded episodes; this run has `tasks`".into(),
+            ));
         }
         if self.frozen_metric && self.tasks.is_empty() {
             return Err(CoreError::Config(

@@ -20,7 +20,7 @@ use super::{ContinuousAgent, ContinuousPqm, Ddpg};
 use crate::agent::{ContinuousAlgo, GoalTest, RandomOrGaussian};
 use crate::checkpoint::{CheckpointError, LoadError};
 use crate::curve::EpochRecord;
-use crate::replay::{ReplayBuffer, ReplayShape};
+use crate::replay::{Episode, ReplayBuffer, ReplayShape};
 use crate::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
 use crate::train::local::{LocalEnvs, SuccessAt};
 pub use crate::train::TaskRecord;
@@ -380,6 +380,54 @@ impl ContinuousTrainer {
             path: folder.resume_path(),
         })?;
         Ok(trainer)
+    }
+
+    /// Trains from `episodes` (recorded elsewhere: a bag of a suite's
+    /// transitions, as [`ContinuousTrainConfig::recorded_from`] names it)
+    /// in place of rollouts: each cycle takes the next ones in order until
+    /// none are left, after which cycles only optimise; the environments
+    /// run the greedy tests. A resumed run skips the episodes its
+    /// environment-step counter says it took, so it continues exactly. A
+    /// single-task run; every episode must have the run's shape (state,
+    /// action and goal sizes, episode length) and finite values.
+    pub fn use_recorded(&mut self, episodes: Vec<Episode>) -> Result<()> {
+        if !self.config.tasks.is_empty() {
+            return Err(CoreError::Config(
+                "recorded episodes train a single-task run; this run has `tasks`".into(),
+            ));
+        }
+        let probe = self.core.source_mut().probe(0);
+        let (d, t_len) = (probe.state_dim(), probe.episode_len());
+        let a_dim = continuous_shape(probe, &self.config.env)?.action_dim;
+        let g_dim = probe.task().indices.len();
+        for (k, e) in episodes.iter().enumerate() {
+            let fits = e.states.len() == (t_len + 1) * d
+                && e.actions.len() == t_len * a_dim
+                && e.goal.len() == g_dim;
+            let finite = e
+                .states
+                .iter()
+                .chain(&e.actions)
+                .chain(&e.goal)
+                .all(|v| v.is_finite());
+            if !fits || !finite {
+                return Err(CoreError::Config(format!(
+                    "recorded episode {k}: {} states / {} actions / {} goal values{}, expected {} / {} / {} for {} ({t_len} steps)",
+                    e.states.len(),
+                    e.actions.len(),
+                    e.goal.len(),
+                    if finite { "" } else { ", non-finite values" },
+                    (t_len + 1) * d,
+                    t_len * a_dim,
+                    g_dim,
+                    self.config.env
+                )));
+            }
+        }
+        let taken = (self.core.steps().0 / t_len as u64) as usize;
+        let queue: std::collections::VecDeque<Episode> = episodes.into_iter().skip(taken).collect();
+        self.core.source_mut().set_recorded(vec![queue]);
+        Ok(())
     }
 
     /// The replay keys of this run's tasks, in task order.

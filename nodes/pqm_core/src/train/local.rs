@@ -1,6 +1,8 @@
 //! Local environments as an [`EpisodeSource`]: per task, a set of
 //! environments run side by side in one process, with the one rollout
-//! loop of every learner.
+//! loop of every learner; or, for training, episodes recorded elsewhere
+//! (a bag of a suite's transitions), the environments then running the
+//! greedy tests only.
 
 use super::{Collected, EpisodeSource, Exploration, Score};
 use crate::agent::{Agent, PolicyAction};
@@ -9,6 +11,7 @@ use crate::replay::Episode;
 use crate::Result;
 use pqm_envs::GoalEnv;
 use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
 
 /// When a test episode counts as a success.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,6 +32,9 @@ pub type Lane = (Option<String>, Vec<Box<dyn GoalEnv>>);
 pub struct LocalEnvs {
     lanes: Vec<Lane>,
     success: SuccessAt,
+    /// Per task, recorded episodes that training takes (in order) in place
+    /// of rollouts; `None`: training runs the environments.
+    recorded: Option<Vec<VecDeque<Episode>>>,
 }
 
 /// One episode of a rollout: the first step at which it reached its goal,
@@ -44,7 +50,31 @@ impl LocalEnvs {
     /// Environments `lanes` (per task, its name and environments, all of
     /// one state layout and episode length), measuring success as `success`.
     pub fn new(lanes: Vec<Lane>, success: SuccessAt) -> Self {
-        Self { lanes, success }
+        Self {
+            lanes,
+            success,
+            recorded: None,
+        }
+    }
+
+    /// Training takes `per_task[k]`'s episodes in order for task `k`, in
+    /// place of rollouts (an episode's environment steps counted as if it
+    /// had been run), until none are left; the environments run the tests.
+    pub fn set_recorded(&mut self, per_task: Vec<VecDeque<Episode>>) {
+        debug_assert_eq!(per_task.len(), self.lanes.len());
+        self.recorded = Some(per_task);
+    }
+
+    /// The next `n` recorded episodes of `task` (fewer once they run out).
+    fn take_recorded(&mut self, task: usize, n: usize) -> Option<Collected> {
+        let queue = &mut self.recorded.as_mut()?[task];
+        let episodes: Vec<Episode> = queue.drain(..n.min(queue.len())).collect();
+        let t_len = self.lanes[task].1[0].episode_len();
+        Some(Collected {
+            env_steps: (episodes.len() * t_len) as u64,
+            episodes,
+            dropped: 0,
+        })
     }
 
     /// Task `task`'s first environment (layout, episode length, goal coordinates).
@@ -142,6 +172,9 @@ impl<A: Agent> EpisodeSource<A> for LocalEnvs {
         exploration: &Exploration<A>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Collected> {
+        if let Some(recorded) = self.take_recorded(task, n) {
+            return Ok(recorded);
+        }
         let (runs, env_steps) = self.rollouts(agent, task, n, Some(exploration), rng)?;
         let mut got = Collected {
             env_steps,

@@ -429,6 +429,11 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
         self.source.tasks()
     }
 
+    /// The source of episodes.
+    pub fn source_mut(&mut self) -> &mut S {
+        &mut self.source
+    }
+
     /// One epoch: its cycles, then the greedy tests; its record is
     /// appended to the curve and returned.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
