@@ -343,6 +343,55 @@ fn playing_the_bag_into_a_fresh_suite_reproduces_the_goals_answer() {
 }
 
 #[test]
+fn playback_keeps_the_recorded_timing_scaled_by_the_rate() {
+    let (bag, _) = serving_bag();
+    let span_s = rosbags("read", bag)["topics"]["/pqm/state"]
+        .as_object()
+        .map(|t| (t["last_ns"].as_u64().unwrap() - t["first_ns"].as_u64().unwrap()) as f64 * 1e-9)
+        .unwrap();
+    let play = |rate: &str| {
+        let started = std::time::Instant::now();
+        let out = pqm(&[
+            "bag",
+            "play",
+            bag.to_str().unwrap(),
+            "--topics",
+            "/pqm/state",
+            "--rate",
+            rate,
+            "--wait",
+            "0",
+            "--domain-id",
+            "87",
+        ]);
+        assert!(out.status.success(), "{}", text(&out));
+        assert!(
+            text(&out).contains("/pqm/state  pqm_msgs/msg/State"),
+            "{}",
+            text(&out)
+        );
+        started.elapsed().as_secs_f64()
+    };
+    // The 1 s linger and start-up beside the bag's span over the rate.
+    let fast = play("4");
+    assert!(
+        fast >= span_s / 4.0 && fast < span_s / 4.0 + 4.0,
+        "rate 4: {fast:.1} s for {span_s:.1} s"
+    );
+    let slow = play("1");
+    assert!(
+        slow >= span_s && slow < span_s + 4.0,
+        "rate 1: {slow:.1} s for {span_s:.1} s"
+    );
+    let out = pqm(&["bag", "play", bag.to_str().unwrap(), "--rate", "0"]);
+    assert!(
+        !out.status.success() && text(&out).contains("--rate"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
 fn bad_bags_and_topics_are_refused_naming_what_is_wrong() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nothing");
