@@ -370,31 +370,17 @@ impl RosNode {
     /// A writer on `topic` with the topic's writer QoS.
     pub fn publisher<M: Message>(&mut self, topic: &TopicSpec) -> Result<Publisher<M>> {
         debug_assert_eq!(M::full_name(), topic.type_name);
-        let resolved = self.resolve(topic.name);
-        let t = self
-            .node
-            .create_topic(&to_name(&resolved)?, type_name::<M>(), &topic.writer)
-            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
-        self.node
-            .create_publisher(&t, Some(topic.writer.clone()))
-            .map_err(|e| anyhow!("writer on {resolved}: {e:?}"))
+        self.publisher_named(topic.name, &topic.writer)
     }
 
     /// A reader on `topic` with the topic's reader QoS.
     pub fn subscription<M: Message>(&mut self, topic: &TopicSpec) -> Result<Subscription<M>> {
         debug_assert_eq!(M::full_name(), topic.type_name);
-        let resolved = self.resolve(topic.name);
-        let t = self
-            .node
-            .create_topic(&to_name(&resolved)?, type_name::<M>(), &topic.reader)
-            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
-        self.node
-            .create_subscription(&t, Some(topic.reader.clone()))
-            .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
+        self.subscription_named(topic.name, &topic.reader)
     }
 
-    /// A reader of `topic` named at run time (a recorder's, of a topic
-    /// found by discovery) with `qos`.
+    /// A reader of `topic` with `qos` (a topic of the suite's table, or
+    /// one named at run time: a recorder's, found by discovery).
     pub fn subscription_named<M: Message>(
         &mut self,
         topic: &str,
@@ -410,7 +396,8 @@ impl RosNode {
             .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
     }
 
-    /// A writer of `topic` named at run time (a bag player's) with `qos`.
+    /// A writer of `topic` with `qos` (a topic of the suite's table, or
+    /// one named at run time: a bag player's).
     pub fn publisher_named<M: Message>(
         &mut self,
         topic: &str,

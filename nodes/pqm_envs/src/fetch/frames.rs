@@ -40,8 +40,8 @@ impl FetchEnv {
         if let Some(site) = self.object_site {
             frames.push(self.frame("object", site, "object0"));
         }
-        let (moving, _) = self.robot.link_frames(self.sim.qpos());
-        frames.extend(moving.into_iter().map(Frame::from));
+        let links = self.robot.link_frames(self.sim.qpos(), true);
+        frames.extend(links.into_iter().map(Frame::from));
         frames
     }
 
@@ -61,8 +61,8 @@ impl FetchEnv {
                 })
             })
             .collect();
-        let (_, fixed) = self.robot.link_frames(self.sim.qpos());
-        frames.extend(fixed.into_iter().map(Frame::from));
+        let links = self.robot.link_frames(self.sim.qpos(), false);
+        frames.extend(links.into_iter().map(Frame::from));
         frames
     }
 

@@ -196,25 +196,20 @@ impl Robot {
     }
 
     /// Each link's frame in its parent's with the joints at `qpos` (the
-    /// simulation's positions): the moving ones (on a joint that moves)
-    /// and the fixed ones, apart, root excluded.
-    pub fn link_frames<'a>(&'a self, qpos: &[f64]) -> (Vec<LinkFrame<'a>>, Vec<LinkFrame<'a>>) {
-        let (mut moving, mut fixed) = (Vec::new(), Vec::new());
-        for link in &self.links {
-            let (Some(parent), Some(joint)) = (link.parent, &link.joint) else {
-                continue;
-            };
-            let frame = LinkFrame {
-                parent: &self.links[parent].name,
-                child: &link.name,
-                pose: joint.pose_at(qpos),
-            };
-            match joint.qpos_adr {
-                Some(_) => moving.push(frame),
-                None => fixed.push(frame),
-            }
-        }
-        (moving, fixed)
+    /// simulation's positions), root excluded: those on a joint that moves
+    /// (`moving`, for `/tf`) or those on a fixed joint (for `/tf_static`).
+    pub fn link_frames<'a>(&'a self, qpos: &[f64], moving: bool) -> Vec<LinkFrame<'a>> {
+        self.links
+            .iter()
+            .filter_map(|link| {
+                let (parent, joint) = (link.parent?, link.joint.as_ref()?);
+                (joint.qpos_adr.is_some() == moving).then(|| LinkFrame {
+                    parent: &self.links[parent].name,
+                    child: &link.name,
+                    pose: joint.pose_at(qpos),
+                })
+            })
+            .collect()
     }
 
     /// The moving joints' names, in link order.
