@@ -18,9 +18,8 @@ pub struct GoalArgs {
     /// Target values of the task's goal coordinates (Fetch: x y z in metres).
     #[arg(allow_negative_numbers = true, num_args = 1..)]
     pub values: Vec<f64>,
-    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
+    #[command(flatten)]
+    pub dds: DdsArgs,
     /// Follow the arm: print the distance of the achieved goal to this goal
     /// on every state of the episode that pursues it, until it is within
     /// 0.05 m (exit 0) or the episode ends or --timeout passes (exit 1).
@@ -32,13 +31,6 @@ pub struct GoalArgs {
     /// With --follow: print every n-th step's distance.
     #[arg(long, default_value_t = 1)]
     pub every: u32,
-    /// Namespace of the suite (as `-r __ns:=` of its nodes).
-    #[arg(long, default_value = "/")]
-    pub namespace: String,
-    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default
-    /// /pqm_goal under the namespace; docs/SECURITY.md).
-    #[arg(long)]
-    pub enclave: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -61,50 +53,51 @@ pub struct EchoArgs {
     /// last as long as the stamps between them say).
     #[arg(long)]
     pub gif: Option<std::path::PathBuf>,
-    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
     /// Give up after this many seconds without a message.
     #[arg(long)]
     pub timeout: Option<f64>,
-    /// Namespace of the suite.
+    #[command(flatten)]
+    pub dds: DdsArgs,
+}
+
+/// Where a command's DDS participant joins the suite (`pqm goal`, `echo`,
+/// `record`, `bag play`).
+#[derive(Debug, Args)]
+pub struct DdsArgs {
+    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Namespace of the suite (as `-r __ns:=` of its nodes): relative topic
+    /// names resolve in it.
     #[arg(long, default_value = "/")]
     pub namespace: String,
-    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default
-    /// /pqm_echo under the namespace; docs/SECURITY.md).
+    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default:
+    /// the command's node name under the namespace, e.g. /pqm_goal;
+    /// docs/SECURITY.md).
     #[arg(long)]
     pub enclave: Option<String>,
 }
 
-pub(crate) fn client(
-    name: &'static str,
-    domain_id: Option<u16>,
-    namespace: &str,
-    enclave: Option<&str>,
-) -> Result<RosNode> {
+/// A node named `name` joining the suite as `dds` says.
+pub(crate) fn client(name: &'static str, dds: &DdsArgs) -> Result<RosNode> {
     let spec = NodeSpec {
         name,
         about: "pqm command-line client",
         params: vec![],
         topics: vec![],
     };
-    let mut args: Vec<String> = ["--ros-args", "-r", &format!("__ns:={namespace}")]
+    let mut args: Vec<String> = ["--ros-args", "-r", &format!("__ns:={}", dds.namespace)]
         .iter()
         .map(|s| s.to_string())
         .collect();
-    if let Some(e) = enclave {
-        args.extend(["--enclave".to_string(), e.to_string()]);
+    if let Some(e) = &dds.enclave {
+        args.extend(["--enclave".to_string(), e.clone()]);
     }
-    RosNode::start_on_domain(&spec, &args, domain_id)
+    RosNode::start_on_domain(&spec, &args, dds.domain_id)
 }
 
 pub fn goal(args: GoalArgs) -> Result<()> {
-    let mut node = client(
-        "pqm_goal",
-        args.domain_id,
-        &args.namespace,
-        args.enclave.as_deref(),
-    )?;
+    let mut node = client("pqm_goal", &args.dds)?;
     let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;
     let state_sub = node.subscription::<State>(&topics::STATE)?;
@@ -364,12 +357,7 @@ pub fn echo(args: EchoArgs) -> Result<()> {
             topic.name
         );
     }
-    let mut node = client(
-        "pqm_echo",
-        args.domain_id,
-        &args.namespace,
-        args.enclave.as_deref(),
-    )?;
+    let mut node = client("pqm_echo", &args.dds)?;
     use pqm_msgs::{
         diagnostic_msgs, msg, rosgraph_msgs, sensor_msgs, std_msgs, tf2_msgs, visualization_msgs,
     };

@@ -386,11 +386,7 @@ impl RosNode {
         topic: &str,
         qos: &QosProfile,
     ) -> Result<Subscription<M>> {
-        let resolved = self.resolve(topic);
-        let t = self
-            .node
-            .create_topic(&to_name(&resolved)?, type_name::<M>(), qos)
-            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        let (resolved, t) = self.topic::<M>(topic, qos)?;
         self.node
             .create_subscription(&t, Some(qos.clone()))
             .map_err(|e| anyhow!("reader on {resolved}: {e:?}"))
@@ -403,14 +399,25 @@ impl RosNode {
         topic: &str,
         qos: &QosProfile,
     ) -> Result<Publisher<M>> {
+        let (resolved, t) = self.topic::<M>(topic, qos)?;
+        self.node
+            .create_publisher(&t, Some(qos.clone()))
+            .map_err(|e| anyhow!("writer on {resolved}: {e:?}"))
+    }
+
+    /// The DDS topic of `topic` (resolved in the node's namespace and
+    /// remappings) for type `M`, with the resolved name.
+    fn topic<M: Message>(
+        &mut self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<(String, ros2_client::dds::rustdds::Topic)> {
         let resolved = self.resolve(topic);
         let t = self
             .node
             .create_topic(&to_name(&resolved)?, type_name::<M>(), qos)
             .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
-        self.node
-            .create_publisher(&t, Some(qos.clone()))
-            .map_err(|e| anyhow!("writer on {resolved}: {e:?}"))
+        Ok((resolved, t))
     }
 
     /// Readers of `topic` that discovery has seen, any participant's (a

@@ -33,15 +33,8 @@ pub struct PlayArgs {
     /// Seconds to wait for each topic's readers before the first message.
     #[arg(long, default_value_t = 2.0)]
     pub wait: f64,
-    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
-    /// Namespace that the bag's relative names resolve in.
-    #[arg(long, default_value = "/")]
-    pub namespace: String,
-    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true.
-    #[arg(long)]
-    pub enclave: Option<String>,
+    #[command(flatten)]
+    pub dds: crate::ros::DdsArgs,
 }
 
 /// The writer QoS that offers what the recorded writer offered.
@@ -83,12 +76,7 @@ pub fn run(args: PlayArgs) -> Result<()> {
     for &i in &selected {
         bag.check_schema(i)?;
     }
-    let mut node = crate::ros::client(
-        "pqm_bag_play",
-        args.domain_id,
-        &args.namespace,
-        args.enclave.as_deref(),
-    )?;
+    let mut node = crate::ros::client("pqm_bag_play", &args.dds)?;
     let mut spouts: Vec<Option<Box<dyn Spout>>> = (0..bag.topics.len()).map(|_| None).collect();
     for &i in &selected {
         let t = &bag.topics[i];

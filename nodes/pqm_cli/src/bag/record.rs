@@ -39,16 +39,8 @@ pub struct RecordArgs {
     /// Seconds to wait for a named topic's writers to be discovered.
     #[arg(long, default_value_t = 5.0)]
     pub wait: f64,
-    /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
-    /// Namespace that relative topic names resolve in.
-    #[arg(long, default_value = "/")]
-    pub namespace: String,
-    /// DDS Security enclave, used when ROS_SECURITY_ENABLE=true (default
-    /// /pqm_record under the namespace; docs/SECURITY.md).
-    #[arg(long)]
-    pub enclave: Option<String>,
+    #[command(flatten)]
+    pub dds: crate::ros::DdsArgs,
 }
 
 /// Reader depth: enough for a burst of the busiest topic between polls.
@@ -211,12 +203,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
     if args.duration.is_some_and(|d| d.is_nan() || d <= 0.0) {
         bail!("--duration must be positive");
     }
-    let node = crate::ros::client(
-        "pqm_record",
-        args.domain_id,
-        &args.namespace,
-        args.enclave.as_deref(),
-    )?;
+    let node = crate::ros::client("pqm_record", &args.dds)?;
     let wait = Duration::from_secs_f64(args.wait.max(0.0));
     let named = if args.topics.is_empty() {
         None
