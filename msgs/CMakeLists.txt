@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Goal.msg"
@@ -13,7 +14,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Action.msg"
   "msg/TransitionBatch.msg"
   "msg/WeightsChunk.msg"
-  DEPENDENCIES builtin_interfaces std_msgs
+  "action/AchieveGoal.action"
+  DEPENDENCIES builtin_interfaces std_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -8,7 +8,6 @@ mod common;
 use common::*;
 use pqm_nodes::counters::Counter;
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 /// Success rate of the last `n` test episodes in a sim's stats file.
@@ -296,67 +295,6 @@ fn parameters_come_from_files_and_overrides_and_bad_ones_stop_start_up() {
         "{}",
         missing.log()
     );
-}
-
-/// Runs `tests/python/SCRIPT DOMAIN ARGS...` with the set-up's Python
-/// (Eclipse Cyclone DDS as the peer) and returns the one JSON line it
-/// prints; when it fails, the assertion shows its output and the logs of
-/// `nodes`.
-fn python_peer(script: &str, domain: u16, args: &[&str], nodes: &[&Proc]) -> serde_json::Value {
-    let python = format!("{ROOT}/.deps/venv/bin/python");
-    assert!(
-        Path::new(&python).exists(),
-        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
-    );
-    let out = Command::new(&python)
-        .arg(format!("{ROOT}/tests/python/{script}"))
-        .arg(domain.to_string())
-        .args(args)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let logs: Vec<String> = nodes
-        .iter()
-        .map(|n| format!("{}:\n{}", n.name, n.log()))
-        .collect();
-    assert!(
-        out.status.success(),
-        "{script}: {stdout}\n{}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        logs.join("\n")
-    );
-    serde_json::from_str(stdout.trim()).unwrap()
-}
-
-/// pqm_node, the reach aimer and fetch_sim serving reach in real time on the
-/// repository's reach checkpoint (100 steps per goal), with `env` set for
-/// each, given two seconds to start.
-fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
-    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
-    let pqm_args = [
-        "-p",
-        weights.as_str(),
-        "-p",
-        "max_target_lag_steps:=5",
-        "-p",
-        "target_wait_s:=0.02",
-    ];
-    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
-    let sim_args = [
-        "-p",
-        "mode:=serve",
-        "-p",
-        "clock_mode:=realtime",
-        "-p",
-        "episode_len:=100",
-    ];
-    let nodes = [
-        Proc::start_env(PQM, domain, d, "pqm", &pqm_args, env),
-        Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, env),
-        Proc::start_env(SIM, domain, d, "sim", &sim_args, env),
-    ];
-    std::thread::sleep(Duration::from_secs(2));
-    nodes
 }
 
 /// Eclipse Cyclone DDS (PyPI `cyclonedds`, the DDS under rmw_cyclonedds) as
@@ -1408,7 +1346,7 @@ fn use_sim_time_picks_simulated_or_wall_time_for_every_stamp() {
 /// and those of the CLI tests and the benchmark.
 #[test]
 fn each_test_binary_has_domain_ids_of_its_own() {
-    let binaries = ["suite", "reliability", "security", "two_hosts"];
+    let binaries = ["compose", "suite", "reliability", "security", "two_hosts"];
     let mut ids: Vec<u16> = binaries
         .iter()
         .flat_map(|b| {
@@ -1421,7 +1359,8 @@ fn each_test_binary_has_domain_ids_of_its_own() {
     ids.dedup();
     assert_eq!(ids.len(), n, "overlapping ranges");
     assert!(
-        ids.iter().all(|&d| d > 0 && d < 102 && d != 91 && d != 97),
+        ids.iter()
+            .all(|&d| d > 0 && d < 102 && !(85..=88).contains(&d) && d != 91 && d != 97),
         "{ids:?}"
     );
     let (a, b) = (domain_id(), domain_id());

@@ -1,7 +1,8 @@
 //! Upstream definitions (ROS 2 Jazzy, comments and constants left out) of
 //! the types that ros2-client puts on the wire for the suite's nodes and
 //! that have no Rust type here: parameters and their services, `/rosout`,
-//! `ros_discovery_info`, and `std_srvs/Trigger`. [`crate::type_hash`]
+//! `ros_discovery_info`, `std_srvs/Trigger`, and the actions' status
+//! and cancel types (`action_msgs`). [`crate::type_hash`]
 //! hashes them like the suite's own types.
 
 use crate::type_hash::Registry;
@@ -39,6 +40,14 @@ const MESSAGES: &[(&str, &str)] = &[
         "service_msgs/msg/ServiceEventInfo",
         "uint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number",
     ),
+    // Actions (`/pqm/achieve_goal`: status topic, cancel service).
+    ("unique_identifier_msgs/msg/UUID", "uint8[16] uuid"),
+    (
+        "action_msgs/msg/GoalInfo",
+        "unique_identifier_msgs/UUID goal_id\nbuiltin_interfaces/Time stamp",
+    ),
+    ("action_msgs/msg/GoalStatus", "GoalInfo goal_info\nint8 status"),
+    ("action_msgs/msg/GoalStatusArray", "GoalStatus[] status_list"),
     // Iron and later: 16-byte GIDs (Humble's were 24 bytes, not supported).
     ("rmw_dds_common/msg/Gid", "char[16] data"),
     (
@@ -84,6 +93,11 @@ const SERVICES: &[(&str, &str, &str)] = &[
         "ParameterDescriptor[] descriptors",
     ),
     ("std_srvs/srv/Trigger", "", "bool success\nstring message"),
+    (
+        "action_msgs/srv/CancelGoal",
+        "GoalInfo goal_info",
+        "int8 return_code\nGoalInfo[] goals_canceling",
+    ),
 ];
 
 /// Adds every definition above to `registry`.

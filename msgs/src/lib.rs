@@ -33,6 +33,10 @@ fn add_rust_types(registry: &mut type_hash::Registry) {
     registry.add::<geometry_msgs::Pose>();
     registry.add::<geometry_msgs::Transform>();
     registry.add::<geometry_msgs::TransformStamped>();
+    registry.add::<geometry_msgs::PointStamped>();
+    registry.add::<geometry_msgs::PoseStamped>();
+    registry.add::<geometry_msgs::Twist>();
+    registry.add::<geometry_msgs::TwistStamped>();
     registry.add::<tf2_msgs::TFMessage>();
     registry.add::<sensor_msgs::Image>();
     registry.add::<sensor_msgs::CompressedImage>();
@@ -260,6 +264,24 @@ pub mod geometry_msgs {
             child_frame_id: String,
             transform: Transform,
         }
+    );
+
+    crate::message!(
+        /// A point in a frame (rviz2's Publish Point on `/clicked_point`).
+        "geometry_msgs" / PointStamped { header: Header, point: Point }
+    );
+    crate::message!(
+        /// A pose in a frame (rviz2's 2D Goal Pose on `/goal_pose`).
+        "geometry_msgs" / PoseStamped { header: Header, pose: Pose }
+    );
+    crate::message!(
+        /// Linear (m/s) and angular (rad/s) velocity.
+        "geometry_msgs" / Twist { linear: Vector3, angular: Vector3 }
+    );
+    crate::message!(
+        /// A velocity in a frame at a time (MoveIt Servo's command,
+        /// teleop_twist_keyboard's with `stamped`).
+        "geometry_msgs" / TwistStamped { header: Header, twist: Twist }
     );
 
     impl Quaternion {
@@ -515,6 +537,59 @@ pub mod msg {
     }
 }
 
+pub mod action {
+    //! `pqm_msgs/action`: the suite's actions (see `msgs/action/*.action`).
+    //! Their parts are hashed from the `.action` text itself
+    //! ([`add_to`]); a test compares these Rust types with its sections.
+
+    /// `pqm_msgs/action/AchieveGoal`: take the arm to a goal of one task
+    /// (`/pqm/achieve_goal`, served by fetch_sim in serve mode).
+    pub mod achieve_goal {
+        /// The `.action` file.
+        pub const DEFINITION: &str = include_str!("../action/AchieveGoal.action");
+        /// The action's ROS name.
+        pub const NAME: &str = "pqm_msgs/action/AchieveGoal";
+
+        crate::message!(
+            /// The goal: a task's goal values, with an optional tolerance and
+            /// time limit.
+            "pqm_msgs" / Goal { task: String, values: Vec<f64>, tolerance: f64, timeout_s: f64 }
+        );
+        crate::message!(
+            /// How the goal ended.
+            "pqm_msgs" / Result {
+                success: bool,
+                error_code: u8,
+                distance: f64,
+                steps: u32,
+                message: String,
+            }
+        );
+        crate::message!(
+            /// After every step.
+            "pqm_msgs" / Feedback { distance: f64, steps_to_go: f32, step: u32, achieved: Vec<f64> }
+        );
+
+        /// `Result.error_code` values.
+        pub mod error_code {
+            pub const NONE: u8 = 0;
+            pub const UNKNOWN_TASK: u8 = 1;
+            pub const BAD_GOAL: u8 = 2;
+            pub const TIMEOUT: u8 = 3;
+            pub const PREEMPTED: u8 = 4;
+            pub const CANCELED: u8 = 5;
+            pub const NOT_ACTIVE: u8 = 6;
+        }
+    }
+
+    /// Adds every action of this package to `registry`.
+    pub(crate) fn add_to(registry: &mut crate::type_hash::Registry) {
+        registry
+            .add_action(achieve_goal::NAME, achieve_goal::DEFINITION)
+            .expect("AchieveGoal.action has three sections");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::msg::*;
@@ -574,6 +649,54 @@ mod tests {
         check::<Action>();
         check::<TransitionBatch>();
         check::<WeightsChunk>();
+    }
+
+    /// The goal action's Rust types are its `.action` file's sections, and
+    /// its result codes the file's constants.
+    #[test]
+    fn the_goal_action_matches_its_action_file() {
+        use crate::action::achieve_goal::{self, error_code};
+        let text = achieve_goal::DEFINITION;
+        let lines: Vec<&str> = text.lines().collect();
+        let sections: Vec<String> = lines
+            .split(|l| l.trim() == "---")
+            .map(|s| s.join("\n"))
+            .collect();
+        let fields = |f: Vec<(&str, String)>| -> Vec<(String, String)> {
+            f.into_iter().map(|(n, t)| (n.to_string(), t)).collect()
+        };
+        assert_eq!(
+            fields(achieve_goal::Goal::fields()),
+            type_hash::msg_fields(&sections[0])
+        );
+        assert_eq!(
+            fields(achieve_goal::Result::fields()),
+            type_hash::msg_fields(&sections[1])
+        );
+        assert_eq!(
+            fields(achieve_goal::Feedback::fields()),
+            type_hash::msg_fields(&sections[2])
+        );
+        for (name, code) in [
+            ("NONE", error_code::NONE),
+            ("UNKNOWN_TASK", error_code::UNKNOWN_TASK),
+            ("BAD_GOAL", error_code::BAD_GOAL),
+            ("TIMEOUT", error_code::TIMEOUT),
+            ("PREEMPTED", error_code::PREEMPTED),
+            ("CANCELED", error_code::CANCELED),
+            ("NOT_ACTIVE", error_code::NOT_ACTIVE),
+        ] {
+            assert!(
+                sections[1].contains(&format!("uint8 {name}={code}\n")),
+                "{name}"
+            );
+        }
+        let cmake = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/CMakeLists.txt"))
+            .unwrap();
+        assert!(
+            cmake.contains("\"action/AchieveGoal.action\""),
+            "CMakeLists.txt"
+        );
     }
 
     #[test]

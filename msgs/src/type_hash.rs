@@ -30,6 +30,9 @@ pub enum TypeHashError {
         field: String,
         ty: String,
     },
+    /// An `.action` text without exactly three sections.
+    #[error("`{action}`: an action has goal, result and feedback sections between `---` lines, found {sections} sections")]
+    BadAction { action: String, sections: usize },
 }
 
 /// `type_description_interfaces/msg/FieldType` ids of the base types.
@@ -164,13 +167,23 @@ impl Registry {
     /// Adds a service `pkg/srv/Name` from its request and response fields,
     /// with the `_Request`, `_Response` and `_Event` types ROS generates.
     pub fn add_srv(&mut self, full_name: &str, request: &str, response: &str) {
+        // Unqualified nested types are the package's messages, as for any
+        // type of the package (`parse_field_type`).
+        self.add_srv_fields(full_name, msg_fields(request), msg_fields(response));
+    }
+
+    /// Adds a service from its request and response fields (see [`Self::add_srv`]).
+    fn add_srv_fields(
+        &mut self,
+        full_name: &str,
+        request: Vec<(String, String)>,
+        response: Vec<(String, String)>,
+    ) {
         let req = format!("{full_name}_Request");
         let resp = format!("{full_name}_Response");
         let event = format!("{full_name}_Event");
-        // Unqualified nested types are the package's messages, as for any
-        // type of the package (`parse_field_type`).
-        self.add_fields(&req, msg_fields(request));
-        self.add_fields(&resp, msg_fields(response));
+        self.add_fields(&req, request);
+        self.add_fields(&resp, response);
         self.add_fields(
             &event,
             vec![
@@ -187,6 +200,68 @@ impl Registry {
                 ("event_message".into(), event),
             ],
         );
+    }
+
+    /// Adds an action `pkg/action/Name` from the text of its `.action`
+    /// file (goal, result and feedback sections between `---` lines), with
+    /// the types rosidl generates for it: `_Goal`, `_Result`, `_Feedback`,
+    /// the services `_SendGoal` and `_GetResult`, `_FeedbackMessage`, and
+    /// the action itself, which refers to all six.
+    pub fn add_action(&mut self, full_name: &str, text: &str) -> Result<(), TypeHashError> {
+        let lines: Vec<&str> = text.lines().collect();
+        let parts: Vec<String> = lines
+            .split(|l| l.trim() == "---")
+            .map(|section| section.join("\n"))
+            .collect();
+        if parts.len() != 3 {
+            return Err(TypeHashError::BadAction {
+                action: full_name.to_string(),
+                sections: parts.len(),
+            });
+        }
+        let uuid = || {
+            (
+                "goal_id".to_string(),
+                "unique_identifier_msgs/msg/UUID".to_string(),
+            )
+        };
+        let part = |suffix: &str| format!("{full_name}_{suffix}");
+        for (suffix, body) in ["Goal", "Result", "Feedback"].iter().zip(&parts) {
+            self.add_fields(&part(suffix), msg_fields(body));
+        }
+        self.add_srv_fields(
+            &part("SendGoal"),
+            vec![uuid(), ("goal".into(), part("Goal"))],
+            vec![
+                ("accepted".into(), "bool".into()),
+                ("stamp".into(), "builtin_interfaces/msg/Time".into()),
+            ],
+        );
+        self.add_srv_fields(
+            &part("GetResult"),
+            vec![uuid()],
+            vec![
+                ("status".into(), "int8".into()),
+                ("result".into(), part("Result")),
+            ],
+        );
+        self.add_fields(
+            &part("FeedbackMessage"),
+            vec![uuid(), ("feedback".into(), part("Feedback"))],
+        );
+        let field = |name: &str, suffix: &str| (name.to_string(), part(suffix));
+        self.add_fields(
+            full_name,
+            vec![
+                field("goal", "Goal"),
+                field("result", "Result"),
+                field("feedback", "Feedback"),
+                field("send_goal_service", "SendGoal"),
+                field("get_result_service", "GetResult"),
+                field("feedback_message", "FeedbackMessage"),
+            ],
+        );
+        Ok(())
     }
 
     /// The names of every described type.
@@ -356,13 +431,15 @@ pub fn registry() -> &'static Registry {
         let mut r = Registry::default();
         crate::add_rust_types(&mut r);
         crate::definitions::add_to(&mut r);
+        crate::action::add_to(&mut r);
         r
     })
 }
 
 /// The ROS name (`pkg/msg/Name`, or `pkg/srv/Name` for a service's request
-/// and reply) of a DDS type name (`pkg::msg::dds_::Name_`,
-/// `pkg::srv::dds_::Name_Request_`).
+/// and reply, `pkg/action/Name_SendGoal` for an action's) of a DDS type
+/// name (`pkg::msg::dds_::Name_`, `pkg::srv::dds_::Name_Request_`,
+/// `pkg::action::dds_::Name_SendGoal_Request_`).
 pub fn ros_name_of_dds(dds: &str) -> Option<String> {
     let mut parts = dds.split("::");
     let (pkg, kind, dds_, name) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
@@ -378,6 +455,15 @@ pub fn ros_name_of_dds(dds: &str) -> Option<String> {
                 .strip_suffix("_Request")
                 .or_else(|| name.strip_suffix("_Response"))?;
             Some(format!("{pkg}/srv/{base}"))
+        }
+        // An action's services carry their service's hash, its feedback
+        // topic its `_FeedbackMessage`'s.
+        "action" => {
+            let base = name
+                .strip_suffix("_Request")
+                .or_else(|| name.strip_suffix("_Response"))
+                .unwrap_or(name);
+            Some(format!("{pkg}/action/{base}"))
         }
         _ => None,
     }
@@ -476,7 +562,101 @@ mod tests {
             "rcl_interfaces/srv/DescribeParameters",
             "RIHS01_845b484d71eb0673dae682f2e3ba3c4851a65a3dcfb97bddd82c5b57e91e4cff",
         ),
+        (
+            "geometry_msgs/msg/PointStamped",
+            "RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897",
+        ),
+        (
+            "geometry_msgs/msg/PoseStamped",
+            "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+        ),
+        (
+            "geometry_msgs/msg/Twist",
+            "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
+        ),
+        (
+            "geometry_msgs/msg/TwistStamped",
+            "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
+        ),
+        (
+            "unique_identifier_msgs/msg/UUID",
+            "RIHS01_1b8e8aca958cbea28fe6ef60bf6c19b683c97a9ef60bb34752067d0f2f7ab437",
+        ),
+        (
+            "action_msgs/msg/GoalStatusArray",
+            "RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e",
+        ),
     ];
+
+    /// An action's generated types hash as rosidl (Jazzy) hashes them: the
+    /// `.action` of a public package (`robot_interfaces/NavigateToGoal`,
+    /// the fields below) and the hashes its rosidl build generated into
+    /// `navigate_to_goal__description.c`.
+    #[test]
+    fn action_hashes_equal_those_rosidl_generates() {
+        let mut r = registry().clone();
+        let text = "int32 robot_id\ngeometry_msgs/PoseStamped target_pose\n---\nbool success\nstring message\n---\ngeometry_msgs/PoseStamped current_pose\nstring current_status";
+        r.add_action("robot_interfaces/action/NavigateToGoal", text)
+            .unwrap();
+        for (suffix, hash) in [
+            (
+                "",
+                "2eb7694618e36a43a93246acd54c7ffe2139e450666d199d3d1310f4efb7fada",
+            ),
+            (
+                "_Goal",
+                "5041aaeb758a7265890c524170ff1cd7a27c2834263ce4d15f596a180fd0ef82",
+            ),
+            (
+                "_Result",
+                "23ac9e803d1e96bf6b8be5e2781b2c6cb716478e9b81b646eedd6d92762cfba0",
+            ),
+            (
+                "_SendGoal",
+                "9bcc1d4c51059d0dabe099d2817c45e6e665f11c66fd14c5b3d21f1c794ea765",
+            ),
+            (
+                "_SendGoal_Request",
+                "ed020abdab45ea31b1855fa5718e973fb01fcd836bc6194e3b4432dd7ac040e8",
+            ),
+            (
+                "_GetResult",
+                "916442c7a15ce3904f0d0a236aa2c0d95fce3ec90d5383cfc5bf2fdb5d2cad11",
+            ),
+            (
+                "_GetResult_Response",
+                "21fff52bf79b4a059d01c7af6ead4bf1749871057261c8422c067ed693159089",
+            ),
+            (
+                "_FeedbackMessage",
+                "604ebc5f2d6cdd380c610583db280686d7189a3f1aece06a34a569865195c524",
+            ),
+        ] {
+            let name = format!("robot_interfaces/action/NavigateToGoal{suffix}");
+            assert_eq!(r.hash(&name).unwrap(), format!("RIHS01_{hash}"), "{name}");
+        }
+        assert!(matches!(
+            r.add_action("a/action/B", "int32 x\n---\nint32 y"),
+            Err(TypeHashError::BadAction { sections: 2, .. })
+        ));
+    }
+
+    #[test]
+    fn the_goal_action_is_on_the_wire_with_its_hashes() {
+        for dds in [
+            "pqm_msgs::action::dds_::AchieveGoal_SendGoal_Request_",
+            "pqm_msgs::action::dds_::AchieveGoal_GetResult_Response_",
+            "pqm_msgs::action::dds_::AchieveGoal_FeedbackMessage_",
+            "action_msgs::srv::dds_::CancelGoal_Request_",
+            "action_msgs::msg::dds_::GoalStatusArray_",
+        ] {
+            assert!(hash_of_dds(dds).is_some(), "{dds}");
+        }
+        assert_eq!(
+            hash_of_dds("pqm_msgs::action::dds_::AchieveGoal_SendGoal_Response_"),
+            registry().hash("pqm_msgs/action/AchieveGoal_SendGoal").ok()
+        );
+    }
 
     #[test]
     fn hashes_equal_those_ros2_jazzy_generates() {

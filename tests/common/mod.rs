@@ -36,19 +36,26 @@ pub fn domain_id() -> u16 {
 /// Domain ids each test binary may use.
 pub const DOMAINS_PER_BINARY: u16 = 16;
 
-/// The first domain id of a test binary's range: suite 20-35, reliability
-/// 36-51, security 52-67, two_hosts 68-83. All below 102: the RTPS ports of
-/// higher domains (7400 + 250 x domain) fall in Linux's ephemeral range,
-/// where another socket may hold them (ROS 2 advises 0-101 on Linux for
-/// that reason); 0, the default domain, 85-87 (the bag tests'), 91 (the
-/// CLI tests') and 97 (`pqm bench suite`'s) are left out.
+/// The first domain id of a test binary's range: compose 2-17, suite
+/// 20-35, reliability 36-51, security 52-67, two_hosts 68-83. All below
+/// 102: the RTPS ports of higher domains (7400 + 250 x domain) fall in
+/// Linux's ephemeral range, where another socket may hold them (ROS 2
+/// advises 0-101 on Linux for that reason); 0, the default domain, 85-88
+/// (the bag tests'), 91 (the CLI tests') and 97 (`pqm bench suite`'s) are
+/// left out.
 pub fn domain_range(binary: &str) -> u16 {
-    let order = ["suite", "reliability", "security", "two_hosts"];
-    let k = order
+    let first = [
+        ("compose", 2),
+        ("suite", 20),
+        ("reliability", 36),
+        ("security", 52),
+        ("two_hosts", 68),
+    ];
+    first
         .iter()
-        .position(|b| *b == binary)
-        .unwrap_or_else(|| panic!("test binary {binary} has no domain range in tests/common"));
-    20 + DOMAINS_PER_BINARY * k as u16
+        .find(|(b, _)| *b == binary)
+        .map(|(_, d)| *d)
+        .unwrap_or_else(|| panic!("test binary {binary} has no domain range in tests/common"))
 }
 
 /// A running node; SIGINT on drop, then SIGKILL if it lingers.
@@ -298,4 +305,76 @@ pub fn tiny_trainer(domain: u16, dir: &Path, extra: &[&str]) -> Proc {
     args.extend(["-p", ckpt.as_str()]);
     args.extend(extra);
     Proc::start(TRAINER, domain, dir, "trainer", &args)
+}
+
+/// Runs `tests/python/SCRIPT DOMAIN ARGS...` with the set-up's Python
+/// (Eclipse Cyclone DDS as the peer) and returns the one JSON line it
+/// prints; when it fails, the assertion shows its output and the logs of
+/// `nodes`.
+pub fn python_peer(script: &str, domain: u16, args: &[&str], nodes: &[&Proc]) -> serde_json::Value {
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    assert!(
+        Path::new(&python).exists(),
+        "{python} is missing: run ./scripts/setup.sh (it installs cyclonedds)"
+    );
+    let out = Command::new(&python)
+        .arg(format!("{ROOT}/tests/python/{script}"))
+        .arg(domain.to_string())
+        .args(args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let logs: Vec<String> = nodes
+        .iter()
+        .map(|n| format!("{}:\n{}", n.name, n.log()))
+        .collect();
+    assert!(
+        out.status.success(),
+        "{script}: {stdout}\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        logs.join("\n")
+    );
+    serde_json::from_str(stdout.trim()).unwrap()
+}
+
+/// pqm_node, the reach aimer and fetch_sim serving reach in real time on the
+/// repository's reach checkpoint (100 steps per goal), with `env` set for
+/// each, given two seconds to start.
+pub fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
+    serve_reach_with(domain, d, env, &[])
+}
+
+/// [`serve_reach`] with more of fetch_sim's `--ros-args` (`-p name:=value`, ...).
+pub fn serve_reach_with(
+    domain: u16,
+    d: &Path,
+    env: &[(&str, &str)],
+    sim_extra: &[&str],
+) -> [Proc; 3] {
+    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
+    let pqm_args = [
+        "-p",
+        weights.as_str(),
+        "-p",
+        "max_target_lag_steps:=5",
+        "-p",
+        "target_wait_s:=0.02",
+    ];
+    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
+    let mut sim_args = vec![
+        "-p",
+        "mode:=serve",
+        "-p",
+        "clock_mode:=realtime",
+        "-p",
+        "episode_len:=100",
+    ];
+    sim_args.extend_from_slice(sim_extra);
+    let nodes = [
+        Proc::start_env(PQM, domain, d, "pqm", &pqm_args, env),
+        Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, env),
+        Proc::start_env(SIM, domain, d, "sim", &sim_args, env),
+    ];
+    std::thread::sleep(Duration::from_secs(2));
+    nodes
 }

@@ -9,6 +9,7 @@ mod bench_suite;
 mod compare;
 mod evaluate;
 mod frames;
+mod goal_action;
 mod plot;
 mod render;
 mod replay;

@@ -31,6 +31,18 @@ pub struct GoalArgs {
     /// With --follow: print every n-th step's distance.
     #[arg(long, default_value_t = 1)]
     pub every: u32,
+    /// Send the goal through the action `pqm/achieve_goal` (fetch_sim
+    /// serving): print its feedback every --every steps and its result;
+    /// exit 0 when it succeeded, 1 otherwise; Ctrl-C cancels it.
+    #[arg(long, conflicts_with = "follow")]
+    pub action: bool,
+    /// With --action: success distance in metres (0: the task's own).
+    #[arg(long, default_value_t = 0.0, requires = "action")]
+    pub tolerance: f64,
+    /// With --action: seconds of simulated time the arm has (0: the
+    /// episode's length).
+    #[arg(long, default_value_t = 0.0, requires = "action")]
+    pub time_limit: f64,
 }
 
 #[derive(Debug, Args)]
@@ -97,6 +109,9 @@ pub(crate) fn client(name: &'static str, dds: &DdsArgs) -> Result<RosNode> {
 }
 
 pub fn goal(args: GoalArgs) -> Result<()> {
+    if args.action {
+        return crate::goal_action::send(&args);
+    }
     let mut node = client("pqm_goal", &args.dds)?;
     let goal_pub = node.publisher::<Goal>(&topics::GOAL)?;
     let target_sub = node.subscription::<Target>(&topics::TARGET)?;

@@ -183,34 +183,68 @@ impl GoalPolicy {
     }
 }
 
-/// Judges one goal, counting and logging what happened; the served task's
-/// index and the goal to use.
-pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<(usize, Vec<f32>)> {
+/// Why a goal was not taken.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    /// Another node's task: not ours to answer (only `pqm/goal` has those).
+    OtherTask(String),
+    /// A task no node here serves.
+    UnknownTask(String),
+    /// Malformed or outside the workspace: the reason.
+    BadGoal(String),
+}
+
+impl Refusal {
+    /// What to tell the sender.
+    pub fn reason(&self) -> &str {
+        match self {
+            Self::OtherTask(why) | Self::UnknownTask(why) | Self::BadGoal(why) => why,
+        }
+    }
+}
+
+/// Judges one goal, counting and logging what happened: the served task's
+/// index and the goal to use, or why not. Every path that takes goals
+/// (`pqm/goal`, the goal action, the standard goal inputs) goes through it.
+pub fn judge_counted(
+    g: &Goal,
+    policy: &GoalPolicy,
+    health: &Health,
+) -> Result<(usize, Vec<f32>), Refusal> {
     match policy.judge(g) {
         GoalVerdict::OtherTask => {
             health.count(Counter::GoalsOtherTask, 1);
-            None
+            Err(Refusal::OtherTask(format!(
+                "goal rejected: task `{}` is served by another arm",
+                g.task.escape_debug()
+            )))
         }
         GoalVerdict::UnknownTask(why) => {
-            health.warn(Counter::GoalsUnknownTask, why);
-            None
+            health.warn(Counter::GoalsUnknownTask, &why);
+            Err(Refusal::UnknownTask(why))
         }
         GoalVerdict::Accept { task, values } => {
             health.count(Counter::GoalsAccepted, 1);
-            Some((task, values))
+            Ok((task, values))
         }
         GoalVerdict::Clamped { task, values, why } => {
             health.warn(
                 Counter::GoalsClamped,
                 format_args!("{why}: clamped to {values:?}"),
             );
-            Some((task, values))
+            Ok((task, values))
         }
         GoalVerdict::Reject(why) => {
-            health.warn(Counter::GoalsRejected, format_args!("goal rejected: {why}"));
-            None
+            let why = format!("goal rejected: {why}");
+            health.warn(Counter::GoalsRejected, &why);
+            Err(Refusal::BadGoal(why))
         }
     }
+}
+
+/// [`judge_counted`] for a path that drops what it does not take.
+pub fn judge_one(g: &Goal, policy: &GoalPolicy, health: &Health) -> Option<(usize, Vec<f32>)> {
+    judge_counted(g, policy, health).ok()
 }
 
 #[cfg(test)]

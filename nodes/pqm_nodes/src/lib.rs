@@ -6,6 +6,7 @@
 pub mod aimer_node;
 pub mod camera;
 pub mod counters;
+pub mod goal_action;
 pub mod goal_policy;
 pub mod health;
 pub mod hold;

@@ -367,6 +367,11 @@ impl RosNode {
         resolve_topic(topic, &self.namespace, &self.name, &self.remaps)
     }
 
+    /// A name (a service's, an action's) after namespace and remapping.
+    pub fn name_of(&self, relative: &str) -> Result<Name> {
+        to_name(&self.resolve(relative))
+    }
+
     /// A writer on `topic` with the topic's writer QoS.
     pub fn publisher<M: Message>(&mut self, topic: &TopicSpec) -> Result<Publisher<M>> {
         debug_assert_eq!(M::full_name(), topic.type_name);

@@ -147,6 +147,7 @@ pub(super) fn check_action(
         return None;
     }
     ep.weights_version.set(a.weights_version);
+    ep.steps_to_go.set(a.steps_to_go);
     Some(a.action.iter().map(|x| x.clamp(-1.0, 1.0)).collect())
 }
 

@@ -1,17 +1,23 @@
 //! One episode at a time (the simulator without lanes): where an episode
 //! starts (a training reset, or a goal the serving robot waited for) and
-//! its steps, each taking its action from the [`ActionSource`].
+//! its steps, each taking its action from the [`ActionSource`]. Serving,
+//! a goal comes from `pqm/goal` or the goal action; an action goal ends
+//! when reached (SUCCEEDED), when its time is up (TIMEOUT), preempted by
+//! any new goal or `~/reset`, or canceled, each with its result; the arm
+//! then holds still until the next goal.
 
 use super::actions::{ActionSource, Pacer};
 use super::sim::{finish, Episode, Sim, Stepped};
 use super::{Mode, Settings};
 use crate::counters::Counter;
-use crate::goal_policy::judge_one;
+use crate::goal_action::{GoalServer, Request};
+use crate::goal_policy::{judge_counted, judge_one};
 use crate::node::{take_timeout, RosNode};
 use crate::reset_service::ResetService;
 use anyhow::Result;
 use pqm_envs::fetch::FetchEnv;
 use pqm_envs::GoalEnv;
+use pqm_msgs::action::achieve_goal::{error_code, Feedback, Result as Outcome};
 use pqm_msgs::msg::{Action, Goal};
 use rand_chacha::ChaCha8Rng;
 use ros2_client::Subscription;
@@ -19,6 +25,28 @@ use std::time::{Duration, Instant};
 
 /// A goal of one of the served tasks: the task's index and its values.
 type TaskGoal = (usize, Vec<f32>);
+
+/// An action goal's own limits, as the simulator applies them.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ActionLimits {
+    /// Success distance (0: the task's own, as the environment judges it).
+    tolerance: f64,
+    /// Steps before it ends TIMEOUT.
+    max_steps: u32,
+}
+
+/// A goal to pursue, and its limits when it came through the action.
+type NextGoal = (TaskGoal, Option<ActionLimits>);
+
+/// What cuts an episode short.
+enum Interrupt {
+    /// `~/reset`: a new scene.
+    Reset,
+    /// A new goal (from `pqm/goal` or the action) replaces the one pursued.
+    Goal(NextGoal),
+    /// The action goal being pursued was canceled.
+    Cancel,
+}
 
 /// How an episode ended.
 enum Ended {
@@ -44,7 +72,11 @@ pub(super) struct Driver<'a> {
     /// Serving: the goal being pursued.
     pub(super) user_goal: Option<TaskGoal>,
     /// Serving: a goal that replaced the one being pursued, pursued next.
-    pub(super) next_goal: Option<TaskGoal>,
+    pub(super) next_goal: Option<NextGoal>,
+    /// Serving: the goal action `pqm/achieve_goal`.
+    pub(super) action: Option<GoalServer>,
+    /// The limits of the action goal being pursued (none: a `pqm/goal` goal).
+    pub(super) action_goal: Option<ActionLimits>,
 }
 
 impl Driver<'_> {
@@ -55,11 +87,15 @@ impl Driver<'_> {
             let Some((state, goal)) = self.start()? else {
                 break;
             };
-            let mut ep = self.sim.begin(state, goal);
+            let announce = self.action_goal.is_some();
+            let mut ep = self.sim.begin(state, goal, announce);
             match self.steps(&mut ep)? {
                 Ended::Ran => self.sim.end(&self.env, &mut ep, true)?,
                 Ended::Cut => {}
-                Ended::Stop => break,
+                Ended::Stop => {
+                    self.end_action(&ep, error_code::NOT_ACTIVE, "fetch_sim is stopping");
+                    break;
+                }
             }
         }
         Ok(())
@@ -72,31 +108,45 @@ impl Driver<'_> {
         if self.settings.params.mode == Mode::Training {
             return Ok(Some(self.sim.reset(&mut self.env, &mut self.rng)));
         }
-        let goal = match self.next_goal.take() {
+        let (goal, limits) = match self.next_goal.take() {
             Some(g) => g,
             None => match self.idle_until_goal()? {
                 Some(g) => g,
                 None => return Ok(None),
             },
         };
+        self.action_goal = limits;
+        if let (Some(_), Some(action)) = (limits, self.action.as_mut()) {
+            action.begin();
+        }
         self.pursue(goal).map(Some)
     }
 
     /// Idle: holds the arm still at `rate_hz` (serving `~/reset`) until a
     /// goal of a served task comes; `None` when the node stops first.
-    fn idle_until_goal(&mut self) -> Result<Option<TaskGoal>> {
+    fn idle_until_goal(&mut self) -> Result<Option<NextGoal>> {
         let health = self.node.health.clone();
         let mut next_tick = Instant::now();
+        // Goals through the action are looked for this often.
+        let slice = Duration::from_millis(if self.action.is_some() { 5 } else { 100 });
         loop {
             if !self.node.running() {
                 return Ok(None);
             }
             self.serve_reset();
+            if let Some(Request::Goal {
+                goal,
+                tolerance,
+                timeout_s,
+            }) = self.poll_action()
+            {
+                return Ok(Some((goal, Some(self.limits(tolerance, timeout_s)))));
+            }
             let left = next_tick.saturating_duration_since(Instant::now());
-            match take_timeout(self.goal_sub, left.min(Duration::from_millis(100))) {
+            match take_timeout(self.goal_sub, left.min(slice)) {
                 Some(Ok((g, _))) => {
                     if let Some(v) = judge_one(&g, &self.settings.goals, &health) {
-                        return Ok(Some(v));
+                        return Ok(Some((v, None)));
                     }
                 }
                 Some(Err(e)) => health.warn(
@@ -153,22 +203,149 @@ impl Driver<'_> {
         })
     }
 
-    /// Serving: a new goal of a served task replaces the one pursued.
-    fn goal_replaced(&mut self, ep: &Episode) -> bool {
+    /// The goal action's next request, goals checked as `pqm/goal`'s are.
+    fn poll_action(&mut self) -> Option<Request> {
+        let action = self.action.as_mut()?;
+        let (goals, health) = (&self.settings.goals, &self.node.health);
+        action.poll(&self.sim.stamp(), |g| judge_counted(g, goals, health))
+    }
+
+    /// An action goal's limits: `timeout_s` of simulated time in steps
+    /// (0: the episode's length).
+    fn limits(&self, tolerance: f64, timeout_s: f64) -> ActionLimits {
+        let max_steps = if timeout_s > 0.0 {
+            ((timeout_s / self.env.dt()).ceil() as u32).max(1)
+        } else {
+            self.settings.params.episode_len
+        };
+        ActionLimits {
+            tolerance,
+            max_steps,
+        }
+    }
+
+    /// Serving: what cuts the episode short, if anything: `~/reset`, a new
+    /// goal of a served task (a `pqm/goal` goal equal to the one pursued,
+    /// as `pqm goal` repeats it, is not new), a cancel of the action goal.
+    fn interrupt(&mut self) -> Option<Interrupt> {
         if self.settings.params.mode == Mode::Training {
-            return false;
+            return None;
+        }
+        if self.serve_reset() {
+            return Some(Interrupt::Reset);
+        }
+        match self.poll_action() {
+            Some(Request::Goal {
+                goal,
+                tolerance,
+                timeout_s,
+            }) => {
+                let limits = self.limits(tolerance, timeout_s);
+                return Some(Interrupt::Goal((goal, Some(limits))));
+            }
+            Some(Request::Cancel) => return Some(Interrupt::Cancel),
+            None => {}
         }
         while let Ok(Some((g, _))) = self.goal_sub.take() {
+            if self.pursuing(&g) {
+                continue;
+            }
             match judge_one(&g, &self.settings.goals, &self.node.health) {
                 Some(v) if Some(&v) != self.user_goal.as_ref() => {
-                    self.next_goal = Some(v);
-                    tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
-                    return true;
+                    return Some(Interrupt::Goal((v, None)));
                 }
                 _ => {}
             }
         }
-        false
+        None
+    }
+
+    /// Whether `g` is the goal pursued as it was taken (this simulator's
+    /// own announcement of an action goal, or `pqm goal` repeating it):
+    /// not judged, nor counted, again.
+    fn pursuing(&self, g: &Goal) -> bool {
+        let Some((k, values)) = &self.user_goal else {
+            return false;
+        };
+        self.settings.spaces[*k].name == g.task
+            && values.len() == g.values.len()
+            && values.iter().zip(&g.values).all(|(a, b)| *a == *b as f32)
+    }
+
+    /// Ends the action goal being pursued (if any) with `code`, from `ep`'s
+    /// state.
+    fn end_action(&mut self, ep: &Episode, code: u8, message: &str) {
+        let (Some(_), Some(action)) = (self.action_goal.take(), self.action.as_mut()) else {
+            return;
+        };
+        let (_, distance) = ep.achieved(&self.sim.indices);
+        action.finish(Outcome {
+            success: code == error_code::NONE,
+            error_code: code,
+            distance: f64::from(distance),
+            steps: ep.step,
+            message: message.to_string(),
+        });
+    }
+
+    /// After a step of an action goal: its feedback, and whether it ended
+    /// (reached, or out of time).
+    fn action_step(&mut self, ep: &Episode) -> bool {
+        let (Some(limits), Some(action)) = (self.action_goal, self.action.as_ref()) else {
+            return false;
+        };
+        let (achieved, distance) = ep.achieved(&self.sim.indices);
+        action.feedback(Feedback {
+            distance: f64::from(distance),
+            steps_to_go: ep.steps_to_go.get(),
+            step: ep.step,
+            achieved: achieved.iter().map(|&x| f64::from(x)).collect(),
+        });
+        let reached = if limits.tolerance > 0.0 {
+            f64::from(distance) <= limits.tolerance
+        } else {
+            ep.reached
+        };
+        if reached {
+            let message = format!("reached in {} steps ({distance:.3} m)", ep.step);
+            self.end_action(ep, error_code::NONE, &message);
+        } else if ep.step >= limits.max_steps {
+            let message = format!(
+                "not reached in {} steps: {distance:.3} m from the goal",
+                ep.step
+            );
+            self.end_action(ep, error_code::TIMEOUT, &message);
+        } else {
+            return false;
+        }
+        true
+    }
+
+    /// Cuts the episode short for `why`: its record, the action goal's
+    /// result, and the goal pursued next.
+    fn cut(&mut self, ep: &mut Episode, why: Interrupt) -> Result<()> {
+        finish(
+            ep,
+            &self.sim.indices,
+            &mut self.sim.stats,
+            &self.node.health,
+        )?;
+        match why {
+            Interrupt::Reset => self.end_action(
+                ep,
+                error_code::PREEMPTED,
+                "preempted by ~/reset (a new scene)",
+            ),
+            Interrupt::Cancel => {
+                self.end_action(ep, error_code::CANCELED, "canceled: the arm holds still")
+            }
+            Interrupt::Goal(next) => {
+                tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
+                self.end_action(ep, error_code::PREEMPTED, "preempted by a new goal");
+                self.next_goal = Some(next);
+            }
+        }
+        Ok(())
     }
 
     /// The episode's steps: each takes its action from the action source
@@ -183,14 +360,8 @@ impl Driver<'_> {
             if !self.node.running() {
                 return Ok(Ended::Stop);
             }
-            // `~/reset` during an episode ends it: a new scene, then idle.
-            if self.serve_reset() || self.goal_replaced(ep) {
-                finish(
-                    ep,
-                    &self.sim.indices,
-                    &mut self.sim.stats,
-                    &self.node.health,
-                )?;
+            if let Some(why) = self.interrupt() {
+                self.cut(ep, why)?;
                 return Ok(Ended::Cut);
             }
             let action = actions.next(
@@ -204,7 +375,17 @@ impl Driver<'_> {
             let stepped = self.sim.step(&mut self.env, ep, action, true)?;
             published_at = Instant::now();
             match stepped {
-                Stepped::Unstable => return Ok(Ended::Cut),
+                Stepped::Unstable => {
+                    let why = "preempted: the simulation became unstable (episode dropped)";
+                    self.end_action(ep, error_code::PREEMPTED, why);
+                    return Ok(Ended::Cut);
+                }
+                // An action goal runs to its own limits.
+                _ if self.action_goal.is_some() => {
+                    if self.action_step(ep) {
+                        return Ok(Ended::Ran);
+                    }
+                }
                 Stepped::Done => return Ok(Ended::Ran),
                 Stepped::Running => {}
             }

@@ -41,7 +41,7 @@ pub(super) fn run_lanes(
             break;
         }
         let (state, goal) = sim.reset(&mut env, rng);
-        let ep = sim.begin(state, goal);
+        let ep = sim.begin(state, goal, false);
         lanes.push(Some(Lane {
             env,
             ep,
@@ -64,7 +64,7 @@ pub(super) fn run_lanes(
             }
             if more(sim) {
                 let (state, goal) = sim.reset(&mut l.env, rng);
-                l.ep = sim.begin(state, goal);
+                l.ep = sim.begin(state, goal, false);
                 l.published_at = Instant::now();
             } else {
                 *slot = None;

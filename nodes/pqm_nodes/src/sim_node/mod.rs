@@ -15,7 +15,9 @@
 //!   holding the arm still and publishing state (episode 0: no goal),
 //!   `/clock`, `joint_states` and `/tf`; a goal from `pqm/goal` (its own
 //!   tasks only) is pursued from where the arm is (or from a fresh scene,
-//!   with `reset_on_goal: true`); `~/reset` gives a new scene.
+//!   with `reset_on_goal: true`); `~/reset` gives a new scene. The goal
+//!   action `pqm/achieve_goal` takes the same goals, with feedback every
+//!   step and a result ([`crate::goal_action`]).
 //! - `/clock` carries the simulator's running time (never going back:
 //!   it continues across episodes and resets), and with `use_sim_time`
 //!   every stamp fetch_sim writes is that time (wall time otherwise);
@@ -142,6 +144,9 @@ crate::declare_params! {
         /// the DDS round trips overlap the physics (more than 1 needs mode
         /// training, clock_mode lockstep, policy external)
         lanes: usize = 1usize, Range::Int(1, 16);
+        /// serve: seconds an ended goal's result stays available to the goal
+        /// action's `get_result` (rclcpp's default result_timeout, 15 min)
+        action_result_keep_s: f64 = 900.0, Range::Double(0.0, 1e9);
         /// folder with fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets)
         assets: String = "", Range::Any;
     }
@@ -370,11 +375,15 @@ pub fn run(mut node: RosNode) -> Result<()> {
     } else {
         // Serving is a live robot: a scene from start-up, and `~/reset`.
         let mut env = env;
-        let reset_service = match sp.mode {
-            Mode::Training => None,
+        let (reset_service, action) = match sp.mode {
+            Mode::Training => (None, None),
             Mode::Serve => {
                 env.reset(&mut rng);
-                Some(crate::reset_service::ResetService::start(&mut node)?)
+                let keep = Duration::from_secs_f64(sp.action_result_keep_s);
+                (
+                    Some(crate::reset_service::ResetService::start(&mut node)?),
+                    Some(crate::goal_action::GoalServer::start(&mut node, keep)?),
+                )
             }
         };
         let mut driver = episodes::Driver {
@@ -388,6 +397,8 @@ pub fn run(mut node: RosNode) -> Result<()> {
             reset_service,
             user_goal: None,
             next_goal: None,
+            action,
+            action_goal: None,
         };
         driver.run()?;
     }

@@ -34,6 +34,24 @@ pub(super) struct Episode {
     /// a trainer's weights with the aimers); a cell, so that checking an
     /// action against its episode can note it.
     pub(super) weights_version: std::cell::Cell<u64>,
+    /// The metric's estimate of the steps left, from the latest action
+    /// applied (the goal action's feedback).
+    pub(super) steps_to_go: std::cell::Cell<f32>,
+}
+
+impl Episode {
+    /// The task's coordinates of the current state (`indices`: where they
+    /// are in the observation) and their distance to the goal.
+    pub(super) fn achieved(&self, indices: &[usize]) -> (Vec<f32>, f32) {
+        let achieved: Vec<f32> = indices.iter().map(|&i| self.state[i]).collect();
+        let dist = achieved
+            .iter()
+            .zip(&self.goal)
+            .map(|(a, g)| (a - g).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        (achieved, dist)
+    }
 }
 
 /// How a step ended.
@@ -190,9 +208,10 @@ impl Sim {
         self.training && self.test_every > 0 && ordinal.is_multiple_of(self.test_every)
     }
 
-    /// Starts an episode from `state` towards `goal`: in training, announces
-    /// the goal on `pqm/goal`; publishes the first state.
-    pub(super) fn begin(&mut self, state: Vec<f32>, goal: Vec<f32>) -> Episode {
+    /// Starts an episode from `state` towards `goal`: in training (and
+    /// for a goal that came through the goal action, `announce`), announces
+    /// the goal on `pqm/goal` for the aimers; publishes the first state.
+    pub(super) fn begin(&mut self, state: Vec<f32>, goal: Vec<f32>, announce: bool) -> Episode {
         self.count += 1;
         let test = self.is_test(self.count);
         let ep = Episode {
@@ -206,8 +225,9 @@ impl Sim {
             started: Instant::now(),
             reached: false,
             weights_version: std::cell::Cell::new(0),
+            steps_to_go: std::cell::Cell::new(f32::NAN),
         };
-        if self.training {
+        if self.training || announce {
             let _ = self.goal_pub.publish(Goal {
                 stamp: self.stamp(),
                 task: self.task_name.clone(),
@@ -374,13 +394,7 @@ pub(super) fn finish(
     stats: &mut Option<(std::fs::File, Instant)>,
     health: &crate::node::Health,
 ) -> Result<()> {
-    let achieved: Vec<f32> = indices.iter().map(|&i| ep.state[i]).collect();
-    let dist = achieved
-        .iter()
-        .zip(&ep.goal)
-        .map(|(a, g)| (a - g).powi(2))
-        .sum::<f32>()
-        .sqrt();
+    let (_, dist) = ep.achieved(indices);
     health.count(
         if ep.test {
             Counter::TestEpisodes
