@@ -1,12 +1,24 @@
 //! The suite composed into a ROS 2 system the standard ways: the goal
-//! action `pqm/achieve_goal`, from a Cyclone DDS client in rmw_cyclonedds'
-//! layout and from Rust in Fast DDS's.
+//! action `pqm/achieve_goal` (from a Cyclone DDS client in rmw_cyclonedds'
+//! layout and from Rust in Fast DDS's), goals from rviz2's inputs, the
+//! actions as `TwistStamped` commands, and teleop in.
 
 mod common;
 
 use common::*;
+use pqm_envs::fetch::pose::Pose;
 use pqm_msgs::action::achieve_goal::{error_code, Goal as ActionGoal};
+use pqm_msgs::builtin_interfaces::Time;
+use pqm_msgs::geometry_msgs::{
+    Point, PointStamped, Pose as Pose3, PoseStamped, Quaternion, Twist, TwistStamped, Vector3,
+};
+use pqm_msgs::msg::{Action, Goal, State, Target};
+use pqm_msgs::std_msgs::Header;
+use pqm_msgs::tf2_msgs::TFMessage;
+use pqm_nodes::counters::Counter;
 use pqm_nodes::goal_action::{self, Client, Wire};
+use pqm_nodes::node::take_timeout;
+use pqm_nodes::topics;
 use ros2_client::action_msgs::GoalStatusEnum;
 use std::time::{Duration, Instant};
 
@@ -98,4 +110,222 @@ fn poll<T>(secs: u64, mut f: impl FnMut() -> Option<T>) -> T {
         std::thread::sleep(Duration::from_millis(5));
     }
     panic!("nothing within {secs} s")
+}
+
+/// The first `pqm/target` answering `goal` (within 1 mm) in `secs`.
+fn target_for(
+    sub: &ros2_client::Subscription<Target>,
+    goal: [f64; 3],
+    secs: u64,
+) -> Option<Target> {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < deadline {
+        if let Some(Ok((t, _))) = take_timeout(sub, Duration::from_millis(50)) {
+            let close = t.goal.len() == 3
+                && t.goal
+                    .iter()
+                    .zip(goal)
+                    .all(|(a, b)| (f64::from(*a) - b).abs() < 1e-3);
+            if close {
+                return Some(t);
+            }
+        }
+    }
+    None
+}
+
+/// `base_link`'s pose in `world`, from `/tf_static`.
+fn base_link_pose(peer: &mut pqm_nodes::node::RosNode) -> Pose {
+    let sub = peer.subscription::<TFMessage>(&topics::TF_STATIC).unwrap();
+    let (m, _) = poll(10, || sub.take().ok().flatten());
+    let t = m
+        .transforms
+        .iter()
+        .find(|t| t.header.frame_id == "world" && t.child_frame_id == "base_link")
+        .expect("base_link on /tf_static")
+        .transform
+        .clone();
+    let (v, q) = (t.translation, t.rotation);
+    Pose::new([v.x, v.y, v.z], [q.w, q.x, q.y, q.z])
+}
+
+/// rviz2's goal inputs: a `PointStamped` on `/clicked_point` in `world` and
+/// a `PoseStamped` on `/goal_pose` in `base_link` each become a goal of
+/// their configured task that the aimer answers at the point (in `world`);
+/// a point in a frame the suite does not know is refused and counted.
+#[test]
+fn clicked_points_and_goal_poses_in_world_and_base_link_become_goals_an_unknown_frame_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id();
+    let extra = [
+        "-p",
+        "clicked_point_task:=reach",
+        "-p",
+        "goal_pose_task:=reach",
+    ];
+    let [_pqm, _aimer, sim] = serve_reach_with(domain, dir.path(), &[], &extra);
+    let mut peer = peer(domain);
+    let targets = peer.subscription::<Target>(&topics::TARGET).unwrap();
+    let diagnostics = diagnostics(&mut peer);
+    let points = peer
+        .publisher::<PointStamped>(&topics::CLICKED_POINT)
+        .unwrap();
+    let poses = peer.publisher::<PoseStamped>(&topics::GOAL_POSE).unwrap();
+    await_reader(&peer, &points);
+    await_reader(&peer, &poses);
+    let point = |frame: &str, p: [f64; 3]| PointStamped {
+        header: Header::new(Time::default(), frame),
+        point: Point {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+        },
+    };
+
+    let clicked = [1.30, 0.75, 0.60];
+    points.publish(point("world", clicked)).unwrap();
+    assert!(
+        target_for(&targets, clicked, 10).is_some(),
+        "{}",
+        sim.tail(20)
+    );
+
+    let base = base_link_pose(&mut peer);
+    let goal = [1.25, 0.70, 0.55];
+    let [x, y, z] = base.inverse().apply(goal);
+    poses
+        .publish(PoseStamped {
+            header: Header::new(Time::default(), "base_link"),
+            pose: Pose3 {
+                position: Point { x, y, z },
+                orientation: Quaternion::IDENTITY,
+            },
+        })
+        .unwrap();
+    assert!(target_for(&targets, goal, 10).is_some(), "{}", sim.tail(20));
+
+    points.publish(point("camera_optical", clicked)).unwrap();
+    let mut d = Diagnostics::default();
+    let refused = d.wait_for(&diagnostics, Duration::from_secs(10), |d| {
+        d.get("fetch_sim", Counter::GoalsUnknownFrame) >= 1
+    });
+    assert!(refused, "{}", sim.tail(20));
+}
+
+/// pqm_node's `pqm/cmd_twist`: for each action a `TwistStamped` in
+/// `base_link` with the action's state stamp, its linear velocity the
+/// action's step over the control period (capped at 0.5 m/s), angular zero.
+#[test]
+fn every_action_goes_out_as_a_twist_in_base_link_with_its_state_stamp_and_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id();
+    let [_pqm, _aimer, sim] = serve_reach(domain, dir.path(), &[]);
+    let mut peer = peer(domain);
+    let actions = peer.subscription::<Action>(&topics::ACTION).unwrap();
+    let twists = peer
+        .subscription::<TwistStamped>(&topics::PQM_CMD_TWIST)
+        .unwrap();
+    let goals = peer.publisher::<Goal>(&topics::GOAL).unwrap();
+    await_reader(&peer, &goals);
+    goals
+        .publish(Goal {
+            stamp: Time::default(),
+            task: "reach".into(),
+            values: vec![1.2, 0.6, 0.7],
+        })
+        .unwrap();
+    let (mut by_stamp, mut seen) = (std::collections::HashMap::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline && seen.len() < 20 {
+        while let Ok(Some((a, _))) = actions.take() {
+            by_stamp.insert(a.header.stamp.as_nanos(), a.action);
+        }
+        while let Ok(Some((t, _))) = twists.take() {
+            seen.push(t);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    while let Ok(Some((a, _))) = actions.take() {
+        by_stamp.insert(a.header.stamp.as_nanos(), a.action);
+    }
+    assert!(seen.len() >= 20, "{} twists: {}", seen.len(), sim.tail(20));
+    let mut fastest = 0.0f64;
+    for t in &seen {
+        assert_eq!(t.header.frame_id, "base_link");
+        let a = by_stamp
+            .get(&t.header.stamp.as_nanos())
+            .expect("an action of the twist's stamp");
+        let step: f64 = a[..3]
+            .iter()
+            .map(|&x| f64::from(x.clamp(-1.0, 1.0)).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let v = &t.twist.linear;
+        let speed = (v.x * v.x + v.y * v.y + v.z * v.z).sqrt();
+        assert!(
+            (speed - (step * 0.05 / 0.04).min(0.5)).abs() < 1e-4,
+            "{speed} for {a:?}"
+        );
+        let w = &t.twist.angular;
+        assert_eq!((w.x, w.y, w.z), (0.0, 0.0, 0.0));
+        fastest = fastest.max(speed);
+    }
+    assert!(fastest > 0.1, "the arm barely moved: {fastest} m/s");
+}
+
+/// Teleop in: `TwistStamped` on `cmd_twist` (teleop_twist_keyboard's,
+/// remapped) moves the idle arm's gripper the way it says, then it holds.
+#[test]
+fn a_teleop_twist_moves_the_idle_gripper_in_the_commanded_direction() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id();
+    let [_pqm, _aimer, sim] = serve_reach(domain, dir.path(), &[]);
+    let mut peer = peer(domain);
+    let states = peer.subscription::<State>(&topics::STATE).unwrap();
+    let cmds = peer.publisher::<TwistStamped>(&topics::CMD_TWIST).unwrap();
+    await_reader(&peer, &cmds);
+    let gripper = || {
+        let mut last = None;
+        let deadline = Instant::now() + Duration::from_millis(300);
+        while Instant::now() < deadline || last.is_none() {
+            if let Some(Ok((s, _))) = take_timeout(&states, Duration::from_millis(50)) {
+                last = Some([s.observation[0], s.observation[1], s.observation[2]].map(f64::from));
+            }
+        }
+        last.unwrap()
+    };
+    let before = gripper();
+    for _ in 0..20 {
+        let cmd = TwistStamped {
+            header: Header::new(Time::default(), "base_link"),
+            twist: Twist {
+                linear: Vector3 {
+                    x: 0.0,
+                    y: 0.1,
+                    z: 0.05,
+                },
+                angular: Vector3::default(),
+            },
+        };
+        cmds.publish(cmd).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(700));
+    let after = gripper();
+    let held = gripper();
+    let moved: Vec<f64> = (0..3).map(|i| after[i] - before[i]).collect();
+    // About 1 s at 0.1 m/s along y and 0.05 m/s up (the base's axes are world's).
+    assert!(
+        moved[1] > 0.05 && moved[2] > 0.02 && moved[0].abs() < 0.02,
+        "{moved:?}: {}",
+        sim.tail(20)
+    );
+    let drift: f64 = (0..3)
+        .map(|i| (held[i] - after[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        drift < 0.005,
+        "the gripper kept moving after the commands: {drift} m"
+    );
 }

@@ -60,6 +60,12 @@ counters! {
     GoalsUndecodable = "goals_undecodable",
     /// aimer_node, fetch_sim: goals of a task nobody serves.
     GoalsUnknownTask = "goals_unknown_task",
+    /// fetch_sim: `/clicked_point` and `/goal_pose` goals in a frame it does not know.
+    GoalsUnknownFrame = "goals_unknown_frame",
+    /// fetch_sim: teleop commands applied (`cmd_twist`).
+    TeleopCommands = "teleop_commands",
+    /// fetch_sim: teleop commands refused (not finite, or while a goal executes).
+    TeleopRefused = "teleop_refused",
     /// pqm_node: greedy steps at the goal held still (`hold_at_goal`).
     HeldAtGoal = "held_at_goal",
     /// trainer_node: the weights version held (`hold_success`), 0 for none.

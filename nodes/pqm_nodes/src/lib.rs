@@ -24,6 +24,7 @@ pub mod sim_node;
 pub mod topics;
 pub mod trainer_node;
 pub mod transitions;
+pub mod twist_out;
 
 /// The endpoint types [`node::RosNode`] hands out, for adapters that keep them.
 pub use ros2_client::{Publisher, Subscription};

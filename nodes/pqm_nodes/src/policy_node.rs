@@ -7,13 +7,15 @@
 //! `hold_at_goal`, a greedy state already at its goal gets the hold action
 //! (no gripper motion) so that a pushed object stays there. New weights from
 //! `pqm/weights` are swapped in between two control steps, whole or not
-//! at all.
+//! at all. Each action also goes out as the gripper's velocity on
+//! `pqm/cmd_twist` ([`crate::twist_out`]).
 
 use crate::counters::Counter;
 use crate::model::{learner_preset, model_params, Assembler, Model, NetParams};
 use crate::node::{take_either, take_timeout, Either, Health, NodeSpec, RosNode};
 use crate::params::Range;
 use crate::topics;
+use crate::twist_out::TwistOut;
 use anyhow::Result;
 use pqm_core::agent::{PolicyAction, RandomOrGaussian};
 use pqm_msgs::msg::{Action, State, Target, WeightsChunk};
@@ -53,6 +55,15 @@ crate::declare_params! {
         /// then aims at a target computed from an earlier state (each
         /// episode's first step still waits)
         act_on_latest_target: bool = false, Range::Any;
+        /// also publish each action as geometry_msgs/TwistStamped on
+        /// pqm/cmd_twist (base_link, the gripper's velocity: MoveIt Servo's
+        /// delta_twist_cmds when remapped)
+        cmd_twist: bool = true, Range::Any;
+        /// the control period the twist's velocity is over (Fetch: 0.04 s)
+        control_period_s: f64 = 0.04, Range::Double(0.001, 10.0);
+        /// the twist's speed cap (m/s; the direction kept); a full Fetch
+        /// step over 0.04 s is 1.25 m/s
+        twist_max_speed_m_s: f64 = 0.5, Range::Double(0.0, 100.0), dynamic;
     }
 }
 
@@ -62,7 +73,7 @@ pub fn spec() -> NodeSpec {
         name: "pqm_node",
         about: "quasi-metric and actor: state + the aimer's target -> action a(s, s') and estimated steps f",
         params: [model_params(), PolicyParams::specs()].concat(),
-        topics: vec![&topics::STATE, &topics::TARGET, &topics::ACTION, &topics::WEIGHTS, &topics::DIAGNOSTICS],
+        topics: vec![&topics::STATE, &topics::TARGET, &topics::ACTION, &topics::PQM_CMD_TWIST, &topics::WEIGHTS, &topics::DIAGNOSTICS],
     }
 }
 
@@ -263,6 +274,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let action_pub = node.publisher::<Action>(&topics::ACTION)?;
     let health = node.health.clone();
     let own = PolicyParams::read(&p);
+    let mut twist = match own.cmd_twist {
+        true => Some(TwistOut::start(
+            &mut node,
+            own.control_period_s,
+            own.twist_max_speed_m_s,
+        )?),
+        false => None,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(NetParams::read(&p).seed ^ 0xac70);
     let matching = Matching {
         state_dim: d,
@@ -304,8 +323,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
             match matching.choose(state, *since, &w.targets) {
                 Choice::Act(t) => {
                     let (state, _) = w.states.remove(i);
-                    let _ = action_pub.publish(act(&node, &model, &mut rng, &state, &t));
+                    let action = act(&node, &model, &mut rng, &state, &t);
+                    let stamp = action.header.stamp.clone();
+                    let values = action.action.clone();
+                    let _ = action_pub.publish(action);
                     health.count(Counter::Actions, 1);
+                    // After the action: the control loop's reply goes first.
+                    if let Some(twist) = &mut twist {
+                        twist.set_max_speed(live_f64(&node, "twist_max_speed_m_s"));
+                        twist.publish(&values, &stamp);
+                    }
                 }
                 Choice::Wait => {
                     waiting = true;

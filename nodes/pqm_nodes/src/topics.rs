@@ -151,8 +151,37 @@ pub const MARKERS: TopicSpec = TopicSpec {
     about: "fetch_sim (goal, object), aimer_node (its target: gripper and object where the target state puts them) -> rviz2, at most 10 Hz each",
 };
 
+pub const CLICKED_POINT: TopicSpec = TopicSpec {
+    name: "/clicked_point",
+    type_name: "geometry_msgs/PointStamped",
+    writer: reliable(10),
+    reader: reliable(10),
+    about: "rviz2's Publish Point, perception nodes -> fetch_sim (serve, `clicked_point_task` set): a goal of that task at the point, its frame `world` or one of `/tf_static`'s in `world`",
+};
+pub const GOAL_POSE: TopicSpec = TopicSpec {
+    name: "/goal_pose",
+    type_name: "geometry_msgs/PoseStamped",
+    writer: reliable(10),
+    reader: reliable(10),
+    about: "rviz2's Goal Pose, Nav2-style senders -> fetch_sim (serve, `goal_pose_task` set): a goal of that task at the pose's position (its orientation unused)",
+};
+pub const CMD_TWIST: TopicSpec = TopicSpec {
+    name: "cmd_twist",
+    type_name: "geometry_msgs/TwistStamped",
+    writer: reliable(10),
+    reader: reliable(10),
+    about: "teleop_twist_keyboard / teleop_twist_joy (remapped from cmd_vel) -> fetch_sim (serve, no goal executing): the gripper's velocity by hand (`teleop_stamped: false` takes plain geometry_msgs/Twist)",
+};
+pub const PQM_CMD_TWIST: TopicSpec = TopicSpec {
+    name: "pqm/cmd_twist",
+    type_name: "geometry_msgs/TwistStamped",
+    writer: reliable(16),
+    reader: reliable(16),
+    about: "pqm_node -> MoveIt Servo's delta_twist_cmds (remapped), a real arm's controller: each action as the gripper's velocity in base_link, stamped with its state's time",
+};
+
 /// Every topic of the suite.
-pub const ALL: [&TopicSpec; 15] = [
+pub const ALL: [&TopicSpec; 19] = [
     &GOAL,
     &STATE,
     &TARGET,
@@ -168,6 +197,10 @@ pub const ALL: [&TopicSpec; 15] = [
     &TF_STATIC,
     &ROBOT_DESCRIPTION,
     &MARKERS,
+    &CLICKED_POINT,
+    &GOAL_POSE,
+    &CMD_TWIST,
+    &PQM_CMD_TWIST,
 ];
 
 /// The topic whose name (as written or resolved under `/`) is `name`.

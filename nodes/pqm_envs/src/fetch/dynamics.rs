@@ -74,7 +74,7 @@ impl FetchEnv {
                 }
                 let a: Vec<f64> = delta
                     .iter()
-                    .map(|d| (d / 0.05 * 2.0).clamp(-1.0, 1.0))
+                    .map(|d| (d / POSITION_STEP_M * 2.0).clamp(-1.0, 1.0))
                     .chain([fingers])
                     .collect();
                 s = self.step_f64(&a)?;
@@ -187,7 +187,7 @@ impl FetchEnv {
     pub fn step_f64(&mut self, action: &[f64]) -> Result<FetchStep, EnvError> {
         check_action(action.len(), action.iter().all(|a| a.is_finite()))?;
         let a: [f64; ACTION_DIM] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
-        self.apply(std::array::from_fn(|i| a[i] * 0.05), a[3])
+        self.apply(std::array::from_fn(|i| a[i] * POSITION_STEP_M), a[3])
     }
 
     /// One control step with a float32 action, as gymnasium-robotics steps
@@ -199,7 +199,7 @@ impl FetchEnv {
         check_action(action.len(), action.iter().all(|a| a.is_finite()))?;
         let a: [f32; ACTION_DIM] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
         self.apply(
-            std::array::from_fn(|i| f64::from(a[i] * 0.05f32)),
+            std::array::from_fn(|i| f64::from(a[i] * POSITION_STEP_M as f32)),
             f64::from(a[3]),
         )
     }

@@ -41,6 +41,23 @@ pub const DISTANCE_THRESHOLD: f64 = 0.05;
 const N_SUBSTEPS: usize = 20;
 /// Action size of every Fetch task: gripper dx, dy, dz and the fingers.
 pub const ACTION_DIM: usize = 4;
+/// How far (m) the gripper's target moves in a step for a position action
+/// of 1 (gymnasium-robotics' `pos_ctrl *= 0.05`).
+pub const POSITION_STEP_M: f64 = 0.05;
+
+/// The gripper velocity (m/s, world axes) of an action's position part
+/// taken every `dt` seconds: what a Cartesian velocity controller (MoveIt
+/// Servo) would be told to do the same.
+pub fn velocity_of_action(action: &[f32], dt: f64) -> [f64; 3] {
+    std::array::from_fn(|i| f64::from(action[i].clamp(-1.0, 1.0)) * POSITION_STEP_M / dt)
+}
+
+/// The position part of the action that moves the gripper at `velocity`
+/// (m/s, world axes) for a step of `dt` seconds, clamped to [-1, 1]
+/// (teleop in).
+pub fn action_of_velocity(velocity: [f64; 3], dt: f64) -> [f32; 3] {
+    std::array::from_fn(|i| (velocity[i] * dt / POSITION_STEP_M).clamp(-1.0, 1.0) as f32)
+}
 
 /// gymnasium-robotics' reward types.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -35,8 +35,19 @@ pub(super) struct ActionLimits {
     max_steps: u32,
 }
 
-/// A goal to pursue, and its limits when it came through the action.
-type NextGoal = (TaskGoal, Option<ActionLimits>);
+/// Where a goal came from.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Origin {
+    /// `pqm/goal`: the aimers heard it too.
+    Topic,
+    /// `/clicked_point` or `/goal_pose`: announced on `pqm/goal` for the aimers.
+    Standard,
+    /// The goal action, with its limits: announced on `pqm/goal`.
+    Action(ActionLimits),
+}
+
+/// A goal to pursue, and where it came from.
+type NextGoal = (TaskGoal, Origin);
 
 /// What cuts an episode short.
 enum Interrupt {
@@ -77,6 +88,12 @@ pub(super) struct Driver<'a> {
     pub(super) action: Option<GoalServer>,
     /// The limits of the action goal being pursued (none: a `pqm/goal` goal).
     pub(super) action_goal: Option<ActionLimits>,
+    /// Serving: `/clicked_point` and `/goal_pose`, when configured.
+    pub(super) standard: Option<super::standard_goals::StandardGoals>,
+    /// Whether the goal pursued is announced on `pqm/goal` (it did not come from there).
+    pub(super) announce: bool,
+    /// Serving: teleop commands on `cmd_twist`, taken while idle.
+    pub(super) teleop: Option<super::teleop::Teleop>,
 }
 
 impl Driver<'_> {
@@ -87,8 +104,7 @@ impl Driver<'_> {
             let Some((state, goal)) = self.start()? else {
                 break;
             };
-            let announce = self.action_goal.is_some();
-            let mut ep = self.sim.begin(state, goal, announce);
+            let mut ep = self.sim.begin(state, goal, self.announce);
             match self.steps(&mut ep)? {
                 Ended::Ran => self.sim.end(&self.env, &mut ep, true)?,
                 Ended::Cut => {}
@@ -108,15 +124,19 @@ impl Driver<'_> {
         if self.settings.params.mode == Mode::Training {
             return Ok(Some(self.sim.reset(&mut self.env, &mut self.rng)));
         }
-        let (goal, limits) = match self.next_goal.take() {
+        let (goal, origin) = match self.next_goal.take() {
             Some(g) => g,
             None => match self.idle_until_goal()? {
                 Some(g) => g,
                 None => return Ok(None),
             },
         };
-        self.action_goal = limits;
-        if let (Some(_), Some(action)) = (limits, self.action.as_mut()) {
+        self.announce = !matches!(origin, Origin::Topic);
+        self.action_goal = match origin {
+            Origin::Action(limits) => Some(limits),
+            Origin::Topic | Origin::Standard => None,
+        };
+        if let (Some(_), Some(action)) = (self.action_goal, self.action.as_mut()) {
             action.begin();
         }
         self.pursue(goal).map(Some)
@@ -140,13 +160,17 @@ impl Driver<'_> {
                 timeout_s,
             }) = self.poll_action()
             {
-                return Ok(Some((goal, Some(self.limits(tolerance, timeout_s)))));
+                let limits = self.limits(tolerance, timeout_s);
+                return Ok(Some((goal, Origin::Action(limits))));
+            }
+            if let Some(goal) = self.take_standard() {
+                return Ok(Some((goal, Origin::Standard)));
             }
             let left = next_tick.saturating_duration_since(Instant::now());
             match take_timeout(self.goal_sub, left.min(slice)) {
                 Some(Ok((g, _))) => {
                     if let Some(v) = judge_one(&g, &self.settings.goals, &health) {
-                        return Ok(Some((v, None)));
+                        return Ok(Some((v, Origin::Topic)));
                     }
                 }
                 Some(Err(e)) => health.warn(
@@ -156,7 +180,8 @@ impl Driver<'_> {
                 None => {}
             }
             if Instant::now() >= next_tick {
-                self.sim.idle_step(&mut self.env, &mut self.rng)?;
+                let velocity = self.teleop.as_mut().and_then(|t| t.velocity(&health));
+                self.sim.idle_step(&mut self.env, &mut self.rng, velocity)?;
                 next_tick += self.settings.period;
             }
         }
@@ -210,6 +235,20 @@ impl Driver<'_> {
         action.poll(&self.sim.stamp(), |g| judge_counted(g, goals, health))
     }
 
+    /// The next goal of `/clicked_point` or `/goal_pose` that passes the
+    /// goal check.
+    fn take_standard(&self) -> Option<TaskGoal> {
+        let standard = self.standard.as_ref()?;
+        let health = &self.node.health;
+        while let Some(g) = standard.take(health, &self.sim.stamp()) {
+            tracing::info!(target: "pqm", task = %g.task, values = ?g.values, "goal from a standard input");
+            if let Some(v) = judge_one(&g, &self.settings.goals, health) {
+                return Some(v);
+            }
+        }
+        None
+    }
+
     /// An action goal's limits: `timeout_s` of simulated time in steps
     /// (0: the episode's length).
     fn limits(&self, tolerance: f64, timeout_s: f64) -> ActionLimits {
@@ -241,10 +280,13 @@ impl Driver<'_> {
                 timeout_s,
             }) => {
                 let limits = self.limits(tolerance, timeout_s);
-                return Some(Interrupt::Goal((goal, Some(limits))));
+                return Some(Interrupt::Goal((goal, Origin::Action(limits))));
             }
             Some(Request::Cancel) => return Some(Interrupt::Cancel),
             None => {}
+        }
+        if let Some(goal) = self.take_standard() {
+            return Some(Interrupt::Goal((goal, Origin::Standard)));
         }
         while let Ok(Some((g, _))) = self.goal_sub.take() {
             if self.pursuing(&g) {
@@ -252,7 +294,7 @@ impl Driver<'_> {
             }
             match judge_one(&g, &self.settings.goals, &self.node.health) {
                 Some(v) if Some(&v) != self.user_goal.as_ref() => {
-                    return Some(Interrupt::Goal((v, None)));
+                    return Some(Interrupt::Goal((v, Origin::Topic)));
                 }
                 _ => {}
             }
@@ -363,6 +405,9 @@ impl Driver<'_> {
             if let Some(why) = self.interrupt() {
                 self.cut(ep, why)?;
                 return Ok(Ended::Cut);
+            }
+            if let Some(teleop) = &mut self.teleop {
+                teleop.refuse_pending(&self.node.health);
             }
             let action = actions.next(
                 self.sim,

@@ -31,6 +31,8 @@ mod actions;
 mod episodes;
 mod lanes;
 mod sim;
+mod standard_goals;
+mod teleop;
 
 use crate::goal_policy::{goal_params, GoalPolicy, ServedTask};
 use crate::node::{BadParameter, NodeSpec, RosNode};
@@ -144,6 +146,20 @@ crate::declare_params! {
         /// the DDS round trips overlap the physics (more than 1 needs mode
         /// training, clock_mode lockstep, policy external)
         lanes: usize = 1usize, Range::Int(1, 16);
+        /// serve: the task of the goals given as geometry_msgs/PointStamped
+        /// on /clicked_point (rviz2's Publish Point), in `world` or a frame
+        /// /tf_static places in it; empty: off
+        clicked_point_task: String = "", Range::Any;
+        /// serve: the task of the goals given as geometry_msgs/PoseStamped on
+        /// /goal_pose (rviz2's Goal Pose; the position is the goal); empty: off
+        goal_pose_task: String = "", Range::Any;
+        /// serve: cmd_twist carries geometry_msgs/TwistStamped (false: plain
+        /// geometry_msgs/Twist, in base_link), as teleop_twist_keyboard's
+        /// `stamped` parameter says
+        teleop_stamped: bool = true, Range::Any;
+        /// serve: a teleop command moves the idle arm for this long (then it
+        /// holds still until the next)
+        teleop_timeout_s: f64 = 0.5, Range::Double(0.01, 60.0);
         /// serve: seconds an ended goal's result stays available to the goal
         /// action's `get_result` (rclcpp's default result_timeout, 15 min)
         action_result_keep_s: f64 = 900.0, Range::Double(0.0, 1e9);
@@ -158,7 +174,7 @@ pub fn spec() -> NodeSpec {
         name: "fetch_sim",
         about: "MuJoCo Fetch simulation: publishes states, /clock and joint states, applies actions, manages episodes and goals, publishes transitions",
         params: [SimParams::specs(), goal_params(), crate::camera::params()].concat(),
-        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::TF, &topics::TF_STATIC, &topics::MARKERS, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS],
+        topics: vec![&topics::STATE, &topics::ACTION, &topics::GOAL, &topics::TRANSITIONS, &topics::CLOCK, &topics::JOINT_STATES, &topics::TF, &topics::TF_STATIC, &topics::MARKERS, &topics::CAMERA_IMAGE, &topics::CAMERA_INFO, &topics::DIAGNOSTICS, &topics::CLICKED_POINT, &topics::GOAL_POSE, &topics::CMD_TWIST],
     }
 }
 
@@ -375,14 +391,30 @@ pub fn run(mut node: RosNode) -> Result<()> {
     } else {
         // Serving is a live robot: a scene from start-up, and `~/reset`.
         let mut env = env;
-        let (reset_service, action) = match sp.mode {
-            Mode::Training => (None, None),
+        let teleop = match sp.mode {
+            Mode::Training => None,
+            Mode::Serve => Some(teleop::Teleop::start(
+                &mut node,
+                sp.teleop_stamped,
+                Duration::from_secs_f64(sp.teleop_timeout_s),
+                &env,
+            )?),
+        };
+        let (reset_service, action, standard) = match sp.mode {
+            Mode::Training => (None, None, None),
             Mode::Serve => {
                 env.reset(&mut rng);
                 let keep = Duration::from_secs_f64(sp.action_result_keep_s);
                 (
                     Some(crate::reset_service::ResetService::start(&mut node)?),
                     Some(crate::goal_action::GoalServer::start(&mut node, keep)?),
+                    standard_goals::StandardGoals::start(
+                        &mut node,
+                        &sp.clicked_point_task,
+                        &sp.goal_pose_task,
+                        &settings.spaces,
+                        &env,
+                    )?,
                 )
             }
         };
@@ -399,6 +431,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
             next_goal: None,
             action,
             action_goal: None,
+            standard,
+            announce: false,
+            teleop,
         };
         driver.run()?;
     }

@@ -326,11 +326,20 @@ impl Sim {
     }
 
     /// A step of the idle robot (serving, no goal): the arm holds still
-    /// (fingers as last commanded) and the state goes out as episode 0,
+    /// (fingers as last commanded), or its gripper moves at a teleop
+    /// `velocity` (m/s, world axes), and the state goes out as episode 0,
     /// with `/clock`, `joint_states` and `/tf`, as a robot driver's would.
-    pub(super) fn idle_step(&mut self, env: &mut FetchEnv, rng: &mut ChaCha8Rng) -> Result<()> {
-        let hold = pqm_envs::fetch::hold_still(&self.last_action);
-        let step = env.step(&EnvAction::Continuous(hold))?;
+    pub(super) fn idle_step(
+        &mut self,
+        env: &mut FetchEnv,
+        rng: &mut ChaCha8Rng,
+        velocity: Option<[f64; 3]>,
+    ) -> Result<()> {
+        let mut action = pqm_envs::fetch::hold_still(&self.last_action);
+        if let Some(v) = velocity {
+            action[..3].copy_from_slice(&pqm_envs::fetch::action_of_velocity(v, env.dt()));
+        }
+        let step = env.step(&EnvAction::Continuous(action))?;
         self.clock.advance(env.dt());
         let observation = match step.unstable {
             Some(reason) => {
