@@ -163,7 +163,7 @@ fn clicked_points_and_goal_poses_in_world_and_base_link_become_goals_an_unknown_
         "-p",
         "goal_pose_task:=reach",
     ];
-    let [_pqm, _aimer, sim] = serve_reach_with(domain, dir.path(), &[], &extra);
+    let [_pqm, _aimer, sim] = serve_reach_with(domain, dir.path(), &[], &[], &extra);
     let mut peer = peer(domain);
     let targets = peer.subscription::<Target>(&topics::TARGET).unwrap();
     let diagnostics = diagnostics(&mut peer);
@@ -328,4 +328,71 @@ fn a_teleop_twist_moves_the_idle_gripper_in_the_commanded_direction() {
         drift < 0.005,
         "the gripper kept moving after the commands: {drift} m"
     );
+}
+
+/// The finger command for a ros2_control gripper controller: with
+/// `gripper_action` set, pqm_node sends `control_msgs/action/GripperCommand`
+/// goals there (a stand-in server here), each a gap within the configured
+/// range with the configured effort, not one per step.
+#[test]
+fn the_finger_command_goes_to_a_gripper_controller_as_gripper_command_goals() {
+    use pqm_msgs::control_msgs::gripper_command::{
+        Feedback, Goal as GripperGoal, Result as GripperResult,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id();
+    let pqm_extra = [
+        "-p",
+        "gripper_action:=/gripper_controller/gripper_cmd",
+        "-p",
+        "gripper_max_effort:=42.0",
+    ];
+    let [pqm, _aimer, _sim] = serve_reach_with(domain, dir.path(), &[], &pqm_extra, &[]);
+    let mut peer = peer(domain);
+    let name = ros2_client::Name::new("/gripper_controller", "gripper_cmd").unwrap();
+    let mapping = peer.service_mapping();
+    let server: ros2_client::ActionServer<Wire<GripperGoal>, Wire<GripperResult>, Wire<Feedback>> =
+        peer.ros2()
+            .create_action_server(
+                mapping,
+                &name,
+                &ros2_client::ActionTypeName::new("control_msgs", "GripperCommand"),
+                goal_action::server_qos(),
+            )
+            .unwrap();
+    let goals = peer.publisher::<Goal>(&topics::GOAL).unwrap();
+    await_reader(&peer, &goals);
+    let (mut received, mut actions) = (Vec::new(), 0);
+    let action_sub = peer.subscription::<Action>(&topics::ACTION).unwrap();
+    for g in [[1.2, 0.6, 0.7], [1.4, 0.9, 0.5]] {
+        goals
+            .publish(Goal {
+                stamp: Time::default(),
+                task: "reach".into(),
+                values: g.to_vec(),
+            })
+            .unwrap();
+        let until = Instant::now() + Duration::from_secs(4);
+        while Instant::now() < until {
+            while let Ok(Some((_, req))) = server.receive_goal() {
+                received.push(req.goal.0.command);
+            }
+            while let Ok(Some(_)) = action_sub.take() {
+                actions += 1;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    assert!(!received.is_empty(), "no gripper goal: {}", pqm.tail(20));
+    assert!(
+        received.len() < actions / 2,
+        "{} goals for {actions} actions",
+        received.len()
+    );
+    for c in &received {
+        assert!(
+            (0.0..=0.1).contains(&c.position) && c.max_effort == 42.0,
+            "{c:?}"
+        );
+    }
 }

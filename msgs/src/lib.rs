@@ -37,6 +37,7 @@ fn add_rust_types(registry: &mut type_hash::Registry) {
     registry.add::<geometry_msgs::PoseStamped>();
     registry.add::<geometry_msgs::Twist>();
     registry.add::<geometry_msgs::TwistStamped>();
+    registry.add::<control_msgs::GripperCommand>();
     registry.add::<tf2_msgs::TFMessage>();
     registry.add::<sensor_msgs::Image>();
     registry.add::<sensor_msgs::CompressedImage>();
@@ -537,6 +538,37 @@ pub mod msg {
     }
 }
 
+pub mod control_msgs {
+    //! `control_msgs`: the gripper command ros2_control's gripper
+    //! controllers take (`GripperCommand` action).
+    crate::message!(
+        /// A gripper gap (m) and the effort (N) it may use to get there.
+        "control_msgs" / GripperCommand { position: f64, max_effort: f64 }
+    );
+
+    /// `control_msgs/action/GripperCommand` (ros2_control's
+    /// `parallel_gripper_action_controller`, `gripper_action_controller`).
+    pub mod gripper_command {
+        /// Its `.action` definition (Jazzy's control_msgs, comments left out).
+        pub const DEFINITION: &str = "GripperCommand command\n---\nfloat64 position\nfloat64 effort\nbool stalled\nbool reached_goal\n---\nfloat64 position\nfloat64 effort\nbool stalled\nbool reached_goal\n";
+        /// The action's ROS name.
+        pub const NAME: &str = "control_msgs/action/GripperCommand";
+
+        crate::message!(
+            /// The goal: the gap to reach.
+            "control_msgs" / Goal { command: super::GripperCommand }
+        );
+        crate::message!(
+            /// Where the gripper ended.
+            "control_msgs" / Result { position: f64, effort: f64, stalled: bool, reached_goal: bool }
+        );
+        crate::message!(
+            /// Where the gripper is.
+            "control_msgs" / Feedback { position: f64, effort: f64, stalled: bool, reached_goal: bool }
+        );
+    }
+}
+
 pub mod action {
     //! `pqm_msgs/action`: the suite's actions (see `msgs/action/*.action`).
     //! Their parts are hashed from the `.action` text itself
@@ -582,11 +614,16 @@ pub mod action {
         }
     }
 
-    /// Adds every action of this package to `registry`.
+    /// Adds every action of this package (and the standard ones the
+    /// suite uses) to `registry`.
     pub(crate) fn add_to(registry: &mut crate::type_hash::Registry) {
+        use crate::control_msgs::gripper_command;
         registry
             .add_action(achieve_goal::NAME, achieve_goal::DEFINITION)
             .expect("AchieveGoal.action has three sections");
+        registry
+            .add_action(gripper_command::NAME, gripper_command::DEFINITION)
+            .expect("GripperCommand has three sections");
     }
 }
 
@@ -696,6 +733,32 @@ mod tests {
         assert!(
             cmake.contains("\"action/AchieveGoal.action\""),
             "CMakeLists.txt"
+        );
+    }
+
+    #[test]
+    fn the_gripper_command_types_match_their_definition() {
+        use crate::control_msgs::gripper_command::{self, Feedback, Goal, Result};
+        let lines: Vec<&str> = gripper_command::DEFINITION.lines().collect();
+        let sections: Vec<String> = lines
+            .split(|l| l.trim() == "---")
+            .map(|s| s.join("\n"))
+            .collect();
+        let fields = |f: Vec<(&str, String)>| -> Vec<(String, String)> {
+            f.into_iter().map(|(n, t)| (n.to_string(), t)).collect()
+        };
+        // The Rust field type names the package; the definition leaves it implicit.
+        let goal = type_hash::msg_fields(
+            &sections[0].replace("GripperCommand", "control_msgs/GripperCommand"),
+        );
+        assert_eq!(fields(Goal::fields()), goal);
+        assert_eq!(
+            fields(Result::fields()),
+            type_hash::msg_fields(&sections[1])
+        );
+        assert_eq!(
+            fields(Feedback::fields()),
+            type_hash::msg_fields(&sections[2])
         );
     }
 

@@ -341,18 +341,20 @@ pub fn python_peer(script: &str, domain: u16, args: &[&str], nodes: &[&Proc]) ->
 /// repository's reach checkpoint (100 steps per goal), with `env` set for
 /// each, given two seconds to start.
 pub fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
-    serve_reach_with(domain, d, env, &[])
+    serve_reach_with(domain, d, env, &[], &[])
 }
 
-/// [`serve_reach`] with more of fetch_sim's `--ros-args` (`-p name:=value`, ...).
+/// [`serve_reach`] with more of pqm_node's and fetch_sim's `--ros-args`
+/// (`-p name:=value`, ...).
 pub fn serve_reach_with(
     domain: u16,
     d: &Path,
     env: &[(&str, &str)],
+    pqm_extra: &[&str],
     sim_extra: &[&str],
 ) -> [Proc; 3] {
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
-    let pqm_args = [
+    let mut pqm_args = vec![
         "-p",
         weights.as_str(),
         "-p",
@@ -360,6 +362,7 @@ pub fn serve_reach_with(
         "-p",
         "target_wait_s:=0.02",
     ];
+    pqm_args.extend_from_slice(pqm_extra);
     let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
     let mut sim_args = vec![
         "-p",

@@ -8,6 +8,7 @@ pub mod camera;
 pub mod counters;
 pub mod goal_action;
 pub mod goal_policy;
+pub mod gripper_out;
 pub mod health;
 pub mod hold;
 mod logging;

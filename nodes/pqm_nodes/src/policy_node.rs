@@ -64,6 +64,16 @@ crate::declare_params! {
         /// the twist's speed cap (m/s; the direction kept); a full Fetch
         /// step over 0.04 s is 1.25 m/s
         twist_max_speed_m_s: f64 = 0.5, Range::Double(0.0, 100.0), dynamic;
+        /// send the finger command as control_msgs/action/GripperCommand
+        /// goals to this action (e.g. /gripper_controller/gripper_cmd, a
+        /// ros2_control gripper controller's); empty: off
+        gripper_action: String = "", Range::Any;
+        /// the gap (m) of a fully closed gripper (finger command -1)
+        gripper_closed_m: f64 = 0.0, Range::Double(0.0, 1.0);
+        /// the gap (m) of a fully open gripper (finger command 1; Fetch's 0.1 m)
+        gripper_open_m: f64 = 0.1, Range::Double(0.0, 1.0);
+        /// the effort (N) the gripper may use (Fetch's gripper: 35-100 N)
+        gripper_max_effort: f64 = 60.0, Range::Double(0.0, 10_000.0);
     }
 }
 
@@ -282,6 +292,16 @@ pub fn run(mut node: RosNode) -> Result<()> {
         )?),
         false => None,
     };
+    let mut gripper = match own.gripper_action.as_str() {
+        "" => None,
+        name => Some(crate::gripper_out::GripperOut::start(
+            &mut node,
+            name,
+            own.gripper_closed_m,
+            own.gripper_open_m,
+            own.gripper_max_effort,
+        )?),
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(NetParams::read(&p).seed ^ 0xac70);
     let matching = Matching {
         state_dim: d,
@@ -332,6 +352,9 @@ pub fn run(mut node: RosNode) -> Result<()> {
                     if let Some(twist) = &mut twist {
                         twist.set_max_speed(live_f64(&node, "twist_max_speed_m_s"));
                         twist.publish(&values, &stamp);
+                    }
+                    if let Some(gripper) = &mut gripper {
+                        gripper.command(values[3]);
                     }
                 }
                 Choice::Wait => {
