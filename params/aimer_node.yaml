@@ -14,6 +14,7 @@ aimer_node:
     out_of_workspace: reject  # string, reject | clamp (with a warning)
     max_goal_values: 64       # integer, 1..1000000: longer goals are refused first
     # The runner's scheduling settings (every node):
+    managed: false            # bool: a managed (lifecycle) node: starts unconfigured, follows ~/change_state (configure, activate, deactivate, cleanup, shutdown) as a lifecycle manager drives it; docs/DESIGN.md
     use_sim_time: true        # bool: stamps carry the simulated time fetch_sim publishes on /clock (false: wall time)
     cpu_affinity: []          # integer[], 0..1023 each: CPUs every thread of the node may use ([] = any); docs/BENCHMARKS.md "CPU affinity"
     thread_priority: 0        # integer, 0..99: 0 = default scheduling, 1..99 = SCHED_FIFO at this priority (needs CAP_SYS_NICE; else a warning)

@@ -21,6 +21,11 @@ fetch_sim:
     lanes: 1                  # integer, 1..16: lockstep training: episodes side by side, each on its own simulation (one lane's DDS round trip overlaps another's physics); >1 needs mode training, clock_mode lockstep, policy external
     fault_every: 0            # integer, 0..: fault injection for drills: every n-th episode's 10th step made unstable (0: off)
     assets: ""                # string: folder with fetch/*.xml ("" = $PQM_FETCH_ASSETS, then .deps/assets)
+    clicked_point_task: ""    # string: serve: the task of goals given as geometry_msgs/PointStamped on /clicked_point (rviz2's Publish Point; frame world, base_link or table); "" = off
+    goal_pose_task: ""        # string: serve: the task of goals given as geometry_msgs/PoseStamped on /goal_pose (its position); "" = off
+    teleop_stamped: true      # bool: serve: cmd_twist carries geometry_msgs/TwistStamped (false: plain Twist, in base_link), as teleop_twist_keyboard's `stamped`
+    teleop_timeout_s: 0.5     # double, 0.01..60: serve: a teleop command moves the idle gripper this long
+    action_result_keep_s: 900.0 # double, 0..1e9: serve: seconds an ended goal's result stays available to the goal action's get_result
     # The camera (sensor_msgs/Image on camera/image_raw, CameraInfo on camera/camera_info):
     camera_hz: 0.0            # double, 0..60: frames per second, rendered on their own thread (0: off, no renderer made)
     camera_width: 320         # integer, 1..4096: image width in pixels
@@ -34,6 +39,7 @@ fetch_sim:
     out_of_workspace: reject  # string, reject | clamp (with a warning)
     max_goal_values: 64       # integer, 1..1000000: longer goals are refused first
     # The runner's scheduling settings (every node):
+    managed: false            # bool: a managed (lifecycle) node: starts unconfigured, follows ~/change_state (configure, activate, deactivate, cleanup, shutdown) as a lifecycle manager drives it; docs/DESIGN.md
     use_sim_time: true        # bool: stamps carry the simulated time fetch_sim publishes on /clock (false: wall time)
     cpu_affinity: []          # integer[], 0..1023 each: CPUs every thread of the node may use ([] = any); docs/BENCHMARKS.md "CPU affinity"
     thread_priority: 0        # integer, 0..99: 0 = default scheduling, 1..99 = SCHED_FIFO at this priority (needs CAP_SYS_NICE; else a warning)

@@ -26,6 +26,7 @@ trainer_node:
     moved_share: 0.0          # double, 0..1: share of each batch from episodes whose object moved (0 = uniform, the paper; push: 0.5)
     moved_min_motion: 0.05    # double, 0..10: metres an episode's object must move to count as moved
     # The runner's scheduling settings (every node):
+    managed: false            # bool: a managed (lifecycle) node: starts unconfigured, follows ~/change_state (configure, activate, deactivate, cleanup, shutdown) as a lifecycle manager drives it; docs/DESIGN.md
     use_sim_time: true        # bool: stamps carry the simulated time fetch_sim publishes on /clock (false: wall time)
     cpu_affinity: []          # integer[], 0..1023 each: CPUs every thread of the node may use ([] = any); docs/BENCHMARKS.md "CPU affinity"
     thread_priority: 0        # integer, 0..99: 0 = default scheduling, 1..99 = SCHED_FIFO at this priority (needs CAP_SYS_NICE; else a warning)

@@ -163,7 +163,11 @@ fn clicked_points_and_goal_poses_in_world_and_base_link_become_goals_an_unknown_
         "-p",
         "goal_pose_task:=reach",
     ];
-    let [_pqm, _aimer, sim] = serve_reach_with(domain, dir.path(), &[], &[], &extra);
+    let extra = Extra {
+        sim: &extra,
+        ..Extra::default()
+    };
+    let [_pqm, _aimer, sim] = serve_reach_with(domain, dir.path(), &[], &extra);
     let mut peer = peer(domain);
     let targets = peer.subscription::<Target>(&topics::TARGET).unwrap();
     let diagnostics = diagnostics(&mut peer);
@@ -347,7 +351,11 @@ fn the_finger_command_goes_to_a_gripper_controller_as_gripper_command_goals() {
         "-p",
         "gripper_max_effort:=42.0",
     ];
-    let [pqm, _aimer, _sim] = serve_reach_with(domain, dir.path(), &[], &pqm_extra, &[]);
+    let extra = Extra {
+        pqm: &pqm_extra,
+        ..Extra::default()
+    };
+    let [pqm, _aimer, _sim] = serve_reach_with(domain, dir.path(), &[], &extra);
     let mut peer = peer(domain);
     let name = ros2_client::Name::new("/gripper_controller", "gripper_cmd").unwrap();
     let mapping = peer.service_mapping();
@@ -393,6 +401,38 @@ fn the_finger_command_goes_to_a_gripper_controller_as_gripper_command_goals() {
         assert!(
             (0.0..=0.1).contains(&c.position) && c.max_effort == 42.0,
             "{c:?}"
+        );
+    }
+}
+
+/// Lifecycle-managed nodes, driven as Nav2's lifecycle manager (bond off)
+/// drives them, from Cyclone DDS in rmw_cyclonedds' layout
+/// (tests/python/lifecycle_manager.py): unconfigured and silent at start;
+/// wrong transitions refused; configure (inactive, silent, goals refused
+/// NOT_ACTIVE); activate (a goal reached); deactivate (silent); cleanup;
+/// configure and activate again (a goal reached); shutdown, after which
+/// each process exits 0; every step on `~/transition_event`.
+#[test]
+fn managed_nodes_follow_a_lifecycle_manager_through_every_transition() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id();
+    let managed = ["-p", "managed:=true"];
+    let cyclone = [("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")];
+    let extra = Extra {
+        pqm: &managed,
+        aimer: &managed,
+        sim: &managed,
+    };
+    let [mut pqm, mut aimer, mut sim] = serve_reach_with(domain, dir.path(), &cyclone, &extra);
+    let seen = python_peer("lifecycle_manager.py", domain, &[], &[&pqm, &aimer, &sim]);
+    assert_eq!(seen["failed"], serde_json::json!([]), "{seen}");
+    for node in [&mut pqm, &mut aimer, &mut sim] {
+        let status = node.wait(Duration::from_secs(10));
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "{} after shutdown: {status:?}\n{}",
+            node.name,
+            node.tail(10)
         );
     }
 }

@@ -93,6 +93,28 @@ const SERVICES: &[(&str, &str, &str)] = &[
         "ParameterDescriptor[] descriptors",
     ),
     ("std_srvs/srv/Trigger", "", "bool success\nstring message"),
+    // Managed nodes (`~/change_state`, ...).
+    (
+        "lifecycle_msgs/srv/ChangeState",
+        "Transition transition",
+        "bool success",
+    ),
+    ("lifecycle_msgs/srv/GetState", "", "State current_state"),
+    (
+        "lifecycle_msgs/srv/GetAvailableStates",
+        "",
+        "State[] available_states",
+    ),
+    (
+        "lifecycle_msgs/srv/GetAvailableTransitions",
+        "",
+        "TransitionDescription[] available_transitions",
+    ),
+    (
+        "lifecycle_msgs/srv/GetTransitionGraph",
+        "",
+        "TransitionDescription[] available_transitions",
+    ),
     (
         "action_msgs/srv/CancelGoal",
         "GoalInfo goal_info",

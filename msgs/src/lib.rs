@@ -38,6 +38,10 @@ fn add_rust_types(registry: &mut type_hash::Registry) {
     registry.add::<geometry_msgs::Twist>();
     registry.add::<geometry_msgs::TwistStamped>();
     registry.add::<control_msgs::GripperCommand>();
+    registry.add::<lifecycle_msgs::State>();
+    registry.add::<lifecycle_msgs::Transition>();
+    registry.add::<lifecycle_msgs::TransitionDescription>();
+    registry.add::<lifecycle_msgs::TransitionEvent>();
     registry.add::<tf2_msgs::TFMessage>();
     registry.add::<sensor_msgs::Image>();
     registry.add::<sensor_msgs::CompressedImage>();
@@ -535,6 +539,68 @@ pub mod msg {
                 .sum::<f32>()
                 .sqrt()
         }
+    }
+}
+
+pub mod lifecycle_msgs {
+    //! `lifecycle_msgs`: managed nodes' states and transitions (REP-less
+    //! ROS 2 design "Managed nodes"; rclcpp_lifecycle's services).
+    crate::message!(
+        /// A lifecycle state: `id` one of [`state`], `label` its name.
+        "lifecycle_msgs" / State { id: u8, label: String }
+    );
+    crate::message!(
+        /// A lifecycle transition: `id` one of [`transition`], `label` its name.
+        "lifecycle_msgs" / Transition { id: u8, label: String }
+    );
+    crate::message!(
+        /// A transition and the states it goes between.
+        "lifecycle_msgs" / TransitionDescription {
+            transition: Transition,
+            start_state: State,
+            goal_state: State,
+        }
+    );
+    crate::message!(
+        /// `~/transition_event`: a transition taken (`timestamp` in ns).
+        "lifecycle_msgs" / TransitionEvent {
+            timestamp: u64,
+            transition: Transition,
+            start_state: State,
+            goal_state: State,
+        }
+    );
+
+    /// `State.id` values.
+    pub mod state {
+        pub const UNKNOWN: u8 = 0;
+        pub const UNCONFIGURED: u8 = 1;
+        pub const INACTIVE: u8 = 2;
+        pub const ACTIVE: u8 = 3;
+        pub const FINALIZED: u8 = 4;
+        pub const CONFIGURING: u8 = 10;
+        pub const CLEANINGUP: u8 = 11;
+        pub const SHUTTINGDOWN: u8 = 12;
+        pub const ACTIVATING: u8 = 13;
+        pub const DEACTIVATING: u8 = 14;
+        pub const ERRORPROCESSING: u8 = 15;
+    }
+
+    /// `Transition.id` values.
+    pub mod transition {
+        pub const CONFIGURE: u8 = 1;
+        pub const CLEANUP: u8 = 2;
+        pub const ACTIVATE: u8 = 3;
+        pub const DEACTIVATE: u8 = 4;
+        pub const UNCONFIGURED_SHUTDOWN: u8 = 5;
+        pub const INACTIVE_SHUTDOWN: u8 = 6;
+        pub const ACTIVE_SHUTDOWN: u8 = 7;
+        pub const ON_CONFIGURE_SUCCESS: u8 = 10;
+        pub const ON_CONFIGURE_FAILURE: u8 = 11;
+        pub const ON_CLEANUP_SUCCESS: u8 = 20;
+        pub const ON_ACTIVATE_SUCCESS: u8 = 30;
+        pub const ON_DEACTIVATE_SUCCESS: u8 = 40;
+        pub const ON_SHUTDOWN_SUCCESS: u8 = 50;
     }
 }
 

@@ -583,6 +583,14 @@ mod tests {
             "RIHS01_1b8e8aca958cbea28fe6ef60bf6c19b683c97a9ef60bb34752067d0f2f7ab437",
         ),
         (
+            "lifecycle_msgs/msg/TransitionEvent",
+            "RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38",
+        ),
+        (
+            "lifecycle_msgs/msg/State",
+            "RIHS01_dd2d02b82f3ebc858e53c431b1e6e91f3ffc71436fc81d0715214ac6ee2107a0",
+        ),
+        (
             "action_msgs/msg/GoalStatusArray",
             "RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e",
         ),

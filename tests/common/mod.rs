@@ -341,18 +341,19 @@ pub fn python_peer(script: &str, domain: u16, args: &[&str], nodes: &[&Proc]) ->
 /// repository's reach checkpoint (100 steps per goal), with `env` set for
 /// each, given two seconds to start.
 pub fn serve_reach(domain: u16, d: &Path, env: &[(&str, &str)]) -> [Proc; 3] {
-    serve_reach_with(domain, d, env, &[], &[])
+    serve_reach_with(domain, d, env, &Extra::default())
 }
 
-/// [`serve_reach`] with more of pqm_node's and fetch_sim's `--ros-args`
-/// (`-p name:=value`, ...).
-pub fn serve_reach_with(
-    domain: u16,
-    d: &Path,
-    env: &[(&str, &str)],
-    pqm_extra: &[&str],
-    sim_extra: &[&str],
-) -> [Proc; 3] {
+/// More `--ros-args` (`-p name:=value`, ...) for each node of [`serve_reach`].
+#[derive(Default)]
+pub struct Extra<'a> {
+    pub pqm: &'a [&'a str],
+    pub aimer: &'a [&'a str],
+    pub sim: &'a [&'a str],
+}
+
+/// [`serve_reach`] with more arguments for its nodes.
+pub fn serve_reach_with(domain: u16, d: &Path, env: &[(&str, &str)], extra: &Extra) -> [Proc; 3] {
     let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
     let mut pqm_args = vec![
         "-p",
@@ -362,8 +363,9 @@ pub fn serve_reach_with(
         "-p",
         "target_wait_s:=0.02",
     ];
-    pqm_args.extend_from_slice(pqm_extra);
-    let aimer_args = ["-p", weights.as_str(), "-p", "task:=reach"];
+    pqm_args.extend_from_slice(extra.pqm);
+    let mut aimer_args = vec!["-p", weights.as_str(), "-p", "task:=reach"];
+    aimer_args.extend_from_slice(extra.aimer);
     let mut sim_args = vec![
         "-p",
         "mode:=serve",
@@ -372,7 +374,7 @@ pub fn serve_reach_with(
         "-p",
         "episode_len:=100",
     ];
-    sim_args.extend_from_slice(sim_extra);
+    sim_args.extend_from_slice(extra.sim);
     let nodes = [
         Proc::start_env(PQM, domain, d, "pqm", &pqm_args, env),
         Proc::start_env(AIMER, domain, d, "aimer", &aimer_args, env),

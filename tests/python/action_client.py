@@ -40,7 +40,7 @@ from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl.types import array, float32, float64, int8, int64, sequence, uint8, uint32, uint64  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
-from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.sub import DataReader, InvalidSample  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 ACTION = "pqm/achieve_goal/_action/"
@@ -157,6 +157,12 @@ STATUS_QOS = Qos(Policy.Reliability.Reliable(1_000_000_000), Policy.Durability.T
 CLIENT_GUID = 0x5051_4D00_AC71_0001
 
 
+def valid(samples):
+    """The samples that carry data (a writer that went away gives an
+    InvalidSample, e.g. after a managed node's cleanup)."""
+    return [x for x in samples if not isinstance(x, InvalidSample)]
+
+
 def new_id():
     return UUID(list(uuid.uuid4().bytes))
 
@@ -199,7 +205,7 @@ class ActionClient:
         deadline = time.time() + timeout
         while time.time() < deadline:
             self.drain()
-            for x in r.take(N=16):
+            for x in valid(r.take(N=16)):
                 if x.guid == CLIENT_GUID:
                     self.replies.append((service, x))
             for s, x in self.replies:
@@ -209,7 +215,7 @@ class ActionClient:
         return None
 
     def drain(self):
-        self.feedbacks += [(bytes(f.goal_id.uuid), f.feedback) for f in self.feedback.take(N=256)]
+        self.feedbacks += [(bytes(f.goal_id.uuid), f.feedback) for f in valid(self.feedback.take(N=256))]
 
     def goal(self, task, values, tolerance=0.0, timeout_s=0.0):
         """Sends a goal and asks for its result at once (as rclpy does on

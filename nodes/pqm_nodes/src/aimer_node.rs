@@ -251,7 +251,7 @@ fn gather(
 }
 
 /// Runs the node until SIGINT/SIGTERM.
-pub fn run(mut node: RosNode) -> Result<()> {
+pub fn run(node: &mut RosNode) -> Result<()> {
     let p = node.params.clone();
     let own = AimerParams::read(&p);
     let mut model = Model::from_params(&p, Some((&own.task, &own.task_file)))?;
@@ -275,7 +275,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     // States whose episode's goal has not arrived, newest per episode.
     let mut waiting: Vec<(State, Instant)> = Vec::new();
     tracing::info!(target: "pqm", task = %aimer.task_name, weights_version = model.version, "aiming");
-    while node.running() {
+    while node.gate(|| {}) {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         let (states, fresh) = gather(
             &state_sub,

@@ -247,6 +247,7 @@ impl GoalServer {
         let code = match refusal {
             Refusal::BadGoal(_) => error_code::BAD_GOAL,
             Refusal::OtherTask(_) | Refusal::UnknownTask(_) => error_code::UNKNOWN_TASK,
+            Refusal::NotActive(_) => error_code::NOT_ACTIVE,
         };
         tracing::info!(target: "pqm", goal = ?info.goal_id, reason = refusal.reason(), "action goal refused");
         let id = info.goal_id;

@@ -192,13 +192,18 @@ pub enum Refusal {
     UnknownTask(String),
     /// Malformed or outside the workspace: the reason.
     BadGoal(String),
+    /// A managed node not active: no goals taken.
+    NotActive(String),
 }
 
 impl Refusal {
     /// What to tell the sender.
     pub fn reason(&self) -> &str {
         match self {
-            Self::OtherTask(why) | Self::UnknownTask(why) | Self::BadGoal(why) => why,
+            Self::OtherTask(why)
+            | Self::UnknownTask(why)
+            | Self::BadGoal(why)
+            | Self::NotActive(why) => why,
         }
     }
 }

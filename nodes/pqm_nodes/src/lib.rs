@@ -11,6 +11,7 @@ pub mod goal_policy;
 pub mod gripper_out;
 pub mod health;
 pub mod hold;
+pub mod lifecycle;
 mod logging;
 pub mod model;
 pub mod node;

@@ -41,6 +41,7 @@ impl NodeSpec {
     pub fn all_params(&self) -> Vec<ParamSpec> {
         let mut all = self.params.clone();
         all.extend(TimeParams::specs());
+        all.extend(LifecycleParams::specs());
         all.extend(crate::scheduling::params());
         all
     }
@@ -67,6 +68,16 @@ impl NodeSpec {
             s += &format!("  {} [{}]: {}\n", t.name, t.type_name, t.about);
         }
         s
+    }
+}
+
+crate::declare_params! {
+    /// Whether the node is a managed (lifecycle) node.
+    pub struct LifecycleParams {
+        /// a managed node: starts unconfigured and follows ~/change_state
+        /// (configure, activate, deactivate, cleanup, shutdown), as a
+        /// lifecycle manager drives it; false: configures and runs at once
+        managed: bool = false, crate::params::Range::Any;
     }
 }
 
@@ -98,6 +109,8 @@ pub struct RosNode {
     domain_id: u16,
     /// The request layout of this node's services (`RMW_IMPLEMENTATION`).
     service_mapping: ServiceMapping,
+    /// The state machine of a managed node (`managed: true`).
+    lifecycle: Option<Arc<crate::lifecycle::Lifecycle>>,
 }
 
 /// A topic seen in DDS discovery, with what all its writers offer.
@@ -337,6 +350,7 @@ impl RosNode {
             shutdown,
             domain_id,
             service_mapping,
+            lifecycle: None,
         };
         this.start_diagnostics()?;
         for s in this.params.specs() {
@@ -501,6 +515,26 @@ impl RosNode {
         !self.shutdown.load(Ordering::Relaxed)
     }
 
+    /// Called at the top of a node's loop: whether to go on. True while
+    /// running and (a managed node) active; an inactive managed node is
+    /// held here, `idle` called every few ms, until activated (true) or
+    /// cleaned up / shut down (false: the loop ends, the node's set-up is
+    /// dropped). Its first call ends the `configure` transition.
+    pub fn gate(&self, idle: impl FnMut()) -> bool {
+        match &self.lifecycle {
+            None => self.running(),
+            Some(lc) => lc.gate(idle),
+        }
+    }
+
+    /// Whether the node is a managed node that is not active (what it
+    /// answers then: NOT_ACTIVE).
+    pub fn inactive(&self) -> bool {
+        self.lifecycle
+            .as_ref()
+            .is_some_and(|lc| lc.state() != pqm_msgs::lifecycle_msgs::state::ACTIVE)
+    }
+
     /// The shutdown flag (set by SIGINT/SIGTERM), for loops on other threads.
     pub fn shutdown_flag(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.shutdown)
@@ -585,12 +619,12 @@ impl std::error::Error for BadParameter {}
 /// A node executable's `main`: starts the node (a bad argument or
 /// parameter stops here with exit code 2 and a message naming it), runs
 /// it (a failure: exit code 1), and exits 0 after a clean shutdown.
-pub fn main(spec: &NodeSpec, run: fn(RosNode) -> Result<()>) -> std::process::ExitCode {
+pub fn main(spec: &NodeSpec, run: fn(&mut RosNode) -> Result<()>) -> std::process::ExitCode {
     // One compute thread per node: the suite shares the machine's cores.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let node = match RosNode::from_env(spec) {
+    let mut node = match RosNode::from_env(spec) {
         Ok(n) => n,
         Err(e) => {
             eprintln!("{}: error: {e:#}", spec.name);
@@ -598,7 +632,12 @@ pub fn main(spec: &NodeSpec, run: fn(RosNode) -> Result<()>) -> std::process::Ex
         }
     };
     let name = node.fqn();
-    match run(node) {
+    let outcome = if node.params.bool("managed") {
+        run_managed(&mut node, run)
+    } else {
+        run(&mut node)
+    };
+    match outcome {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!(target: "pqm", "{name} failed: {e:#}");
@@ -607,6 +646,32 @@ pub fn main(spec: &NodeSpec, run: fn(RosNode) -> Result<()>) -> std::process::Ex
             std::process::ExitCode::from(if bad_parameter { 2 } else { 1 })
         }
     }
+}
+
+/// A managed node's life: each `configure` runs the node (its set-up is
+/// the transition; a failed one goes back to unconfigured, logged), until
+/// it is shut down or stopped; an error after its set-up ends the process.
+fn run_managed(node: &mut RosNode, run: fn(&mut RosNode) -> Result<()>) -> Result<()> {
+    use pqm_msgs::lifecycle_msgs::state;
+    let lc = crate::lifecycle::Lifecycle::start(node)?;
+    node.lifecycle = Some(Arc::clone(&lc));
+    while lc.await_configure() {
+        let outcome = run(node);
+        let configuring = lc.state() == state::CONFIGURING;
+        lc.returned();
+        match outcome {
+            Err(e) if configuring => {
+                tracing::error!(target: "pqm", "configure failed: {e:#}");
+            }
+            Err(e) => return Err(e),
+            Ok(()) => {}
+        }
+        lc.wait_settled();
+    }
+    // Let the last answer and event go out.
+    lc.wait_settled();
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(())
 }
 
 /// A sample from one of two subscriptions.

@@ -274,7 +274,7 @@ fn act(node: &RosNode, model: &Model, rng: &mut ChaCha8Rng, state: &State, t: &T
 }
 
 /// Runs the node until SIGINT/SIGTERM.
-pub fn run(mut node: RosNode) -> Result<()> {
+pub fn run(node: &mut RosNode) -> Result<()> {
     let p = node.params.clone();
     let mut model = Model::from_params(&p, None)?;
     let (d, _, _) = model.agent().dims();
@@ -286,7 +286,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let own = PolicyParams::read(&p);
     let mut twist = match own.cmd_twist {
         true => Some(TwistOut::start(
-            &mut node,
+            node,
             own.control_period_s,
             own.twist_max_speed_m_s,
         )?),
@@ -295,7 +295,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut gripper = match own.gripper_action.as_str() {
         "" => None,
         name => Some(crate::gripper_out::GripperOut::start(
-            &mut node,
+            node,
             name,
             own.gripper_closed_m,
             own.gripper_open_m,
@@ -312,7 +312,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let mut asm = Assembler::default();
     let mut w = Waiting::default();
     tracing::info!(target: "pqm", weights_version = model.version, state_dim = d, "serving actions");
-    while node.running() {
+    while node.gate(|| {}) {
         apply_weights(&weights_sub, &mut asm, &mut model, &health);
         while let Ok(Some((t, _))) = target_sub.take() {
             w.target(t);
@@ -343,14 +343,14 @@ pub fn run(mut node: RosNode) -> Result<()> {
             match matching.choose(state, *since, &w.targets) {
                 Choice::Act(t) => {
                     let (state, _) = w.states.remove(i);
-                    let action = act(&node, &model, &mut rng, &state, &t);
+                    let action = act(node, &model, &mut rng, &state, &t);
                     let stamp = action.header.stamp.clone();
                     let values = action.action.clone();
                     let _ = action_pub.publish(action);
                     health.count(Counter::Actions, 1);
                     // After the action: the control loop's reply goes first.
                     if let Some(twist) = &mut twist {
-                        twist.set_max_speed(live_f64(&node, "twist_max_speed_m_s"));
+                        twist.set_max_speed(live_f64(node, "twist_max_speed_m_s"));
                         twist.publish(&values, &stamp);
                     }
                     if let Some(gripper) = &mut gripper {

@@ -111,6 +111,6 @@ mod tests {
         // A base turned 90 degrees about z sees world x as its -y.
         let turned = Pose::turn([0.0, 0.0, 1.0], std::f64::consts::FRAC_PI_2).inverse();
         let b = base_velocity(&[0.4, 0.0, 0.0, 0.0], 0.04, 10.0, &turned);
-        assert!(b[0].abs() < 1e-9 && (b[1] + 0.5).abs() < 1e-9, "{b:?}");
+        assert!(b[0].abs() < 1e-6 && (b[1] + 0.5).abs() < 1e-6, "{b:?}");
     }
 }

@@ -11,7 +11,7 @@ use super::sim::{finish, Episode, Sim, Stepped};
 use super::{Mode, Settings};
 use crate::counters::Counter;
 use crate::goal_action::{GoalServer, Request};
-use crate::goal_policy::{judge_counted, judge_one};
+use crate::goal_policy::{judge_counted, judge_one, Refusal};
 use crate::node::{take_timeout, RosNode};
 use crate::reset_service::ResetService;
 use anyhow::Result;
@@ -100,7 +100,7 @@ impl Driver<'_> {
     /// Episodes until the node stops or `max_episodes` have started.
     pub(super) fn run(&mut self) -> Result<()> {
         let max = self.settings.params.max_episodes;
-        while self.node.running() && (max == 0 || self.sim.count < max) {
+        while self.gate() && (max == 0 || self.sim.count < max) {
             let Some((state, goal)) = self.start()? else {
                 break;
             };
@@ -150,7 +150,7 @@ impl Driver<'_> {
         // Goals through the action are looked for this often.
         let slice = Duration::from_millis(if self.action.is_some() { 5 } else { 100 });
         loop {
-            if !self.node.running() {
+            if !self.gate() {
                 return Ok(None);
             }
             self.serve_reset();
@@ -225,6 +225,27 @@ impl Driver<'_> {
                 ),
                 None => "new scene".to_string(),
             })
+        })
+    }
+
+    /// [`RosNode::gate`]: whether to go on; while a managed fetch_sim is
+    /// inactive the arm is held (no steps, nothing published) and goals
+    /// are refused: the action's with NOT_ACTIVE, `pqm/goal`'s counted.
+    fn gate(&mut self) -> bool {
+        let (action, goal_sub, health) = (&mut self.action, self.goal_sub, &self.node.health);
+        let stamp = self.sim.stamp();
+        self.node.gate(|| {
+            if let Some(action) = action.as_mut() {
+                let why = "goal rejected: fetch_sim is not active (lifecycle)";
+                let refused = action.poll(&stamp, |_| Err(Refusal::NotActive(why.into())));
+                debug_assert!(refused.is_none());
+            }
+            while let Ok(Some(_)) = goal_sub.take() {
+                health.warn(
+                    Counter::GoalsRejected,
+                    "goal rejected: fetch_sim is not active",
+                );
+            }
         })
     }
 
@@ -401,6 +422,18 @@ impl Driver<'_> {
         loop {
             if !self.node.running() {
                 return Ok(Ended::Stop);
+            }
+            // A deactivated (or shutting down) managed node stops the
+            // episode; the arm then waits in the gate, held.
+            if self.node.inactive() {
+                finish(
+                    ep,
+                    &self.sim.indices,
+                    &mut self.sim.stats,
+                    &self.node.health,
+                )?;
+                self.end_action(ep, error_code::NOT_ACTIVE, "fetch_sim was deactivated");
+                return Ok(Ended::Cut);
             }
             if let Some(why) = self.interrupt() {
                 self.cut(ep, why)?;

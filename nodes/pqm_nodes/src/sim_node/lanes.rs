@@ -48,7 +48,7 @@ pub(super) fn run_lanes(
             published_at: Instant::now(),
         }));
     }
-    while node.running() && lanes.iter().any(Option::is_some) {
+    while node.gate(|| {}) && lanes.iter().any(Option::is_some) {
         let mut due = arrived(sim, &lanes, action_sub, timeout);
         timed_out(sim, &lanes, timeout, &mut due);
         for (i, action) in due {

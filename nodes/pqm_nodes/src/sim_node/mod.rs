@@ -364,10 +364,10 @@ fn new_sim(node: &mut RosNode, s: &Settings, env: &FetchEnv) -> Result<Sim> {
 }
 
 /// Runs the node until SIGINT/SIGTERM or `max_episodes`.
-pub fn run(mut node: RosNode) -> Result<()> {
+pub fn run(node: &mut RosNode) -> Result<()> {
     let settings = Settings::read(&node.params)?;
     let env = settings.new_env()?;
-    let mut sim = new_sim(&mut node, &settings, &env)?;
+    let mut sim = new_sim(node, &settings, &env)?;
     let action_sub = node.subscription::<Action>(&topics::ACTION)?;
     let goal_sub = node.subscription::<Goal>(&topics::GOAL)?;
     let sp = &settings.params;
@@ -383,7 +383,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             &mut sim,
             envs,
             &action_sub,
-            &node,
+            node,
             &mut rng,
             sp.max_episodes,
             settings.action_timeout,
@@ -394,7 +394,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let teleop = match sp.mode {
             Mode::Training => None,
             Mode::Serve => Some(teleop::Teleop::start(
-                &mut node,
+                node,
                 sp.teleop_stamped,
                 Duration::from_secs_f64(sp.teleop_timeout_s),
                 &env,
@@ -406,10 +406,10 @@ pub fn run(mut node: RosNode) -> Result<()> {
                 env.reset(&mut rng);
                 let keep = Duration::from_secs_f64(sp.action_result_keep_s);
                 (
-                    Some(crate::reset_service::ResetService::start(&mut node)?),
-                    Some(crate::goal_action::GoalServer::start(&mut node, keep)?),
+                    Some(crate::reset_service::ResetService::start(node)?),
+                    Some(crate::goal_action::GoalServer::start(node, keep)?),
                     standard_goals::StandardGoals::start(
-                        &mut node,
+                        node,
                         &sp.clicked_point_task,
                         &sp.goal_pose_task,
                         &settings.spaces,
@@ -419,7 +419,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
             }
         };
         let mut driver = episodes::Driver {
-            node: &node,
+            node,
             settings: &settings,
             sim: &mut sim,
             env,

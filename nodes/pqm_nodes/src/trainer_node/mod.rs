@@ -469,7 +469,7 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
 }
 
 /// Runs the node until SIGINT/SIGTERM; checkpoints on the way out.
-pub fn run(mut node: RosNode) -> Result<()> {
+pub fn run(node: &mut RosNode) -> Result<()> {
     let (net, tp) = (
         NetParams::read(&node.params),
         TrainerParams::read(&node.params),
@@ -487,7 +487,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
     let health = node.health.clone();
     let mut online = Online::new(&tp, shape);
     tracing::info!(target: "pqm", lanes = %lanes_text(&t.lanes), frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
-    while node.running() {
+    while node.gate(|| {}) {
         // Take everything that arrived, then train a slice, then repeat.
         let wait = if t.stream.owes() {
             Duration::ZERO
@@ -497,7 +497,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         let mut first = take_timeout(&trans_sub, wait);
         while let Some(r) = first.take().or_else(|| trans_sub.take().transpose()) {
             match r {
-                Ok((b, _)) => online.receive(&mut t, b, &weights_pub, &node)?,
+                Ok((b, _)) => online.receive(&mut t, b, &weights_pub, node)?,
                 Err(e) => health.warn(
                     Counter::TransitionsUndecodable,
                     format_args!("undecodable transitions: {e:?}"),
@@ -508,7 +508,7 @@ pub fn run(mut node: RosNode) -> Result<()> {
         if t.stream.epoch_done(&t.learner) {
             t.close_epoch(shape.episode_len)?;
         }
-        online.publish_and_save(&mut t, &weights_pub, &node)?;
+        online.publish_and_save(&mut t, &weights_pub, node)?;
         report(&health, &t);
     }
     if t.episodes > 0 {
