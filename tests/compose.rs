@@ -20,6 +20,7 @@ use pqm_nodes::goal_action::{self, Client, Wire};
 use pqm_nodes::node::take_timeout;
 use pqm_nodes::topics;
 use ros2_client::action_msgs::GoalStatusEnum;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// An rclpy-style action client on Cyclone DDS (tests/python/action_client.py)
@@ -434,5 +435,111 @@ fn managed_nodes_follow_a_lifecycle_manager_through_every_transition() {
             node.name,
             node.tail(10)
         );
+    }
+}
+
+/// Every goal answered (the CI-sized soak): the served one arm of the
+/// multi-task checkpoint with a learning arm training `lift` (its hold set
+/// to fire early), and two Cyclone DDS clients (tests/python/goal_soak.py)
+/// each sending 20 goals of mixed tasks, alternately on `/pqm/goal` and
+/// through the action, one a second: every goal gets its target, every
+/// action goal its result (or, when malformed, its refusal), none lost.
+/// `scripts/soak_goals.sh` is the 10-minute, 300-goal version.
+#[test]
+fn every_goal_of_two_clients_is_answered_while_a_new_task_learns() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = domain_id().to_string();
+    let bin = Path::new(SIM).parent().unwrap();
+    let run = dir.path().join("suite");
+    let suite = std::process::Command::new(format!("{ROOT}/launch_scripts/suite.sh"))
+        .args([
+            "--serve",
+            "--tasks",
+            "reach,push,pick_and_place",
+            "--learn-task",
+            "lift",
+        ])
+        .args([
+            "--hold-success",
+            "0.01",
+            "--hold-window",
+            "2",
+            "--camera-hz",
+            "0",
+        ])
+        .args(["--domain-id", &domain, "--run"])
+        .arg(&run)
+        .env("PQM_BIN_DIR", bin)
+        // The clients are Cyclone DDS in rmw_cyclonedds' service layout.
+        .env("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let suite = Launched(suite);
+    std::thread::sleep(Duration::from_secs(6));
+    let python = format!("{ROOT}/.deps/venv/bin/python");
+    let client = |seed: &str| {
+        std::process::Command::new(&python)
+            .arg(format!("{ROOT}/tests/python/goal_soak.py"))
+            .args([
+                domain.as_str(),
+                "--goals",
+                "20",
+                "--period",
+                "1.0",
+                "--seed",
+                seed,
+            ])
+            .output()
+            .unwrap()
+    };
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(|| client("1"));
+        let b = s.spawn(|| client("2"));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    drop(suite);
+    let logs = || {
+        std::fs::read_dir(&run)
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .map(|e| {
+                        let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+                        let tail: Vec<&str> = text.lines().rev().take(8).collect();
+                        format!("{}: {}", e.file_name().to_string_lossy(), tail.join(" | "))
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            })
+            .unwrap_or_default()
+    };
+    for out in [&a, &b] {
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{stdout}\n{}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            logs()
+        );
+        eprintln!("{stdout}");
+    }
+    let trainer = std::fs::read_to_string(run.join("trainer.log")).unwrap_or_default();
+    eprintln!(
+        "hold fired: {}",
+        trainer.contains("training stops, these weights are held")
+    );
+}
+
+/// A launch script's process: SIGTERM on drop (suite.sh then stops every
+/// node it started), and waited for.
+struct Launched(std::process::Child);
+
+impl Drop for Launched {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let _ = self.0.wait();
     }
 }

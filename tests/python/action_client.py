@@ -170,8 +170,9 @@ def new_id():
 class ActionClient:
     """The three services and the feedback topic, as rclpy's ActionClient."""
 
-    def __init__(self, dp):
+    def __init__(self, dp, guid=CLIENT_GUID):
         self.dp = dp
+        self.guid = guid
         self.seq = 0
         self.services = {}
         for name, req, rep in [("send_goal", SendGoalRequest, SendGoalResponse),
@@ -197,7 +198,7 @@ class ActionClient:
         """Sends one request; its sequence number."""
         w, _, req = self.services[service]
         self.seq += 1
-        w.write(req(guid=CLIENT_GUID, seq=self.seq, **fields))
+        w.write(req(guid=self.guid, seq=self.seq, **fields))
         return self.seq
 
     def reply(self, service, seq, timeout):
@@ -206,7 +207,7 @@ class ActionClient:
         while time.time() < deadline:
             self.drain()
             for x in valid(r.take(N=16)):
-                if x.guid == CLIENT_GUID:
+                if x.guid == self.guid:
                     self.replies.append((service, x))
             for s, x in self.replies:
                 if s == service and x.seq == seq:

@@ -16,7 +16,10 @@
 //!   lanes, episodes run side by side and one lane's round trip overlaps
 //!   another's physics (its latency then includes that wait);
 //! - goal to first target: a client publishes a state, then goals, to an
-//!   `aimer_node` and times each answer.
+//!   `aimer_node` and times each answer;
+//! - serving ([`crate::bench_serve`]): fetch_sim in serve mode at 25 Hz,
+//!   goals alternately on `pqm/goal` and through the goal action: the
+//!   state-to-action latency while serving, goal to first target per path.
 //!
 //! Last line: `steps_per_s=<nodes lockstep rate, latest-target mode, last --lanes>`.
 
@@ -47,6 +50,10 @@ pub struct SuiteArgs {
     /// Goals sent for the goal-to-target latency.
     #[arg(long, default_value_t = 200)]
     pub goals: usize,
+    /// Goals sent to the serving arm (`mode: serve`, 25 Hz), alternately on
+    /// pqm/goal and through the goal action, each pursued 1.2 s.
+    #[arg(long, default_value_t = 40)]
+    pub serve_goals: usize,
     /// Lane counts of `fetch_sim` to run the nodes with (episodes side by
     /// side; each in both of pqm_node's target modes).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
@@ -83,13 +90,13 @@ fn affinity_param(cpus: &[usize]) -> Option<String> {
     Some(format!("cpu_affinity:=[{}]", list.join(",")))
 }
 
-fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
+pub(crate) fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
     let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
     (q(0.5), q(0.99), q(1.0))
 }
 
-fn field(log: &str, key: &str) -> Option<f64> {
+pub(crate) fn field(log: &str, key: &str) -> Option<f64> {
     let line = log
         .lines()
         .rev()
@@ -143,16 +150,16 @@ fn in_process(
 
 /// The node binaries beside this one, started pinned as asked, each
 /// logging into a temporary folder.
-struct Nodes {
+pub(crate) struct Nodes {
     bin: PathBuf,
     logs: tempfile::TempDir,
-    domain_id: u16,
+    pub(crate) domain_id: u16,
     affinity: Option<String>,
     aimer_affinity: Option<String>,
 }
 
 impl Nodes {
-    fn spawn(&self, name: &str, extra: &[&str]) -> Result<std::process::Child> {
+    pub(crate) fn spawn(&self, name: &str, extra: &[&str]) -> Result<std::process::Child> {
         let log = std::fs::File::create(self.logs.path().join(format!("{name}.log")))?;
         let mut cmd = Command::new(self.bin.join(name));
         cmd.arg("--ros-args").args(extra);
@@ -175,7 +182,7 @@ impl Nodes {
         })
     }
 
-    fn log(&self, name: &str) -> Result<String> {
+    pub(crate) fn log(&self, name: &str) -> Result<String> {
         Ok(std::fs::read_to_string(
             self.logs.path().join(format!("{name}.log")),
         )?)
@@ -183,7 +190,7 @@ impl Nodes {
 }
 
 /// Stops a node as SIGTERM does.
-fn stop(child: &mut std::process::Child) {
+pub(crate) fn stop(child: &mut std::process::Child) {
     let _ = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status();
@@ -356,6 +363,44 @@ fn node_rates(
     Ok(rate)
 }
 
+/// The serving phase ([`crate::bench_serve`]) with the suite's serving
+/// settings (`suite.sh --serve`'s pqm_node options, the camera as asked).
+fn serve(
+    nodes: &Nodes,
+    args: &SuiteArgs,
+    weights: &str,
+    env_param: &str,
+    env: &mut FetchEnv,
+    rng: &mut ChaCha8Rng,
+    task_name: &str,
+) -> Result<()> {
+    let pqm_params = [
+        "-p",
+        weights,
+        "-p",
+        env_param,
+        "-p",
+        "max_target_lag_steps:=5",
+        "-p",
+        "target_wait_s:=0.02",
+    ];
+    let camera_hz = format!("camera_hz:={:?}", args.camera_hz);
+    let sim_params = [
+        "-p",
+        env_param,
+        "-p",
+        "mode:=serve",
+        "-p",
+        "clock_mode:=realtime",
+        "-p",
+        "episode_len:=50",
+        "-p",
+        &camera_hz,
+    ];
+    let goals = args.serve_goals;
+    crate::bench_serve::run(nodes, &pqm_params, &sim_params, env, rng, task_name, goals)
+}
+
 pub fn run(args: SuiteArgs) -> Result<()> {
     let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
     let task = FetchTask::parse(&env_name)?;
@@ -404,7 +449,11 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         }
     };
     let lat = goal_latency(&mut env, &mut rng, &task_name, args.goals, args.domain_id)?;
+    let serving = serve(
+        &nodes, &args, &weights, &env_param, &mut env, &mut rng, &task_name,
+    );
     stop(&mut aimer);
+    serving?;
     if lat.is_empty() {
         bail!("the aimer never answered a goal");
     }

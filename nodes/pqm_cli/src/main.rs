@@ -5,6 +5,7 @@ mod accuracy;
 mod bag;
 mod bench;
 mod bench_render;
+mod bench_serve;
 mod bench_suite;
 mod compare;
 mod evaluate;

@@ -6,8 +6,9 @@
 //! kept for late `get_result` calls, and the cancel policy of
 //! `action_msgs/srv/CancelGoal`. The simulator decides when a goal ends.
 
+use crate::counters::Counter;
 use crate::goal_policy::Refusal;
-use crate::node::RosNode;
+use crate::node::{Health, RosNode};
 use crate::topics::{latched, reliable};
 use anyhow::{anyhow, Result};
 use pqm_msgs::action::achieve_goal::{error_code, Feedback, Goal as ActionGoal, Result as Outcome};
@@ -109,6 +110,8 @@ pub struct GoalServer {
     accepted: Option<GoalId>,
     /// How long an ended goal's result is kept.
     keep: Duration,
+    /// The service layout the server reads (for the undecodable-request warning).
+    mapping: ros2_client::ServiceMapping,
 }
 
 /// Results kept at most (the oldest ended ones go first).
@@ -131,6 +134,7 @@ impl GoalServer {
             executing: None,
             accepted: None,
             keep,
+            mapping,
         };
         me.publish_statuses();
         Ok(me)
@@ -142,6 +146,7 @@ impl GoalServer {
     pub fn poll(
         &mut self,
         stamp: &pqm_msgs::builtin_interfaces::Time,
+        health: &Health,
         judge: impl Fn(&pqm_msgs::msg::Goal) -> std::result::Result<(usize, Vec<f32>), Refusal>,
     ) -> Option<Request> {
         self.prune();
@@ -149,7 +154,23 @@ impl GoalServer {
         if self.serve_cancels() {
             return Some(Request::Cancel);
         }
-        while let Ok(Some((req_id, req))) = self.server.receive_goal() {
+        loop {
+            let (req_id, req) = match self.server.receive_goal() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                // A request this layout cannot read: most likely a client
+                // on another RMW's service layout, which would wait forever.
+                Err(e) => {
+                    health.warn(
+                        Counter::GoalsUndecodable,
+                        format_args!(
+                            "undecodable goal request on {NAME} ({e:?}): is the client on another RMW? this server reads {:?}'s layout (RMW_IMPLEMENTATION)",
+                            self.mapping
+                        ),
+                    );
+                    continue;
+                }
+            };
             let ActionGoal {
                 task,
                 values,

@@ -156,7 +156,9 @@ fn play_once(
                 });
                 next_clock += CLOCK_PERIOD;
             }
-            std::thread::sleep((due - started.elapsed()).min(Duration::from_millis(5)));
+            // The time may have passed `due` since the check above.
+            let left = due.saturating_sub(started.elapsed());
+            std::thread::sleep(left.min(Duration::from_millis(5)));
         }
         if !node.running() {
             break;

@@ -237,7 +237,7 @@ impl Driver<'_> {
         self.node.gate(|| {
             if let Some(action) = action.as_mut() {
                 let why = "goal rejected: fetch_sim is not active (lifecycle)";
-                let refused = action.poll(&stamp, |_| Err(Refusal::NotActive(why.into())));
+                let refused = action.poll(&stamp, health, |_| Err(Refusal::NotActive(why.into())));
                 debug_assert!(refused.is_none());
             }
             while let Ok(Some(_)) = goal_sub.take() {
@@ -253,7 +253,9 @@ impl Driver<'_> {
     fn poll_action(&mut self) -> Option<Request> {
         let action = self.action.as_mut()?;
         let (goals, health) = (&self.settings.goals, &self.node.health);
-        action.poll(&self.sim.stamp(), |g| judge_counted(g, goals, health))
+        action.poll(&self.sim.stamp(), health, |g| {
+            judge_counted(g, goals, health)
+        })
     }
 
     /// The next goal of `/clicked_point` or `/goal_pose` that passes the
