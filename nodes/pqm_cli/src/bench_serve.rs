@@ -42,7 +42,8 @@ pub(crate) fn run(
         field(&log, "latency_p99_us"),
         field(&log, "latency_max_us"),
     ) else {
-        bail!("no state-to-action summary in the serving simulator's log:\n{log}");
+        let pqm_log = nodes.log("pqm_node").unwrap_or_default();
+        bail!("no state-to-action summary in the serving simulator's log:\n{log}\npqm_node:\n{pqm_log}");
     };
     println!(
         "serving (fetch_sim serve, 25 Hz; pqm_node with pqm/cmd_twist; {} goals, {} of them through the action with feedback every step): state-to-action p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us",

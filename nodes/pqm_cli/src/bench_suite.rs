@@ -449,12 +449,8 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         }
     };
     let lat = goal_latency(&mut env, &mut rng, &task_name, args.goals, args.domain_id)?;
-    let serving = serve(
-        &nodes, &args, &weights, &env_param, &mut env, &mut rng, &task_name,
-    );
-    stop(&mut aimer);
-    serving?;
     if lat.is_empty() {
+        stop(&mut aimer);
         bail!("the aimer never answered a goal");
     }
     let (g50, g99, gmax) = quantiles(lat.clone());
@@ -462,6 +458,11 @@ pub fn run(args: SuiteArgs) -> Result<()> {
         "goal to first target ({} goals): p50 {g50:.0} us, p99 {g99:.0} us, max {gmax:.0} us",
         lat.len()
     );
+    let serving = serve(
+        &nodes, &args, &weights, &env_param, &mut env, &mut rng, &task_name,
+    );
+    stop(&mut aimer);
+    serving?;
     println!("steps_per_s={rate:.1}");
     Ok(())
 }

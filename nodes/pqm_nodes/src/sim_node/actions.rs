@@ -96,6 +96,49 @@ impl ActionSource {
     }
 }
 
+impl ActionSource {
+    /// Real time, an external policy: until `deadline` (the next tick),
+    /// takes the episode's actions as they arrive (the latest is applied
+    /// at the tick) and times the one answering the state published at
+    /// `published_at`: the serving arm's state-to-action latency, as
+    /// lockstep measures it.
+    pub(super) fn until_tick(
+        &mut self,
+        sim: &mut Sim,
+        ep: &Episode,
+        sub: &Subscription<Action>,
+        published_at: Instant,
+        deadline: Instant,
+    ) {
+        if (self.policy, self.clock) != (PolicySource::External, ClockMode::Realtime) {
+            return;
+        }
+        let mut timed = false;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return;
+            }
+            match take_timeout(sub, left) {
+                Some(Ok((a, _))) => {
+                    if let Some(v) = check_action(&a, ep, &sim.health) {
+                        if !timed && a.step == ep.step {
+                            sim.record_latency(published_at.elapsed(), ep.step);
+                            timed = true;
+                        }
+                        self.latest = Some((v, Instant::now()));
+                    }
+                }
+                Some(Err(e)) => sim.health.warn(
+                    Counter::ActionsUndecodable,
+                    format_args!("undecodable action: {e:?}"),
+                ),
+                None => return,
+            }
+        }
+    }
+}
+
 /// Real time: keeps the step period (counting overruns); lockstep: none.
 pub(super) struct Pacer {
     period: Option<Duration>,
@@ -109,6 +152,11 @@ impl Pacer {
             period: (clock == ClockMode::Realtime).then_some(period),
             next_tick: Instant::now() + period,
         }
+    }
+
+    /// When the next tick is due.
+    pub(super) fn next_tick(&self) -> Instant {
+        self.next_tick
     }
 
     /// Sleeps until the next tick (real time).

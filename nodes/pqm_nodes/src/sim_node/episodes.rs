@@ -469,6 +469,8 @@ impl Driver<'_> {
                 Stepped::Done => return Ok(Ended::Ran),
                 Stepped::Running => {}
             }
+            let tick = pacer.next_tick();
+            actions.until_tick(self.sim, ep, self.action_sub, published_at, tick);
             pacer.wait(&self.node.health);
         }
     }
