@@ -50,24 +50,12 @@ fn a_rust_action_client_in_the_fast_dds_layout_reaches_a_goal_and_learns_why_one
     let domain = domain_id();
     let [_pqm, _aimer, sim] = serve_reach(domain, dir.path(), &[]);
     let mut peer = peer(domain);
-    let name = peer.name_of(goal_action::NAME).unwrap();
-    let mapping = peer.service_mapping();
-    let client: Client = peer
-        .ros2()
-        .create_action_client(
-            mapping,
-            &name,
-            &goal_action::type_name(),
-            goal_action::client_qos(),
-        )
-        .unwrap();
-    {
-        let ros2 = &*peer.ros2();
-        smol::block_on(async {
-            client.goal_client().wait_for_service(ros2).await;
-            client.result_client().wait_for_service(ros2).await;
-        });
-    }
+    let client: Client = goal_action::client(&mut peer).unwrap();
+    assert!(goal_action::wait_for_server(
+        &mut peer,
+        &client,
+        Duration::from_secs(20)
+    ));
     let send = |task: &str, values: Vec<f64>| {
         let goal = ActionGoal {
             task: task.into(),

@@ -80,23 +80,9 @@ fn drive(
     let mut client = RosNode::start(&spec, &[])?;
     let goal_pub = client.publisher::<Goal>(&topics::GOAL)?;
     let targets = client.subscription::<Target>(&topics::TARGET)?;
-    let name = client.name_of(goal_action::NAME)?;
-    let mapping = client.service_mapping();
-    let action: Client = client
-        .ros2()
-        .create_action_client(
-            mapping,
-            &name,
-            &goal_action::type_name(),
-            goal_action::client_qos(),
-        )
-        .map_err(|e| anyhow!("action client: {e:?}"))?;
-    {
-        let ros2 = &*client.ros2();
-        smol::block_on(async {
-            action.goal_client().wait_for_service(ros2).await;
-            action.result_client().wait_for_service(ros2).await;
-        });
+    let action: Client = goal_action::client(&mut client)?;
+    if !goal_action::wait_for_server(&mut client, &action, Duration::from_secs(30)) {
+        bail!("no goal action server within 30 s");
     }
     std::thread::sleep(Duration::from_secs(1));
     let (mut topic, mut through_action) = (Vec::new(), Vec::new());

@@ -14,17 +14,7 @@ use std::time::{Duration, Instant};
 /// Sends `args`' goal through the action and follows it to its result.
 pub fn send(args: &GoalArgs) -> Result<()> {
     let mut node = client("pqm_goal", &args.dds)?;
-    let name = node.name_of(goal_action::NAME)?;
-    let mapping = node.service_mapping();
-    let action: Client = node
-        .ros2()
-        .create_action_client(
-            mapping,
-            &name,
-            &goal_action::type_name(),
-            goal_action::client_qos(),
-        )
-        .map_err(|e| anyhow!("action client {name}: {e:?}"))?;
+    let action: Client = goal_action::client(&mut node)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     wait_for_server(&mut node, &action, deadline)?;
     let goal = ActionGoal {
@@ -70,19 +60,7 @@ pub fn send(args: &GoalArgs) -> Result<()> {
 /// Waits until the action's goal and result services are matched.
 fn wait_for_server(node: &mut RosNode, action: &Client, deadline: Instant) -> Result<()> {
     let left = deadline.saturating_duration_since(Instant::now());
-    let ros2 = &*node.ros2();
-    let matched = smol::block_on(smol::future::or(
-        async {
-            action.goal_client().wait_for_service(ros2).await;
-            action.result_client().wait_for_service(ros2).await;
-            true
-        },
-        async {
-            smol::Timer::after(left).await;
-            false
-        },
-    ));
-    if !matched {
+    if !goal_action::wait_for_server(node, action, left) {
         bail!(
             "no server of the action {} within {:.0} s (is fetch_sim running with mode:=serve on domain {}?)",
             goal_action::NAME,

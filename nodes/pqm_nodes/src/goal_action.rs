@@ -68,6 +68,34 @@ pub fn client_qos() -> ActionClientQosPolicies {
     }
 }
 
+/// A client of the goal action on `node` (in its namespace and service
+/// layout): what `pqm goal --action`, the serving benchmark and the tests
+/// send goals with.
+pub fn client(node: &mut RosNode) -> Result<Client> {
+    let name = node.name_of(NAME)?;
+    let mapping = node.service_mapping();
+    node.ros2()
+        .create_action_client(mapping, &name, &type_name(), client_qos())
+        .map_err(|e| anyhow!("action client {NAME}: {e:?}"))
+}
+
+/// Waits (at most `limit`) until `client`'s goal and result services are
+/// matched; whether they were.
+pub fn wait_for_server(node: &mut RosNode, client: &Client, limit: Duration) -> bool {
+    let ros2 = &*node.ros2();
+    smol::block_on(smol::future::or(
+        async {
+            client.goal_client().wait_for_service(ros2).await;
+            client.result_client().wait_for_service(ros2).await;
+            true
+        },
+        async {
+            smol::Timer::after(limit).await;
+            false
+        },
+    ))
+}
+
 /// A goal the server knows: accepted (or refused), and how it ended.
 struct Record {
     info: GoalInfo,

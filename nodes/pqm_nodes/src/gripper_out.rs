@@ -9,12 +9,10 @@
 
 use crate::goal_action::Wire;
 use crate::node::RosNode;
-use crate::topics::{latched, reliable};
 use anyhow::{anyhow, Result};
 use pqm_msgs::control_msgs::gripper_command::{Feedback, Goal, Result as Outcome};
 use pqm_msgs::control_msgs::GripperCommand;
-use ros2_client::action::ActionClientQosPolicies;
-use ros2_client::{ActionTypeName, Name};
+use ros2_client::ActionTypeName;
 use std::time::{Duration, Instant};
 
 type Client = ros2_client::ActionClient<Wire<Goal>, Wire<Outcome>, Wire<Feedback>>;
@@ -42,17 +40,7 @@ impl GripperOut {
         open_m: f64,
         max_effort: f64,
     ) -> Result<Self> {
-        let resolved = node.resolve(name);
-        let (ns, base) = resolved.rsplit_once('/').unwrap_or(("", &resolved));
-        let action_name = Name::new(if ns.is_empty() { "/" } else { ns }, base)
-            .map_err(|e| anyhow!("parameter `gripper_action` = {name}: {e:?}"))?;
-        let qos = ActionClientQosPolicies {
-            goal_service: reliable(10),
-            result_service: reliable(10),
-            cancel_service: reliable(10),
-            feedback_subscription: reliable(10),
-            status_subscription: latched(1),
-        };
+        let action_name = node.name_of(name)?;
         let mapping = node.service_mapping();
         let client = node
             .ros2()
@@ -60,9 +48,9 @@ impl GripperOut {
                 mapping,
                 &action_name,
                 &ActionTypeName::new("control_msgs", "GripperCommand"),
-                qos,
+                crate::goal_action::client_qos(),
             )
-            .map_err(|e| anyhow!("gripper action {resolved}: {e:?}"))?;
+            .map_err(|e| anyhow!("gripper action {name}: {e:?}"))?;
         Ok(Self {
             client,
             closed_m,

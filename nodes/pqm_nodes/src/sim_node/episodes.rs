@@ -57,6 +57,8 @@ enum Interrupt {
     Goal(NextGoal),
     /// The action goal being pursued was canceled.
     Cancel,
+    /// A managed fetch_sim was deactivated (or is shutting down).
+    Deactivated,
 }
 
 /// How an episode ended.
@@ -404,6 +406,9 @@ impl Driver<'_> {
             Interrupt::Cancel => {
                 self.end_action(ep, error_code::CANCELED, "canceled: the arm holds still")
             }
+            Interrupt::Deactivated => {
+                self.end_action(ep, error_code::NOT_ACTIVE, "fetch_sim was deactivated")
+            }
             Interrupt::Goal(next) => {
                 tracing::info!(target: "pqm", "new goal: ending episode {}", ep.id);
                 self.end_action(ep, error_code::PREEMPTED, "preempted by a new goal");
@@ -428,13 +433,7 @@ impl Driver<'_> {
             // A deactivated (or shutting down) managed node stops the
             // episode; the arm then waits in the gate, held.
             if self.node.inactive() {
-                finish(
-                    ep,
-                    &self.sim.indices,
-                    &mut self.sim.stats,
-                    &self.node.health,
-                )?;
-                self.end_action(ep, error_code::NOT_ACTIVE, "fetch_sim was deactivated");
+                self.cut(ep, Interrupt::Deactivated)?;
                 return Ok(Ended::Cut);
             }
             if let Some(why) = self.interrupt() {
