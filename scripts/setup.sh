@@ -3,9 +3,9 @@
 # when already done:
 #  - .deps/venv: Python with mujoco==3.17.0 (the MuJoCo library mujoco-rs
 #    7.0.0 needs, and the reference simulator) and gymnasium-robotics==1.4.2
-#    (the Fetch MJCF assets and the reference environments), and the tests'
-#    independent checkers: cyclonedds (a ROS 2 peer), yourdfpy (URDF),
-#    rosbags (rosbag2 bags);
+#    (the Fetch MJCF assets and the reference environments), and for the
+#    tests (PQM_PROFILE=dev) their independent checkers: cyclonedds (a ROS 2
+#    peer), yourdfpy (URDF), rosbags (rosbag2 bags);
 #  - .deps/mujoco: libmujoco.so links to the wheel's libmujoco.so.3.17.0
 #    (.cargo/config.toml points mujoco-rs there and sets the rpath);
 #  - .deps/assets: the gymnasium-robotics asset folder (fetch/, stls/,
@@ -69,14 +69,17 @@ lib="$site/libmujoco.so.3.17.0"
 mkdir -p "$deps/mujoco"
 ln -sfn "$(realpath "$lib")" "$deps/mujoco/libmujoco.so.3.17.0"
 ln -sfn libmujoco.so.3.17.0 "$deps/mujoco/libmujoco.so"
+# The tests' tools (the test command's set-up, PQM_PROFILE=dev, or
+# PQM_TEST_TOOLS=1): the main job needs none of them.
+test_tools="${PQM_TEST_TOOLS:-$([ "${PQM_PROFILE:-release}" = dev ] && echo 1 || echo 0)}"
 # Eclipse Cyclone DDS, the foreign ROS 2 middleware of the interop tests.
-if ! "$py" -c 'import cyclonedds' 2>/dev/null; then
+if [ "$test_tools" = 1 ] && ! "$py" -c 'import cyclonedds' 2>/dev/null; then
     echo "setup: installing cyclonedds 11.0.1 (ROS 2 interop peer) into $venv"
     "$venv/bin/pip" install -q --disable-pip-version-check "cyclonedds==11.0.1"
 fi
 # The independent readers of the tests: yourdfpy (with trimesh) for the
 # robot description, rosbags for the rosbag2 bags.
-if ! "$py" -c 'import yourdfpy, trimesh, rosbags' 2>/dev/null; then
+if [ "$test_tools" = 1 ] && ! "$py" -c 'import yourdfpy, trimesh, rosbags' 2>/dev/null; then
     echo "setup: installing yourdfpy 0.0.60 (URDF checker) and rosbags 0.11.9 (bag reader) into $venv"
     "$venv/bin/pip" install -q --disable-pip-version-check "yourdfpy==0.0.60" "rosbags==0.11.9"
 fi

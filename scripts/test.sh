@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
-# The README's test command: set-up, formatting, lints, then every test.
+# The README's test command: set-up, the vendored crates' and the size
+# limits' checks, formatting, lints, then every test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PQM_PROFILE=dev ./scripts/setup.sh
+echo "== vendor/check.sh"
+vendor/check.sh
+echo "== scripts/check_sizes.sh"
+scripts/check_sizes.sh
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy -D warnings"

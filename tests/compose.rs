@@ -15,9 +15,10 @@ use pqm_msgs::geometry_msgs::{
 use pqm_msgs::msg::{Action, Goal, State, Target};
 use pqm_msgs::std_msgs::Header;
 use pqm_msgs::tf2_msgs::TFMessage;
+use pqm_nodes::achieve_goal::{self, Client};
 use pqm_nodes::counters::Counter;
-use pqm_nodes::goal_action::{self, Client, Wire};
-use pqm_nodes::node::take_timeout;
+use pqm_nodes::runtime::actions::Wire;
+use pqm_nodes::runtime::take::take_timeout;
 use pqm_nodes::topics;
 use ros2_client::action_msgs::GoalStatusEnum;
 use std::path::Path;
@@ -50,8 +51,8 @@ fn a_rust_action_client_in_the_fast_dds_layout_reaches_a_goal_and_learns_why_one
     let domain = domain_id();
     let [_pqm, _aimer, sim] = serve_reach(domain, dir.path(), &[]);
     let mut peer = peer(domain);
-    let client: Client = goal_action::client(&mut peer).unwrap();
-    assert!(goal_action::wait_for_server(
+    let client: Client = achieve_goal::client(&mut peer).unwrap();
+    assert!(achieve_goal::wait_for_server(
         &mut peer,
         &client,
         Duration::from_secs(20)
@@ -124,7 +125,7 @@ fn target_for(
 }
 
 /// `base_link`'s pose in `world`, from `/tf_static`.
-fn base_link_pose(peer: &mut pqm_nodes::node::RosNode) -> Pose {
+fn base_link_pose(peer: &mut pqm_nodes::runtime::node::RosNode) -> Pose {
     let sub = peer.subscription::<TFMessage>(&topics::TF_STATIC).unwrap();
     let (m, _) = poll(10, || sub.take().ok().flatten());
     let t = m
@@ -354,7 +355,7 @@ fn the_finger_command_goes_to_a_gripper_controller_as_gripper_command_goals() {
                 mapping,
                 &name,
                 &ros2_client::ActionTypeName::new("control_msgs", "GripperCommand"),
-                goal_action::server_qos(),
+                pqm_nodes::runtime::actions::server_qos(),
             )
             .unwrap();
     let goals = peer.publisher::<Goal>(&topics::GOAL).unwrap();

@@ -4,7 +4,8 @@
 
 use pqm_msgs::diagnostic_msgs::DiagnosticArray;
 use pqm_nodes::counters::Counter;
-use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::runtime::node::{NodeSpec, RosNode};
+use pqm_nodes::runtime::take::take_timeout;
 use pqm_nodes::topics;
 use ros2_client::Subscription;
 use std::collections::BTreeMap;

@@ -401,7 +401,7 @@ def stamp_ns(t):
 
 
 def endpoints(peer):
-    """Every endpoint of the other participants: (topic, type, user data, key)."""
+    """Every endpoint of the other participants: (topic, type, user data, key, kind, qos)."""
     own = str(peer.dp.guid)
     out = []
     for kind in (BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription):
@@ -412,7 +412,7 @@ def endpoints(peer):
             for p in s.qos:
                 if type(p).__name__ == "Userdata":
                     ud = p.data
-            out.append((s.topic_name, s.type_name, ud, bytes(s.key.bytes)))
+            out.append((s.topic_name, s.type_name, ud, bytes(s.key.bytes), kind, s.qos))
     return out
 
 
@@ -420,8 +420,15 @@ def check_discovery(peer, failed, seen):
     eps = endpoints(peer)
     seen["endpoints"] = len(eps)
     types = {}
-    for topic, type_, ud, _ in eps:
+    for topic, type_, ud, _, kind, qos in eps:
         types.setdefault(topic, set()).add(type_)
+        # rmw_qos_profile_parameter_events: reliable and volatile, as rclcpp's
+        # writers (a transient-local one would replay stale events).
+        if topic == "rt/parameter_events" and kind is BuiltinTopicDcpsPublication:
+            seen["parameter_events_writers"] = seen.get("parameter_events_writers", 0) + 1
+            if qos[Policy.Durability] != Policy.Durability.Volatile or not isinstance(
+                    qos[Policy.Reliability], Policy.Reliability.Reliable):
+                failed.append(f"/parameter_events writer QoS {qos}: ROS's is reliable, volatile")
         if not TYPEHASH.match(ud):
             failed.append(f"{topic} ({type_}): USER_DATA {ud!r} is no type hash")
         if topic == "rt/clock" and ud != f"typehash={JAZZY_CLOCK_HASH};".encode():
@@ -440,7 +447,7 @@ def check_discovery(peer, failed, seen):
             listed.update(bytes(g.data) for g in n.reader_gid_seq)
             listed.update(bytes(g.data) for g in n.writer_gid_seq)
     seen["nodes"] = sorted(nodes)
-    unlisted = sorted({topic for topic, _, _, key in eps if key not in listed})
+    unlisted = sorted({topic for topic, _, _, key, _, _ in eps if key not in listed})
     if unlisted:
         failed.append(f"endpoints in no node's ros_discovery_info, on: {unlisted}")
 

@@ -29,7 +29,7 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let (pqm_run, ddpg_run, n) = (&args[1], &args[2], args[3].parse::<usize>()?);
     let task = FetchTask::parse("fetch-push")?;
-    let model = pqm_nodes::model::Model::load(Path::new(pqm_run), task, None)?;
+    let model = pqm_nodes::serving::model::Model::load(Path::new(pqm_run), task, None)?;
     let pqm = model.agent();
     let cfg = pqm_core::continuous::trainer::read_run_config(Path::new(ddpg_run))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);

@@ -100,7 +100,7 @@ fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
         .task
         .clone()
         .unwrap_or_else(|| task.space_name().to_string());
-    let model = pqm_nodes::model::Model::load(&args.run, task, Some(&aimer))
+    let model = pqm_nodes::serving::model::Model::load(&args.run, task, Some(&aimer))
         .with_context(|| format!("cannot load run {}", args.run.display()))?;
     let space = model.goal_space().clone();
     let mut env = FetchEnv::with_goal_space(task, space, &find_assets(args.assets.as_deref())?)?;

@@ -10,8 +10,10 @@ use pqm_envs::fetch::FetchEnv;
 use pqm_envs::GoalEnv;
 use pqm_msgs::action::achieve_goal::Goal as ActionGoal;
 use pqm_msgs::msg::{Goal, Target};
-use pqm_nodes::goal_action::{self, Client, Wire};
-use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::achieve_goal::{self, Client};
+use pqm_nodes::runtime::actions::Wire;
+use pqm_nodes::runtime::node::{NodeSpec, RosNode};
+use pqm_nodes::runtime::take::take_timeout;
 use pqm_nodes::topics;
 use rand_chacha::ChaCha8Rng;
 use std::time::{Duration, Instant};
@@ -80,8 +82,8 @@ fn drive(
     let mut client = RosNode::start(&spec, &[])?;
     let goal_pub = client.publisher::<Goal>(&topics::GOAL)?;
     let targets = client.subscription::<Target>(&topics::TARGET)?;
-    let action: Client = goal_action::client(&mut client)?;
-    if !goal_action::wait_for_server(&mut client, &action, Duration::from_secs(30)) {
+    let action: Client = achieve_goal::client(&mut client)?;
+    if !achieve_goal::wait_for_server(&mut client, &action, Duration::from_secs(30)) {
         bail!("no goal action server within 30 s");
     }
     std::thread::sleep(Duration::from_secs(1));

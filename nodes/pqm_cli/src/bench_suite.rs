@@ -28,8 +28,9 @@ use clap::Args;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
 use pqm_envs::{Action, GoalEnv};
 use pqm_msgs::msg::{Goal, State, Target};
-use pqm_nodes::model::Model;
-use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::runtime::node::{NodeSpec, RosNode};
+use pqm_nodes::runtime::take::take_timeout;
+use pqm_nodes::serving::model::Model;
 use pqm_nodes::topics;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -410,7 +411,7 @@ pub fn run(args: SuiteArgs) -> Result<()> {
     let affinity = affinity_param(&args.cpu_affinity);
     if let Some(a) = &affinity {
         // The in-process loop runs on the same CPUs as the nodes.
-        pqm_nodes::scheduling::pin_current_thread(&args.cpu_affinity)?;
+        pqm_nodes::runtime::scheduling::pin_current_thread(&args.cpu_affinity)?;
         println!("nodes and in-process loop: {a}");
     }
     let aimer_affinity = match affinity_param(&args.aimer_cpu_affinity) {

@@ -78,7 +78,7 @@ pub fn open_fetch_run(
     }
     let env_name = env.map_or(trained.env.clone(), str::to_string);
     let task = FetchTask::parse(&env_name)?;
-    let tasks = pqm_nodes::model::trained_envs(&trained);
+    let tasks = pqm_nodes::serving::model::trained_envs(&trained);
     if !tasks.contains(&env_name) {
         bail!(
             "run {} was trained on {}, not {env_name}: a run is evaluated on its own environments",

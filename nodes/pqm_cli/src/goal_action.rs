@@ -6,15 +6,16 @@
 use crate::ros::{client, GoalArgs};
 use anyhow::{anyhow, bail, Result};
 use pqm_msgs::action::achieve_goal::{error_code, Goal as ActionGoal, Result as Outcome};
-use pqm_nodes::goal_action::{self, Client, Wire};
-use pqm_nodes::node::RosNode;
+use pqm_nodes::achieve_goal::{self, Client};
+use pqm_nodes::runtime::actions::Wire;
+use pqm_nodes::runtime::node::RosNode;
 use ros2_client::action_msgs::{GoalId, GoalStatusEnum};
 use std::time::{Duration, Instant};
 
 /// Sends `args`' goal through the action and follows it to its result.
 pub fn send(args: &GoalArgs) -> Result<()> {
     let mut node = client("pqm_goal", &args.dds)?;
-    let action: Client = goal_action::client(&mut node)?;
+    let action: Client = achieve_goal::client(&mut node)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     wait_for_server(&mut node, &action, deadline)?;
     let goal = ActionGoal {
@@ -60,10 +61,10 @@ pub fn send(args: &GoalArgs) -> Result<()> {
 /// Waits until the action's goal and result services are matched.
 fn wait_for_server(node: &mut RosNode, action: &Client, deadline: Instant) -> Result<()> {
     let left = deadline.saturating_duration_since(Instant::now());
-    if !goal_action::wait_for_server(node, action, left) {
+    if !achieve_goal::wait_for_server(node, action, left) {
         bail!(
             "no server of the action {} within {:.0} s (is fetch_sim running with mode:=serve on domain {}?)",
-            goal_action::NAME,
+            achieve_goal::NAME,
             left.as_secs_f64(),
             node.domain_id()
         );

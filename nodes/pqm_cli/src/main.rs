@@ -1,6 +1,9 @@
 //! `pqm`: train planning quasi-metric agents and their baselines, check the
 //! learned metric, and benchmark the learning core.
 
+// No function over 80 lines (clippy.toml); clippy -D warnings makes it an error.
+#![warn(clippy::too_many_lines)]
+
 mod accuracy;
 mod bag;
 mod bench;

@@ -6,7 +6,8 @@ use clap::Args;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Goal, State, Target};
 use pqm_msgs::Message;
-use pqm_nodes::node::{take_timeout, NodeSpec, RosNode};
+use pqm_nodes::runtime::node::{NodeSpec, RosNode};
+use pqm_nodes::runtime::take::take_timeout;
 use pqm_nodes::topics::{self, TopicSpec};
 use std::time::{Duration, Instant};
 

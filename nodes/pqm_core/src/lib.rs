@@ -3,6 +3,9 @@
 //! candle; it knows nothing of ROS or MuJoCo, and drives any
 //! [`pqm_envs::GoalEnv`].
 
+// No function over 80 lines (clippy.toml); clippy -D warnings makes it an error.
+#![warn(clippy::too_many_lines)]
+
 pub mod agent;
 pub mod checkpoint;
 pub mod config;

@@ -5,6 +5,9 @@
 //! state coordinates its goals constrain, so the same environment carries as
 //! many tasks as there are coordinate subsets.
 
+// No function over 80 lines (clippy.toml); clippy -D warnings makes it an error.
+#![warn(clippy::too_many_lines)]
+
 pub mod bitflip;
 #[cfg(feature = "fetch")]
 pub mod fetch;

@@ -117,7 +117,7 @@ pub fn run(args: PlayArgs) -> Result<()> {
 
 /// Waits until every topic has a reader, or `wait` passed: volatile
 /// readers miss what is sent before they match.
-fn wait_for_readers(node: &pqm_nodes::node::RosNode, topics: &[&str], wait: Duration) {
+fn wait_for_readers(node: &pqm_nodes::runtime::node::RosNode, topics: &[&str], wait: Duration) {
     let started = Instant::now();
     while started.elapsed() < wait && node.running() {
         if topics.iter().all(|t| node.discovered_readers(t) > 0) {
@@ -133,7 +133,7 @@ fn wait_for_readers(node: &pqm_nodes::node::RosNode, topics: &[&str], wait: Dura
 fn play_once(
     bag: &Bag,
     spouts: &[Option<Box<dyn Spout>>],
-    node: &pqm_nodes::node::RosNode,
+    node: &pqm_nodes::runtime::node::RosNode,
     args: &PlayArgs,
     clock: Option<&pqm_nodes::Publisher<Clock>>,
     published: &mut [u64],

@@ -15,7 +15,7 @@ use super::types::{self, Tap};
 use super::{BagTopic, BagWriter};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use pqm_nodes::node::{DiscoveredTopic, RosNode};
+use pqm_nodes::runtime::node::{DiscoveredTopic, RosNode};
 use pqm_nodes::topics;
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 use std::collections::HashMap;

@@ -10,7 +10,7 @@
 use super::BagError;
 use byteorder::LittleEndian;
 use pqm_msgs::Message;
-use pqm_nodes::node::RosNode;
+use pqm_nodes::runtime::node::RosNode;
 use pqm_nodes::{Publisher, Subscription};
 use ros2_client::qos::QosProfile;
 

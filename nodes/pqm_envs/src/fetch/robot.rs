@@ -170,7 +170,7 @@ impl Robot {
             let name = unprefixed(&body.name);
             let joint = match parent {
                 None => None,
-                Some(_) => Some(link_joint(body, &name, &joints).map_err(&fail)?),
+                Some(_) => Some(link_joint(body, &name, &joints).map_err(|e| fail(e.to_string()))?),
             };
             let geometry = body
                 .geoms
@@ -236,8 +236,35 @@ impl LinkJoint {
     }
 }
 
+/// What of the MuJoCo model this description cannot put in a URDF (or
+/// could not read), named; [`Robot::from_model`] reports it as the model's
+/// error.
+#[derive(Debug, thiserror::Error)]
+pub enum NoUrdfEquivalent {
+    #[error("body `{body}` has {count} joints; a URDF link has one")]
+    ManyJoints { body: String, count: usize },
+    #[error("hinge `{joint}` turns about {anchor:?}, off its body's origin")]
+    HingeOffOrigin { joint: String, anchor: [f64; 3] },
+    #[error("joint `{joint}` is of MuJoCo type {kind} (free or ball), which URDF cannot express")]
+    JointKind { joint: String, kind: i32 },
+    #[error("mesh `{mesh}` has no file")]
+    MeshWithoutFile { mesh: String },
+    #[error("mesh `{mesh}`: {path}: {source}")]
+    MeshFile {
+        mesh: String,
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("geom of MuJoCo type {kind} has no URDF shape")]
+    GeomKind { kind: i32 },
+}
+
 /// The joint above `body` (link `name`): fixed without a MuJoCo joint.
-fn link_joint(body: &BodyInfo, name: &str, joints: &[JointInfo]) -> Result<LinkJoint, String> {
+fn link_joint(
+    body: &BodyInfo,
+    name: &str,
+    joints: &[JointInfo],
+) -> Result<LinkJoint, NoUrdfEquivalent> {
     let at_rest = Pose::new(body.pos, body.quat);
     if body.joints.is_empty() {
         return Ok(LinkJoint {
@@ -249,11 +276,10 @@ fn link_joint(body: &BodyInfo, name: &str, joints: &[JointInfo]) -> Result<LinkJ
         });
     }
     if body.joints.len() > 1 {
-        return Err(format!(
-            "body `{}` has {} joints; a URDF link has one",
-            body.name,
-            body.joints.len()
-        ));
+        return Err(NoUrdfEquivalent::ManyJoints {
+            body: body.name.clone(),
+            count: body.joints.len(),
+        });
     }
     let j = &joints[body.joints.start];
     let n = j.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -261,10 +287,10 @@ fn link_joint(body: &BodyInfo, name: &str, joints: &[JointInfo]) -> Result<LinkJ
     let (origin, motion) = match j.kind {
         // mjJNT_HINGE: the body turns about the axis through its origin.
         3 if j.anchor.iter().any(|a| a.abs() > 1e-12) => {
-            return Err(format!(
-                "hinge `{}` turns about {:?}, off its body's origin",
-                j.name, j.anchor
-            ))
+            return Err(NoUrdfEquivalent::HingeOffOrigin {
+                joint: j.name.clone(),
+                anchor: j.anchor,
+            })
         }
         3 => (
             at_rest.then(&Pose::turn(axis, -j.qpos0)),
@@ -286,10 +312,10 @@ fn link_joint(body: &BodyInfo, name: &str, joints: &[JointInfo]) -> Result<LinkJ
             },
         ),
         kind => {
-            return Err(format!(
-                "joint `{}` is of MuJoCo type {kind} (free or ball), which URDF cannot express",
-                j.name
-            ))
+            return Err(NoUrdfEquivalent::JointKind {
+                joint: j.name.clone(),
+                kind,
+            })
         }
     };
     Ok(LinkJoint {
@@ -306,7 +332,7 @@ const DEFAULT_RGBA: [f32; 4] = [0.5, 0.5, 0.5, 1.0];
 
 /// A geom as URDF geometry in its body's frame; `xml`: the model file,
 /// where a mesh path MuJoCo did not resolve is taken from.
-fn geometry(g: &GeomInfo, meshes: &[MeshInfo], xml: &Path) -> Result<Geometry, String> {
+fn geometry(g: &GeomInfo, meshes: &[MeshInfo], xml: &Path) -> Result<Geometry, NoUrdfEquivalent> {
     let geom_pose = Pose::new(g.pos, g.quat);
     let mut origin = geom_pose;
     let shape = match (g.kind, g.mesh) {
@@ -318,7 +344,9 @@ fn geometry(g: &GeomInfo, meshes: &[MeshInfo], xml: &Path) -> Result<Geometry, S
             let named = mesh
                 .file
                 .as_deref()
-                .ok_or_else(|| format!("mesh `{}` has no file", mesh.name))?;
+                .ok_or_else(|| NoUrdfEquivalent::MeshWithoutFile {
+                    mesh: mesh.name.clone(),
+                })?;
             // MuJoCo keeps the path it opened (the model's folder and
             // meshdir included); made absolute for URIs.
             let path = Path::new(named);
@@ -327,8 +355,12 @@ fn geometry(g: &GeomInfo, meshes: &[MeshInfo], xml: &Path) -> Result<Geometry, S
             } else {
                 xml.parent().unwrap_or(Path::new(".")).join(path)
             };
-            let file = std::fs::canonicalize(&path)
-                .map_err(|e| format!("mesh `{}`: {}: {e}", mesh.name, path.display()))?;
+            let file =
+                std::fs::canonicalize(&path).map_err(|source| NoUrdfEquivalent::MeshFile {
+                    mesh: mesh.name.clone(),
+                    path: path.display().to_string(),
+                    source,
+                })?;
             Shape::Mesh {
                 file,
                 scale: mesh.scale,
@@ -342,7 +374,7 @@ fn geometry(g: &GeomInfo, meshes: &[MeshInfo], xml: &Path) -> Result<Geometry, S
             radius: g.size[0],
             length: 2.0 * g.size[1],
         },
-        (kind, _) => return Err(format!("geom of MuJoCo type {kind} has no URDF shape")),
+        (kind, _) => return Err(NoUrdfEquivalent::GeomKind { kind }),
     };
     let rgba = match g.material_rgba {
         Some(mat) if g.rgba == DEFAULT_RGBA => mat,

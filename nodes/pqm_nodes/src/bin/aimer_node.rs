@@ -4,5 +4,5 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
-    pqm_nodes::node::main(&pqm_nodes::aimer_node::spec(), pqm_nodes::aimer_node::run)
+    pqm_nodes::runtime::node::main(&pqm_nodes::aimer_node::spec(), pqm_nodes::aimer_node::run)
 }

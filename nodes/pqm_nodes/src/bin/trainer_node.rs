@@ -4,7 +4,7 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
-    pqm_nodes::node::main(
+    pqm_nodes::runtime::node::main(
         &pqm_nodes::trainer_node::spec(),
         pqm_nodes::trainer_node::run,
     )

@@ -6,7 +6,7 @@
 
 use super::curve::EpochTests;
 use super::Trainer;
-use crate::transitions::SeqBook;
+use crate::trainer_node::transitions::SeqBook;
 use anyhow::Result;
 use candle_core::Device;
 use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};

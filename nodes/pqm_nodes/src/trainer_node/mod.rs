@@ -20,7 +20,7 @@
 //! The simulators' greedy test episodes (flagged `test`) are never trained
 //! on; they score the weights that drove them, and with `hold_success`
 //! training stops once the last `hold_window` of them reach it, keeping
-//! and serving those weights ([`crate::hold`]).
+//! and serving those weights ([`crate::trainer_node::hold`]).
 //!
 //! Transitions with the wrong sizes, non-finite values, duplicate or
 //! out-of-order sequence numbers are dropped and counted, never trained
@@ -28,15 +28,18 @@
 
 mod checkpoint;
 mod curve;
+pub mod hold;
 mod online;
+pub mod transitions;
 
 use crate::counters::Counter;
-use crate::hold::{Hold, TestScore};
-use crate::model::{learner_preset as preset, to_chunks, NetParams};
-use crate::node::{take_timeout, Health, NodeSpec, RosNode};
-use crate::params::Range;
+use crate::runtime::node::{Health, NodeSpec, RosNode};
+use crate::runtime::params::Range;
+use crate::runtime::take::take_timeout;
+use crate::serving::model::{learner_preset as preset, to_chunks, NetParams};
 use crate::topics;
-use crate::transitions::SeqBook;
+use crate::trainer_node::hold::{Hold, TestScore};
+use crate::trainer_node::transitions::SeqBook;
 use anyhow::{anyhow, Result};
 use candle_core::Device;
 use curve::EpochTests;
@@ -311,7 +314,7 @@ fn new_task_learner(
     shape: ReplayShape,
     rng: &mut ChaCha8Rng,
 ) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<TaskReplay>)> {
-    let bad = |msg: String| anyhow::Error::from(crate::node::BadParameter(msg));
+    let bad = |msg: String| anyhow::Error::from(crate::runtime::node::BadParameter(msg));
     let (name, init) = (&tp.new_task, &tp.init_weights);
     if init.is_empty() {
         return Err(bad(format!("parameter `new_task` = {name} needs `init_weights`: the run whose frozen metric the new aimer learns on")));
@@ -327,7 +330,8 @@ fn new_task_learner(
         )));
     }
     let space =
-        crate::sim_node::resolve_spaces(&[name.to_string()], &tp.task_file, true)?.remove(0);
+        crate::serving::task_file::resolve_spaces(&[name.to_string()], &tp.task_file, true)?
+            .remove(0);
     if config.tasks.iter().any(|t| t.name == space.name) {
         return Err(bad(format!(
             "parameter `new_task` = {name}: run {init} has an aimer for it already"
@@ -389,7 +393,10 @@ fn pqm_of(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousPqmConfig> {
         ContinuousPqmConfig::default()
     } else {
         read_pqm_config(Path::new(&tp.pqm_config)).map_err(|e| {
-            crate::node::BadParameter(format!("parameter `pqm_config` = {}: {e}", tp.pqm_config))
+            crate::runtime::node::BadParameter(format!(
+                "parameter `pqm_config` = {}: {e}",
+                tp.pqm_config
+            ))
         })?
     };
     pqm.hidden = net.hidden.clone();

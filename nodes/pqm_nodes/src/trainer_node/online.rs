@@ -7,9 +7,9 @@
 
 use super::{hold_weights, lanes_text, publish_weights, Lane, Trainer, TrainerParams};
 use crate::counters::Counter;
-use crate::model::weights_bytes;
-use crate::node::RosNode;
-use crate::transitions::{check_batch, BadBatch};
+use crate::runtime::node::RosNode;
+use crate::serving::model::weights_bytes;
+use crate::trainer_node::transitions::{check_batch, BadBatch};
 use anyhow::Result;
 use pqm_core::replay::{Episode, ReplayShape};
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};

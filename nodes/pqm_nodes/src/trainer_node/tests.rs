@@ -2,7 +2,7 @@
 
 use super::checkpoint::{legacy_replay_key, saved_key};
 use super::*;
-use crate::params::Params;
+use crate::runtime::params::Params;
 use pqm_core::checkpoint::TensorMap;
 use pqm_core::curve::EpochRecord;
 use pqm_core::run_folder::replay_key;
@@ -28,7 +28,7 @@ fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
         .iter()
         .map(|(k, v)| (k.to_string(), v.to_string()))
         .collect();
-    let sources = crate::params::ParamSources {
+    let sources = crate::runtime::params::ParamSources {
         files: &[],
         overrides: &overrides,
     };
