@@ -5,14 +5,14 @@ use candle_core::Device;
 use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
 use pqm_core::ContinuousAlgo;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
 use rand_chacha::ChaCha8Rng;
 use std::sync::{Arc, Mutex};
 
 fn reach_factory() -> EnvFactory {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
-    Box::new(move |_| Ok(Box::new(FetchEnv::new(FetchTask::Reach, &assets)?) as Box<dyn GoalEnv>))
+    Box::new(move |_| Ok(Box::new(FetchEnv::new(FetchModel::Reach, &assets)?) as Box<dyn GoalEnv>))
 }
 
 /// Small networks and short epochs: 10 cycles of 2 episodes and 40 steps.
@@ -285,7 +285,7 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
     let recorded = shares.clone();
     let factory: EnvFactory = Box::new(move |_| {
         Ok(Box::new(Recording {
-            inner: FetchEnv::new(FetchTask::PickAndPlace, &assets)?,
+            inner: FetchEnv::new(FetchModel::PickAndPlace, &assets)?,
             shares: recorded.clone(),
         }) as Box<dyn GoalEnv>)
     });
@@ -410,7 +410,7 @@ fn a_damaged_last_checkpoint_falls_back_to_the_previous_one() {
 #[test]
 fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
-    let factory_for = |task: FetchTask| -> EnvFactory {
+    let factory_for = |task: FetchModel| -> EnvFactory {
         let assets = assets.clone();
         Box::new(move |_| Ok(Box::new(FetchEnv::new(task, &assets)?) as Box<dyn GoalEnv>))
     };
@@ -425,7 +425,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
         c
     };
     let pnp_dir = tempfile::tempdir().unwrap();
-    let pnp_factory = factory_for(FetchTask::PickAndPlace);
+    let pnp_factory = factory_for(FetchModel::PickAndPlace);
     let mut pnp = ContinuousTrainer::new(
         tiny("fetch-pick-and-place", ContinuousAlgo::Pqm),
         &pnp_factory,
@@ -434,7 +434,7 @@ fn transfer_starts_push_from_the_pick_and_place_metric_and_actor() {
     .unwrap();
     pnp.run_epoch().unwrap();
     pnp.save(pnp_dir.path()).unwrap();
-    let push_factory = factory_for(FetchTask::Push);
+    let push_factory = factory_for(FetchModel::Push);
     let mut c = tiny("fetch-push", ContinuousAlgo::Pqm);
     c.seed = 4; // other initial weights than the source's
     let mut push = ContinuousTrainer::new(c.clone(), &push_factory, &Device::Cpu).unwrap();
@@ -495,7 +495,7 @@ fn arm_factory() -> EnvFactory {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     Box::new(move |space| {
         let space = space.expect("a multi-task run names each lane's goal space");
-        let env = FetchEnv::with_goal_space(FetchTask::PickAndPlace, space.clone(), &assets)?;
+        let env = FetchEnv::with_goal_space(FetchModel::PickAndPlace, space.clone(), &assets)?;
         Ok(Box::new(env) as Box<dyn GoalEnv>)
     })
 }

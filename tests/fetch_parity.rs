@@ -6,7 +6,7 @@
 //! array and again as a float32 one (what a PyTorch policy hands to
 //! `env.step`, clipped and scaled in float32).
 
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchStep, FetchTask, RewardType};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, FetchState, FetchStep, RewardType};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -151,11 +151,11 @@ fn every_task_matches_gymnasium_robotics_step_for_step_in_both_precisions() {
     let dir = reference_dir();
     let assets = find_assets(None).expect("assets");
     let mut checked = 0;
-    for (name, precision) in FetchTask::NAMES
+    for (name, precision) in FetchModel::NAMES
         .into_iter()
         .flat_map(|n| [(n, Precision::F64), (n, Precision::F32)])
     {
-        let task = FetchTask::parse(name).unwrap();
+        let task = FetchModel::parse(name).unwrap();
         let mut env = FetchEnv::new(task, &assets).unwrap();
         for seed in 0..3 {
             let what = format!("{name} seed {seed} {precision:?}");
@@ -190,7 +190,7 @@ fn every_task_matches_gymnasium_robotics_step_for_step_in_both_precisions() {
                 checked += 1;
             }
             // The trajectories are meant to move the object: it must leave its start.
-            if task != FetchTask::Reach {
+            if task != FetchModel::Reach {
                 let start = floats(&rec["reset"]["achieved_goal"]);
                 let end = floats(&rec["steps"][199]["achieved_goal"]);
                 let moved: f64 = start
@@ -224,7 +224,7 @@ fn float32_actions_stepped_in_float64_depart_from_gymnasium() {
         &std::fs::read_to_string(dir.join("fetch-push-seed0-float32.json")).unwrap(),
     )
     .unwrap();
-    let mut env = FetchEnv::new(FetchTask::Push, &assets).unwrap();
+    let mut env = FetchEnv::new(FetchModel::Push, &assets).unwrap();
     env.set_state(&serde_json::from_value(rec["state"].clone()).unwrap())
         .unwrap();
     let departed = rec["actions"]

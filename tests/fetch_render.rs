@@ -8,14 +8,14 @@
 use pqm_envs::fetch::render::{
     CameraChoice, FetchRenderer, Frame, RenderError, TargetMarks, GOAL_PIN_HEIGHT,
 };
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, FetchState};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 const W: u32 = 320;
 const H: u32 = 240;
 
-fn renderer(task: FetchTask) -> FetchRenderer {
+fn renderer(task: FetchModel) -> FetchRenderer {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     FetchRenderer::new(task, &assets, W, H, &CameraChoice::Default).expect("a renderer")
 }
@@ -23,7 +23,7 @@ fn renderer(task: FetchTask) -> FetchRenderer {
 /// A push scene after a seeded reset: object on the table, goal set.
 fn push_state() -> FetchState {
     let assets = find_assets(None).unwrap();
-    let mut env = FetchEnv::new(FetchTask::Push, &assets).unwrap();
+    let mut env = FetchEnv::new(FetchModel::Push, &assets).unwrap();
     env.reset_f64(&mut ChaCha8Rng::seed_from_u64(4));
     env.state()
 }
@@ -53,7 +53,7 @@ fn near(a: (f64, f64), b: (f64, f64), tolerance: f64) -> bool {
 
 #[test]
 fn a_frame_shows_the_scene_and_the_goal_where_the_camera_projects_it() {
-    let mut r = renderer(FetchTask::Push);
+    let mut r = renderer(FetchModel::Push);
     let mut state = push_state();
     let frame = r.render(&state, None).unwrap();
     assert_eq!((frame.width, frame.height), (W, H));
@@ -109,9 +109,9 @@ fn red_at(frame: &Frame, at: (f64, f64)) -> bool {
 
 #[test]
 fn the_goal_stays_visible_when_the_target_covers_it() {
-    let mut r = renderer(FetchTask::PickAndPlace);
+    let mut r = renderer(FetchModel::PickAndPlace);
     let assets = find_assets(None).unwrap();
-    let mut env = FetchEnv::new(FetchTask::PickAndPlace, &assets).unwrap();
+    let mut env = FetchEnv::new(FetchModel::PickAndPlace, &assets).unwrap();
     let obs = env.reset_f64(&mut ChaCha8Rng::seed_from_u64(2)).observation;
     let mut state = env.state();
     // A push-like target: the object copy exactly on the goal, on the table.
@@ -119,7 +119,7 @@ fn the_goal_stays_visible_when_the_target_covers_it() {
     state.goal = goal.to_vec();
     let mut target: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
     target[3..6].copy_from_slice(&goal.map(|v| v as f32));
-    let marks = TargetMarks::from_observation(FetchTask::PickAndPlace, &target).unwrap();
+    let marks = TargetMarks::from_observation(FetchModel::PickAndPlace, &target).unwrap();
     let covered = r.render(&state, Some(&marks)).unwrap();
     let head = r
         .project([goal[0], goal[1], goal[2] + GOAL_PIN_HEIGHT])
@@ -136,7 +136,7 @@ fn the_goal_stays_visible_when_the_target_covers_it() {
 
 #[test]
 fn moving_the_object_moves_its_pixels_as_the_projection_says() {
-    let mut r = renderer(FetchTask::Push);
+    let mut r = renderer(FetchModel::Push);
     let mut state = push_state();
     state.goal = vec![1.3, 0.75, -2.0];
     // object0:joint is the last free joint: qpos[-7..-4] is its position.
@@ -177,9 +177,9 @@ fn moving_the_object_moves_its_pixels_as_the_projection_says() {
 
 #[test]
 fn the_target_copy_appears_only_when_a_target_is_given() {
-    let mut r = renderer(FetchTask::PickAndPlace);
+    let mut r = renderer(FetchModel::PickAndPlace);
     let assets = find_assets(None).unwrap();
-    let mut env = FetchEnv::new(FetchTask::PickAndPlace, &assets).unwrap();
+    let mut env = FetchEnv::new(FetchModel::PickAndPlace, &assets).unwrap();
     let obs = env.reset_f64(&mut ChaCha8Rng::seed_from_u64(2)).observation;
     let state = env.state();
     let plain = r.render(&state, None).unwrap();
@@ -194,7 +194,7 @@ fn the_target_copy_appears_only_when_a_target_is_given() {
     target[0] = target[3];
     target[1] = target[4];
     target[2] = target[5] + 0.08;
-    let marks = TargetMarks::from_observation(FetchTask::PickAndPlace, &target).unwrap();
+    let marks = TargetMarks::from_observation(FetchModel::PickAndPlace, &target).unwrap();
     let marked = r.render(&state, Some(&marks)).unwrap();
     let diff = changed(&plain, &marked);
     assert!(diff.len() > 20, "the target drew {} pixels", diff.len());
@@ -208,8 +208,8 @@ fn the_target_copy_appears_only_when_a_target_is_given() {
         diff.iter().any(|p| near(*p, gripper, 2.0)),
         "nothing drawn at the target gripper {gripper:?}"
     );
-    assert!(TargetMarks::from_observation(FetchTask::Reach, &target).is_err());
-    let reach = TargetMarks::from_observation(FetchTask::Reach, &target[..10]).unwrap();
+    assert!(TargetMarks::from_observation(FetchModel::Reach, &target).is_err());
+    let reach = TargetMarks::from_observation(FetchModel::Reach, &target[..10]).unwrap();
     assert_eq!(reach.object, None);
 }
 
@@ -218,7 +218,7 @@ fn bad_cameras_and_sizes_are_refused_naming_what_is_allowed() {
     let assets = find_assets(None).unwrap();
     let named = |name: &str| {
         FetchRenderer::new(
-            FetchTask::Push,
+            FetchModel::Push,
             &assets,
             W,
             H,
@@ -239,7 +239,7 @@ fn bad_cameras_and_sizes_are_refused_naming_what_is_allowed() {
     assert!(head.cameras().contains(&"head_camera_rgb".to_string()));
     let frame = head.render(&push_state(), None).unwrap();
     assert!(frame.rgb.iter().any(|&v| v != frame.rgb[0]));
-    let err = FetchRenderer::new(FetchTask::Push, &assets, 5000, 100, &CameraChoice::Default)
+    let err = FetchRenderer::new(FetchModel::Push, &assets, 5000, 100, &CameraChoice::Default)
         .err()
         .unwrap();
     assert!(
@@ -249,8 +249,8 @@ fn bad_cameras_and_sizes_are_refused_naming_what_is_allowed() {
     assert!(err.to_string().contains("4096"), "{err}");
     // Larger than the model's 640x480 offscreen buffer: enlarged.
     let mut big =
-        FetchRenderer::new(FetchTask::Reach, &assets, 800, 600, &CameraChoice::Default).unwrap();
-    let mut env = FetchEnv::new(FetchTask::Reach, &assets).unwrap();
+        FetchRenderer::new(FetchModel::Reach, &assets, 800, 600, &CameraChoice::Default).unwrap();
+    let mut env = FetchEnv::new(FetchModel::Reach, &assets).unwrap();
     env.reset_f64(&mut ChaCha8Rng::seed_from_u64(0));
     let frame = big.render(&env.state(), None).unwrap();
     assert_eq!(frame.rgb.len(), 800 * 600 * 3);

@@ -11,7 +11,7 @@ use pqm_envs::fetch::frames::WORLD;
 use pqm_envs::fetch::pose::Pose;
 use pqm_envs::fetch::robot::Motion;
 use pqm_envs::fetch::urdf::MeshUris;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -28,7 +28,7 @@ fn root() -> PathBuf {
 
 fn env() -> FetchEnv {
     FetchEnv::new(
-        FetchTask::PickAndPlace,
+        FetchModel::PickAndPlace,
         &find_assets(None).expect("run ./scripts/setup.sh"),
     )
     .unwrap()

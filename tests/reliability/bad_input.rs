@@ -30,7 +30,7 @@ fn bad_goals_are_refused_and_counted_and_a_flood_leaves_only_the_latest_valid_go
     await_reader(&peer, &goal_pub);
     await_reader(&peer, &big_pub);
     await_reader(&peer, &state_pub);
-    let dim = FetchTask::Push.obs_dim();
+    let dim = FetchModel::Push.obs_dim();
     let mut step = 0u32;
     let mut targets: Vec<Target> = Vec::new();
     let mut send = |g: Goal, targets: &mut Vec<Target>| {

@@ -26,7 +26,7 @@ fn pqm_node_holds_the_gripper_still_at_the_goal_when_asked() {
     let action_sub = peer.subscription::<Action>(&topics::ACTION).unwrap();
     await_reader(&peer, &state_pub);
     await_reader(&peer, &target_pub);
-    let dim = FetchTask::Reach.obs_dim();
+    let dim = FetchModel::Reach.obs_dim();
     // The same observation three times: at its goal, 0.2 m from it, and at
     // its goal in a training (exploring) episode.
     let act = |episode: u64, offset: f32, explore: bool| -> Vec<f32> {

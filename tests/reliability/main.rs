@@ -10,7 +10,7 @@ mod common;
 
 use common::*;
 use pqm_core::continuous::ContinuousPqmConfig;
-use pqm_envs::fetch::FetchTask;
+use pqm_envs::fetch::FetchModel;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Action, Goal, State, Target, TransitionBatch, WeightsChunk};
 use pqm_msgs::std_msgs::Header;
@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 mod bad_input;
 mod control;
 mod kill;
+mod lifecycle;
 mod ports;
 mod weights;
 
@@ -48,7 +49,7 @@ fn state(episode: u64, step: u32, dim: usize) -> State {
 }
 
 fn batch(sim: &str, seq: u64, t: usize) -> TransitionBatch {
-    let d = FetchTask::Reach.obs_dim();
+    let d = FetchModel::Reach.obs_dim();
     TransitionBatch {
         header: Header::new(Time::now(), "world"),
         sim_id: sim.into(),

@@ -38,7 +38,7 @@ fn weights_swap_without_dropping_a_step_and_bad_weights_are_refused() {
     await_reader(&peer, &state_pub);
     await_reader(&peer, &target_pub);
     await_reader(&peer, &weights_pub);
-    let task = FetchTask::Reach;
+    let task = FetchModel::Reach;
     let dim = task.obs_dim();
     let small = |hidden: usize, seed: u64| {
         let config = ContinuousPqmConfig {

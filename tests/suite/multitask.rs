@@ -8,7 +8,7 @@ use super::*;
 /// task's (an aimer of a task not trained refuses them).
 #[test]
 fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
-    use pqm_envs::fetch::FetchTask;
+    use pqm_envs::fetch::FetchModel;
     use pqm_nodes::serving::model::Model;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
@@ -105,7 +105,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     .unwrap();
     let w = |name: &str| -> Vec<f32> { map[name].flatten_all().unwrap().to_vec1().unwrap() };
     assert_ne!(w("aimer@push.0.weight"), w("aimer@pick_and_place.0.weight"));
-    let pnp = Model::load(&ckpt, FetchTask::PickAndPlace, Some("pick_and_place")).unwrap();
+    let pnp = Model::load(&ckpt, FetchModel::PickAndPlace, Some("pick_and_place")).unwrap();
     let served: pqm_core::checkpoint::TensorMap = pqm_core::Agent::weights(pnp.agent())
         .unwrap()
         .into_iter()
@@ -117,7 +117,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
         get(&served, "aimer.0.weight"),
         w("aimer@pick_and_place.0.weight")
     );
-    let err = Model::load(&ckpt, FetchTask::Slide, Some("slide"))
+    let err = Model::load(&ckpt, FetchModel::Slide, Some("slide"))
         .err()
         .unwrap();
     assert!(
@@ -296,11 +296,11 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
 /// written to `dir` as `pqm train --tasks reach,push` would.
 fn tiny_one_arm_run(dir: &Path) {
     use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer};
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     let factory: pqm_core::continuous::trainer::EnvFactory = Box::new(move |space| {
         let space = space.expect("a lane per task").clone();
-        let env = FetchEnv::with_goal_space(FetchTask::PickAndPlace, space, &assets)?;
+        let env = FetchEnv::with_goal_space(FetchModel::PickAndPlace, space, &assets)?;
         Ok(Box::new(env) as Box<dyn pqm_envs::GoalEnv>)
     });
     let mut c =

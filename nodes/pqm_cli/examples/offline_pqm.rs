@@ -17,7 +17,7 @@ use pqm_core::continuous::{ContinuousPqm, ContinuousPqmConfig, ContinuousTrainCo
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::run_folder::{Manifest, RunConfig, RunFolder, Written};
 use pqm_core::Agent;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::{Action, GoalEnv};
 use rand::SeedableRng;
 use std::path::Path;
@@ -61,7 +61,7 @@ fn main() -> Result<()> {
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut pqm = ContinuousPqm::new(25, 4, vec![3, 4, 5], cfg, &mut rng, &dev)?
-        .with_state_differences(FetchTask::Push.state_differences());
+        .with_state_differences(FetchModel::Push.state_differences());
     let mut moved = 0;
     for (k, e) in buffer.oldest_first().enumerate() {
         let ep = episode(&buffer, e);
@@ -80,7 +80,7 @@ fn main() -> Result<()> {
         buffer.episodes(),
         moved
     );
-    let mut env = FetchEnv::new(FetchTask::parse("fetch-push")?, &find_assets(None)?)?;
+    let mut env = FetchEnv::new(FetchModel::parse("fetch-push")?, &find_assets(None)?)?;
     let t0 = std::time::Instant::now();
     let (mut vsum, mut asum, mut n) = (0.0f64, 0.0f64, 0usize);
     for step in 1..=steps {

@@ -12,7 +12,7 @@ use pqm_core::checkpoint::load_tensors;
 use pqm_core::continuous::trainer::build_agent;
 use pqm_core::replay::ReplayShape;
 use pqm_core::Agent;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::{Action, GoalEnv};
 use rand::SeedableRng;
 use std::path::Path;
@@ -28,7 +28,7 @@ fn dist(a: &[f32], b: &[f32]) -> f32 {
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let (pqm_run, ddpg_run, n) = (&args[1], &args[2], args[3].parse::<usize>()?);
-    let task = FetchTask::parse("fetch-push")?;
+    let task = FetchModel::parse("fetch-push")?;
     let model = pqm_nodes::serving::model::Model::load(Path::new(pqm_run), task, None)?;
     let pqm = model.agent();
     let cfg = pqm_core::continuous::trainer::read_run_config(Path::new(ddpg_run))?;
@@ -39,7 +39,7 @@ fn main() -> Result<()> {
         goal_dim: 3,
         episode_len: 50,
     };
-    let differences = FetchTask::Push.state_differences();
+    let differences = FetchModel::Push.state_differences();
     let mut ddpg = build_agent(
         &cfg,
         shape,

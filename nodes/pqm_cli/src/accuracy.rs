@@ -94,8 +94,8 @@ fn fetch_env_of(run: &Path) -> Option<String> {
 
 /// Figure 7 for a Fetch PQM run.
 fn fetch(args: &AccuracyArgs, env_name: &str) -> Result<()> {
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
-    let task = FetchTask::parse(env_name)?;
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
+    let task = FetchModel::parse(env_name)?;
     let aimer = args
         .task
         .clone()

@@ -105,8 +105,8 @@ fn run_env(env: &mut pqm_envs::fetch::FetchEnv, steps: usize, seed: u64) -> Resu
 }
 
 fn sim(args: SimArgs) -> Result<()> {
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
-    let task = FetchTask::parse(&args.env)?;
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
+    let task = FetchModel::parse(&args.env)?;
     let assets = find_assets(args.assets.as_deref())?;
     let mut env = FetchEnv::new(task, &assets)?;
     run_env(&mut env, 200, 0)?; // warm-up
@@ -202,14 +202,14 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     use pqm_core::continuous::ContinuousTrainConfig;
     use pqm_core::replay::Episode;
     use pqm_core::Agent;
-    use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+    use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
     use pqm_envs::GoalEnv;
     use rand::{Rng, SeedableRng};
-    let Ok(task) = FetchTask::parse(&args.env) else {
+    let Ok(task) = FetchModel::parse(&args.env) else {
         bail!(
             "unknown environment `{}` for this benchmark: valid environments are bitflip, {}",
             args.env,
-            FetchTask::NAMES.join(", ")
+            FetchModel::NAMES.join(", ")
         );
     };
     let algo = args.algo.continuous()?;

@@ -8,7 +8,7 @@ use crate::frames::GifWriter;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use pqm_envs::fetch::render::{self, CameraChoice, FetchRenderer};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, FetchState};
 use pqm_envs::{Action, GoalEnv};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -119,7 +119,7 @@ fn python_fps(model: &Path, frames: usize, (w, h): (u32, u32)) -> Result<f64> {
 }
 
 pub fn run(args: RenderBenchArgs) -> Result<()> {
-    let task = FetchTask::parse(&args.env)?;
+    let task = FetchModel::parse(&args.env)?;
     let assets = find_assets(args.assets.as_deref())?;
     let mut env = FetchEnv::new(task, &assets)?;
     let states = trajectory(&mut env, args.frames.max(1))?;

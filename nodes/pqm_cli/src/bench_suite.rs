@@ -25,7 +25,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::{Action, GoalEnv};
 use pqm_msgs::msg::{Goal, State, Target};
 use pqm_nodes::runtime::node::{NodeSpec, RosNode};
@@ -404,7 +404,7 @@ fn serve(
 
 pub fn run(args: SuiteArgs) -> Result<()> {
     let env_name = pqm_core::continuous::trainer::read_run_config(&args.weights)?.env;
-    let task = FetchTask::parse(&env_name)?;
+    let task = FetchModel::parse(&env_name)?;
     let task_name = task.space_name().to_string();
     let model = Model::load(&args.weights, task, Some(&task_name))?;
     println!("{env_name}, networks of {}", args.weights.display());

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use pqm_core::curve::median_time_to_goal;
 use pqm_core::eval::{greedy_episodes, wilson_interval};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::GoalEnv;
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};
@@ -77,7 +77,7 @@ pub fn open_fetch_run(
         );
     }
     let env_name = env.map_or(trained.env.clone(), str::to_string);
-    let task = FetchTask::parse(&env_name)?;
+    let task = FetchModel::parse(&env_name)?;
     let tasks = pqm_nodes::serving::model::trained_envs(&trained);
     if !tasks.contains(&env_name) {
         bail!(
@@ -148,7 +148,7 @@ fn open_multitask_run(
             trained.env
         );
     }
-    let model = FetchTask::parse(&trained.env)?;
+    let model = FetchModel::parse(&trained.env)?;
     let env = FetchEnv::with_goal_space(model, space.clone(), &find_assets(assets)?)?;
     let env_name = format!("{} ({task})", trained.env);
     load_on(run, trained, env, env_name, task)

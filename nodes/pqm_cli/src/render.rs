@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use pqm_core::continuous::ContinuousAgent;
 use pqm_envs::fetch::render::{CameraChoice, FetchRenderer, TargetMarks};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, FetchState};
 use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -177,7 +177,7 @@ struct Annotated {
 
 fn annotate(
     agent: &dyn ContinuousAgent,
-    task: FetchTask,
+    task: FetchModel,
     indices: &[usize],
     observation: &[f32],
     goal: &[f32],

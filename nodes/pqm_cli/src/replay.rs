@@ -4,7 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchState, FetchTask, RewardType};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, FetchState, RewardType};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -95,7 +95,7 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &PathBuf, what: &str) -> Resu
 }
 
 pub fn run(args: ReplayArgs) -> Result<()> {
-    let task = FetchTask::parse(&args.env)?;
+    let task = FetchModel::parse(&args.env)?;
     let state: FetchState = read_json(&args.state, "state")?;
     let (actions, dtype) = actions_and_dtype(read_json(&args.actions, "actions")?, args.dtype)?;
     for (i, a) in actions.iter().enumerate() {

@@ -235,8 +235,8 @@ fn follow(
     }
 }
 
-/// Distance at which a Fetch goal counts as reached (the environments' 0.05 m).
-const GOAL_TOLERANCE: f32 = 0.05;
+/// Distance at which a Fetch goal counts as reached (the goal spaces' default).
+const GOAL_TOLERANCE: f32 = pqm_envs::goal_space::DEFAULT_TOLERANCE as f32;
 
 /// Takes messages of `topic` until `--count` (or Ctrl-C, or `--timeout`
 /// without one), handing each to `on_message`.

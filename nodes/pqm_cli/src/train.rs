@@ -407,7 +407,7 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
     if let Some(path) = args.config.clone() {
         args.adopt_config(&path)?;
     }
-    let (jobs, mean) = match pqm_envs::fetch::FetchTask::parse(&args.env) {
+    let (jobs, mean) = match pqm_envs::fetch::FetchModel::parse(&args.env) {
         Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
         Err(_) => crate::train_jobs::bitflip_jobs(&args)?,
     };

@@ -14,7 +14,7 @@ use pqm_core::continuous::{
 };
 use pqm_core::run_folder::{RunConfig, RunFolder};
 use pqm_core::{EnvSpec, TrainConfig};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::GoalEnv;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -44,7 +44,7 @@ pub fn bitflip_jobs(args: &TrainArgs) -> Result<(Vec<Job>, Option<MeanPlot>)> {
             "unknown environment `{}`: valid environments are {}, {}",
             args.env,
             EnvSpec::VALID.join(", "),
-            FetchTask::NAMES.join(", ")
+            FetchModel::NAMES.join(", ")
         );
     }
     args.refuse_inapplicable(false)?;
@@ -117,7 +117,7 @@ fn pairs<T>(
 
 /// What every Fetch run of the command line shares.
 struct FetchPlan {
-    task: FetchTask,
+    task: FetchModel,
     algo: pqm_core::ContinuousAlgo,
     tasks: Vec<pqm_envs::GoalSpace>,
     pqm_config: Option<ContinuousPqmConfig>,
@@ -126,7 +126,7 @@ struct FetchPlan {
 }
 
 /// The Fetch runs of the command line (new, or resumed from their folders).
-pub fn fetch_jobs(args: &TrainArgs, task: FetchTask) -> Result<(Vec<Job>, Option<MeanPlot>)> {
+pub fn fetch_jobs(args: &TrainArgs, task: FetchModel) -> Result<(Vec<Job>, Option<MeanPlot>)> {
     args.refuse_inapplicable(true)?;
     let plan = fetch_plan(args, task)?;
     let assets = find_assets(args.assets.as_deref())?;
@@ -169,7 +169,7 @@ pub fn fetch_jobs(args: &TrainArgs, task: FetchTask) -> Result<(Vec<Job>, Option
 }
 
 /// The checks and parsed flags every Fetch run shares.
-fn fetch_plan(args: &TrainArgs, task: FetchTask) -> Result<FetchPlan> {
+fn fetch_plan(args: &TrainArgs, task: FetchModel) -> Result<FetchPlan> {
     let pqm = matches!(args.algo, AlgoArg::Pqm);
     if args.transfer_from.is_some() && !pqm {
         bail!("--transfer-from needs --algo pqm: only PQM has a metric and actor to transfer");

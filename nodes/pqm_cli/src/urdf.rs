@@ -5,7 +5,7 @@
 use anyhow::Result;
 use clap::Args;
 use pqm_envs::fetch::urdf::MeshUris;
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -30,7 +30,7 @@ pub struct UrdfArgs {
 }
 
 pub fn run(args: UrdfArgs) -> Result<()> {
-    let task = FetchTask::parse(&args.env)?;
+    let task = FetchModel::parse(&args.env)?;
     let env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
     let uris = args
         .mesh_prefix

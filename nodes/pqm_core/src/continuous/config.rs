@@ -206,7 +206,7 @@ impl ContinuousTrainConfig {
             noise_eps: 0.2,
             buffer_size: 1_000_000,
             replay_k: 4.0,
-            goal_tolerance: 0.05,
+            goal_tolerance: pqm_envs::goal_space::DEFAULT_TOLERANCE as f32,
             moved_share: 0.0,
             moved_min_motion: default_moved_min_motion(),
             grasped_start_share: 0.0,

@@ -172,17 +172,17 @@ pub fn gripper_and_object(observation: &[f32]) -> Option<([f32; 3], Option<[f32;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fetch::{find_assets, FetchTask};
+    use crate::fetch::{find_assets, FetchModel};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    fn env(task: FetchTask) -> FetchEnv {
+    fn env(task: FetchModel) -> FetchEnv {
         FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
     }
 
     #[test]
     fn frames_are_where_the_observation_puts_gripper_and_object() {
-        let mut e = env(FetchTask::PickAndPlace);
+        let mut e = env(FetchModel::PickAndPlace);
         let obs = e.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
         let moving = e.moving_frames();
         assert_eq!(
@@ -215,7 +215,7 @@ mod tests {
             .collect();
         assert_eq!(in_world, ["base_link", "table"]);
         // Reach has no object, and its observation (10 values) none either.
-        let mut r = env(FetchTask::Reach);
+        let mut r = env(FetchModel::Reach);
         let obs = r.reset_f64(&mut ChaCha8Rng::seed_from_u64(3)).observation;
         let in_world = r.moving_frames().into_iter().filter(|f| f.parent == WORLD);
         assert_eq!(in_world.count(), 1);
@@ -226,7 +226,7 @@ mod tests {
 
     #[test]
     fn joint_states_carry_the_fetch_urdf_joint_names() {
-        let e = env(FetchTask::Push);
+        let e = env(FetchModel::Push);
         let names: Vec<String> = e.joint_states().into_iter().map(|j| j.0).collect();
         for urdf in [
             "torso_lift_joint",

@@ -15,29 +15,30 @@
 
 mod dynamics;
 pub mod frames;
+mod model;
 pub mod pose;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod robot;
 mod sim;
-mod task;
 pub mod urdf;
 
 pub use crate::goal_space::{Coordinate, GoalHeight, GoalRegion, GoalSpace};
 use crate::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
+use model::Params;
+pub use model::{find_assets, FetchModel, ASSETS_ENV};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use robot::Robot;
 use serde::{Deserialize, Serialize};
 use sim::{Obj, Sim, EQ_WELD, JNT_BALL, JNT_FREE};
 use std::path::{Path, PathBuf};
-use task::Params;
-pub use task::{find_assets, FetchTask, ASSETS_ENV};
 
 /// Steps per episode (gymnasium-robotics' `max_episode_steps`).
 pub const EPISODE_STEPS: usize = 50;
-/// Distance to the goal below which an episode is a success (m).
-pub const DISTANCE_THRESHOLD: f64 = 0.05;
+/// Distance to the goal below which an episode is a success (m): the goal
+/// spaces' default tolerance, the one place it is written.
+pub const DISTANCE_THRESHOLD: f64 = crate::goal_space::DEFAULT_TOLERANCE;
 const N_SUBSTEPS: usize = 20;
 /// Action size of every Fetch task: gripper dx, dy, dz and the fingers.
 pub const ACTION_DIM: usize = 4;
@@ -104,7 +105,7 @@ pub struct FetchStep {
 
 /// One Fetch environment.
 pub struct FetchEnv {
-    task: FetchTask,
+    task: FetchModel,
     /// What goals constrain and where they are drawn.
     space: GoalSpace,
     goal_task: Task,
@@ -196,7 +197,7 @@ fn joint_qvel_len(jtype: i32) -> usize {
 impl FetchEnv {
     /// Loads the task's model from `assets` (see [`find_assets`]) and runs
     /// gymnasium-robotics' `_env_setup`.
-    pub fn new(task: FetchTask, assets: &Path) -> Result<Self, EnvError> {
+    pub fn new(task: FetchModel, assets: &Path) -> Result<Self, EnvError> {
         let mut env = Self::with_goal_space(task, task.goal_space(), assets)?;
         env.goal_task.name = task.name().into();
         Ok(env)
@@ -207,7 +208,7 @@ impl FetchEnv {
     /// pick-and-place model, gripper free). The space is checked against
     /// the model (an object coordinate needs an object).
     pub fn with_goal_space(
-        model: FetchTask,
+        model: FetchModel,
         space: GoalSpace,
         assets: &Path,
     ) -> Result<Self, EnvError> {
@@ -319,7 +320,7 @@ impl FetchEnv {
     }
 
     /// The task whose model this is.
-    pub fn fetch_task(&self) -> FetchTask {
+    pub fn fetch_task(&self) -> FetchModel {
         self.task
     }
 

@@ -17,7 +17,7 @@
 //! The OpenGL context is current on the thread that built the renderer:
 //! build it on the thread that renders.
 
-use super::{FetchState, FetchTask};
+use super::{FetchModel, FetchState};
 use crate::EnvError;
 use mujoco_rs::mujoco_c as mj;
 use mujoco_rs::prelude::*;
@@ -107,7 +107,7 @@ pub struct TargetMarks {
 impl TargetMarks {
     /// Reads a target state laid out as the task's observation: gripper at
     /// `s'[0..3]`, the object (tasks with one) at `s'[3..6]`.
-    pub fn from_observation(task: FetchTask, target: &[f32]) -> Result<Self, EnvError> {
+    pub fn from_observation(task: FetchModel, target: &[f32]) -> Result<Self, EnvError> {
         if target.len() != task.obs_dim() {
             return Err(EnvError::WrongLength {
                 field: "target state",
@@ -118,7 +118,7 @@ impl TargetMarks {
         let at = |i: usize| [0, 1, 2].map(|k| f64::from(target[i + k]));
         Ok(Self {
             gripper: at(0),
-            object: (task != FetchTask::Reach).then(|| at(3)),
+            object: (task != FetchModel::Reach).then(|| at(3)),
         })
     }
 }
@@ -156,7 +156,7 @@ struct View {
 
 /// An offscreen renderer for one Fetch task's scene.
 pub struct FetchRenderer {
-    task: FetchTask,
+    task: FetchModel,
     data: MjData<Box<MjModel>>,
     renderer: MjRenderer,
     width: u32,
@@ -220,7 +220,7 @@ impl FetchRenderer {
     /// `camera`. Fails with [`RenderError::NoGl`] where no OpenGL driver
     /// can be opened, naming what to install.
     pub fn new(
-        task: FetchTask,
+        task: FetchModel,
         assets: &Path,
         width: u32,
         height: u32,
@@ -290,7 +290,7 @@ impl FetchRenderer {
     }
 
     /// The task whose scene this draws.
-    pub fn task(&self) -> FetchTask {
+    pub fn task(&self) -> FetchModel {
         self.task
     }
 

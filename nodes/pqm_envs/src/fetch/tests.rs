@@ -4,18 +4,18 @@ use super::*;
 
 #[test]
 fn tasks_are_named_once_as_environments_and_as_goal_spaces() {
-    for task in FetchTask::ALL {
-        assert_eq!(FetchTask::parse(task.name()).unwrap(), task);
-        assert_eq!(FetchTask::of_space(task.space_name()).unwrap(), task);
+    for task in FetchModel::ALL {
+        assert_eq!(FetchModel::parse(task.name()).unwrap(), task);
+        assert_eq!(FetchModel::of_space(task.space_name()).unwrap(), task);
     }
     assert_eq!(
-        FetchTask::of_space("pick_and_place").unwrap().name(),
+        FetchModel::of_space("pick_and_place").unwrap().name(),
         "fetch-pick-and-place"
     );
-    assert!(FetchTask::of_space("fetch-push").is_err());
+    assert!(FetchModel::of_space("fetch-push").is_err());
     // The relative object position is a difference block where there is an object.
-    assert!(FetchTask::Reach.state_differences().is_empty());
-    let d = FetchTask::Push.state_differences();
+    assert!(FetchModel::Reach.state_differences().is_empty());
+    let d = FetchModel::Push.state_differences();
     assert_eq!(
         (d[0].at, d[0].minuend, d[0].subtrahend, d[0].len),
         (6, 3, 0, 3)
@@ -23,13 +23,13 @@ fn tasks_are_named_once_as_environments_and_as_goal_spaces() {
 }
 use rand::SeedableRng;
 
-fn env(task: FetchTask) -> FetchEnv {
+fn env(task: FetchModel) -> FetchEnv {
     FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
 }
 
 #[test]
 fn a_grasped_start_holds_the_object_and_lifts_it_with_the_gripper() {
-    let mut e = env(FetchTask::PickAndPlace);
+    let mut e = env(FetchModel::PickAndPlace);
     let mut held = 0;
     for seed in 0..10 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -59,7 +59,7 @@ fn a_grasped_start_holds_the_object_and_lifts_it_with_the_gripper() {
     }
     assert!(held >= 9, "{held} of 10 grasps held the object");
     // Push blocks the gripper: nothing to grasp with, a plain reset.
-    let mut push = env(FetchTask::Push);
+    let mut push = env(FetchModel::Push);
     let plain = push.reset_f64(&mut ChaCha8Rng::seed_from_u64(3));
     let grasped = push
         .reset_grasped(&mut ChaCha8Rng::seed_from_u64(3), 0.05)
@@ -71,12 +71,12 @@ fn a_grasped_start_holds_the_object_and_lifts_it_with_the_gripper() {
 fn arm(space: &str) -> FetchEnv {
     let assets = find_assets(None).expect("run ./scripts/setup.sh");
     let space = GoalSpace::builtin(space).unwrap();
-    FetchEnv::with_goal_space(FetchTask::PickAndPlace, space, &assets).unwrap()
+    FetchEnv::with_goal_space(FetchModel::PickAndPlace, space, &assets).unwrap()
 }
 
 #[test]
 fn the_arm_taking_pick_and_place_goals_is_fetch_pick_and_place() {
-    let (mut plain, mut one_arm) = (env(FetchTask::PickAndPlace), arm("pick_and_place"));
+    let (mut plain, mut one_arm) = (env(FetchModel::PickAndPlace), arm("pick_and_place"));
     let mut r1 = ChaCha8Rng::seed_from_u64(5);
     let mut r2 = ChaCha8Rng::seed_from_u64(5);
     for _ in 0..3 {
@@ -124,7 +124,7 @@ fn a_goal_is_judged_on_its_own_task_coordinates() {
     assert!(on.is_success && on.desired_goal.len() == 1, "{on:?}");
     // Reach's model has no object: an object task is refused.
     let e = FetchEnv::with_goal_space(
-        FetchTask::Reach,
+        FetchModel::Reach,
         GoalSpace::builtin("push").unwrap(),
         &find_assets(None).unwrap(),
     )
@@ -136,7 +136,7 @@ fn a_goal_is_judged_on_its_own_task_coordinates() {
 
 #[test]
 fn unknown_env_names_list_the_valid_ones() {
-    let err = FetchTask::parse("fetch-juggle").unwrap_err().to_string();
+    let err = FetchModel::parse("fetch-juggle").unwrap_err().to_string();
     assert!(
         err.contains("fetch-juggle") && err.contains("fetch-pick-and-place"),
         "{err}"
@@ -159,7 +159,7 @@ fn missing_assets_name_where_they_were_looked_for_and_the_fix() {
         "<mujoco><worldbody></mujoco>",
     )
     .unwrap();
-    let err = FetchEnv::new(FetchTask::Push, dir.path())
+    let err = FetchEnv::new(FetchModel::Push, dir.path())
         .err()
         .unwrap()
         .to_string();
@@ -168,7 +168,7 @@ fn missing_assets_name_where_they_were_looked_for_and_the_fix() {
 
 #[test]
 fn bad_states_and_actions_are_refused_with_the_field_named() {
-    let mut e = env(FetchTask::Push);
+    let mut e = env(FetchModel::Push);
     let mut state = e.state();
     state.qpos.pop();
     let (nq, _) = e.dims();
@@ -195,7 +195,7 @@ fn bad_states_and_actions_are_refused_with_the_field_named() {
 
 #[test]
 fn an_unstable_step_is_reported_instead_of_returning_silently() {
-    let mut e = env(FetchTask::Push);
+    let mut e = env(FetchModel::Push);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     e.reset_f64(&mut rng);
     let mut state = e.state();
@@ -211,7 +211,7 @@ fn an_unstable_step_is_reported_instead_of_returning_silently() {
 
 #[test]
 fn resets_follow_gymnasium_robotics_sampling_and_the_seed() {
-    let mut push = env(FetchTask::Push);
+    let mut push = env(FetchModel::Push);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let g0 = push.initial_gripper_xpos;
     for _ in 0..20 {
@@ -234,7 +234,7 @@ fn resets_follow_gymnasium_robotics_sampling_and_the_seed() {
             "blocked gripper"
         );
     }
-    let mut pick = env(FetchTask::PickAndPlace);
+    let mut pick = env(FetchModel::PickAndPlace);
     let airborne = (0..100)
         .filter(|_| pick.reset_f64(&mut rng).desired_goal[2] > pick.height_offset + 1e-9)
         .count();
@@ -242,15 +242,15 @@ fn resets_follow_gymnasium_robotics_sampling_and_the_seed() {
         (30..=70).contains(&airborne),
         "about half the goals in the air, got {airborne}/100"
     );
-    let mut slide = env(FetchTask::Slide);
+    let mut slide = env(FetchModel::Slide);
     let far = slide.reset_f64(&mut rng).desired_goal[0] - slide.initial_gripper_xpos[0];
     assert!(
         (0.1..=0.7).contains(&far),
         "slide goals are offset by +0.4 m in x: {far}"
     );
-    let mut reach = env(FetchTask::Reach);
+    let mut reach = env(FetchModel::Reach);
     assert_eq!(reach.reset_f64(&mut rng).observation.len(), 10);
-    let (mut a, mut b) = (env(FetchTask::Push), env(FetchTask::Push));
+    let (mut a, mut b) = (env(FetchModel::Push), env(FetchModel::Push));
     let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
     assert_eq!(a.reset_f64(&mut ra), b.reset_f64(&mut rb));
     assert_eq!(
@@ -261,7 +261,7 @@ fn resets_follow_gymnasium_robotics_sampling_and_the_seed() {
 
 #[test]
 fn the_hold_action_keeps_the_gripper_where_it_is_and_the_finger_command() {
-    let mut e = env(FetchTask::PickAndPlace);
+    let mut e = env(FetchModel::PickAndPlace);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     e.reset(&mut rng);
     let moving = [0.8f32, -0.5, 0.6, -0.7];

@@ -14,7 +14,7 @@ use crate::runtime::params::{ParamSpec, Range};
 use crate::topics;
 use anyhow::{anyhow, Result};
 use pqm_envs::fetch::render::{CameraChoice, FetchRenderer, Intrinsics, MAX_SIDE};
-use pqm_envs::fetch::{FetchEnv, FetchState, FetchTask};
+use pqm_envs::fetch::{FetchEnv, FetchModel, FetchState};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::sensor_msgs::{CameraInfo, Image, RegionOfInterest};
 use pqm_msgs::std_msgs::Header;
@@ -106,7 +106,7 @@ impl Camera {
     /// there (its OpenGL context belongs to that thread), and a failure to
     /// make it — no GL driver, an unknown camera — stops start-up with the
     /// reason. `None` when the camera is off.
-    pub fn start(node: &mut RosNode, task: FetchTask, assets: &Path) -> Result<Option<Self>> {
+    pub fn start(node: &mut RosNode, task: FetchModel, assets: &Path) -> Result<Option<Self>> {
         let p = CameraParams::read(&node.params);
         let hz = p.camera_hz;
         if hz <= 0.0 {

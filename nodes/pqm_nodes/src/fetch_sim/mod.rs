@@ -43,7 +43,7 @@ use crate::serving::goal_policy::{goal_params, GoalPolicy, ServedTask};
 use crate::serving::scene::SimClock;
 use crate::topics;
 use anyhow::{Context, Result};
-use pqm_envs::fetch::{find_assets, FetchEnv, FetchTask, ACTION_DIM};
+use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel, ACTION_DIM};
 use pqm_envs::{GoalEnv, GoalSpace};
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{Action, Goal, State, TransitionBatch};
@@ -91,7 +91,7 @@ crate::declare_params! {
     /// fetch_sim's own parameters (beside the goal checks' and the camera's).
     pub struct SimParams {
         /// Fetch task to simulate
-        env: String = FetchTask::Reach.name(), Range::OneOf(&FetchTask::NAMES);
+        env: String = FetchModel::Reach.name(), Range::OneOf(&FetchModel::NAMES);
         /// training: own goals, resets, transitions; serve: goals from pqm/goal
         mode: Mode = Mode::Training, Range::OneOf(Mode::NAMES);
         /// lockstep: wait for each step's action; realtime: step at rate_hz
@@ -189,7 +189,7 @@ pub fn spec() -> NodeSpec {
 fn served_goals(
     p: &crate::runtime::params::Params,
     sp: &SimParams,
-    task: FetchTask,
+    task: FetchModel,
 ) -> Result<(Vec<GoalSpace>, GoalPolicy)> {
     let names = &sp.tasks;
     let spaces: Vec<GoalSpace> = if names.is_empty() {
@@ -215,7 +215,7 @@ fn served_goals(
 /// The parameters `run` acts on, typed and checked together.
 struct Settings {
     params: SimParams,
-    task: FetchTask,
+    task: FetchModel,
     spaces: Vec<GoalSpace>,
     goals: GoalPolicy,
     assets: std::path::PathBuf,
@@ -226,7 +226,7 @@ struct Settings {
 impl Settings {
     fn read(p: &crate::runtime::params::Params) -> Result<Self> {
         let params = SimParams::read(p);
-        let task = FetchTask::parse(&params.env)?;
+        let task = FetchModel::parse(&params.env)?;
         let (spaces, goals) = served_goals(p, &params, task)?;
         let assets =
             find_assets((!params.assets.is_empty()).then(|| std::path::Path::new(&params.assets)))?;

@@ -12,7 +12,7 @@ use pqm_core::continuous::pqm::aimer_for;
 use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
 use pqm_core::run_folder::RunFolder;
 use pqm_core::Agent;
-use pqm_envs::fetch::{FetchTask, ACTION_DIM};
+use pqm_envs::fetch::{FetchModel, ACTION_DIM};
 use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::WeightsChunk;
@@ -27,7 +27,7 @@ crate::declare_params! {
     /// The networks' parameters of every node that holds them.
     pub struct NetParams {
         /// Fetch task the networks are for (sets the state size)
-        env: String = "fetch-reach", Range::OneOf(&FetchTask::NAMES);
+        env: String = "fetch-reach", Range::OneOf(&FetchModel::NAMES);
         /// critic and actor hidden layers (fresh networks)
         hidden: Vec<usize> = ContinuousPqmConfig::default().hidden, Range::Int(1, 8192);
         /// aimer hidden layers (fresh networks)
@@ -51,7 +51,7 @@ crate::declare_params! {
 /// nodes' learning and exploration parameters take their defaults.
 pub fn learner_preset() -> pqm_core::continuous::ContinuousTrainConfig {
     pqm_core::continuous::ContinuousTrainConfig::fetch(
-        FetchTask::Reach.name(),
+        FetchModel::Reach.name(),
         pqm_core::ContinuousAlgo::Pqm,
         1,
         0,
@@ -83,7 +83,7 @@ pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec
             config
                 .extra_tasks
                 .iter()
-                .map(|t| FetchTask::of_space(t).map_or_else(|_| t.clone(), |k| k.name().into())),
+                .map(|t| FetchModel::of_space(t).map_or_else(|_| t.clone(), |k| k.name().into())),
         )
         .collect()
 }
@@ -94,7 +94,7 @@ pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec
 /// built-in space of that task, or of the environment's.
 pub fn served_space(
     config: &pqm_core::continuous::ContinuousTrainConfig,
-    task: FetchTask,
+    task: FetchModel,
     aimer_task: Option<&str>,
 ) -> std::result::Result<GoalSpace, WeightsError> {
     if config.tasks.is_empty() {
@@ -157,7 +157,7 @@ impl Model {
         let aimer_task = aimer.map(|(task, _)| task);
         let net = NetParams::read(p);
         let weights = ServedWeights::read(p).weights;
-        let task = FetchTask::parse(&net.env)?;
+        let task = FetchModel::parse(&net.env)?;
         let own_space = || -> Result<GoalSpace> {
             match aimer {
                 Some((t, task_file)) => Ok(crate::serving::task_file::resolve_spaces(
@@ -191,7 +191,7 @@ impl Model {
     fn with_new_aimer(
         run: &Path,
         config: &pqm_core::continuous::ContinuousTrainConfig,
-        task: FetchTask,
+        task: FetchModel,
         space: GoalSpace,
     ) -> Result<Self> {
         if config.env != task.name() {
@@ -215,13 +215,13 @@ impl Model {
     }
 
     /// Fresh networks for `task`.
-    pub fn fresh(task: FetchTask, config: ContinuousPqmConfig, seed: u64) -> Result<Self> {
+    pub fn fresh(task: FetchModel, config: ContinuousPqmConfig, seed: u64) -> Result<Self> {
         Self::fresh_on(task, task.goal_space(), config, seed)
     }
 
     /// Fresh networks for the arm of `task` with an aimer of `space`.
     pub fn fresh_on(
-        task: FetchTask,
+        task: FetchModel,
         space: GoalSpace,
         config: ContinuousPqmConfig,
         seed: u64,
@@ -247,7 +247,7 @@ impl Model {
 
     /// A run folder's networks (its manifest gives their sizes), with
     /// `aimer_task`'s aimer when the run trained one per task.
-    pub fn load(run: &Path, task: FetchTask, aimer_task: Option<&str>) -> Result<Self> {
+    pub fn load(run: &Path, task: FetchModel, aimer_task: Option<&str>) -> Result<Self> {
         let config = pqm_core::continuous::trainer::read_run_config(run)
             .map_err(|e| anyhow!("weights: {e}"))?;
         let trained = trained_envs(&config);
@@ -463,7 +463,7 @@ mod tests {
             aimer_hidden: vec![8],
             ..Default::default()
         };
-        Model::fresh(FetchTask::Reach, config, seed).unwrap()
+        Model::fresh(FetchModel::Reach, config, seed).unwrap()
     }
 
     #[test]
@@ -509,7 +509,7 @@ mod tests {
             .to_string();
         assert!(err.contains("corrupt"), "{err}");
         let big = Model::fresh(
-            FetchTask::Reach,
+            FetchModel::Reach,
             ContinuousPqmConfig {
                 hidden: vec![16],
                 aimer_hidden: vec![8],

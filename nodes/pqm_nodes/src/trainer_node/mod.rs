@@ -56,7 +56,7 @@ use pqm_core::train::stream::Stream;
 use pqm_core::train::{Learner, Plan, Progress, Schedule};
 use pqm_core::Agent;
 use pqm_core::ContinuousAlgo;
-use pqm_envs::fetch::FetchTask;
+use pqm_envs::fetch::FetchModel;
 use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
@@ -259,7 +259,7 @@ fn lanes_text(lanes: &[Lane]) -> String {
 /// coordinates), each with its aimer.
 fn all_task_learner(
     config: &ContinuousTrainConfig,
-    task: FetchTask,
+    task: FetchModel,
     shape: ReplayShape,
     rng: &mut ChaCha8Rng,
 ) -> Result<(ContinuousPqm, Vec<TaskReplay>)> {
@@ -275,7 +275,7 @@ fn all_task_learner(
     .with_state_differences(task.state_differences());
     // Named aimers: an aimer_node of another task refuses these weights.
     agent.name_task(task.space_name());
-    let replay = |task: FetchTask, aimer: usize| TaskReplay {
+    let replay = |task: FetchModel, aimer: usize| TaskReplay {
         lane: Lane {
             env: task.name().to_string(),
             task: String::new(),
@@ -286,7 +286,7 @@ fn all_task_learner(
     };
     let mut tasks = vec![replay(task, 0)];
     for extra in &config.extra_tasks {
-        let other = FetchTask::of_space(extra)?;
+        let other = FetchModel::of_space(extra)?;
         if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
             anyhow::bail!(
                 "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
@@ -346,7 +346,7 @@ fn new_task_learner(
         goal_dim: space.coordinates.len(),
         ..shape
     };
-    let differences = FetchTask::parse(&config.env)?.state_differences();
+    let differences = FetchModel::parse(&config.env)?.state_differences();
     let mut agent = pqm_core::continuous::trainer::build_multitask_pqm(
         &config,
         shape,
@@ -409,7 +409,7 @@ fn pqm_of(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousPqmConfig> {
 /// (`new_task`: a new aimer on a frozen metric; else every network), and
 /// the replay's episode shape.
 fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)> {
-    let task = FetchTask::parse(&net.env)?;
+    let task = FetchModel::parse(&net.env)?;
     let mut config = ContinuousTrainConfig::fetch(&net.env, ContinuousAlgo::Pqm, net.seed, 0);
     config.pqm = pqm_of(net, tp)?;
     config.buffer_size = tp.buffer_size;

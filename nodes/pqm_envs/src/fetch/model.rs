@@ -1,19 +1,21 @@
-//! The four Fetch tasks: their names (environment and goal space), sizes,
+//! The four Fetch environment models (`FetchModel`): their names
+//! (environment and goal space), sizes,
 //! goal coordinates, state layout and gymnasium-robotics parameters, and
 //! where the MJCF assets are.
 
 use super::*;
 
-/// Which Fetch task.
+/// Which Fetch environment: the MJCF scene, its state layout and its own
+/// goal space (a model of the world, not a goal space: see [`GoalSpace`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum FetchTask {
+pub enum FetchModel {
     Reach,
     Push,
     Slide,
     PickAndPlace,
 }
 
-impl FetchTask {
+impl FetchModel {
     /// Environment names accepted on command lines.
     pub const NAMES: [&'static str; 4] = [
         "fetch-reach",
