@@ -92,18 +92,8 @@ fn a_managed_trainer_trains_and_publishes_weights_only_while_active() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let domain = domain_id();
-    let args = [
-        "-p",
-        "managed:=true",
-        "-p",
-        "episode_len:=5",
-        "-p",
-        "opt_steps_per_episode:=2",
-        "-p",
-        "batch_size:=8",
-        "-p",
-        "publish_period_s:=0.2",
-    ];
+    let mut args = QUICK_TRAINER.to_vec();
+    args.extend(["-p", "managed:=true"]);
     let mut trainer = tiny_trainer(domain, d, &args);
     let mut peer = peer(domain);
     let transitions = peer

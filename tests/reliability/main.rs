@@ -48,6 +48,19 @@ fn state(episode: u64, step: u32, dim: usize) -> State {
     }
 }
 
+/// A trainer that trains and publishes at once: 5-step episodes, 2
+/// optimisation steps each on batches of 8, weights out every 0.2 s.
+const QUICK_TRAINER: [&str; 8] = [
+    "-p",
+    "episode_len:=5",
+    "-p",
+    "opt_steps_per_episode:=2",
+    "-p",
+    "batch_size:=8",
+    "-p",
+    "publish_period_s:=0.2",
+];
+
 fn batch(sim: &str, seq: u64, t: usize) -> TransitionBatch {
     let d = FetchModel::Reach.obs_dim();
     TransitionBatch {

@@ -152,22 +152,15 @@ fn test_episodes_score_the_weights_and_a_hold_keeps_the_tested_ones() {
     let d = dir.path();
     let domain = domain_id();
     let t = 5;
-    let args = [
-        "-p",
-        "episode_len:=5",
-        "-p",
-        "opt_steps_per_episode:=2",
-        "-p",
-        "batch_size:=8",
-        "-p",
-        "publish_period_s:=0.2",
+    let mut args = QUICK_TRAINER.to_vec();
+    args.extend([
         "-p",
         "hold_success:=0.75",
         "-p",
         "hold_window:=4",
         "-p",
         "lr:=0.0005",
-    ];
+    ]);
     let mut trainer = tiny_trainer(domain, d, &args);
     let mut peer = peer(domain);
     let pub_ = peer
