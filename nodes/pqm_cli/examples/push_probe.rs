@@ -9,8 +9,7 @@
 //! usage: push_probe PQM_RUN DDPG_RUN EPISODES
 use anyhow::Result;
 use pqm_core::checkpoint::load_tensors;
-use pqm_core::continuous::trainer::build_agent;
-use pqm_core::replay::ReplayShape;
+use pqm_core::continuous::assemble;
 use pqm_core::Agent;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
 use pqm_envs::{Action, GoalEnv};
@@ -33,21 +32,8 @@ fn main() -> Result<()> {
     let pqm = model.agent();
     let cfg = pqm_core::continuous::trainer::read_run_config(Path::new(ddpg_run))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let shape = ReplayShape {
-        state_dim: 25,
-        action_dim: 4,
-        goal_dim: 3,
-        episode_len: 50,
-    };
-    let differences = FetchModel::Push.state_differences();
-    let mut ddpg = build_agent(
-        &cfg,
-        shape,
-        &[3, 4, 5],
-        &differences,
-        &mut rng,
-        &candle_core::Device::Cpu,
-    )?;
+    let facts = pqm_nodes::serving::model::fetch_facts(FetchModel::Push, None);
+    let mut ddpg = assemble(&cfg, &facts, &mut rng, &candle_core::Device::Cpu)?;
     let map = load_tensors(
         &Path::new(ddpg_run).join("model/weights.safetensors"),
         &candle_core::Device::Cpu,

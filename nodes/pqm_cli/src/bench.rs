@@ -198,8 +198,8 @@ fn train_step(args: TrainStepArgs) -> Result<()> {
 /// on the training loop's rate. The buffer holds random-action episodes of
 /// the real environment, so HER relabels real achieved goals.
 fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
-    use pqm_core::continuous::trainer::build_agent;
     use pqm_core::continuous::ContinuousTrainConfig;
+    use pqm_core::continuous::{assemble, EnvFacts};
     use pqm_core::replay::Episode;
     use pqm_core::Agent;
     use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
@@ -217,13 +217,12 @@ fn train_step_fetch(args: TrainStepArgs) -> Result<()> {
     let batch = config.pqm.batch_size;
     // The replay's shape, goal coordinates and state layout: the env's.
     let mut env = FetchEnv::new(task, &find_assets(args.assets.as_deref())?)?;
-    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &args.env)?;
-    let indices = env.task().indices.clone();
+    let facts = EnvFacts::of_env(&env, &args.env)?;
+    let shape = facts.shape;
     let device = pqm_core::device::parse_device(&args.device)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let differences = env.state_differences();
-    let mut agent = build_agent(&config, shape, &indices, &differences, &mut rng, &device)?;
-    let mut buffer = config.replay_buffer(shape, indices);
+    let mut agent = assemble(&config, &facts, &mut rng, &device)?;
+    let mut buffer = config.replay_buffer(shape, facts.goal_indices.clone());
     for _ in 0..args.episodes.unwrap_or(200) {
         let (s0, goal) = env.reset(&mut rng);
         let mut ep = Episode {

@@ -98,14 +98,12 @@ fn load_on(
     env_name: String,
     aimer_task: &str,
 ) -> Result<FetchRun> {
-    let shape = pqm_core::continuous::trainer::continuous_shape(&env, &trained.env)?;
+    let facts = pqm_core::continuous::EnvFacts::of_env(&env, &trained.env)?;
     let agent = pqm_core::continuous::trainer::load_run_agent(
         run,
         &trained,
         aimer_task,
-        shape,
-        &env.task().indices,
-        &env.state_differences(),
+        &facts,
         &candle_core::Device::Cpu,
     )
     .with_context(|| format!("cannot load run {} ({aimer_task})", run.display()))?;

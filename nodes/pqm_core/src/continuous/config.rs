@@ -277,6 +277,19 @@ impl ContinuousTrainConfig {
         order
     }
 
+    /// This configuration with one aimer, the environment's own task's:
+    /// the learner a node or an evaluation serving one task loads a run's
+    /// networks into (of a run with an aimer per task, that task's aimer
+    /// taken as the first: [`super::pqm::aimer_for`]).
+    pub fn one_aimer(&self) -> Self {
+        Self {
+            tasks: Vec::new(),
+            extra_tasks: Vec::new(),
+            frozen_metric: false,
+            ..self.clone()
+        }
+    }
+
     /// The HER replay buffer this configuration describes (capacity,
     /// `replay_k`, the moved-object priority), for episodes of `shape` whose
     /// goals constrain the state coordinates `goal_indices`.

@@ -3,12 +3,14 @@
 //! configuration ([`config`]) and runs on the one training loop
 //! ([`trainer`]).
 
+pub mod assembly;
 pub mod config;
 pub mod ddpg;
 pub mod inference;
 pub mod pqm;
 pub mod trainer;
 
+pub use assembly::{assemble, assemble_pqm, EnvFacts};
 pub use config::{ContinuousTrainConfig, LrStep, ResumeOverrides, FETCH_EPOCHS};
 pub use ddpg::{Ddpg, DdpgConfig};
 pub use pqm::{ContinuousPqm, ContinuousPqmConfig};

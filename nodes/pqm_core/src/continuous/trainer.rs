@@ -16,8 +16,8 @@
 //! (everything exact resume needs, the previous one kept as a fallback).
 
 pub use super::config::{ContinuousTrainConfig, LrStep, ResumeOverrides, TaskTurns};
-use super::{ContinuousAgent, ContinuousPqm, Ddpg};
-use crate::agent::{ContinuousAlgo, GoalTest, RandomOrGaussian};
+use super::{assemble, ContinuousAgent, EnvFacts};
+use crate::agent::{ContinuousAlgo, RandomOrGaussian};
 use crate::checkpoint::{CheckpointError, LoadError};
 use crate::curve::EpochRecord;
 use crate::replay::{Episode, ReplayBuffer, ReplayShape};
@@ -27,7 +27,7 @@ pub use crate::train::TaskRecord;
 use crate::train::{Plan, Progress, Schedule, Score, Trainer};
 use crate::{CoreError, Result};
 use candle_core::Device;
-use pqm_envs::{ActionSpace, GoalEnv, GoalSpace, StateDifference};
+use pqm_envs::{GoalEnv, GoalSpace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -107,39 +107,20 @@ pub fn read_run_config(run: &Path) -> Result<ContinuousTrainConfig> {
     Ok(RunFolder::new(run).read_fetch()?)
 }
 
-/// What a continuous-control learner stores of `env`'s episodes (`name`
-/// for the error when its actions are discrete).
-pub fn continuous_shape(env: &dyn GoalEnv, name: &str) -> Result<ReplayShape> {
-    let ActionSpace::Continuous(action_dim) = env.action_space() else {
-        return Err(CoreError::Config(format!(
-            "`{name}` has discrete actions: use the bit-flip learners"
-        )));
-    };
-    Ok(ReplayShape {
-        state_dim: env.state_dim(),
-        action_dim,
-        goal_dim: env.task().indices.len(),
-        episode_len: env.episode_len(),
-    })
-}
-
 /// The learner `config` (see [`read_run_config`]) describes, with the
 /// weights of the run folder `run` (`RUN/model/weights.safetensors`), for
-/// environments of `shape` (with the difference blocks `differences`) and
-/// a task on the state coordinates `indices`. Of a PQM trained with one aimer per task, `aimer_task`'s aimer is the
-/// one loaded (see [`super::pqm::aimer_for`]). Errors name the file and
-/// what did not fit.
+/// environments of `facts` (goals on its `goal_indices`). Of a PQM trained
+/// with one aimer per task, `aimer_task`'s aimer is the one loaded (see
+/// [`super::pqm::aimer_for`]). Errors name the file and what did not fit.
 pub fn load_run_agent(
     run: &Path,
     config: &ContinuousTrainConfig,
     aimer_task: &str,
-    shape: ReplayShape,
-    indices: &[usize],
-    differences: &[StateDifference],
+    facts: &EnvFacts,
     device: &Device,
 ) -> Result<Box<dyn ContinuousAgent>> {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let mut agent = build_agent(config, shape, indices, differences, &mut rng, device)?;
+    let mut agent = assemble(&config.one_aimer(), facts, &mut rng, device)?;
     let folder = RunFolder::new(run);
     let mut map = folder.read_weights(device)?;
     let path = folder.weights_path();
@@ -149,77 +130,6 @@ pub fn load_run_agent(
     }
     agent.load_weights(&map).map_err(mismatch)?;
     Ok(agent)
-}
-
-/// The learner a configuration names, for states, actions and episodes of
-/// `shape` (with the difference blocks `differences`: the environment's
-/// [`GoalEnv::state_differences`]) and a task constraining the state
-/// coordinates `indices`.
-pub fn build_agent(
-    config: &ContinuousTrainConfig,
-    shape: ReplayShape,
-    indices: &[usize],
-    differences: &[StateDifference],
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> Result<Box<dyn ContinuousAgent>> {
-    let (d, action_dim) = (shape.state_dim, shape.action_dim);
-    Ok(match config.algo {
-        ContinuousAlgo::Pqm => Box::new(
-            ContinuousPqm::new(
-                d,
-                action_dim,
-                indices.to_vec(),
-                config.pqm.clone(),
-                rng,
-                device,
-            )?
-            .with_state_differences(differences.to_vec()),
-        ),
-        ContinuousAlgo::Ddpg => Box::new(Ddpg::new(
-            d,
-            action_dim,
-            GoalTest {
-                indices: indices.to_vec(),
-                tolerance: config.goal_tolerance,
-                euclidean: true,
-            },
-            shape.episode_len,
-            config.ddpg.clone(),
-            rng,
-            device,
-        )?),
-    })
-}
-
-/// The PQM of a run on one arm serving `config.tasks`: one critic and
-/// actor, one aimer per task on its own goal coordinates (the first task's
-/// is the first aimer), for states with the difference blocks `differences`.
-pub fn build_multitask_pqm(
-    config: &ContinuousTrainConfig,
-    shape: ReplayShape,
-    differences: &[StateDifference],
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> Result<ContinuousPqm> {
-    let first = config
-        .tasks
-        .first()
-        .ok_or_else(|| CoreError::Config("`tasks` is empty".into()))?;
-    let mut pqm = ContinuousPqm::new(
-        shape.state_dim,
-        shape.action_dim,
-        first.obs_indices(),
-        config.pqm.clone(),
-        rng,
-        device,
-    )?
-    .with_state_differences(differences.to_vec());
-    pqm.name_task(&first.name);
-    for space in &config.tasks[1..] {
-        pqm.add_aimer_on(&space.name, space.obs_indices(), rng)?;
-    }
-    Ok(pqm)
 }
 
 /// What exact resume needs of a learner and its replay buffers: networks
@@ -286,43 +196,16 @@ impl ContinuousTrainer {
                 .collect::<Result<Vec<_>>>()?;
             lanes.push((space.map(|s| s.name.clone()), envs));
         }
-        let probe = lanes[0].1[0].as_ref();
-        let shape = continuous_shape(probe, &config.env)?;
-        let indices = probe.task().indices.clone();
-        let differences = probe.state_differences();
+        let facts = EnvFacts::of_env(lanes[0].1[0].as_ref(), &config.env)?;
         let buffers = lanes
             .iter()
             .map(|(_, envs)| {
                 let indices = envs[0].task().indices.clone();
-                let shape = ReplayShape {
-                    goal_dim: indices.len(),
-                    ..shape
-                };
-                config.replay_buffer(shape, indices)
+                config.replay_buffer(facts.shape_for(indices.len()), indices)
             })
             .collect();
         let mut progress = Progress::new(config.seed);
-        let mut agent = if config.tasks.is_empty() {
-            build_agent(
-                &config,
-                shape,
-                &indices,
-                &differences,
-                &mut progress.rng,
-                device,
-            )?
-        } else {
-            Box::new(build_multitask_pqm(
-                &config,
-                shape,
-                &differences,
-                &mut progress.rng,
-                device,
-            )?)
-        };
-        if config.frozen_metric {
-            agent.freeze_metric()?;
-        }
+        let agent = assemble(&config, &facts, &mut progress.rng, device)?;
         let plan = Plan {
             schedule: Schedule {
                 cycles_per_epoch: config.cycles_per_epoch,
@@ -396,10 +279,13 @@ impl ContinuousTrainer {
                 "recorded episodes train a single-task run; this run has `tasks`".into(),
             ));
         }
-        let probe = self.core.source_mut().probe(0);
-        let (d, t_len) = (probe.state_dim(), probe.episode_len());
-        let a_dim = continuous_shape(probe, &self.config.env)?.action_dim;
-        let g_dim = probe.task().indices.len();
+        let facts = EnvFacts::of_env(self.core.source_mut().probe(0), &self.config.env)?;
+        let ReplayShape {
+            state_dim: d,
+            action_dim: a_dim,
+            goal_dim: g_dim,
+            episode_len: t_len,
+        } = facts.shape;
         for (k, e) in episodes.iter().enumerate() {
             let fits = e.states.len() == (t_len + 1) * d
                 && e.actions.len() == t_len * a_dim

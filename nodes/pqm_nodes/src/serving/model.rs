@@ -9,9 +9,14 @@ use candle_core::Device;
 use pqm_core::checkpoint::{load_tensors, tensors_from_bytes, tensors_to_bytes};
 use pqm_core::continuous::inference::PqmInference;
 use pqm_core::continuous::pqm::aimer_for;
-use pqm_core::continuous::{ContinuousAgent, ContinuousPqm, ContinuousPqmConfig};
+use pqm_core::continuous::{
+    assemble_pqm, ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig,
+    EnvFacts,
+};
+use pqm_core::replay::ReplayShape;
 use pqm_core::run_folder::RunFolder;
 use pqm_core::Agent;
+use pqm_core::ContinuousAlgo;
 use pqm_envs::fetch::{FetchModel, ACTION_DIM};
 use pqm_envs::GoalSpace;
 use pqm_msgs::builtin_interfaces::Time;
@@ -49,13 +54,25 @@ crate::declare_params! {
 
 /// The learner's Fetch preset (the HER baselines' set-up): where the
 /// nodes' learning and exploration parameters take their defaults.
-pub fn learner_preset() -> pqm_core::continuous::ContinuousTrainConfig {
-    pqm_core::continuous::ContinuousTrainConfig::fetch(
-        FetchModel::Reach.name(),
-        pqm_core::ContinuousAlgo::Pqm,
-        1,
-        0,
-    )
+pub fn learner_preset() -> ContinuousTrainConfig {
+    ContinuousTrainConfig::fetch(FetchModel::Reach.name(), ContinuousAlgo::Pqm, 1, 0)
+}
+
+/// What a learner needs to know of the Fetch arm `task` ([`EnvFacts`]),
+/// for goals of `space` (`None`: the task's own), episodes of the
+/// environment's length.
+pub fn fetch_facts(task: FetchModel, space: Option<&GoalSpace>) -> EnvFacts {
+    let goal_indices = space.map_or_else(|| task.goal_indices(), GoalSpace::obs_indices);
+    EnvFacts {
+        shape: ReplayShape {
+            state_dim: task.obs_dim(),
+            action_dim: ACTION_DIM,
+            goal_dim: goal_indices.len(),
+            episode_len: pqm_envs::fetch::EPISODE_STEPS,
+        },
+        goal_indices,
+        differences: task.state_differences(),
+    }
 }
 
 /// Parameters shared by every node that serves the networks.
@@ -77,7 +94,7 @@ impl NetParams {
 
 /// The Fetch environments a run trained on: its `env` and those of its
 /// `extra_tasks` (a trainer_node run with one aimer per task).
-pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec<String> {
+pub fn trained_envs(config: &ContinuousTrainConfig) -> Vec<String> {
     std::iter::once(config.env.clone())
         .chain(
             config
@@ -93,7 +110,7 @@ pub fn trained_envs(config: &pqm_core::continuous::ContinuousTrainConfig) -> Vec
 /// arm serving several tasks, that task's (the first for `None`); else the
 /// built-in space of that task, or of the environment's.
 pub fn served_space(
-    config: &pqm_core::continuous::ContinuousTrainConfig,
+    config: &ContinuousTrainConfig,
     task: FetchModel,
     aimer_task: Option<&str>,
 ) -> std::result::Result<GoalSpace, WeightsError> {
@@ -190,7 +207,7 @@ impl Model {
     /// `space` (a task the run has none for), at version 0.
     fn with_new_aimer(
         run: &Path,
-        config: &pqm_core::continuous::ContinuousTrainConfig,
+        config: &ContinuousTrainConfig,
         task: FetchModel,
         space: GoalSpace,
     ) -> Result<Self> {
@@ -227,15 +244,12 @@ impl Model {
         seed: u64,
     ) -> Result<Self> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let agent = ContinuousPqm::new(
-            task.obs_dim(),
-            ACTION_DIM,
-            space.obs_indices(),
-            config,
-            &mut rng,
-            &Device::Cpu,
-        )?
-        .with_state_differences(task.state_differences());
+        let run = ContinuousTrainConfig {
+            pqm: config,
+            ..ContinuousTrainConfig::fetch(task.name(), ContinuousAlgo::Pqm, seed, 0)
+        };
+        let facts = fetch_facts(task, Some(&space));
+        let agent = assemble_pqm(&run, &facts, &mut rng, &Device::Cpu)?;
         Ok(Self {
             fast: agent.inference(),
             agent,

@@ -36,7 +36,7 @@ use crate::counters::Counter;
 use crate::runtime::node::{Health, NodeSpec, RosNode};
 use crate::runtime::params::Range;
 use crate::runtime::take::take_timeout;
-use crate::serving::model::{learner_preset as preset, to_chunks, NetParams};
+use crate::serving::model::{fetch_facts, learner_preset as preset, to_chunks, NetParams};
 use crate::topics;
 use crate::trainer_node::hold::{Hold, TestScore};
 use crate::trainer_node::transitions::SeqBook;
@@ -48,7 +48,7 @@ use pqm_core::agent::RandomOrGaussian;
 use pqm_core::checkpoint::CheckpointError;
 use pqm_core::continuous::config::read_pqm_config;
 use pqm_core::continuous::{
-    ContinuousAgent, ContinuousPqm, ContinuousPqmConfig, ContinuousTrainConfig,
+    assemble_pqm, ContinuousAgent, ContinuousPqm, ContinuousTrainConfig, EnvFacts,
 };
 use pqm_core::replay::{Episode, ReplayBuffer, ReplayShape};
 use pqm_core::run_folder::RunFolder;
@@ -146,16 +146,9 @@ pub fn spec() -> NodeSpec {
     }
 }
 
-/// One task's lane as the learner is built: what it takes, the agent's
-/// aimer for its episodes, and its replay.
-struct TaskReplay {
-    lane: Lane,
-    aimer: usize,
-    buffer: ReplayBuffer,
-}
-
-/// What a replay lane takes: the simulators' `env` and the task their
-/// transitions name.
+/// A replay lane: what it takes (the simulators' `env` and the task
+/// their transitions name), the goal space its episodes are scored on and
+/// the agent's aimer that learns from them.
 struct Lane {
     /// The simulators' `env` (`fetch-push`).
     env: String,
@@ -164,12 +157,14 @@ struct Lane {
     /// The task's goal space (`push`, or `new_task`'s): its replay key, and
     /// what its test episodes are scored on.
     goal: GoalSpace,
+    /// The aimer this lane's episodes train.
+    aimer: usize,
 }
 
 struct Trainer {
+    /// The learner's configuration (`new_task`: `frozen_metric`, only
+    /// that task's aimer trains).
     config: ContinuousTrainConfig,
-    /// `new_task`: only that task's aimer trains; the metric is frozen.
-    frozen_metric: bool,
     /// The learner, one replay per lane, the optimisation steps and RNG:
     /// the offline trainer's own.
     learner: Learner<ContinuousPqm>,
@@ -254,66 +249,62 @@ fn lanes_text(lanes: &[Lane]) -> String {
         .join(", ")
 }
 
-/// The learner and replay lanes of a trainer of every network: the env's
-/// own task, then `tasks` (tasks of the same state layout and goal
-/// coordinates), each with its aimer.
-fn all_task_learner(
-    config: &ContinuousTrainConfig,
-    task: FetchModel,
-    shape: ReplayShape,
-    rng: &mut ChaCha8Rng,
-) -> Result<(ContinuousPqm, Vec<TaskReplay>)> {
-    let env = config.env.clone();
-    let mut agent = ContinuousPqm::new(
-        shape.state_dim,
-        shape.action_dim,
-        task.goal_indices(),
-        config.pqm.clone(),
-        rng,
-        &Device::Cpu,
-    )?
-    .with_state_differences(task.state_differences());
-    // Named aimers: an aimer_node of another task refuses these weights.
-    agent.name_task(task.space_name());
-    let replay = |task: FetchModel, aimer: usize| TaskReplay {
-        lane: Lane {
-            env: task.name().to_string(),
-            task: String::new(),
-            goal: task.goal_space(),
-        },
+/// The lanes of a trainer of every network: the env's own task, then
+/// `config.extra_tasks` (environments of the same state layout and goal
+/// coordinates), each with its aimer, in that order.
+fn all_task_lanes(config: &ContinuousTrainConfig, model: FetchModel) -> Result<Vec<Lane>> {
+    let lane = |model: FetchModel, aimer| Lane {
+        env: model.name().to_string(),
+        task: String::new(),
+        goal: model.goal_space(),
         aimer,
-        buffer: config.replay_buffer(shape, task.goal_indices()),
     };
-    let mut tasks = vec![replay(task, 0)];
+    let mut lanes = vec![lane(model, 0)];
     for extra in &config.extra_tasks {
         let other = FetchModel::of_space(extra)?;
-        if other.obs_dim() != task.obs_dim() || other.goal_indices() != task.goal_indices() {
+        if other.obs_dim() != model.obs_dim() || other.goal_indices() != model.goal_indices() {
             anyhow::bail!(
-                "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{env}` {} with {:?}: one critic and actor cannot serve both",
+                "parameter `tasks`: `{extra}` has {}-dimensional states with goal coordinates {:?}, `{}` {} with {:?}: one critic and actor cannot serve both",
                 other.obs_dim(),
                 other.goal_indices(),
-                task.obs_dim(),
-                task.goal_indices()
+                config.env,
+                model.obs_dim(),
+                model.goal_indices()
             );
         }
-        if tasks.iter().any(|t| t.lane.env == other.name()) {
+        if lanes.iter().any(|l| l.env == other.name()) {
             anyhow::bail!("parameter `tasks`: `{extra}` is listed twice (or is env's own task)");
         }
-        let k = agent.add_aimer(extra, rng)?;
-        tasks.push(replay(other, k));
+        lanes.push(lane(other, lanes.len()));
     }
-    Ok((agent, tasks))
+    Ok(lanes)
 }
 
-/// The learner of `new_task`: the one-arm run `init_weights` (its
-/// configuration, metric, actor and aimers) with an aimer added for the
-/// new task, and one replay lane, for the transitions that name it.
+/// The learner of a trainer of every network, and its lanes
+/// ([`all_task_lanes`]); the aimers are named, so that an aimer_node of
+/// another task refuses these weights.
+fn all_task_learner(
+    config: &ContinuousTrainConfig,
+    model: FetchModel,
+    facts: &EnvFacts,
+    rng: &mut ChaCha8Rng,
+) -> Result<(ContinuousPqm, Vec<Lane>)> {
+    let lanes = all_task_lanes(config, model)?;
+    let mut agent = assemble_pqm(config, facts, rng, &Device::Cpu)?;
+    agent.name_task(model.space_name());
+    Ok((agent, lanes))
+}
+
+/// The configuration and learner of `new_task`: the one-arm run
+/// `init_weights` (its configuration, metric, actor and aimers) with an
+/// aimer added for the new task on the frozen metric, and one lane, for
+/// the transitions that name it.
 fn new_task_learner(
     net: &NetParams,
     tp: &TrainerParams,
-    shape: ReplayShape,
+    facts: &EnvFacts,
     rng: &mut ChaCha8Rng,
-) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<TaskReplay>)> {
+) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<Lane>)> {
     let bad = |msg: String| anyhow::Error::from(crate::runtime::node::BadParameter(msg));
     let (name, init) = (&tp.new_task, &tp.init_weights);
     if init.is_empty() {
@@ -338,22 +329,11 @@ fn new_task_learner(
         )));
     }
     config.tasks.push(space.clone());
-    set_lr(&mut config, tp);
-    config.pqm.batch_size = tp.batch_size;
-    config.buffer_size = tp.buffer_size;
-    let shape = ReplayShape {
-        state_dim: shape.state_dim,
-        goal_dim: space.coordinates.len(),
-        ..shape
-    };
-    let differences = FetchModel::parse(&config.env)?.state_differences();
-    let mut agent = pqm_core::continuous::trainer::build_multitask_pqm(
-        &config,
-        shape,
-        &differences,
-        rng,
-        &Device::Cpu,
-    )?;
+    // Only the new aimer trains: observing an episode updates its goal
+    // normaliser alone, a step moves its aimer alone, no target updates.
+    config.frozen_metric = true;
+    apply_overrides(&mut config, tp);
+    let mut agent = assemble_pqm(&config, facts, rng, &Device::Cpu)?;
     let init_folder = RunFolder::new(run);
     let map = init_folder.read_weights(&Device::Cpu)?;
     let path = init_folder.weights_path();
@@ -363,82 +343,73 @@ fn new_task_learner(
         let own = pqm_core::continuous::pqm::aimer_for(&map, &t.name).map_err(refused)?;
         agent.load_task_aimer(k, &own).map_err(refused)?;
     }
-    let aimer = agent.task_index(&space.name).expect("added above");
-    let lane = TaskReplay {
-        lane: Lane {
-            env: config.env.clone(),
-            task: space.name.clone(),
-            goal: space.clone(),
-        },
-        aimer,
-        buffer: config.replay_buffer(shape, space.obs_indices()),
+    let lane = Lane {
+        env: config.env.clone(),
+        task: space.name.clone(),
+        aimer: agent.task_index(&space.name).expect("added above"),
+        goal: space,
     };
-    // Only the new aimer trains: observing an episode updates its goal
-    // normaliser alone, a step moves its aimer alone, no target updates.
-    agent.freeze_metric()?;
     Ok((config, agent, vec![lane]))
 }
 
-/// The `lr` parameter, when set, as the learner's Adam rate.
-fn set_lr(config: &mut ContinuousTrainConfig, tp: &TrainerParams) {
+/// What the trainer's parameters set of the run it trains, whatever the
+/// run started from (a new task's `init_weights` too): the Adam rate when
+/// set, the batch, the replay's capacity and the cycle.
+fn apply_overrides(config: &mut ContinuousTrainConfig, tp: &TrainerParams) {
     if tp.lr > 0.0 {
         config.pqm.adam.lr = tp.lr;
     }
+    config.pqm.batch_size = tp.batch_size;
+    config.buffer_size = tp.buffer_size;
+    config.episodes_per_cycle = tp.episodes_per_cycle;
+    config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
 }
 
-/// The PQM of the trainer's parameters: `pqm_config`'s file (or the
-/// defaults), with the network sizes and batch size on top.
-fn pqm_of(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousPqmConfig> {
-    let mut pqm = if tp.pqm_config.is_empty() {
-        ContinuousPqmConfig::default()
-    } else {
-        read_pqm_config(Path::new(&tp.pqm_config)).map_err(|e| {
+/// The configuration of a trainer of every network: the learner preset
+/// for `env` with `pqm_config`'s file (or the defaults), the network sizes,
+/// the further `tasks` and the trainer's overrides on top.
+fn all_task_config(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousTrainConfig> {
+    let mut config = ContinuousTrainConfig::fetch(&net.env, ContinuousAlgo::Pqm, net.seed, 0);
+    if !tp.pqm_config.is_empty() {
+        config.pqm = read_pqm_config(Path::new(&tp.pqm_config)).map_err(|e| {
             crate::runtime::node::BadParameter(format!(
                 "parameter `pqm_config` = {}: {e}",
                 tp.pqm_config
             ))
-        })?
-    };
-    pqm.hidden = net.hidden.clone();
-    pqm.aimer_hidden = net.aimer_hidden.clone();
-    pqm.batch_size = tp.batch_size;
-    Ok(pqm)
+        })?;
+    }
+    config.pqm.hidden = net.hidden.clone();
+    config.pqm.aimer_hidden = net.aimer_hidden.clone();
+    config.moved_share = tp.moved_share;
+    config.moved_min_motion = tp.moved_min_motion;
+    config.extra_tasks = tp.tasks.clone();
+    apply_overrides(&mut config, tp);
+    Ok(config)
 }
 
 /// The learner and replay a trainer starts with, from its parameters
 /// (`new_task`: a new aimer on a frozen metric; else every network), and
-/// the replay's episode shape.
+/// the first lane's episode shape.
 fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)> {
-    let task = FetchModel::parse(&net.env)?;
-    let mut config = ContinuousTrainConfig::fetch(&net.env, ContinuousAlgo::Pqm, net.seed, 0);
-    config.pqm = pqm_of(net, tp)?;
-    config.buffer_size = tp.buffer_size;
-    config.moved_share = tp.moved_share;
-    config.moved_min_motion = tp.moved_min_motion;
-    set_lr(&mut config, tp);
-    let shape = ReplayShape {
-        state_dim: task.obs_dim(),
-        action_dim: pqm_envs::fetch::ACTION_DIM,
-        goal_dim: task.goal_indices().len(),
-        episode_len: tp.episode_len,
-    };
-    config.extra_tasks = tp.tasks.clone();
+    let model = FetchModel::parse(&net.env)?;
+    let mut facts = fetch_facts(model, None);
+    facts.shape.episode_len = tp.episode_len;
     let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
-    let frozen_metric = !tp.new_task.is_empty();
-    let (mut config, agent, tasks) = if frozen_metric {
-        new_task_learner(net, tp, shape, &mut rng)?
+    let (config, agent, lanes) = if tp.new_task.is_empty() {
+        let config = all_task_config(net, tp)?;
+        let (agent, lanes) = all_task_learner(&config, model, &facts, &mut rng)?;
+        (config, agent, lanes)
     } else {
-        let (agent, tasks) = all_task_learner(&config, task, shape, &mut rng)?;
-        (config, agent, tasks)
+        new_task_learner(net, tp, &facts, &mut rng)?
     };
-    // The trainer's cycle is its parameters' (a new task's too, whatever
-    // the run it starts from trained with).
-    config.episodes_per_cycle = tp.episodes_per_cycle;
-    config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
-    let shape = ReplayShape {
-        goal_dim: tasks[0].buffer.shape().goal_dim,
-        ..shape
-    };
+    let buffers: Vec<ReplayBuffer> = lanes
+        .iter()
+        .map(|l| {
+            let indices = l.goal.obs_indices();
+            config.replay_buffer(facts.shape_for(indices.len()), indices)
+        })
+        .collect();
+    let shape = buffers[0].shape();
     let plan = Plan {
         schedule: Schedule {
             cycles_per_epoch: tp.cycles_per_epoch,
@@ -451,23 +422,22 @@ fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)
             noise_eps: config.noise_eps,
         },
         test_episodes: 0,
-        turn_order: (0..tasks.len()).collect(),
+        turn_order: (0..lanes.len()).collect(),
     };
     let mut progress = Progress::new(net.seed);
     progress.rng = rng;
-    let aimers = tasks.iter().map(|t| t.aimer).collect();
-    let (lanes, buffers) = tasks.into_iter().map(|t| (t.lane, t.buffer)).unzip();
+    let aimers = lanes.iter().map(|l| l.aimer).collect();
+    // A new task's trainer continues the run's weights, which the nodes
+    // serving it hold as version 1: its first weights are 2.
+    let version = u64::from(config.frozen_metric);
     let trainer = Trainer {
         config,
-        frozen_metric,
         learner: Learner::new(agent, buffers, plan, progress).with_aimers(aimers),
         lanes,
         stream: Stream::default(),
         tests: EpochTests::default(),
         episodes: 0,
-        // A new task's trainer continues the run's weights, which the
-        // nodes serving it hold as version 1: its first weights are 2.
-        version: u64::from(frozen_metric),
+        version,
         seq: SeqBook::default(),
         folder: RunFolder::new(&tp.checkpoint_dir),
         score: TestScore::new(tp.hold_success, tp.hold_window),
@@ -493,7 +463,7 @@ pub fn run(node: &mut RosNode) -> Result<()> {
     let weights_pub = node.publisher::<WeightsChunk>(&topics::WEIGHTS)?;
     let health = node.health.clone();
     let mut online = Online::new(&tp, shape);
-    tracing::info!(target: "pqm", lanes = %lanes_text(&t.lanes), frozen_metric = t.frozen_metric, dir = %dir.display(), "training");
+    tracing::info!(target: "pqm", lanes = %lanes_text(&t.lanes), frozen_metric = t.config.frozen_metric, dir = %dir.display(), "training");
     while node.gate(|| {}) {
         // Take everything that arrived, then train a slice, then repeat.
         let wait = if t.stream.owes() {

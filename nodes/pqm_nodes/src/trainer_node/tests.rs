@@ -4,6 +4,7 @@ use super::checkpoint::{legacy_replay_key, saved_key};
 use super::*;
 use crate::runtime::params::Params;
 use pqm_core::checkpoint::TensorMap;
+use pqm_core::continuous::ContinuousPqmConfig;
 use pqm_core::curve::EpochRecord;
 use pqm_core::run_folder::replay_key;
 
@@ -145,4 +146,55 @@ fn a_restart_continues_the_curve_and_its_counts() {
         "{before:?} then {next:?}"
     );
     assert!(next.wall_s >= last.wall_s, "{before:?} then {next:?}");
+}
+
+/// Every tensor of `agent`'s weights but the task-named copies of the
+/// aimers, as numbers.
+fn plain_weights(agent: &dyn ContinuousAgent) -> Vec<(String, Vec<f64>)> {
+    let mut out: Vec<(String, Vec<f64>)> = agent
+        .weights()
+        .unwrap()
+        .into_iter()
+        .filter(|(k, _)| !k.starts_with("aimer@"))
+        .map(|(k, t)| {
+            let t = t.to_dtype(candle_core::DType::F64).unwrap();
+            (k, t.flatten_all().unwrap().to_vec1::<f64>().unwrap())
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+/// One assembly: a trainer's fresh networks are those a serving node
+/// builds from the same parameters, draw for draw (both are the core's
+/// `assemble_pqm`); the trainer's first aimer is also saved under its task.
+#[test]
+fn a_trainers_fresh_networks_are_a_serving_nodes() {
+    let (net, tp) = params(&[("env", "fetch-push"), ("seed", "5"), ("hidden", "[16]")]);
+    let (t, _) = learner(&net, &tp).unwrap();
+    let served =
+        crate::serving::model::Model::fresh(FetchModel::Push, net.pqm_config(), net.seed).unwrap();
+    assert_eq!(
+        plain_weights(t.learner.agent()),
+        plain_weights(served.agent())
+    );
+    // A seed of its own draws other networks (the comparison can fail).
+    let (net6, tp6) = params(&[("env", "fetch-push"), ("seed", "6"), ("hidden", "[16]")]);
+    let (other, _) = learner(&net6, &tp6).unwrap();
+    assert_ne!(
+        plain_weights(other.learner.agent()),
+        plain_weights(served.agent())
+    );
+    let names: Vec<String> = t
+        .learner
+        .agent()
+        .weights()
+        .unwrap()
+        .into_iter()
+        .map(|(k, _)| k)
+        .collect();
+    assert!(
+        names.iter().any(|k| k.starts_with("aimer@push.")),
+        "{names:?}"
+    );
 }

@@ -432,9 +432,13 @@ impl ContinuousPqm {
         Ok(())
     }
 
-    /// The index of the named task's aimer.
+    /// The index of the named task's aimer (0: the first, named or not).
     pub fn task_index(&self, task: &str) -> Option<usize> {
-        self.aimer_tasks().iter().position(|t| t == task)
+        if self.task.as_deref() == Some(task) {
+            return Some(0);
+        }
+        let k = self.extra.iter().position(|a| a.task == task)?;
+        Some(k + 1)
     }
 
     /// The aimer's target states for task `k` (raw units, flat).
