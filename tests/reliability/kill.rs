@@ -2,6 +2,16 @@
 
 use super::*;
 
+/// The training episodes a trainer_node checkpoint counts: its resume
+/// file loads whole, and its metadata's node section says.
+fn episodes_in(resume: &std::path::Path) -> u64 {
+    let (_, meta) =
+        pqm_core::checkpoint::load_tensors_with_metadata(resume, &candle_core::Device::Cpu)
+            .unwrap_or_else(|e| panic!("{} does not load: {e}", resume.display()));
+    let meta: serde_json::Value = serde_json::from_str(&meta["pqm.resume"]).unwrap();
+    meta["node"]["episodes"].as_u64().unwrap()
+}
+
 /// `kill -9` of the trainer mid-training: the restarted trainer resumes
 /// from its last checkpoint (never half-written), and what it missed is
 /// counted; `kill -9` of the simulator: the trainer keeps its data and a
@@ -57,19 +67,11 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     let at_kill = diag.get("trainer_node", Counter::EpisodesTrainedOn);
     trainer.kill9();
     // The checkpoint on disk is whole: it loads.
-    let (_, meta) =
-        pqm_core::checkpoint::load_tensors_with_metadata(&resume, &candle_core::Device::Cpu)
-            .expect("the checkpoint left by kill -9 loads");
-    let meta: serde_json::Value = serde_json::from_str(&meta["pqm.trainer_node"]).unwrap();
-    let in_checkpoint = meta["episodes"].as_u64().unwrap();
+    let in_checkpoint = episodes_in(&resume);
     assert!(in_checkpoint > 0 && in_checkpoint <= at_kill + 10);
     // Damage the last checkpoint: it is refused and the one before it used.
     let previous = ckpt_dir.join("model/resume.previous.safetensors");
-    let (_, meta) =
-        pqm_core::checkpoint::load_tensors_with_metadata(&previous, &candle_core::Device::Cpu)
-            .expect("the previous checkpoint loads");
-    let meta: serde_json::Value = serde_json::from_str(&meta["pqm.trainer_node"]).unwrap();
-    let in_previous = meta["episodes"].as_u64().unwrap();
+    let in_previous = episodes_in(&previous);
     let bytes = std::fs::read(&resume).unwrap();
     std::fs::write(&resume, &bytes[..bytes.len() / 2]).unwrap();
     std::thread::sleep(Duration::from_secs(1));

@@ -312,23 +312,24 @@ impl RunFolder {
     }
 
     /// Restores from the last resume file that `restore` accepts (it gets
-    /// the file's path, tensors and JSON metadata under `key`, and must
-    /// change nothing unless it accepts): the last, else the previous one.
+    /// the file's path, tensors, and the first of `keys` the file's
+    /// metadata has (a current key first, then older spellings) with the
+    /// JSON under it, and must change nothing unless it accepts): the last, else the previous one.
     /// `Ok(None)` when the folder has neither; the error names every file
     /// refused and why.
     pub fn resume_with<T>(
         &self,
-        key: &str,
+        keys: &[&str],
         device: &Device,
-        mut restore: impl FnMut(&Path, TensorMap, &str) -> Result<T>,
+        mut restore: impl FnMut(&Path, TensorMap, &str, &str) -> Result<T>,
     ) -> std::result::Result<Option<(PathBuf, T)>, RunFolderError> {
         let mut refused = Vec::new();
         for path in [self.resume_path(), self.previous_resume_path()] {
             if !path.exists() {
                 continue;
             }
-            let attempt =
-                read_resume(&path, key, device).and_then(|(map, json)| restore(&path, map, &json));
+            let attempt = read_resume(&path, keys, device)
+                .and_then(|(map, key, json)| restore(&path, map, key, &json));
             match attempt {
                 Ok(t) => return Ok(Some((path, t))),
                 Err(e) => {
@@ -348,16 +349,25 @@ impl RunFolder {
     }
 }
 
-/// A resume file's tensors and its JSON metadata under `key`.
-fn read_resume(path: &Path, key: &str, device: &Device) -> Result<(TensorMap, String)> {
+/// A resume file's tensors, and the first of `keys` its metadata has with
+/// the JSON under it.
+fn read_resume<'k>(
+    path: &Path,
+    keys: &[&'k str],
+    device: &Device,
+) -> Result<(TensorMap, &'k str, String)> {
     let (map, mut metadata) = load_tensors_with_metadata(path, device)?;
-    let json = metadata
-        .remove(key)
-        .ok_or_else(|| CheckpointError::Corrupt {
-            path: path.to_path_buf(),
-            reason: format!("no `{key}` metadata (not this program's resume file)"),
-        })?;
-    Ok((map, json))
+    let found = keys
+        .iter()
+        .find_map(|&key| metadata.remove(key).map(|json| (key, json)));
+    let (key, json) = found.ok_or_else(|| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        reason: format!(
+            "no `{}` metadata (not this program's resume file)",
+            keys.join("` or `")
+        ),
+    })?;
+    Ok((map, key, json))
 }
 
 /// Reads a manifest from its file (a run folder's `model/config.yaml`,

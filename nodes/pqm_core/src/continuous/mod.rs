@@ -8,6 +8,7 @@ pub mod config;
 pub mod ddpg;
 pub mod inference;
 pub mod pqm;
+pub mod resume;
 pub mod trainer;
 
 pub use assembly::{assemble, assemble_pqm, EnvFacts};

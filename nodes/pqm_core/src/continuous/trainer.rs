@@ -16,11 +16,12 @@
 //! (everything exact resume needs, the previous one kept as a fallback).
 
 pub use super::config::{ContinuousTrainConfig, LrStep, ResumeOverrides, TaskTurns};
+use super::resume::{load_resume_tensors, resume_tensors, ResumeMeta, RESUME_KEY};
 use super::{assemble, ContinuousAgent, EnvFacts};
 use crate::agent::{ContinuousAlgo, RandomOrGaussian};
 use crate::checkpoint::{CheckpointError, LoadError};
 use crate::curve::EpochRecord;
-use crate::replay::{Episode, ReplayBuffer, ReplayShape};
+use crate::replay::{Episode, ReplayShape};
 use crate::run_folder::{replay_key, to_json, Manifest, RunConfig, RunFolder, Written};
 use crate::train::local::{LocalEnvs, SuccessAt};
 pub use crate::train::TaskRecord;
@@ -30,7 +31,6 @@ use candle_core::Device;
 use pqm_envs::{GoalEnv, GoalSpace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Builds one environment instance: of its own task (`None`), or of the
@@ -42,63 +42,6 @@ pub struct ContinuousTrainer {
     config: ContinuousTrainConfig,
     core: Trainer<Box<dyn ContinuousAgent>, LocalEnvs>,
 }
-
-/// What the resume file's metadata holds beside the tensors (networks,
-/// optimisers, replay): the configuration and the run's progress (its
-/// fields in line, not `serde(flatten)`: that cannot carry the RNG's
-/// 128-bit counter).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct ResumeMeta {
-    format: u32,
-    config: ContinuousTrainConfig,
-    epoch: usize,
-    env_steps: u64,
-    opt_steps: u64,
-    dropped_episodes: u64,
-    wall_s: f64,
-    rng: ChaCha8Rng,
-    test_rng: ChaCha8Rng,
-    records: Vec<EpochRecord>,
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    task_records: Vec<TaskRecord>,
-}
-
-impl ResumeMeta {
-    fn new(config: ContinuousTrainConfig, p: Progress) -> Self {
-        Self {
-            format: RESUME_FORMAT,
-            config,
-            epoch: p.epoch,
-            env_steps: p.env_steps,
-            opt_steps: p.opt_steps,
-            dropped_episodes: p.dropped_episodes,
-            wall_s: p.wall_s,
-            rng: p.rng,
-            test_rng: p.test_rng,
-            records: p.records,
-            task_records: p.task_records,
-        }
-    }
-
-    fn progress(self) -> Progress {
-        Progress {
-            epoch: self.epoch,
-            env_steps: self.env_steps,
-            opt_steps: self.opt_steps,
-            dropped_episodes: self.dropped_episodes,
-            wall_s: self.wall_s,
-            rng: self.rng,
-            test_rng: self.test_rng,
-            records: self.records,
-            task_records: self.task_records,
-        }
-    }
-}
-
-/// Metadata key of the resume file.
-const RESUME_KEY: &str = "pqm.resume";
-/// Current resume-file format.
-const RESUME_FORMAT: u32 = 1;
 
 /// The configuration of a Fetch run folder (written by `pqm train` or
 /// trainer_node: the sizes serving and transfer build their networks
@@ -130,45 +73,6 @@ pub fn load_run_agent(
     }
     agent.load_weights(&map).map_err(mismatch)?;
     Ok(agent)
-}
-
-/// What exact resume needs of a learner and its replay buffers: networks
-/// and normalisers, optimiser moments, and each buffer's stored episodes
-/// under its key (`keys[k]`: [`crate::run_folder::replay_key`]).
-pub fn resume_tensors(
-    agent: &dyn ContinuousAgent,
-    keys: &[String],
-    buffers: &[ReplayBuffer],
-) -> Result<Vec<(String, candle_core::Tensor)>> {
-    let mut out = agent.weights()?;
-    out.extend(agent.optimizer_state()?);
-    for (key, buffer) in keys.iter().zip(buffers) {
-        out.extend(buffer.named_tensors(key)?);
-    }
-    Ok(out)
-}
-
-/// Restores what [`resume_tensors`] saved; the error says what did not
-/// fit. The buffers are checked into copies first, so a checkpoint whose
-/// replay does not fit leaves them unchanged.
-pub fn load_resume_tensors(
-    agent: &mut dyn ContinuousAgent,
-    keys: &[String],
-    buffers: &mut [ReplayBuffer],
-    map: &crate::checkpoint::TensorMap,
-) -> std::result::Result<(), LoadError> {
-    let mut loaded = Vec::with_capacity(buffers.len());
-    for (key, buffer) in keys.iter().zip(buffers.iter()) {
-        let mut copy = buffer.clone();
-        copy.load_named(map, key)?;
-        loaded.push(copy);
-    }
-    agent.load_weights(map)?;
-    agent.load_optimizer_state(map)?;
-    for (buffer, copy) in buffers.iter_mut().zip(loaded) {
-        *buffer = copy;
-    }
-    Ok(())
 }
 
 impl ContinuousTrainer {
@@ -236,27 +140,21 @@ impl ContinuousTrainer {
         device: &Device,
     ) -> Result<Self> {
         let folder = RunFolder::new(run);
-        let restored = folder.resume_with(RESUME_KEY, device, |path, map, json| {
-            let corrupt = |reason: String| {
-                CoreError::from(CheckpointError::Corrupt {
+        let restored = folder.resume_with(&[RESUME_KEY], device, |path, map, _, json| {
+            let meta = ResumeMeta::<serde_json::Value>::parse(path, json)?;
+            if meta.node.is_some() {
+                return Err(CoreError::from(CheckpointError::Corrupt {
                     path: path.to_path_buf(),
-                    reason,
-                })
-            };
-            let meta: ResumeMeta = serde_json::from_str(json)
-                .map_err(|e| corrupt(format!("`{RESUME_KEY}` metadata: {e}")))?;
-            if meta.format != RESUME_FORMAT {
-                return Err(corrupt(format!(
-                    "format {} (this build reads {RESUME_FORMAT})",
-                    meta.format
-                )));
+                    reason: "a trainer_node checkpoint: restart its trainer_node (parameter `resume`) to continue it".into(),
+                }));
             }
-            let config = overrides.apply(meta.config.clone(), meta.epoch)?;
+            let progress = meta.progress();
+            let config = overrides.apply(meta.config, progress.epoch)?;
             let mut trainer = Self::new(config, make_env, device)?;
             trainer
                 .restore_tensors(&map)
                 .map_err(|reason| CoreError::from(CheckpointError::mismatch(path, reason)))?;
-            trainer.core.restore(meta.progress());
+            trainer.core.restore(progress);
             Ok(trainer)
         })?;
         let (_, trainer) = restored.ok_or_else(|| CheckpointError::Missing {
@@ -466,7 +364,7 @@ impl ContinuousTrainer {
         let folder = RunFolder::new(run);
         let agent = self.core.agent().as_ref();
         let resume = resume_tensors(agent, &self.replay_keys(), self.core.buffers())?;
-        let meta = ResumeMeta::new(self.config.clone(), self.core.progress());
+        let meta = ResumeMeta::<()>::new(self.config.clone(), self.core.progress(), None);
         folder.write_resume(&resume, RESUME_KEY, to_json(&meta)?)?;
         folder.write_weights(&agent.weights()?)?;
         let (env_steps, opt_steps) = self.core.steps();

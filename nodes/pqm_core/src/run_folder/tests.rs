@@ -119,7 +119,7 @@ fn tensors(value: f32) -> Vec<(String, Tensor)> {
 }
 
 /// The value a resume file holds, and its metadata.
-fn restore(_: &Path, map: TensorMap, json: &str) -> Result<(f32, String)> {
+fn restore(_: &Path, map: TensorMap, _: &str, json: &str) -> Result<(f32, String)> {
     let w = map["w"].to_vec1::<f32>()?;
     if w[0] < 0.0 {
         return Err(CoreError::Config("a refused value".into()));
@@ -133,7 +133,7 @@ fn the_resume_file_rotates_and_a_refused_one_falls_back_to_the_previous() {
     let folder = RunFolder::new(dir.path());
     let cpu = &Device::Cpu;
     assert!(!folder.has_resume());
-    assert!(folder.resume_with("k", cpu, restore).unwrap().is_none());
+    assert!(folder.resume_with(&["k"], cpu, restore).unwrap().is_none());
     folder
         .write_resume(&tensors(1.0), "k", "one".into())
         .unwrap();
@@ -141,13 +141,13 @@ fn the_resume_file_rotates_and_a_refused_one_falls_back_to_the_previous() {
     folder
         .write_resume(&tensors(2.0), "k", "two".into())
         .unwrap();
-    let (path, got) = folder.resume_with("k", cpu, restore).unwrap().unwrap();
+    let (path, got) = folder.resume_with(&["k"], cpu, restore).unwrap().unwrap();
     assert_eq!((path, got), (folder.resume_path(), (2.0, "two".into())));
     // The last one refused by the loader: the previous one is taken.
     folder
         .write_resume(&tensors(-3.0), "k", "three".into())
         .unwrap();
-    let (path, got) = folder.resume_with("k", cpu, restore).unwrap().unwrap();
+    let (path, got) = folder.resume_with(&["k"], cpu, restore).unwrap().unwrap();
     assert_eq!(
         (path, got),
         (folder.previous_resume_path(), (2.0, "two".into()))
@@ -156,7 +156,7 @@ fn the_resume_file_rotates_and_a_refused_one_falls_back_to_the_previous() {
     let bytes = std::fs::read(folder.resume_path()).unwrap();
     std::fs::write(folder.resume_path(), &bytes[..bytes.len() / 2]).unwrap();
     let err = folder
-        .resume_with("other", cpu, restore)
+        .resume_with(&["other"], cpu, restore)
         .unwrap_err()
         .to_string();
     assert!(err.contains("no usable resume file"), "{err}");
@@ -165,6 +165,38 @@ fn the_resume_file_rotates_and_a_refused_one_falls_back_to_the_previous() {
         err.contains("resume.previous.safetensors refused") && err.contains("no `other` metadata"),
         "{err}"
     );
+}
+
+/// A file under an older key is read when the loader still knows it,
+/// and the loader is told which key it was under.
+#[test]
+fn a_resume_file_under_an_older_key_is_read_and_its_key_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = RunFolder::new(dir.path());
+    folder
+        .write_resume(&tensors(1.0), "old", "legacy".into())
+        .unwrap();
+    let keyed = |_: &Path, _: TensorMap, key: &str, json: &str| -> Result<String> {
+        Ok(format!("{key}:{json}"))
+    };
+    let (_, got) = folder
+        .resume_with(&["new", "old"], &Device::Cpu, keyed)
+        .unwrap()
+        .unwrap();
+    assert_eq!(got, "old:legacy");
+    folder
+        .write_resume(&tensors(2.0), "new", "current".into())
+        .unwrap();
+    let (_, got) = folder
+        .resume_with(&["new", "old"], &Device::Cpu, keyed)
+        .unwrap()
+        .unwrap();
+    assert_eq!(got, "new:current");
+    let err = folder
+        .resume_with(&["other", "older"], &Device::Cpu, keyed)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no `other` or `older` metadata"), "{err}");
 }
 
 #[test]

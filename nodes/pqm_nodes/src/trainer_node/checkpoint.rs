@@ -10,23 +10,44 @@ use crate::trainer_node::transitions::SeqBook;
 use anyhow::Result;
 use candle_core::Device;
 use pqm_core::checkpoint::{CheckpointError, LoadError, TensorMap};
-use pqm_core::continuous::trainer::{load_resume_tensors, resume_tensors};
+use pqm_core::continuous::resume::{load_resume_tensors, resume_tensors, ResumeMeta, RESUME_KEY};
 use pqm_core::continuous::ContinuousTrainConfig;
 use pqm_core::run_folder::{replay_key, to_json, Manifest, RunConfig, Written};
 use pqm_core::train::stream::Stream;
+use pqm_core::train::Progress;
 use pqm_core::Agent;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// What trainer_node keeps in its checkpoint beside the learner's
+/// progress: the node section of the one resume metadata
+/// ([`ResumeMeta`]).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct Meta {
+pub(super) struct NodeState {
+    /// Training episodes received.
+    episodes: u64,
+    /// The last weights version published.
+    version: u64,
+    seq: SeqBook,
+    /// The weights version held (`hold_success`), once training stopped.
+    held: Option<u64>,
+    /// Where the stream stands in its cycles, and the turns taken of the
+    /// cycle being trained.
+    stream: Stream,
+    cycle_step: usize,
+    /// The current epoch's test episodes.
+    tests: EpochTests,
+}
+
+/// trainer_node's resume metadata before the one format, under
+/// [`LEGACY_KEY`]: still read.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct LegacyMeta {
     format: u32,
     config: ContinuousTrainConfig,
     episodes: u64,
     opt_steps: u64,
-    /// The curve's counts: environment steps of the training episodes
-    /// received and the run's wall time (absent before the curve).
     #[serde(default)]
     env_steps: u64,
     #[serde(default)]
@@ -34,22 +55,43 @@ struct Meta {
     version: u64,
     seq: SeqBook,
     rng: ChaCha8Rng,
-    /// The weights version held (`hold_success`), once training stopped.
     #[serde(default)]
     held: Option<u64>,
-    /// Where the stream stands in its cycles, and the turns taken of the
-    /// cycle being trained (absent before checkpoints kept them).
     #[serde(default)]
     stream: Stream,
     #[serde(default)]
     cycle_step: usize,
-    /// The current epoch's test episodes.
     #[serde(default)]
     tests: EpochTests,
 }
 
-/// The resume file's metadata key.
-const META_KEY: &str = "pqm.trainer_node";
+/// The key of trainer_node's resume metadata before the one format.
+pub(super) const LEGACY_KEY: &str = "pqm.trainer_node";
+
+impl LegacyMeta {
+    /// The one format's metadata of this checkpoint: the progress the
+    /// legacy file kept (counts, wall time, the training stream's RNG) on
+    /// `fresh`'s (the trainer as built).
+    fn into_current(self, fresh: Progress) -> ResumeMeta<NodeState> {
+        let progress = Progress {
+            opt_steps: self.opt_steps,
+            env_steps: self.env_steps,
+            wall_s: self.wall_s,
+            rng: self.rng,
+            ..fresh
+        };
+        let node = NodeState {
+            episodes: self.episodes,
+            version: self.version,
+            seq: self.seq,
+            held: self.held,
+            stream: self.stream,
+            cycle_step: self.cycle_step,
+            tests: self.tests,
+        };
+        ResumeMeta::new(self.config, progress, Some(node))
+    }
+}
 
 /// The key under which a checkpoint holds a lane's replay: `key`, or the
 /// old spelling `legacy` in a checkpoint written before the one spelling.
@@ -76,30 +118,22 @@ impl Trainer {
     /// Writes the run folder: the resume file (the last one kept as the
     /// previous), the weights served and the manifest.
     pub(super) fn save(&self) -> Result<()> {
-        let progress = self.learner.progress();
-        let meta = Meta {
-            format: 1,
-            config: self.config.clone(),
-            episodes: self.episodes,
-            opt_steps: progress.opt_steps,
-            env_steps: progress.env_steps,
-            wall_s: progress.wall_s,
-            version: self.version,
-            seq: self.seq.clone(),
-            rng: progress.rng,
-            held: self.score.held(),
-            stream: self.stream,
-            cycle_step: self.learner.cycle_step(),
-            tests: self.tests.clone(),
+        // The epoch records stay in curve.csv, read back on resume: an
+        // epoch without test episodes scores NaN, which JSON cannot hold.
+        let progress = Progress {
+            records: Vec::new(),
+            ..self.learner.progress()
         };
+        let (opt_steps, node) = (progress.opt_steps, self.node_state());
+        let meta = ResumeMeta::new(self.config.clone(), progress, Some(node));
         let agent = self.learner.agent();
         let tensors = resume_tensors(agent, &self.replay_keys(), self.learner.buffers())?;
         self.folder
-            .write_resume(&tensors, META_KEY, to_json(&meta)?)?;
+            .write_resume(&tensors, RESUME_KEY, to_json(&meta)?)?;
         self.folder.write_weights(&agent.weights()?)?;
         let written = Written::TrainerNode {
             episodes: self.episodes,
-            opt_steps: progress.opt_steps,
+            opt_steps,
             weights_version: self.version,
         };
         self.folder.write_manifest(
@@ -121,14 +155,29 @@ impl Trainer {
             .collect()
     }
 
+    /// What [`Self::save`] keeps of the node beside the learner.
+    fn node_state(&self) -> NodeState {
+        NodeState {
+            episodes: self.episodes,
+            version: self.version,
+            seq: self.seq.clone(),
+            held: self.score.held(),
+            stream: self.stream,
+            cycle_step: self.learner.cycle_step(),
+            tests: self.tests.clone(),
+        }
+    }
+
     /// Restores the last checkpoint of the run folder, or the one before
     /// it when the last is refused (truncated, corrupt, another network);
     /// `Ok(None)` when there is none; the error names both files when
-    /// neither loads.
+    /// neither loads. The curve so far is read from `curve.csv`.
     pub(super) fn resume(&mut self) -> Result<Option<PathBuf>> {
         let folder = self.folder.clone();
-        let restored = folder.resume_with(META_KEY, &Device::Cpu, |path, map, json| {
-            self.load(path, &map, json)
+        let keys = [RESUME_KEY, LEGACY_KEY];
+        let restored = folder.resume_with(&keys, &Device::Cpu, |path, map, key, json| {
+            let meta = self.read_meta(path, key, json)?;
+            self.load(path, &map, meta)
         })?;
         if restored.is_some() && folder.curve_path().exists() {
             self.learner
@@ -137,15 +186,41 @@ impl Trainer {
         Ok(restored.map(|(path, ())| path))
     }
 
-    /// Restores a checkpoint's tensors and metadata; nothing is changed
-    /// unless the whole file checks out.
-    fn load(&mut self, path: &Path, map: &TensorMap, json: &str) -> pqm_core::Result<()> {
+    /// A checkpoint's metadata in the one format (a legacy one's
+    /// converted), with its node section; the error names the file.
+    fn read_meta(
+        &self,
+        path: &Path,
+        key: &str,
+        json: &str,
+    ) -> pqm_core::Result<ResumeMeta<NodeState>> {
         let corrupt = |reason: String| CheckpointError::Corrupt {
             path: path.to_path_buf(),
             reason,
         };
-        let meta: Meta = serde_json::from_str(json)
-            .map_err(|e| corrupt(format!("`{META_KEY}` metadata: {e}")))?;
+        if key == LEGACY_KEY {
+            let legacy: LegacyMeta = serde_json::from_str(json)
+                .map_err(|e| corrupt(format!("`{LEGACY_KEY}` metadata: {e}")))?;
+            return Ok(legacy.into_current(self.learner.progress()));
+        }
+        let meta = ResumeMeta::<NodeState>::parse(path, json)?;
+        if meta.node.is_none() {
+            return Err(corrupt(
+                "a `pqm train` run's resume file, not a trainer_node checkpoint: continue it with `pqm train --resume`, or give this trainer a checkpoint_dir of its own".into(),
+            )
+            .into());
+        }
+        Ok(meta)
+    }
+
+    /// Restores a checkpoint's tensors and metadata; nothing is changed
+    /// unless the whole file checks out.
+    fn load(
+        &mut self,
+        path: &Path,
+        map: &TensorMap,
+        meta: ResumeMeta<NodeState>,
+    ) -> pqm_core::Result<()> {
         let (got, want) = (&meta.config, &self.config);
         if got.pqm != want.pqm
             || got.env != want.env
@@ -168,21 +243,41 @@ impl Trainer {
         let (agent, buffers) = self.learner.agent_and_buffers_mut();
         load_resume_tensors(agent, &keys, buffers, map)
             .map_err(|e| CheckpointError::mismatch(path, e))?;
-        let mut progress = self.learner.progress();
-        progress.opt_steps = meta.opt_steps;
-        progress.env_steps = meta.env_steps;
-        progress.wall_s = meta.wall_s;
-        progress.rng = meta.rng;
-        self.learner.restore(progress);
-        self.learner.restore_cycle_step(meta.cycle_step);
-        self.stream = meta.stream;
-        self.tests = meta.tests;
-        self.episodes = meta.episodes;
-        self.version = meta.version;
-        self.seq = meta.seq;
-        if let Some(v) = meta.held {
+        self.learner.restore(meta.progress());
+        let node = meta.node.expect("read_meta gives a node section");
+        self.learner.restore_cycle_step(node.cycle_step);
+        self.stream = node.stream;
+        self.tests = node.tests;
+        self.episodes = node.episodes;
+        self.version = node.version;
+        self.seq = node.seq;
+        if let Some(v) = node.held {
             self.score.restore_hold(v);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+impl Trainer {
+    /// This trainer's checkpoint metadata as trainer_node wrote it before
+    /// the one format.
+    pub(super) fn legacy_meta(&self) -> LegacyMeta {
+        let p = self.learner.progress();
+        LegacyMeta {
+            format: 1,
+            config: self.config.clone(),
+            episodes: self.episodes,
+            opt_steps: p.opt_steps,
+            env_steps: p.env_steps,
+            wall_s: p.wall_s,
+            version: self.version,
+            seq: self.seq.clone(),
+            rng: p.rng,
+            held: self.score.held(),
+            stream: self.stream,
+            cycle_step: self.learner.cycle_step(),
+            tests: self.tests.clone(),
+        }
     }
 }

@@ -1,12 +1,14 @@
 //! Tests of trainer_node's learner, parameters and checkpoint keys.
 
-use super::checkpoint::{legacy_replay_key, saved_key};
+use super::checkpoint::{legacy_replay_key, saved_key, LEGACY_KEY};
 use super::*;
 use crate::runtime::params::Params;
 use pqm_core::checkpoint::TensorMap;
+use pqm_core::continuous::resume::{resume_tensors, ResumeMeta, RESUME_KEY};
 use pqm_core::continuous::ContinuousPqmConfig;
 use pqm_core::curve::EpochRecord;
 use pqm_core::run_folder::replay_key;
+use pqm_core::run_folder::to_json;
 
 #[test]
 fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
@@ -92,6 +94,78 @@ fn the_parameters_set_every_learner_option() {
     );
 }
 
+/// A small trainer in `run` of one-cycle epochs, and an epoch of it (one
+/// episode, its steps, the epoch closed).
+fn small_trainer(run: &str) -> (NetParams, TrainerParams) {
+    params(&[
+        ("checkpoint_dir", run),
+        ("hidden", "[8]"),
+        ("aimer_hidden", "[8]"),
+        ("batch_size", "4"),
+        ("episodes_per_cycle", "1"),
+        ("opt_steps_per_episode", "2"),
+        ("cycles_per_epoch", "1"),
+    ])
+}
+
+fn train_an_epoch(t: &mut Trainer, shape: ReplayShape) {
+    let episode = Episode {
+        states: vec![0.5; (shape.episode_len + 1) * shape.state_dim],
+        actions: vec![0.0; shape.episode_len * shape.action_dim],
+        goal: vec![1.3; shape.goal_dim],
+    };
+    t.take_episode(0, &episode, shape.episode_len as u64)
+        .unwrap();
+    t.stream.train(&mut t.learner, 10).unwrap();
+    assert!(t.stream.epoch_done(&t.learner));
+    t.close_epoch(shape.episode_len).unwrap();
+}
+
+/// A checkpoint trainer_node wrote before the one resume format (its own
+/// metadata key and fields) still resumes, counts, sequence book and
+/// curve (from curve.csv) continued; a `pqm train` run's resume file is
+/// refused, naming what it is.
+#[test]
+fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("trainer").display().to_string();
+    let (net, tp) = small_trainer(&run);
+    let (mut t, shape) = learner(&net, &tp).unwrap();
+    train_an_epoch(&mut t, shape);
+    t.seq.accept("sim_a", 0, 1);
+    t.save().unwrap();
+    let tensors = resume_tensors(t.learner.agent(), &t.replay_keys(), t.learner.buffers()).unwrap();
+    let legacy = to_json(&t.legacy_meta()).unwrap();
+    t.folder.write_resume(&tensors, LEGACY_KEY, legacy).unwrap();
+
+    let (mut again, _) = learner(&net, &tp).unwrap();
+    assert_eq!(again.resume().unwrap(), Some(t.folder.resume_path()));
+    assert_eq!(
+        (again.episodes, again.version, again.learner.steps()),
+        (t.episodes, t.version, t.learner.steps())
+    );
+    assert_eq!(again.seq, t.seq);
+    let counts = |r: &[EpochRecord]| -> Vec<(usize, u64, u64)> {
+        r.iter()
+            .map(|e| (e.epoch, e.env_steps, e.opt_steps))
+            .collect()
+    };
+    assert_eq!(counts(again.learner.records()), counts(t.learner.records()));
+
+    let progress = pqm_core::train::Progress {
+        records: Vec::new(),
+        ..t.learner.progress()
+    };
+    let offline = ResumeMeta::<()>::new(t.config.clone(), progress, None);
+    t.folder
+        .write_resume(&tensors, RESUME_KEY, to_json(&offline).unwrap())
+        .unwrap();
+    std::fs::remove_file(t.folder.previous_resume_path()).unwrap();
+    let (mut third, _) = learner(&net, &tp).unwrap();
+    let err = format!("{:#}", third.resume().unwrap_err());
+    assert!(err.contains("a `pqm train` run's resume file"), "{err}");
+}
+
 /// A restarted trainer continues its curve where it stopped: its epochs,
 /// and in the next row the environment steps, optimisation steps and wall
 /// time counted on from the checkpoint's, not from zero.
@@ -99,30 +173,11 @@ fn the_parameters_set_every_learner_option() {
 fn a_restart_continues_the_curve_and_its_counts() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("trainer").display().to_string();
-    let (net, tp) = params(&[
-        ("checkpoint_dir", &run),
-        ("hidden", "[8]"),
-        ("aimer_hidden", "[8]"),
-        ("batch_size", "4"),
-        ("episodes_per_cycle", "1"),
-        ("opt_steps_per_episode", "2"),
-        ("cycles_per_epoch", "1"),
-    ]);
+    let (net, tp) = small_trainer(&run);
     let (mut t, shape) = learner(&net, &tp).unwrap();
     let steps = shape.episode_len as u64;
-    let episode = Episode {
-        states: vec![0.5; (shape.episode_len + 1) * shape.state_dim],
-        actions: vec![0.0; shape.episode_len * shape.action_dim],
-        goal: vec![1.3; shape.goal_dim],
-    };
-    let epoch = |t: &mut Trainer| {
-        t.take_episode(0, &episode, steps).unwrap();
-        t.stream.train(&mut t.learner, 10).unwrap();
-        assert!(t.stream.epoch_done(&t.learner));
-        t.close_epoch(shape.episode_len).unwrap();
-    };
-    epoch(&mut t);
-    epoch(&mut t);
+    train_an_epoch(&mut t, shape);
+    train_an_epoch(&mut t, shape);
     t.save().unwrap();
     let counts = |r: &[EpochRecord]| -> Vec<(usize, u64, u64)> {
         r.iter()
@@ -138,7 +193,7 @@ fn a_restart_continues_the_curve_and_its_counts() {
     assert!(again.resume().unwrap().is_some());
     let before = again.learner.records().to_vec();
     assert_eq!(counts(&before), counts(t.learner.records()));
-    epoch(&mut again);
+    train_an_epoch(&mut again, shape);
     let (last, next) = (before[1], again.learner.records()[2]);
     assert_eq!(
         (next.epoch, next.env_steps, next.opt_steps),
