@@ -12,10 +12,27 @@ impl ContinuousPqm {
             (&self.actor, "actor".to_string()),
             (&self.critic_target, "critic_target".to_string()),
             (&self.actor_target, "actor_target".to_string()),
-            (&self.aimer, "aimer".to_string()),
         ];
-        nets.extend(self.extra.iter().map(|a| (&a.net, aimer_prefix(&a.task))));
+        nets.extend(
+            (0..self.aimers.len()).map(|k| (&self.aimers[k].net, self.aimer_key(k, "aimer"))),
+        );
         nets
+    }
+
+    /// Aimer `k`'s checkpoint prefix for `what` (`aimer`, `aimer_opt`):
+    /// the first aimer's is plain (`aimer`: the layout of the files before
+    /// several tasks, which single-task runs keep), the others' carry
+    /// their task (`aimer@push`, `aimer_opt@push`).
+    fn aimer_key(&self, k: usize, what: &str) -> String {
+        match (k, &self.aimers[k].task) {
+            (0, _) | (_, None) => what.to_string(),
+            (_, Some(task)) => format!("{what}@{task}"),
+        }
+    }
+
+    /// The goal normalisers with their checkpoint prefixes.
+    fn goal_norms(&self) -> impl Iterator<Item = (&Normalizer, &str)> {
+        self.goals.iter().map(|g| (&g.norm, g.key.as_str()))
     }
 }
 
@@ -81,14 +98,12 @@ impl Agent for ContinuousPqm {
 
     fn weights(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = named_all(&borrowed(&self.nets()));
-        if let Some(task) = &self.task {
-            out.extend(self.aimer.named_tensors(&aimer_prefix(task)));
+        if let Some(task) = &self.aimers[0].task {
+            out.extend(self.aimers[0].net.named_tensors(&aimer_prefix(task)));
         }
-        out.extend(input_normalizer_tensors(&self.state_norm, &self.goal_norm)?);
-        for a in &self.extra {
-            if let Some(g) = &a.goal {
-                out.extend(normalizer_tensors(&g.norm, &goal_norm_prefix(&a.task))?);
-            }
+        out.extend(normalizer_tensors(&self.state_norm, "state_norm")?);
+        for (norm, key) in self.goal_norms() {
+            out.extend(normalizer_tensors(norm, key)?);
         }
         Ok(out)
     }
@@ -96,9 +111,8 @@ impl Agent for ContinuousPqm {
     fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = self.critic_opt.named_tensors("critic_opt")?;
         out.extend(self.actor_opt.named_tensors("actor_opt")?);
-        out.extend(self.aimer_opt.named_tensors("aimer_opt")?);
-        for a in &self.extra {
-            out.extend(a.opt.named_tensors(&format!("aimer_opt@{}", a.task))?);
+        for (k, a) in self.aimers.iter().enumerate() {
+            out.extend(a.opt.named_tensors(&self.aimer_key(k, "aimer_opt"))?);
         }
         Ok(out)
     }
@@ -106,31 +120,26 @@ impl Agent for ContinuousPqm {
     fn load_optimizer_state(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
         self.critic_opt.load_named(map, "critic_opt")?;
         self.actor_opt.load_named(map, "actor_opt")?;
-        self.aimer_opt.load_named(map, "aimer_opt")?;
-        for a in &mut self.extra {
-            a.opt.load_named(map, &format!("aimer_opt@{}", a.task))?;
+        for k in 0..self.aimers.len() {
+            let key = self.aimer_key(k, "aimer_opt");
+            self.aimers[k].opt.load_named(map, &key)?;
         }
         Ok(())
     }
 
     fn load_weights(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
-        let (mut state_norm, mut goal_norm) = (self.state_norm.clone(), self.goal_norm.clone());
-        load_input_normalizers(map, &mut state_norm, &mut goal_norm)?;
-        let mut task_norms = Vec::new();
-        for a in &self.extra {
-            if let Some(g) = &a.goal {
-                let mut norm = g.norm.clone();
-                load_normalizer(map, &goal_norm_prefix(&a.task), &mut norm)?;
-                task_norms.push(norm);
-            }
+        let mut state_norm = self.state_norm.clone();
+        load_normalizer(map, "state_norm", &mut state_norm)?;
+        let mut goal_norms = Vec::with_capacity(self.goals.len());
+        for (norm, key) in self.goal_norms() {
+            let mut norm = norm.clone();
+            load_normalizer(map, key, &mut norm)?;
+            goal_norms.push(norm);
         }
         load_all(map, &borrowed(&self.nets()))?;
-        (self.state_norm, self.goal_norm) = (state_norm, goal_norm);
-        let mut norms = task_norms.into_iter();
-        for a in &mut self.extra {
-            if let Some(g) = a.goal.as_mut() {
-                g.norm = norms.next().expect("one per task with its own goals");
-            }
+        self.state_norm = state_norm;
+        for (g, norm) in self.goals.iter_mut().zip(goal_norms) {
+            g.norm = norm;
         }
         Ok(())
     }
@@ -146,10 +155,10 @@ impl ContinuousAgent for ContinuousPqm {
     }
 
     fn load_metric(&mut self, map: &TensorMap) -> std::result::Result<(), LoadError> {
-        let mut goal_norm = self.goal_norm.clone();
+        let mut goal_norm = self.goals[0].norm.clone();
         load_normalizer(map, "goal_norm", &mut goal_norm)?;
         ContinuousPqm::load_shared(self, map)?;
-        self.goal_norm = goal_norm;
+        self.goals[0].norm = goal_norm;
         Ok(())
     }
 

@@ -71,8 +71,8 @@ impl ContinuousPqm {
         let s = self.norm_states(&gb.states)?;
         let (indices, norm) = self.goal_of(k);
         let g = matrix(&norm.normalize(&gb.goals), indices.len(), &self.device)?;
-        let h = self
-            .aimer_net(k)
+        let h = self.aimers[k]
+            .net
             .forward_frozen(&Tensor::cat(&[&s, &g], 1)?)?;
         Ok((s, h))
     }
@@ -128,11 +128,7 @@ impl ContinuousPqm {
             let sq = (h - anchor)?.sqr()?.sum_keepdim(1)?;
             loss = (loss + ((sq * mask)?.mean_all()? * w)?)?;
         }
-        if k == 0 {
-            self.aimer_opt.backward_step(&loss)?;
-        } else {
-            self.extra[k - 1].opt.backward_step(&loss)?;
-        }
+        self.aimers[k].opt.backward_step(&loss)?;
         Ok(loss.to_scalar()?)
     }
 

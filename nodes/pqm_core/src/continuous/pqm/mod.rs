@@ -21,10 +21,7 @@
 use super::inference::PqmInference;
 use super::{action_rows, ContinuousAgent, Mlps};
 use crate::agent::{Agent, StepLosses};
-use crate::checkpoint::{
-    input_normalizer_tensors, load_input_normalizers, load_normalizer, normalizer_tensors,
-    LoadError, TensorMap,
-};
+use crate::checkpoint::{load_normalizer, normalizer_tensors, LoadError, TensorMap};
 use crate::dense::DenseMlp;
 use crate::discrete::matrix;
 use crate::mlp::{load_all, named_all, Mlp};
@@ -108,20 +105,22 @@ impl Default for ContinuousPqmConfig {
     }
 }
 
-/// An aimer for one more task, trained on that task's replay against the
-/// shared critic and actor (multi-task: transfer keeps `f` and `a`).
-struct TaskAimer {
-    task: String,
+/// One aimer `h_k(s, g)`: a task's, trained on that task's replay against
+/// the shared critic and actor (multi-task: transfer keeps `f` and `a`).
+struct Aimer {
+    /// The task's name; `None` for a single task's aimer (then the only one).
+    task: Option<String>,
     net: Mlp,
     opt: Adam,
-    /// The task's own goal coordinates and goal normaliser (saved as
-    /// `goal_norm@<task>`), when they differ from the first aimer's; `None`:
-    /// the first aimer's, shared (tasks on the same coordinates).
-    goal: Option<TaskGoal>,
+    /// Which of the agent's `goals` it reads its goals through.
+    goal: usize,
 }
 
-/// Goal coordinates of a task and the normaliser of its goals.
+/// Goal coordinates of a task and the normaliser of its goals, saved under
+/// `key` (`goal_norm`, or `goal_norm@<task>` for a task on coordinates of
+/// its own). Aimers of tasks on the same coordinates share one.
 struct TaskGoal {
+    key: String,
     indices: Vec<usize>,
     norm: Normalizer,
 }
@@ -132,7 +131,8 @@ pub fn goal_norm_prefix(task: &str) -> String {
 }
 
 /// Checkpoint prefix of a named task's aimer (`aimer@push`); the first
-/// aimer is also saved as plain `aimer`.
+/// aimer is also saved as plain `aimer` (the files' layout before named
+/// aimers, which single-task runs still have).
 pub fn aimer_prefix(task: &str) -> String {
     format!("aimer@{task}")
 }
@@ -183,23 +183,19 @@ pub fn aimer_for(map: &TensorMap, task: &str) -> std::result::Result<TensorMap, 
 pub struct ContinuousPqm {
     state_dim: usize,
     action_dim: usize,
-    goal_indices: Vec<usize>,
     device: Device,
     config: ContinuousPqmConfig,
     critic: Mlp,
     actor: Mlp,
     critic_target: Mlp,
     actor_target: Mlp,
-    aimer: Mlp,
     critic_opt: Adam,
     actor_opt: Adam,
-    aimer_opt: Adam,
-    /// The first aimer's task, when named (multi-task).
-    task: Option<String>,
-    /// Aimers of further tasks, after the first.
-    extra: Vec<TaskAimer>,
+    /// The aimers, indexed by task from 0 (never empty).
+    aimers: Vec<Aimer>,
+    /// The goal coordinates and normalisers the aimers read goals through.
+    goals: Vec<TaskGoal>,
     state_norm: Normalizer,
-    goal_norm: Normalizer,
     metric_batch: MetricBatch,
     goal_batch: GoalBatch,
     /// Training the aimers alone ([`ContinuousAgent::freeze_metric`]).
@@ -247,16 +243,21 @@ impl ContinuousPqm {
             actor_target: actor.deep_copy()?,
             critic_opt: Adam::new(critic.vars(), config.adam)?,
             actor_opt: Adam::new(actor.vars(), config.adam)?,
-            aimer_opt: Adam::new(aimer.vars(), config.adam)?,
+            aimers: vec![Aimer {
+                task: None,
+                opt: Adam::new(aimer.vars(), config.adam)?,
+                net: aimer,
+                goal: 0,
+            }],
+            goals: vec![TaskGoal {
+                key: "goal_norm".into(),
+                indices: goal_indices,
+                norm: Normalizer::new(dg),
+            }],
             critic,
             actor,
-            aimer,
             state_norm: Normalizer::new(state_dim),
-            goal_norm: Normalizer::new(dg),
-            goal_indices,
             config,
-            task: None,
-            extra: Vec::new(),
             metric_batch: MetricBatch::default(),
             goal_batch: GoalBatch::default(),
             metric_frozen: false,
@@ -274,14 +275,14 @@ impl ContinuousPqm {
 
     /// Names the first aimer's task (it is then also saved as `aimer@<task>`).
     pub fn name_task(&mut self, task: &str) {
-        self.task = Some(task.to_string());
+        self.aimers[0].task = Some(task.to_string());
     }
 
     /// Adds a fresh aimer for another task with the same goal coordinates,
     /// sharing critic, actor and normalisers; it is trained by
     /// [`ContinuousPqm::train_task_step`] with its index.
     pub fn add_aimer(&mut self, task: &str, rng: &mut ChaCha8Rng) -> Result<usize> {
-        self.push_aimer(task, None, rng)
+        self.push_aimer(task, 0, rng)
     }
 
     /// Adds a fresh aimer for a task whose goals constrain the state
@@ -300,24 +301,25 @@ impl ContinuousPqm {
                 self.state_dim
             )));
         }
-        let norm = Normalizer::new(indices.len());
-        self.push_aimer(task, Some(TaskGoal { indices, norm }), rng)
+        self.goals.push(TaskGoal {
+            key: goal_norm_prefix(task),
+            norm: Normalizer::new(indices.len()),
+            indices,
+        });
+        let goal = self.goals.len() - 1;
+        self.push_aimer(task, goal, rng).inspect_err(|_| {
+            self.goals.pop();
+        })
     }
 
-    fn push_aimer(
-        &mut self,
-        task: &str,
-        goal: Option<TaskGoal>,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<usize> {
-        if self.aimer_tasks().iter().any(|t| t == task) {
+    /// Adds a fresh aimer for `task` reading its goals through `goals[goal]`.
+    fn push_aimer(&mut self, task: &str, goal: usize, rng: &mut ChaCha8Rng) -> Result<usize> {
+        if self.task_index(task).is_some() {
             return Err(crate::CoreError::Config(format!(
                 "task `{task}` has an aimer already"
             )));
         }
-        let dg = goal
-            .as_ref()
-            .map_or(self.goal_indices.len(), |g| g.indices.len());
+        let dg = self.goals[goal].indices.len();
         let net = Mlp::new(
             &Mlps::sizes(
                 self.state_dim + dg,
@@ -328,29 +330,25 @@ impl ContinuousPqm {
             &self.device,
         )?;
         let opt = Adam::new(net.vars(), self.config.adam)?;
-        self.extra.push(TaskAimer {
-            task: task.to_string(),
+        self.aimers.push(Aimer {
+            task: Some(task.to_string()),
             net,
             opt,
             goal,
         });
-        Ok(self.extra.len())
+        Ok(self.aimers.len() - 1)
     }
 
     /// Aimer `k`'s goal coordinates and goal normaliser.
     fn goal_of(&self, k: usize) -> (&[usize], &Normalizer) {
-        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_ref()) {
-            Some(g) => (&g.indices, &g.norm),
-            None => (&self.goal_indices, &self.goal_norm),
-        }
+        let g = &self.goals[self.aimers[k].goal];
+        (&g.indices, &g.norm)
     }
 
     /// Aimer `k`'s goal coordinates and its goal normaliser, to update.
     fn goal_of_mut(&mut self, k: usize) -> (&[usize], &mut Normalizer) {
-        match k.checked_sub(1).and_then(|e| self.extra[e].goal.as_mut()) {
-            Some(g) => (&g.indices, &mut g.norm),
-            None => (&self.goal_indices, &mut self.goal_norm),
-        }
+        let g = &mut self.goals[self.aimers[k].goal];
+        (&g.indices, &mut g.norm)
     }
 
     /// Updates the state normaliser and task `k`'s goal normaliser with a
@@ -385,7 +383,7 @@ impl ContinuousPqm {
                 norm.dim()
             )));
         }
-        load_all(map, &[(self.aimer_net(k), "aimer")])?;
+        load_all(map, &[(&self.aimers[k].net, "aimer")])?;
         *self.goal_of_mut(k).1 = norm;
         Ok(())
     }
@@ -432,13 +430,11 @@ impl ContinuousPqm {
         Ok(())
     }
 
-    /// The index of the named task's aimer (0: the first, named or not).
+    /// The index of the named task's aimer.
     pub fn task_index(&self, task: &str) -> Option<usize> {
-        if self.task.as_deref() == Some(task) {
-            return Some(0);
-        }
-        let k = self.extra.iter().position(|a| a.task == task)?;
-        Some(k + 1)
+        self.aimers
+            .iter()
+            .position(|a| a.task.as_deref() == Some(task))
     }
 
     /// The aimer's target states for task `k` (raw units, flat).
@@ -466,30 +462,17 @@ impl ContinuousPqm {
 
     /// The named tasks, first aimer first (empty for an unnamed single task).
     pub fn aimer_tasks(&self) -> Vec<String> {
-        self.task
-            .iter()
-            .cloned()
-            .chain(self.extra.iter().map(|a| a.task.clone()))
-            .collect()
+        self.aimers.iter().filter_map(|a| a.task.clone()).collect()
     }
 
     fn check_task(&self, k: usize) -> Result<()> {
-        if k > self.extra.len() {
+        if k >= self.aimers.len() {
             return Err(crate::CoreError::Config(format!(
                 "no aimer {k}: this agent has {}",
-                self.extra.len() + 1
+                self.aimers.len()
             )));
         }
         Ok(())
-    }
-
-    /// Aimer `k` (0: the first).
-    fn aimer_net(&self, k: usize) -> &Mlp {
-        if k == 0 {
-            &self.aimer
-        } else {
-            &self.extra[k - 1].net
-        }
     }
 
     /// One optimisation step on task `k`'s replay: critic and actor (with
@@ -550,7 +533,7 @@ impl ContinuousPqm {
     fn aim_norm_with(&self, k: usize, s: &Tensor, goals: &[f32]) -> Result<Tensor> {
         let (indices, norm) = self.goal_of(k);
         let g = matrix(&norm.normalize(goals), indices.len(), &self.device)?;
-        Ok(self.aimer_net(k).forward(&Tensor::cat(&[s, &g], 1)?)?)
+        Ok(self.aimers[k].net.forward(&Tensor::cat(&[s, &g], 1)?)?)
     }
 
     /// The aimer's target states in raw units, flat.
@@ -598,8 +581,8 @@ impl ContinuousPqm {
     pub fn inference(&self) -> PqmInference {
         PqmInference {
             state_norm: self.state_norm.clone(),
-            goal_norm: self.goal_norm.clone(),
-            aimer: DenseMlp::from_mlp(&self.aimer),
+            goal_norm: self.goal_of(0).1.clone(),
+            aimer: DenseMlp::from_mlp(&self.aimers[0].net),
             actor: DenseMlp::from_mlp(&self.actor),
             critic: DenseMlp::from_mlp(&self.critic),
         }
@@ -607,7 +590,7 @@ impl ContinuousPqm {
 
     /// State, action and goal sizes.
     pub fn dims(&self) -> (usize, usize, usize) {
-        (self.state_dim, self.action_dim, self.goal_indices.len())
+        (self.state_dim, self.action_dim, self.goal_of(0).0.len())
     }
 
     fn stats(&self) -> Result<(Tensor, Tensor)> {

@@ -49,7 +49,7 @@ fn tiny(batch: usize) -> (ContinuousPqm, ReplayBuffer) {
     for net in [&agent.actor, &agent.actor_target] {
         set(net, &[&[-1.0, 1.0], &[0.0]]);
     }
-    set(&agent.aimer, &[&[0.5, 1.0], &[0.0]]);
+    set(&agent.aimers[0].net, &[&[0.5, 1.0], &[0.0]]);
     let shape = ReplayShape {
         state_dim: 1,
         action_dim: 1,
@@ -135,12 +135,12 @@ fn critic_loss_includes_the_bellman_term_on_aimer_targets() {
         let y = 1.0 + f(n, h, (h - n).tanh());
         expected += 0.5 * (f(s, h, a) - y).powi(2) / 6.0;
     }
-    let aimer_before = agent.aimer.snapshot();
+    let aimer_before = agent.aimers[0].net.snapshot();
     let (c, _) = agent.metric_step(0, &buffer, &mut rng).unwrap();
     assert!((f64::from(c) - expected).abs() < 1e-4, "{c} vs {expected}");
     assert_eq!(
         aimer_before,
-        agent.aimer.snapshot(),
+        agent.aimers[0].net.snapshot(),
         "the aimer is frozen here"
     );
 }
@@ -154,7 +154,7 @@ fn the_actor_can_also_be_trained_toward_the_aimers_targets() {
     let (mut mb, mut gb) = (MetricBatch::default(), GoalBatch::default());
     buffer.sample_metric(6, OtherTargets::Random, &mut probe, &mut mb);
     buffer.sample_goal(6, &mut probe, &mut gb);
-    let aimer_before = agent.aimer.snapshot();
+    let aimer_before = agent.aimers[0].net.snapshot();
     let (_, a) = agent.metric_step(0, &buffer, &mut rng).unwrap();
     // The actor's loss is taken with the critic after its step.
     let critic = linear_critic(&agent);
@@ -174,7 +174,7 @@ fn the_actor_can_also_be_trained_toward_the_aimers_targets() {
     let expected = on_data + 2.0 * on_aimer;
     assert!((f64::from(a) - expected).abs() < 1e-4, "{a} vs {expected}");
     assert!(on_aimer > 1e-3, "the aimer's part must count");
-    assert_eq!(aimer_before, agent.aimer.snapshot(), "aimer frozen");
+    assert_eq!(aimer_before, agent.aimers[0].net.snapshot(), "aimer frozen");
 }
 
 #[test]
@@ -183,7 +183,7 @@ fn transfer_takes_metric_actor_and_normalisers_and_keeps_the_fresh_aimer() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut fresh =
         ContinuousPqm::new(1, 1, vec![0], source.config.clone(), &mut rng, &Device::Cpu).unwrap();
-    let aimer_before = fresh.aimer.snapshot();
+    let aimer_before = fresh.aimers[0].net.snapshot();
     assert_ne!(fresh.critic.snapshot(), source.critic.snapshot());
     let map: TensorMap = source.weights().unwrap().into_iter().collect();
     fresh.load_metric(&map).unwrap();
@@ -196,7 +196,7 @@ fn transfer_takes_metric_actor_and_normalisers_and_keeps_the_fresh_aimer() {
         assert_eq!(a.snapshot(), b.snapshot());
     }
     assert_eq!(
-        fresh.aimer.snapshot(),
+        fresh.aimers[0].net.snapshot(),
         aimer_before,
         "the aimer stays fresh"
     );
@@ -250,7 +250,7 @@ fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
         .expect("PQM has an aimer");
     assert!((h[0] - 2.25).abs() < 1e-6, "{h:?}");
     let frozen = (agent.critic.snapshot(), agent.actor.snapshot());
-    let aimer_before = agent.aimer.snapshot();
+    let aimer_before = agent.aimers[0].net.snapshot();
     let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
     assert!(
         (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
@@ -258,7 +258,7 @@ fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
     );
     assert_ne!(
         aimer_before,
-        agent.aimer.snapshot(),
+        agent.aimers[0].net.snapshot(),
         "the aimer step trains the aimer"
     );
     assert_eq!(
@@ -296,12 +296,19 @@ fn each_task_trains_its_own_aimer_and_weights_name_them() {
     assert_eq!(agent.add_aimer("pick_and_place", &mut rng).unwrap(), 1);
     assert!(agent.add_aimer("push", &mut rng).is_err());
     assert_eq!(agent.aimer_tasks(), ["push", "pick_and_place"]);
-    let (first, second) = (agent.aimer.snapshot(), agent.extra[0].net.snapshot());
+    let (first, second) = (
+        agent.aimers[0].net.snapshot(),
+        agent.aimers[1].net.snapshot(),
+    );
     agent.train_task_step(1, &buffer, &mut rng).unwrap();
-    assert_eq!(first, agent.aimer.snapshot(), "task 1's step moved aimer 0");
-    assert_ne!(second, agent.extra[0].net.snapshot());
+    assert_eq!(
+        first,
+        agent.aimers[0].net.snapshot(),
+        "task 1's step moved aimer 0"
+    );
+    assert_ne!(second, agent.aimers[1].net.snapshot());
     agent.train_task_step(0, &buffer, &mut rng).unwrap();
-    assert_ne!(first, agent.aimer.snapshot());
+    assert_ne!(first, agent.aimers[0].net.snapshot());
     assert!(agent.train_task_step(2, &buffer, &mut rng).is_err());
     // The weights name both aimers; a node of either task loads its own.
     let map: TensorMap = agent.weights().unwrap().into_iter().collect();
@@ -312,11 +319,17 @@ fn each_task_trains_its_own_aimer_and_weights_name_them() {
     let pnp = aimer_for(&map, "pick_and_place").unwrap();
     let mut served = tiny(6).0;
     served.load_weights(&pnp).unwrap();
-    assert_eq!(served.aimer.snapshot(), agent.extra[0].net.snapshot());
+    assert_eq!(
+        served.aimers[0].net.snapshot(),
+        agent.aimers[1].net.snapshot()
+    );
     served
         .load_weights(&aimer_for(&map, "push").unwrap())
         .unwrap();
-    assert_eq!(served.aimer.snapshot(), agent.aimer.snapshot());
+    assert_eq!(
+        served.aimers[0].net.snapshot(),
+        agent.aimers[0].net.snapshot()
+    );
     let err = aimer_for(&map, "slide").unwrap_err().to_string();
     assert!(
         err.contains("push, pick_and_place") || err.contains("pick_and_place, push"),
@@ -332,7 +345,10 @@ fn each_task_trains_its_own_aimer_and_weights_name_them() {
     again.load_weights(&map).unwrap();
     let opt: TensorMap = agent.optimizer_state().unwrap().into_iter().collect();
     again.load_optimizer_state(&opt).unwrap();
-    assert_eq!(again.extra[0].net.snapshot(), agent.extra[0].net.snapshot());
+    assert_eq!(
+        again.aimers[1].net.snapshot(),
+        agent.aimers[1].net.snapshot()
+    );
 }
 
 #[test]
