@@ -13,6 +13,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
+pub mod scenario;
+#[allow(unused_imports)]
+pub use scenario::{Node, Scenario};
+
 pub const SIM: &str = env!("CARGO_BIN_EXE_fetch_sim");
 pub const PQM: &str = env!("CARGO_BIN_EXE_pqm_node");
 pub const AIMER: &str = env!("CARGO_BIN_EXE_aimer_node");

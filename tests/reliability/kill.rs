@@ -18,43 +18,27 @@ fn episodes_in(resume: &std::path::Path) -> u64 {
 /// restarted simulator goes on with new episode ids.
 #[test]
 fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_trained() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let ckpt_dir = d.join("trainer");
-    let ckpt = format!("checkpoint_dir:={}", ckpt_dir.display());
-    let trainer_args = [
-        "-p",
-        "hidden:=[32]",
-        "-p",
-        "aimer_hidden:=[32]",
-        "-p",
-        &ckpt,
-        "-p",
-        "opt_steps_per_episode:=2",
-        "-p",
-        "checkpoint_period_s:=1.0",
-    ];
-    let sim_args = [
-        "-p",
-        "policy:=random",
-        "-p",
-        "clock_mode:=realtime",
-        "-p",
-        "rate_hz:=500.0",
-        "-p",
-        "test_every:=0",
-        // An explicit id, so the restarted sim is the same stream name and
-        // the trainer must tell its new sequence from repeats.
-        "-p",
-        "sim_id:=sim_a",
-    ];
-    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
-    let mut peer = peer(domain);
+    let scenario = Scenario::new();
+    let ckpt_dir = scenario.path("trainer");
+    let trainer_node = Node::trainer()
+        .tiny()
+        .path("checkpoint_dir", &ckpt_dir)
+        .param("opt_steps_per_episode", 2)
+        .param("checkpoint_period_s", 1.0);
+    // An explicit id, so the restarted sim is the same stream name and
+    // the trainer must tell its new sequence from repeats.
+    let sim_node = Node::sim("fetch-reach")
+        .param("policy", "random")
+        .param("clock_mode", "realtime")
+        .param("rate_hz", 500.0)
+        .param("test_every", 0)
+        .param("sim_id", "sim_a");
+    let mut trainer = scenario.start(&trainer_node);
+    let mut peer = scenario.peer();
     let diag_sub = diagnostics(&mut peer);
     let state_sub = peer.subscription::<State>(&topics::STATE).unwrap();
     let mut diag = Diagnostics::default();
-    let mut sim = Proc::start(SIM, domain, d, "sim", &sim_args);
+    let mut sim = scenario.start(&sim_node);
     let resume = ckpt_dir.join("model/resume.safetensors");
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(60), |d| d
@@ -75,7 +59,7 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     let bytes = std::fs::read(&resume).unwrap();
     std::fs::write(&resume, &bytes[..bytes.len() / 2]).unwrap();
     std::thread::sleep(Duration::from_secs(1));
-    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
+    let mut trainer = scenario.start(&trainer_node);
     diag.nodes.remove("trainer_node");
     assert!(
         diag.wait_for(&diag_sub, Duration::from_secs(30), |d| d
@@ -109,7 +93,7 @@ fn killed_trainer_resumes_from_its_checkpoint_and_a_killed_sim_loses_nothing_tra
     diag.update(&diag_sub);
     assert!(trainer.alive(), "{}", trainer.tail(20));
     assert!(diag.get("trainer_node", Counter::ReplayEpisodes) >= kept);
-    let mut sim = Proc::start(SIM, domain, d, "sim2", &sim_args);
+    let mut sim = scenario.start(&sim_node.labelled("sim2"));
     assert!(diag.wait_for(&diag_sub, Duration::from_secs(30), |d| d
         .get("trainer_node", Counter::ReplayEpisodes)
         >= kept + 10));

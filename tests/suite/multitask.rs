@@ -10,69 +10,28 @@ use super::*;
 fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
     use pqm_envs::fetch::FetchModel;
     use pqm_nodes::serving::model::Model;
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let ckpt = d.join("trainer");
-    let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
-    let mut trainer_args = TINY.to_vec();
-    trainer_args.extend([
-        "-p",
-        "env:=fetch-push",
-        "-p",
-        "tasks:=[pick_and_place]",
-        "-p",
-        &ckpt_arg,
-        "-p",
-        "opt_steps_per_episode:=2",
-        "-p",
-        "publish_period_s:=0.5",
-    ]);
-    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
+    let scenario = Scenario::new();
+    let ckpt = scenario.path("trainer");
+    let trainer_node = Node::trainer()
+        .tiny()
+        .param("env", "fetch-push")
+        .param("tasks", "[pick_and_place]")
+        .path("checkpoint_dir", &ckpt)
+        .param("opt_steps_per_episode", 2)
+        .param("publish_period_s", 0.5);
+    let mut trainer = scenario.start(&trainer_node);
     let aimers: Vec<Proc> = [
         ("push", "fetch-push"),
         ("pick_and_place", "fetch-pick-and-place"),
         ("slide", "fetch-slide"),
     ]
     .iter()
-    .map(|(task, env)| {
-        let mut args = TINY.to_vec();
-        let (t, e, n) = (
-            format!("task:={task}"),
-            format!("env:={env}"),
-            format!("__node:=aimer_{task}"),
-        );
-        args.extend(["-p", &t, "-p", &e, "-r", &n]);
-        Proc::start(AIMER, domain, d, &format!("aimer_{task}"), &args)
-    })
+    .map(|(task, env)| scenario.start(&Node::aimer(task).tiny().param("env", env)))
     .collect();
     std::thread::sleep(Duration::from_secs(2));
     let mut sims: Vec<Proc> = ["fetch-push", "fetch-pick-and-place"]
         .iter()
-        .map(|env| {
-            Proc::start(
-                SIM,
-                domain,
-                d,
-                &format!("sim_{env}"),
-                &[
-                    "-r",
-                    &format!("__node:=sim_{}", env.replace('-', "_")),
-                    "-p",
-                    &format!("env:={env}"),
-                    "-p",
-                    "policy:=random",
-                    "-p",
-                    "clock_mode:=realtime",
-                    "-p",
-                    "rate_hz:=500.0",
-                    "-p",
-                    "max_episodes:=15",
-                    "-p",
-                    "test_every:=0",
-                ],
-            )
-        })
+        .map(|env| scenario.start(&Node::sim_of_several(env).feeding(15)))
         .collect();
     for s in &mut sims {
         let status = s.wait(Duration::from_secs(300));
@@ -142,7 +101,7 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
         ),
         "{manifest:?}"
     );
-    let mut again = Proc::start(TRAINER, domain, d, "trainer_again", &trainer_args);
+    let mut again = scenario.start(&trainer_node.labelled("trainer_again"));
     let deadline = Instant::now() + Duration::from_secs(60);
     while !again.log().contains("resumed") && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
@@ -163,23 +122,14 @@ fn one_trainer_trains_an_aimer_per_task_from_their_simulators() {
 #[test]
 fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
     use pqm_msgs::msg::{Goal, State, Target};
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let arm = ["-p", "env:=fetch-pick-and-place"];
-    let mut node_args = TINY.to_vec();
-    node_args.extend(arm);
-    let _pqm = Proc::start(PQM, domain, d, "pqm", &node_args);
+    let scenario = Scenario::new();
+    let on_the_arm = |node: Node| node.tiny().param("env", "fetch-pick-and-place");
+    let _pqm = scenario.start(&on_the_arm(Node::pqm()));
     let _aimers: Vec<Proc> = ["reach", "push"]
         .iter()
-        .map(|task| {
-            let (t, n) = (format!("task:={task}"), format!("__node:=aimer_{task}"));
-            let mut args = node_args.clone();
-            args.extend(["-p", &t, "-r", &n]);
-            Proc::start(AIMER, domain, d, &format!("aimer_{task}"), &args)
-        })
+        .map(|task| scenario.start(&on_the_arm(Node::aimer(task))))
         .collect();
-    let mut peer = peer(domain);
+    let mut peer = scenario.peer();
     let goals = peer.publisher::<Goal>(&pqm_nodes::topics::GOAL).unwrap();
     let states = peer
         .subscription::<State>(&pqm_nodes::topics::STATE)
@@ -188,30 +138,15 @@ fn one_arm_serves_the_goals_of_two_tasks_each_answered_by_its_own_aimer() {
         .subscription::<Target>(&pqm_nodes::topics::TARGET)
         .unwrap();
     let diag = diagnostics(&mut peer);
-    let stats = d.join("episodes.csv");
-    let stats_arg = format!("stats_file:={}", stats.display());
-    let mut sim = Proc::start(
-        SIM,
-        domain,
-        d,
-        "sim",
-        &[
-            arm[0],
-            arm[1],
-            "-p",
-            "mode:=serve",
-            "-p",
-            "tasks:=[reach, push]",
-            "-p",
-            "episode_len:=20",
-            "-p",
-            "max_episodes:=2",
-            "-p",
-            "action_timeout_s:=5.0",
-            "-p",
-            &stats_arg,
-        ],
-    );
+    let stats = scenario.path("episodes.csv");
+    let serving_sim = Node::sim("fetch-pick-and-place")
+        .param("mode", "serve")
+        .param("tasks", "[reach, push]")
+        .param("episode_len", 20)
+        .param("max_episodes", 2)
+        .param("action_timeout_s", 5.0)
+        .path("stats_file", &stats);
+    let mut sim = scenario.start(&serving_sim);
     await_reader(&peer, &goals);
     std::thread::sleep(Duration::from_secs(2));
     let send = |task: &str, values: Vec<f64>| {
@@ -330,57 +265,29 @@ fn tiny_one_arm_run(dir: &Path) {
 /// metric with a fresh aimer and swaps in the trainer's weights.
 #[test]
 fn a_new_task_learns_its_aimer_online_on_a_frozen_metric() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let init = d.join("init");
+    let scenario = Scenario::new();
+    let (init, ckpt) = (scenario.path("init"), scenario.path("trainer"));
     tiny_one_arm_run(&init);
-    let tasks_file = format!("task_file:={ROOT}/params/tasks.yaml");
-    let init_arg = format!("init_weights:={}", init.display());
-    let weights_arg = format!("weights:={}", init.display());
-    let ckpt = d.join("trainer");
-    let ckpt_arg = format!("checkpoint_dir:={}", ckpt.display());
-    let arm = ["-p", "env:=fetch-pick-and-place"];
-    let mut trainer_args = vec![
-        "-p",
-        "new_task:=lift",
-        "-p",
-        &init_arg,
-        "-p",
-        &tasks_file,
-        "-p",
-        &ckpt_arg,
-        "-p",
-        "opt_steps_per_episode:=5",
-        "-p",
-        "publish_period_s:=0.3",
-        "-p",
-        "batch_size:=32",
-    ];
-    trainer_args.extend(arm);
-    let mut trainer = Proc::start(TRAINER, domain, d, "trainer", &trainer_args);
-    let mut aimer_args = vec!["-p", "task:=lift", "-p", &tasks_file, "-p", &weights_arg];
-    aimer_args.extend(arm);
-    let mut aimer = Proc::start(AIMER, domain, d, "aimer_lift", &aimer_args);
+    let tasks_file = format!("{ROOT}/params/tasks.yaml");
+    let on_the_arm = |node: Node| {
+        node.param("env", "fetch-pick-and-place")
+            .param("task_file", &tasks_file)
+    };
+    let trainer_node = Node::trainer()
+        .param("new_task", "lift")
+        .path("init_weights", &init)
+        .path("checkpoint_dir", &ckpt)
+        .param("opt_steps_per_episode", 5)
+        .param("publish_period_s", 0.3)
+        .param("batch_size", 32);
+    let mut trainer = scenario.start(&on_the_arm(trainer_node));
+    let lift_aimer = Node::aimer("lift").path("weights", &init);
+    let mut aimer = scenario.start(&on_the_arm(lift_aimer));
     std::thread::sleep(Duration::from_secs(2));
-    let mut sim_args = vec![
-        "-p",
-        "tasks:=[lift]",
-        "-p",
-        &tasks_file,
-        "-p",
-        "policy:=random",
-        "-p",
-        "clock_mode:=realtime",
-        "-p",
-        "rate_hz:=500.0",
-        "-p",
-        "max_episodes:=6",
-        "-p",
-        "test_every:=0",
-    ];
-    sim_args.extend(arm);
-    let mut sim = Proc::start(SIM, domain, d, "sim", &sim_args);
+    let lift_sim = Node::sim("fetch-pick-and-place")
+        .param("tasks", "[lift]")
+        .feeding(6);
+    let mut sim = scenario.start(&on_the_arm(lift_sim));
     let status = sim.wait(Duration::from_secs(120));
     assert_eq!(status.map(|s| s.success()), Some(true), "{}", sim.log());
     std::thread::sleep(Duration::from_secs(2));
@@ -434,13 +341,11 @@ fn a_new_task_learns_its_aimer_online_on_a_frozen_metric() {
     let names: Vec<&str> = config.tasks.iter().map(|t| t.name.as_str()).collect();
     assert_eq!(names, ["reach", "push", "lift"]);
     // A bad start: new_task without the run it learns on.
-    let mut bad = Proc::start(
-        TRAINER,
-        domain,
-        d,
-        "bad",
-        &["-p", "new_task:=lift", arm[0], arm[1]],
-    );
+    let without_a_run = Node::trainer()
+        .labelled("bad")
+        .param("new_task", "lift")
+        .param("env", "fetch-pick-and-place");
+    let mut bad = scenario.start(&without_a_run);
     let status = bad.wait(Duration::from_secs(30)).expect("exits");
     assert_eq!(status.code(), Some(2), "{}", bad.log());
     assert!(bad.log().contains("init_weights"), "{}", bad.log());
