@@ -219,6 +219,25 @@ pub fn input_normalizer_tensors(
     Ok(out)
 }
 
+/// Named tensors as numbers (f64, whatever their type), sorted by name:
+/// what two learners' weights are compared by.
+pub fn tensor_values(
+    tensors: Vec<(String, Tensor)>,
+) -> candle_core::Result<Vec<(String, Vec<f64>)>> {
+    let mut out = tensors
+        .into_iter()
+        .map(|(k, t)| {
+            let values = t
+                .to_dtype(candle_core::DType::F64)?
+                .flatten_all()?
+                .to_vec1()?;
+            Ok((k, values))
+        })
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(out)
+}
+
 /// Restores both normalisers saved by [`input_normalizer_tensors`]; on error
 /// neither changes.
 pub fn load_input_normalizers(

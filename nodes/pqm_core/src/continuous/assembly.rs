@@ -170,17 +170,7 @@ mod tests {
     }
 
     fn weights(agent: &dyn ContinuousAgent) -> Vec<(String, Vec<f64>)> {
-        let mut out: Vec<_> = agent
-            .weights()
-            .unwrap()
-            .into_iter()
-            .map(|(k, t)| {
-                let t = t.to_dtype(candle_core::DType::F64).unwrap();
-                (k, t.flatten_all().unwrap().to_vec1::<f64>().unwrap())
-            })
-            .collect();
-        out.sort_by(|a, b| a.0.cmp(&b.0));
-        out
+        crate::checkpoint::tensor_values(agent.weights().unwrap()).unwrap()
     }
 
     #[test]

@@ -94,6 +94,14 @@ fn the_parameters_set_every_learner_option() {
     );
 }
 
+/// Each record's epoch, environment steps and optimisation steps.
+fn counts(records: &[EpochRecord]) -> Vec<(usize, u64, u64)> {
+    records
+        .iter()
+        .map(|e| (e.epoch, e.env_steps, e.opt_steps))
+        .collect()
+}
+
 /// A small trainer in `run` of one-cycle epochs, and an epoch of it (one
 /// episode, its steps, the epoch closed).
 fn small_trainer(run: &str) -> (NetParams, TrainerParams) {
@@ -145,11 +153,6 @@ fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() 
         (t.episodes, t.version, t.learner.steps())
     );
     assert_eq!(again.seq, t.seq);
-    let counts = |r: &[EpochRecord]| -> Vec<(usize, u64, u64)> {
-        r.iter()
-            .map(|e| (e.epoch, e.env_steps, e.opt_steps))
-            .collect()
-    };
     assert_eq!(counts(again.learner.records()), counts(t.learner.records()));
 
     let progress = pqm_core::train::Progress {
@@ -179,11 +182,6 @@ fn a_restart_continues_the_curve_and_its_counts() {
     train_an_epoch(&mut t, shape);
     train_an_epoch(&mut t, shape);
     t.save().unwrap();
-    let counts = |r: &[EpochRecord]| -> Vec<(usize, u64, u64)> {
-        r.iter()
-            .map(|e| (e.epoch, e.env_steps, e.opt_steps))
-            .collect()
-    };
     assert_eq!(
         counts(t.learner.records()),
         [(1, steps, 2), (2, 2 * steps, 4)]
@@ -206,18 +204,9 @@ fn a_restart_continues_the_curve_and_its_counts() {
 /// Every tensor of `agent`'s weights but the task-named copies of the
 /// aimers, as numbers.
 fn plain_weights(agent: &dyn ContinuousAgent) -> Vec<(String, Vec<f64>)> {
-    let mut out: Vec<(String, Vec<f64>)> = agent
-        .weights()
-        .unwrap()
-        .into_iter()
-        .filter(|(k, _)| !k.starts_with("aimer@"))
-        .map(|(k, t)| {
-            let t = t.to_dtype(candle_core::DType::F64).unwrap();
-            (k, t.flatten_all().unwrap().to_vec1::<f64>().unwrap())
-        })
-        .collect();
-    out.sort_by(|a, b| a.0.cmp(&b.0));
-    out
+    let mut values = pqm_core::checkpoint::tensor_values(agent.weights().unwrap()).unwrap();
+    values.retain(|(k, _)| !k.starts_with("aimer@"));
+    values
 }
 
 /// One assembly: a trainer's fresh networks are those a serving node
