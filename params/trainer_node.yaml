@@ -10,8 +10,12 @@ trainer_node:
     opt_steps_per_episode: 20 # integer, 0..10000: optimisation steps per episode received; a cycle owes episodes_per_cycle times as many, taken once its episodes have come
     episodes_per_cycle: 2     # integer, 1..10000: episodes per cycle: its optimisation steps, then a target-network update
     cycles_per_epoch: 50      # integer, 1..1e6: cycles per row of RUN/curve.csv (the offline epoch's), scored on the simulators' test episodes that came meanwhile
-    batch_size: 256           # integer, 1..65536
-    buffer_size: 1000000      # integer, 1000..1e8: replay capacity in transitions
+    # The learner settings declared once in the core (pqm_core::continuous::knobs,
+    # also `pqm train --batch-size`, ...); a new_task trainer keeps the run's
+    # replay_k, moved_share and moved_min_motion:
+    batch_size: 256           # integer, 1..65536: minibatch size of each optimisation step
+    buffer_size: 1000000      # integer, 1000..1e8: replay capacity in transitions (per task)
+    replay_k: 4.0             # double, 0..64: HER relabelling ratio
     publish_period_s: 2.0     # double, 0.05..3600: seconds between weight publications
     checkpoint_period_s: 30.0 # double, 0.1..86400: seconds between checkpoints
     episode_len: 50           # integer: steps per episode of the feeding simulators

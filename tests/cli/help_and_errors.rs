@@ -51,6 +51,25 @@ fn help_explains_every_training_flag() {
     ] {
         assert!(help.contains(&shown), "train --help lacks {shown}:\n{help}");
     }
+    // The learner settings declared in the core are flags, each with its
+    // declaration's meaning and the preset's value.
+    for knob in &pqm_core::continuous::knobs::KNOBS {
+        let flag = format!("--{} <", knob.name.replace('_', "-"));
+        let line = help.lines().position(|l| l.contains(&flag));
+        let text = line.map(|i| {
+            help.lines()
+                .skip(i + 1)
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(" ")
+        });
+        let text = text.unwrap_or_else(|| panic!("train --help lacks {flag}:\n{help}"));
+        assert!(
+            text.contains(&knob.doc[..20])
+                && text.contains(&format!("[default: {}]", knob.default_text())),
+            "{flag}: {text}"
+        );
+    }
     let top = ok(&["--help"]);
     for cmd in [
         "train",
@@ -69,6 +88,32 @@ fn bad_input_gets_errors_that_name_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x");
     let out_s = out.to_str().unwrap();
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-push",
+        "--batch-size",
+        "2.5",
+        "--out",
+        out_s,
+    ]);
+    assert!(
+        err.contains("--batch-size") && err.contains("a whole number in 1..=65536"),
+        "{err}"
+    );
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-push",
+        "--resume",
+        out_s,
+        "--replay-k",
+        "2",
+    ]);
+    assert!(
+        err.contains("--replay-k cannot change with --resume"),
+        "{err}"
+    );
     let err = fails(&["train", "--task", "middle", "--epochs", "1", "--out", out_s]);
     assert!(
         err.contains("unknown task `middle`") && err.contains("`first`, `last`"),

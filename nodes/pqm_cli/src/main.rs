@@ -14,6 +14,7 @@ mod compare;
 mod evaluate;
 mod frames;
 mod goal_action;
+mod knob_args;
 mod plot;
 mod render;
 mod replay;

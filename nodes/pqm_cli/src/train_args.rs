@@ -81,7 +81,7 @@ fn sizes(v: &[usize]) -> String {
 
 const RUN: &str = "Run";
 const BITFLIP: &str = "Bit-flip (--env bitflip)";
-const FETCH: &str = "Fetch (--env fetch-*)";
+pub(crate) const FETCH: &str = "Fetch (--env fetch-*)";
 const TASKS: &str = "Fetch PQM: one arm serving several tasks";
 const OUTPUT: &str = "Output and resources";
 
@@ -157,14 +157,10 @@ pub struct TrainArgs {
     /// unknown ones are refused. --hidden/--aimer-hidden still apply on top.
     #[arg(long, value_name = "FILE", help_heading = FETCH)]
     pub pqm_config: Option<PathBuf>,
-    #[arg(long, help_heading = FETCH, help = with_default(
-        "Share of the sampled transitions drawn from episodes whose object moved more than --moved-min-motion (0..=1; 0 samples uniformly as the paper does; ours, for Push, docs/RESULTS.md)",
-        fetch().moved_share))]
-    pub moved_share: Option<f64>,
-    #[arg(long, help_heading = FETCH, help = with_default(
-        "How far (metres) an episode's object must get from its start to count as moved for --moved-share",
-        fetch().moved_min_motion))]
-    pub moved_min_motion: Option<f32>,
+    /// The learner settings declared in the core (--batch-size,
+    /// --buffer-size, --replay-k, --moved-share, --moved-min-motion).
+    #[command(flatten)]
+    pub knobs: crate::knob_args::KnobArgs,
     #[arg(long, help_heading = FETCH, help = with_default(
         "Pick-and-place: share of training episodes (0..=1) that start with the object already held above the table (the HER paper's exploration aid; test episodes always start as the paper's)",
         fetch().grasped_start_share))]

@@ -183,6 +183,12 @@ fn fetch_plan(args: &TrainArgs, task: FetchModel) -> Result<FetchPlan> {
             "--hidden/--aimer-hidden/--pqm-config/--grasped-start cannot change with --resume: the run keeps its configuration"
         );
     }
+    if args.resume.is_some() && !args.knobs.is_empty() {
+        bail!(
+            "{} cannot change with --resume: the run keeps its configuration",
+            args.knobs.flags().join(", ")
+        );
+    }
     let tasks = match &args.tasks {
         Some(_) if args.resume.is_some() => {
             bail!("--tasks cannot change with --resume: the run keeps its tasks")
@@ -243,8 +249,7 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
     config.algo = plan.algo;
     config.epochs = args.epochs.unwrap_or(config.epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
-    config.moved_share = args.moved_share.unwrap_or(config.moved_share);
-    config.moved_min_motion = args.moved_min_motion.unwrap_or(config.moved_min_motion);
+    args.knobs.apply(&mut config)?;
     config.grasped_start_share = args.grasped_start.unwrap_or(config.grasped_start_share);
     config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
     if args.tasks.is_some() {

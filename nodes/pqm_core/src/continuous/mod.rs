@@ -7,6 +7,7 @@ pub mod assembly;
 pub mod config;
 pub mod ddpg;
 pub mod inference;
+pub mod knobs;
 pub mod pqm;
 pub mod resume;
 pub mod trainer;

@@ -34,7 +34,7 @@ pub mod transitions;
 
 use crate::counters::Counter;
 use crate::runtime::node::{Health, NodeSpec, RosNode};
-use crate::runtime::params::Range;
+use crate::runtime::params::{ParamSpec, Params, Range};
 use crate::runtime::take::take_timeout;
 use crate::serving::model::{fetch_facts, learner_preset as preset, to_chunks, NetParams};
 use crate::topics;
@@ -47,6 +47,7 @@ use online::Online;
 use pqm_core::agent::RandomOrGaussian;
 use pqm_core::checkpoint::CheckpointError;
 use pqm_core::continuous::config::read_pqm_config;
+use pqm_core::continuous::knobs::{Knob, KnobKind, KNOBS};
 use pqm_core::continuous::{
     assemble_pqm, ContinuousAgent, ContinuousPqm, ContinuousTrainConfig, EnvFacts,
 };
@@ -62,6 +63,7 @@ use pqm_msgs::builtin_interfaces::Time;
 use pqm_msgs::msg::{TransitionBatch, WeightsChunk};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use ros2_client::ParameterValue;
 use std::path::Path;
 use std::time::Duration;
 
@@ -84,22 +86,12 @@ crate::declare_params! {
         /// cycles per row of RUN/curve.csv (the offline epoch's), scored on
         /// the simulators' test episodes that came meanwhile
         cycles_per_epoch: usize = preset().cycles_per_epoch, Range::Int(1, 1_000_000);
-        /// minibatch size
-        batch_size: usize = preset().pqm.batch_size, Range::Int(1, 65_536);
-        /// replay capacity in transitions
-        buffer_size: usize = preset().buffer_size, Range::Int(1_000, 100_000_000);
         /// seconds between weight publications (when they changed)
         publish_period_s: f64 = 2.0, Range::Double(0.05, 3600.0);
         /// seconds between checkpoints
         checkpoint_period_s: f64 = 30.0, Range::Double(0.1, 86_400.0);
         /// steps per episode of the simulators feeding this trainer
         episode_len: usize = pqm_envs::fetch::EPISODE_STEPS, Range::Int(1, 100_000);
-        /// share of each batch drawn from episodes whose object moved more
-        /// than moved_min_motion (0: uniform, as the paper; push: 0.5, see
-        /// docs/RESULTS.md)
-        moved_share: f64 = preset().moved_share, Range::Double(0.0, 1.0);
-        /// metres an episode's object must move to count for moved_share
-        moved_min_motion: f32 = preset().moved_min_motion, Range::Double(0.0, 10.0);
         /// further tasks, each with its own aimer and replay, trained on the
         /// episodes of their simulators (env fetch-<task>, the same state
         /// layout as `env`); critic and actor are shared
@@ -141,8 +133,60 @@ pub fn spec() -> NodeSpec {
     NodeSpec {
         name: "trainer_node",
         about: "online trainer: transitions from any number of simulators -> HER replay -> metric, actor and aimer updates -> weights",
-        params: [NetParams::specs(), TrainerParams::specs()].concat(),
+        params: [NetParams::specs(), TrainerParams::specs(), KnobValues::specs()].concat(),
         topics: vec![&topics::TRANSITIONS, &topics::WEIGHTS, &topics::DIAGNOSTICS],
+    }
+}
+
+/// The learner settings declared in the core ([`KNOBS`]: batch_size,
+/// buffer_size, replay_k, moved_share, moved_min_motion), as the node's
+/// parameters give them: a parameter each, described, ranged and
+/// defaulted by its declaration.
+pub(crate) struct KnobValues(Vec<(&'static Knob, f64)>);
+
+impl KnobValues {
+    /// The parameters' declarations.
+    fn specs() -> Vec<ParamSpec> {
+        KNOBS
+            .iter()
+            .map(|k| {
+                let (default, range) = match k.kind {
+                    KnobKind::Integer => (
+                        ParameterValue::Integer(k.default_value() as i64),
+                        Range::Int(k.min as i64, k.max as i64),
+                    ),
+                    KnobKind::Real => (
+                        // As `--help` shows it: 0.05, not the f32's digits.
+                        ParameterValue::Double(
+                            k.default_text().parse().unwrap_or(k.default_value()),
+                        ),
+                        Range::Double(k.min, k.max),
+                    ),
+                };
+                ParamSpec::new(k.name, default, range, k.doc)
+            })
+            .collect()
+    }
+
+    /// Their values in `params` (declared by [`Self::specs`]).
+    fn read(params: &Params) -> Self {
+        let value = |k: &Knob| match params.get(k.name) {
+            ParameterValue::Integer(v) => *v as f64,
+            ParameterValue::Double(v) => *v,
+            other => unreachable!("parameter `{}` is declared a number: {other:?}", k.name),
+        };
+        Self(KNOBS.iter().map(|k| (k, value(k))).collect())
+    }
+
+    /// Sets each in `config`; a trainer of a new task (`new_task`) keeps
+    /// the run's values of those whose declaration says so.
+    fn apply(&self, config: &mut ContinuousTrainConfig, new_task: bool) -> Result<()> {
+        for (knob, value) in &self.0 {
+            if !(new_task && knob.new_task_keeps_run) {
+                knob.set(config, *value)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -302,6 +346,7 @@ fn all_task_learner(
 fn new_task_learner(
     net: &NetParams,
     tp: &TrainerParams,
+    knobs: &KnobValues,
     facts: &EnvFacts,
     rng: &mut ChaCha8Rng,
 ) -> Result<(ContinuousTrainConfig, ContinuousPqm, Vec<Lane>)> {
@@ -332,7 +377,7 @@ fn new_task_learner(
     // Only the new aimer trains: observing an episode updates its goal
     // normaliser alone, a step moves its aimer alone, no target updates.
     config.frozen_metric = true;
-    apply_overrides(&mut config, tp);
+    apply_overrides(&mut config, tp, knobs)?;
     let mut agent = assemble_pqm(&config, facts, rng, &Device::Cpu)?;
     let init_folder = RunFolder::new(run);
     let map = init_folder.read_weights(&Device::Cpu)?;
@@ -354,21 +399,28 @@ fn new_task_learner(
 
 /// What the trainer's parameters set of the run it trains, whatever the
 /// run started from (a new task's `init_weights` too): the Adam rate when
-/// set, the batch, the replay's capacity and the cycle.
-fn apply_overrides(config: &mut ContinuousTrainConfig, tp: &TrainerParams) {
+/// set, the cycle, and the learner settings ([`KnobValues::apply`]).
+fn apply_overrides(
+    config: &mut ContinuousTrainConfig,
+    tp: &TrainerParams,
+    knobs: &KnobValues,
+) -> Result<()> {
     if tp.lr > 0.0 {
         config.pqm.adam.lr = tp.lr;
     }
-    config.pqm.batch_size = tp.batch_size;
-    config.buffer_size = tp.buffer_size;
     config.episodes_per_cycle = tp.episodes_per_cycle;
     config.opt_steps_per_cycle = tp.opt_steps_per_episode * tp.episodes_per_cycle;
+    knobs.apply(config, config.frozen_metric)
 }
 
 /// The configuration of a trainer of every network: the learner preset
 /// for `env` with `pqm_config`'s file (or the defaults), the network sizes,
 /// the further `tasks` and the trainer's overrides on top.
-fn all_task_config(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousTrainConfig> {
+fn all_task_config(
+    net: &NetParams,
+    tp: &TrainerParams,
+    knobs: &KnobValues,
+) -> Result<ContinuousTrainConfig> {
     let mut config = ContinuousTrainConfig::fetch(&net.env, ContinuousAlgo::Pqm, net.seed, 0);
     if !tp.pqm_config.is_empty() {
         config.pqm = read_pqm_config(Path::new(&tp.pqm_config)).map_err(|e| {
@@ -380,27 +432,29 @@ fn all_task_config(net: &NetParams, tp: &TrainerParams) -> Result<ContinuousTrai
     }
     config.pqm.hidden = net.hidden.clone();
     config.pqm.aimer_hidden = net.aimer_hidden.clone();
-    config.moved_share = tp.moved_share;
-    config.moved_min_motion = tp.moved_min_motion;
     config.extra_tasks = tp.tasks.clone();
-    apply_overrides(&mut config, tp);
+    apply_overrides(&mut config, tp, knobs)?;
     Ok(config)
 }
 
 /// The learner and replay a trainer starts with, from its parameters
 /// (`new_task`: a new aimer on a frozen metric; else every network), and
 /// the first lane's episode shape.
-fn learner(net: &NetParams, tp: &TrainerParams) -> Result<(Trainer, ReplayShape)> {
+fn learner(
+    net: &NetParams,
+    tp: &TrainerParams,
+    knobs: &KnobValues,
+) -> Result<(Trainer, ReplayShape)> {
     let model = FetchModel::parse(&net.env)?;
     let mut facts = fetch_facts(model, None);
     facts.shape.episode_len = tp.episode_len;
     let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
     let (config, agent, lanes) = if tp.new_task.is_empty() {
-        let config = all_task_config(net, tp)?;
+        let config = all_task_config(net, tp, knobs)?;
         let (agent, lanes) = all_task_learner(&config, model, &facts, &mut rng)?;
         (config, agent, lanes)
     } else {
-        new_task_learner(net, tp, &facts, &mut rng)?
+        new_task_learner(net, tp, knobs, &facts, &mut rng)?
     };
     let buffers: Vec<ReplayBuffer> = lanes
         .iter()
@@ -451,7 +505,7 @@ pub fn run(node: &mut RosNode) -> Result<()> {
         NetParams::read(&node.params),
         TrainerParams::read(&node.params),
     );
-    let (mut t, shape) = learner(&net, &tp)?;
+    let (mut t, shape) = learner(&net, &tp, &KnobValues::read(&node.params))?;
     let dir = t.folder.root().to_path_buf();
     if tp.resume {
         if let Some(path) = t.resume()? {

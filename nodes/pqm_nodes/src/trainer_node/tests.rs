@@ -26,7 +26,7 @@ fn a_checkpoint_of_the_old_replay_spelling_is_still_read() {
     assert_eq!(legacy_replay_key(0, "fetch-push"), "replay");
 }
 
-fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
+fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams, KnobValues) {
     let overrides: Vec<(String, String)> = overrides
         .iter()
         .map(|(k, v)| (k.to_string(), v.to_string()))
@@ -37,7 +37,11 @@ fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
     };
     let specs = spec().params;
     let (p, _) = Params::resolve(&specs, "/trainer_node", &sources).unwrap();
-    (NetParams::read(&p), TrainerParams::read(&p))
+    (
+        NetParams::read(&p),
+        TrainerParams::read(&p),
+        KnobValues::read(&p),
+    )
 }
 
 /// Every learner option `pqm train` takes reaches the trainer's
@@ -46,8 +50,8 @@ fn params(overrides: &[(&str, &str)]) -> (NetParams, TrainerParams) {
 /// defaults are the preset's.
 #[test]
 fn the_parameters_set_every_learner_option() {
-    let (net, tp) = params(&[]);
-    let (t, _) = learner(&net, &tp).unwrap();
+    let (net, tp, kv) = params(&[]);
+    let (t, _) = learner(&net, &tp, &kv).unwrap();
     let preset = preset();
     assert_eq!(t.config.pqm, ContinuousPqmConfig::default());
     assert_eq!(
@@ -62,7 +66,7 @@ fn the_parameters_set_every_learner_option() {
     let file = dir.path().join("pqm.yaml");
     std::fs::write(&file, "lambda1: 7.0\npolyak: 0.9\nbatch_size: 4\n").unwrap();
     let file_arg = file.display().to_string();
-    let (net, tp) = params(&[
+    let (net, tp, kv) = params(&[
         ("pqm_config", &file_arg),
         ("hidden", "[8]"),
         ("aimer_hidden", "[8]"),
@@ -70,8 +74,9 @@ fn the_parameters_set_every_learner_option() {
         ("lr", "0.0005"),
         ("episodes_per_cycle", "4"),
         ("moved_share", "0.5"),
+        ("replay_k", "2.0"),
     ]);
-    let (t, _) = learner(&net, &tp).unwrap();
+    let (t, _) = learner(&net, &tp, &kv).unwrap();
     let pqm = &t.config.pqm;
     assert_eq!((pqm.lambda1, pqm.polyak), (7.0, 0.9));
     assert_eq!(
@@ -86,8 +91,17 @@ fn the_parameters_set_every_learner_option() {
         ),
         (4, 80, 0.5)
     );
+    assert_eq!(t.config.replay_k, 2.0);
+    // A new task's trainer keeps the run's sampling, takes its own sizes.
+    let mut run = preset.clone();
+    run.moved_share = 0.25;
+    kv.apply(&mut run, true).unwrap();
+    assert_eq!(
+        (run.moved_share, run.replay_k, run.pqm.batch_size),
+        (0.25, 4.0, 32)
+    );
     std::fs::write(&file, "lambda_one: 7.0\n").unwrap();
-    let err = learner(&net, &tp).err().unwrap().to_string();
+    let err = learner(&net, &tp, &kv).err().unwrap().to_string();
     assert!(
         err.contains("pqm_config") && err.contains("lambda_one"),
         "{err}"
@@ -104,7 +118,7 @@ fn counts(records: &[EpochRecord]) -> Vec<(usize, u64, u64)> {
 
 /// A small trainer in `run` of one-cycle epochs, and an epoch of it (one
 /// episode, its steps, the epoch closed).
-fn small_trainer(run: &str) -> (NetParams, TrainerParams) {
+fn small_trainer(run: &str) -> (NetParams, TrainerParams, KnobValues) {
     params(&[
         ("checkpoint_dir", run),
         ("hidden", "[8]"),
@@ -137,8 +151,8 @@ fn train_an_epoch(t: &mut Trainer, shape: ReplayShape) {
 fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("trainer").display().to_string();
-    let (net, tp) = small_trainer(&run);
-    let (mut t, shape) = learner(&net, &tp).unwrap();
+    let (net, tp, kv) = small_trainer(&run);
+    let (mut t, shape) = learner(&net, &tp, &kv).unwrap();
     train_an_epoch(&mut t, shape);
     t.seq.accept("sim_a", 0, 1);
     t.save().unwrap();
@@ -146,7 +160,7 @@ fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() 
     let legacy = to_json(&t.legacy_meta()).unwrap();
     t.folder.write_resume(&tensors, LEGACY_KEY, legacy).unwrap();
 
-    let (mut again, _) = learner(&net, &tp).unwrap();
+    let (mut again, _) = learner(&net, &tp, &kv).unwrap();
     assert_eq!(again.resume().unwrap(), Some(t.folder.resume_path()));
     assert_eq!(
         (again.episodes, again.version, again.learner.steps()),
@@ -164,7 +178,7 @@ fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() 
         .write_resume(&tensors, RESUME_KEY, to_json(&offline).unwrap())
         .unwrap();
     std::fs::remove_file(t.folder.previous_resume_path()).unwrap();
-    let (mut third, _) = learner(&net, &tp).unwrap();
+    let (mut third, _) = learner(&net, &tp, &kv).unwrap();
     let err = format!("{:#}", third.resume().unwrap_err());
     assert!(err.contains("a `pqm train` run's resume file"), "{err}");
 }
@@ -176,8 +190,8 @@ fn a_checkpoint_of_the_old_metadata_is_still_read_and_a_pqm_train_one_refused() 
 fn a_restart_continues_the_curve_and_its_counts() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("trainer").display().to_string();
-    let (net, tp) = small_trainer(&run);
-    let (mut t, shape) = learner(&net, &tp).unwrap();
+    let (net, tp, kv) = small_trainer(&run);
+    let (mut t, shape) = learner(&net, &tp, &kv).unwrap();
     let steps = shape.episode_len as u64;
     train_an_epoch(&mut t, shape);
     train_an_epoch(&mut t, shape);
@@ -187,7 +201,7 @@ fn a_restart_continues_the_curve_and_its_counts() {
         [(1, steps, 2), (2, 2 * steps, 4)]
     );
 
-    let (mut again, _) = learner(&net, &tp).unwrap();
+    let (mut again, _) = learner(&net, &tp, &kv).unwrap();
     assert!(again.resume().unwrap().is_some());
     let before = again.learner.records().to_vec();
     assert_eq!(counts(&before), counts(t.learner.records()));
@@ -214,8 +228,8 @@ fn plain_weights(agent: &dyn ContinuousAgent) -> Vec<(String, Vec<f64>)> {
 /// `assemble_pqm`); the trainer's first aimer is also saved under its task.
 #[test]
 fn a_trainers_fresh_networks_are_a_serving_nodes() {
-    let (net, tp) = params(&[("env", "fetch-push"), ("seed", "5"), ("hidden", "[16]")]);
-    let (t, _) = learner(&net, &tp).unwrap();
+    let (net, tp, kv) = params(&[("env", "fetch-push"), ("seed", "5"), ("hidden", "[16]")]);
+    let (t, _) = learner(&net, &tp, &kv).unwrap();
     let served =
         crate::serving::model::Model::fresh(FetchModel::Push, net.pqm_config(), net.seed).unwrap();
     assert_eq!(
@@ -223,8 +237,8 @@ fn a_trainers_fresh_networks_are_a_serving_nodes() {
         plain_weights(served.agent())
     );
     // A seed of its own draws other networks (the comparison can fail).
-    let (net6, tp6) = params(&[("env", "fetch-push"), ("seed", "6"), ("hidden", "[16]")]);
-    let (other, _) = learner(&net6, &tp6).unwrap();
+    let (net6, tp6, kv6) = params(&[("env", "fetch-push"), ("seed", "6"), ("hidden", "[16]")]);
+    let (other, _) = learner(&net6, &tp6, &kv6).unwrap();
     assert_ne!(
         plain_weights(other.learner.agent()),
         plain_weights(served.agent())
