@@ -13,6 +13,13 @@ fn train_writes_curve_plot_and_checkpoint_then_accuracy_and_transfer_use_it() {
     ]);
     assert!(out.contains("final success_rate="), "{out}");
     let csv = std::fs::read_to_string(run.join("curve.csv")).unwrap();
+    // The closing line is every family's: the last row's steps on it too.
+    let last_row: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let steps = format!("env_steps={} opt_steps={} ", last_row[1], last_row[2]);
+    assert!(
+        out.contains(&steps) && out.contains("dropped_episodes=0"),
+        "{out}"
+    );
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
     assert!(

@@ -28,7 +28,8 @@ pub trait EpochRun {
         &[]
     }
     fn save(&self, out: &Path) -> pqm_core::Result<()>;
-    /// The closing line's figures after the run's `label`.
+    /// The closing line's figures after the run's `label` (the core's
+    /// one `closing_line`).
     fn summary(&self, last: &EpochRecord) -> String;
     /// Whether each epoch is logged (Fetch epochs take minutes).
     fn logs_epochs(&self) -> bool {
@@ -53,10 +54,7 @@ impl EpochRun for BitFlipTrainer {
         BitFlipTrainer::save(self, out)
     }
     fn summary(&self, last: &EpochRecord) -> String {
-        format!(
-            "final success_rate={:.3} median_time_to_goal={:.1} wall_s={:.1}",
-            last.success_rate, last.median_time_to_goal, last.wall_s
-        )
+        self.closing_line(last)
     }
 }
 
@@ -80,14 +78,7 @@ impl EpochRun for ContinuousTrainer {
         ContinuousTrainer::save(self, out)
     }
     fn summary(&self, last: &EpochRecord) -> String {
-        let (env_steps, opt_steps) = self.steps();
-        format!(
-            "final success_rate={:.3} median_time_to_goal={:.1} env_steps={env_steps} opt_steps={opt_steps} wall_s={:.1} dropped_episodes={}",
-            last.success_rate,
-            last.median_time_to_goal,
-            last.wall_s,
-            self.dropped_episodes()
-        )
+        self.closing_line(last)
     }
     fn logs_epochs(&self) -> bool {
         true

@@ -343,6 +343,11 @@ impl ContinuousTrainer {
         self.core.dropped_episodes()
     }
 
+    /// The run's closing line ([`crate::train::Learner::closing_line`]).
+    pub fn closing_line(&self, last: &EpochRecord) -> String {
+        self.core.closing_line(last)
+    }
+
     /// Greedy success rate (at the last step) and median time to goal; of
     /// several tasks, their means, each task's recorded as a
     /// [`TaskRecord`] of the coming epoch.

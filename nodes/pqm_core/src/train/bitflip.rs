@@ -238,6 +238,11 @@ impl BitFlipTrainer {
         self.core.records()
     }
 
+    /// The run's closing line ([`super::Learner::closing_line`]).
+    pub fn closing_line(&self, last: &EpochRecord) -> String {
+        self.core.closing_line(last)
+    }
+
     /// One epoch: rollouts, storage, optimisation, evaluation.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
         self.core.run_epoch()

@@ -278,6 +278,23 @@ impl<A: Agent> Learner<A> {
         self.progress.dropped_episodes
     }
 
+    /// The figures of a run's closing line after its last epoch `last`
+    /// (`pqm train` prints them after the run's name; scripts read the
+    /// `key=value` pairs): one place for every family, so a figure added
+    /// here is on every run's last line.
+    pub fn closing_line(&self, last: &EpochRecord) -> String {
+        let p = &self.progress;
+        format!(
+            "final success_rate={:.3} median_time_to_goal={:.1} env_steps={} opt_steps={} wall_s={:.1} dropped_episodes={}",
+            last.success_rate,
+            last.median_time_to_goal,
+            p.env_steps,
+            p.opt_steps,
+            last.wall_s,
+            p.dropped_episodes
+        )
+    }
+
     /// Wall time of the run, including the epochs before a resume.
     fn wall_s(&self) -> f64 {
         self.progress.wall_s + self.started.elapsed().as_secs_f64()
