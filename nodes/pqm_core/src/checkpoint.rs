@@ -304,11 +304,12 @@ mod tests {
         save_tensors(&bad, &[("x".into(), t)]).unwrap();
         let bytes = fs::read(&bad).unwrap();
         fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
-        let err = load_tensors(&bad, &Device::Cpu).unwrap_err().to_string();
+        let err = load_tensors(&bad, &Device::Cpu).unwrap_err();
         assert!(
-            err.contains("bad.safetensors") && err.contains("corrupt or truncated"),
+            matches!(&err, CheckpointError::Corrupt { path, .. } if path == &bad),
             "{err}"
         );
+        assert!(err.to_string().contains("corrupt or truncated"), "{err}");
     }
 
     #[test]

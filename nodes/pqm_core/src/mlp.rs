@@ -275,11 +275,13 @@ mod tests {
         let big = Mlp::new(&[2, 4, 1], &mut rng, &Device::Cpu).unwrap();
         let map: HashMap<_, _> = big.named_tensors("m").into_iter().collect();
         let before: Vec<f32> = small.vars()[0].flatten_all().unwrap().to_vec1().unwrap();
-        let err = small.load_named(&map, "m").unwrap_err().to_string();
+        let err = small.load_named(&map, "m").unwrap_err();
         assert!(
-            err.contains("m.0.weight") && err.contains("another size"),
+            matches!(&err, crate::checkpoint::LoadError::Network { name, found, expected, .. }
+                if name == "m.0.weight" && found == &[2, 4] && expected == &[2, 3]),
             "{err}"
         );
+        assert!(err.to_string().contains("another size"), "{err}");
         let after: Vec<f32> = small.vars()[0].flatten_all().unwrap().to_vec1().unwrap();
         assert_eq!(before, after, "a refused load leaves the weights untouched");
     }

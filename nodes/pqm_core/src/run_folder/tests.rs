@@ -37,9 +37,21 @@ fn manifests_of_both_families_round_trip() {
         assert_eq!(folder.read_manifest().unwrap(), manifest);
     }
     assert_eq!(folder.read_fetch().unwrap(), fetch());
-    let err = folder.read_bitflip().unwrap_err().to_string();
+    let err = folder.read_bitflip().unwrap_err();
     assert!(
-        err.contains("describes a Fetch run; a bit-flip run is needed"),
+        matches!(
+            err,
+            RunFolderError::Family {
+                found: "Fetch",
+                wanted: "a bit-flip",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string()
+            .contains("describes a Fetch run; a bit-flip run is needed"),
         "{err}"
     );
 }

@@ -136,9 +136,10 @@ fn a_goal_is_judged_on_its_own_task_coordinates() {
 
 #[test]
 fn unknown_env_names_list_the_valid_ones() {
-    let err = FetchModel::parse("fetch-juggle").unwrap_err().to_string();
+    let err = FetchModel::parse("fetch-juggle").unwrap_err();
     assert!(
-        err.contains("fetch-juggle") && err.contains("fetch-pick-and-place"),
+        matches!(&err, crate::EnvError::UnknownEnv { name, valid }
+            if name == "fetch-juggle" && valid.contains("fetch-pick-and-place")),
         "{err}"
     );
 }

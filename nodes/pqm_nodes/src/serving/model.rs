@@ -508,8 +508,17 @@ mod tests {
         );
         assert_eq!(served.version, 3);
         // Older or equal versions are refused.
-        let err = served.apply(2, &file).unwrap_err().to_string();
-        assert!(err.contains("not newer"), "{err}");
+        let err = served.apply(2, &file).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                WeightsError::NotNewer {
+                    version: 2,
+                    in_use: 3
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -330,9 +330,10 @@ fn each_task_trains_its_own_aimer_and_weights_name_them() {
         served.aimers[0].net.snapshot(),
         agent.aimers[0].net.snapshot()
     );
-    let err = aimer_for(&map, "slide").unwrap_err().to_string();
+    let err = aimer_for(&map, "slide").unwrap_err();
     assert!(
-        err.contains("push, pick_and_place") || err.contains("pick_and_place, push"),
+        matches!(&err, LoadError::NoAimer { task, held }
+            if task == "slide" && (held == "push, pick_and_place" || held == "pick_and_place, push")),
         "{err}"
     );
     // A one-task file is taken as it is.
