@@ -10,44 +10,24 @@ use super::*;
 /// parameter.
 #[test]
 fn a_simulator_runs_episodes_side_by_side_each_to_its_own_goal() {
-    let weights = format!("weights:={ROOT}/checkpoints/fetch-reach-pqm");
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let _pqm = Proc::start(PQM, domain, d, "pqm", &["-p", &weights]);
-    let _aimer = Proc::start(
-        AIMER,
-        domain,
-        d,
-        "aimer",
-        &["-p", &weights, "-p", "task:=reach"],
-    );
+    let scenario = Scenario::new();
+    let weights = format!("{ROOT}/checkpoints/fetch-reach-pqm");
+    let _pqm = scenario.start(&Node::pqm().param("weights", &weights));
+    let _aimer = scenario.start(&Node::aimer("reach").param("weights", &weights));
     // The episode of each action, in order of arrival.
-    let mut peer = peer(domain);
+    let mut peer = scenario.peer();
     let action_sub = peer
         .subscription::<pqm_msgs::msg::Action>(&pqm_nodes::topics::ACTION)
         .unwrap();
     std::thread::sleep(Duration::from_secs(2));
-    let stats = d.join("episodes.csv");
-    let stats_arg = format!("stats_file:={}", stats.display());
-    let mut sim = Proc::start(
-        SIM,
-        domain,
-        d,
-        "sim",
-        &[
-            "-p",
-            "lanes:=2",
-            "-p",
-            "test_every:=1",
-            "-p",
-            "max_episodes:=12",
-            "-p",
-            "action_timeout_s:=5.0",
-            "-p",
-            &stats_arg,
-        ],
-    );
+    let stats = scenario.path("episodes.csv");
+    let two_lanes = Node::sim("fetch-reach")
+        .param("lanes", 2)
+        .param("test_every", 1)
+        .param("max_episodes", 12)
+        .param("action_timeout_s", 5.0)
+        .path("stats_file", &stats);
+    let mut sim = scenario.start(&two_lanes);
     let mut episodes: Vec<u64> = Vec::new();
     let started = Instant::now();
     while sim.alive() && started.elapsed() < Duration::from_secs(300) {
@@ -86,13 +66,11 @@ fn a_simulator_runs_episodes_side_by_side_each_to_its_own_goal() {
     );
     assert!(log.contains("lanes=2"), "{log}");
     eprintln!("two lanes: {successes}/12 successes, {switches} switches");
-    let mut bad = Proc::start(
-        SIM,
-        domain,
-        d,
-        "bad",
-        &["-p", "lanes:=2", "-p", "mode:=serve"],
-    );
+    let serving_lanes = Node::sim("fetch-reach")
+        .labelled("bad")
+        .param("lanes", 2)
+        .param("mode", "serve");
+    let mut bad = scenario.start(&serving_lanes);
     let status = bad.wait(Duration::from_secs(30)).expect("exits");
     let log = bad.log();
     assert_eq!(status.code(), Some(2), "{log}");

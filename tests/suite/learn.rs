@@ -121,36 +121,28 @@ fn the_suite_learns_fetch_reach_online_from_scratch() {
 
 #[test]
 fn two_simulators_feed_one_trainer_without_losing_a_transition() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let domain = domain_id();
-    let mut trainer = tiny_trainer(domain, d, &["-p", "opt_steps_per_episode:=1"]);
+    let scenario = Scenario::new();
+    let trainer_node = Node::trainer()
+        .tiny()
+        .path("checkpoint_dir", &scenario.path("trainer"))
+        .param("opt_steps_per_episode", 1);
+    let mut trainer = scenario.start(&trainer_node);
     std::thread::sleep(Duration::from_secs(2));
+    // One simulator in lockstep, one in real time, each with its own id.
     let mut sims: Vec<Proc> = [("a", "lockstep"), ("b", "realtime")]
         .iter()
         .map(|(id, clock)| {
-            Proc::start(
-                SIM,
-                domain,
-                d,
-                &format!("sim_{id}"),
-                &[
-                    "-r",
-                    &format!("__node:=sim_{id}"),
-                    "-p",
-                    "policy:=random",
-                    "-p",
-                    &format!("clock_mode:={clock}"),
-                    "-p",
-                    "rate_hz:=500.0",
-                    "-p",
-                    "max_episodes:=40",
-                    "-p",
-                    "test_every:=0",
-                    "-p",
-                    &format!("sim_id:={id}"),
-                ],
-            )
+            let name = format!("sim_{id}");
+            let sim = Node::sim("fetch-reach")
+                .named(&name)
+                .labelled(&name)
+                .param("policy", "random")
+                .param("clock_mode", clock)
+                .param("rate_hz", 500.0)
+                .param("max_episodes", 40)
+                .param("test_every", 0)
+                .param("sim_id", id);
+            scenario.start(&sim)
         })
         .collect();
     for s in &mut sims {
