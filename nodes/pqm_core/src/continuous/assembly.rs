@@ -48,16 +48,6 @@ impl EnvFacts {
         })
     }
 
-    /// These facts for goals on the state coordinates `goal_indices` (a
-    /// goal space of the arm other than its own task's).
-    pub fn with_goals(&self, goal_indices: Vec<usize>) -> Self {
-        Self {
-            shape: self.shape_for(goal_indices.len()),
-            goal_indices,
-            differences: self.differences.clone(),
-        }
-    }
-
     /// The episodes' shape for goals of `goal_dim` coordinates (one replay
     /// lane's).
     pub fn shape_for(&self, goal_dim: usize) -> ReplayShape {

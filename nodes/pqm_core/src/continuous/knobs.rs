@@ -119,9 +119,9 @@ impl Knob {
         }
     }
 
-    /// Sets it in `config`; a value out of range, or not whole for a
-    /// count, is refused naming the knob and its range.
-    pub fn set(&self, config: &mut ContinuousTrainConfig, value: f64) -> Result<()> {
+    /// Refuses a value out of range, or not whole for a count, naming the
+    /// knob and its range.
+    pub fn check(&self, value: f64) -> Result<()> {
         let whole = self.kind == KnobKind::Real || value.fract() == 0.0;
         if !(self.min..=self.max).contains(&value) || !whole {
             return Err(CoreError::Config(format!(
@@ -130,6 +130,12 @@ impl Knob {
                 self.range_text()
             )));
         }
+        Ok(())
+    }
+
+    /// Sets it in `config`, checked ([`Self::check`]).
+    pub fn set(&self, config: &mut ContinuousTrainConfig, value: f64) -> Result<()> {
+        self.check(value)?;
         (self.set)(config, value);
         Ok(())
     }
@@ -142,15 +148,14 @@ impl Knob {
         }
     }
 
-    /// Parses a value as a command line or a parameter file writes it,
-    /// checked against the range.
+    /// Parses a value as the command line gives it, checked
+    /// ([`Self::check`]).
     pub fn parse(&self, text: &str) -> std::result::Result<f64, String> {
         let value: f64 = text
             .trim()
             .parse()
             .map_err(|_| format!("`{text}` is not a number"))?;
-        let mut probe = ContinuousTrainConfig::fetch("fetch-reach", ContinuousAlgo::Pqm, 1, 0);
-        self.set(&mut probe, value).map_err(|e| e.to_string())?;
+        self.check(value).map_err(|e| e.to_string())?;
         Ok(value)
     }
 }
