@@ -6,7 +6,12 @@
 #  - train-step-fetch: the same on FetchPush, continuous PQM (paper sizes) and
 #    DDPG+HER (3 x 256), against benches/torch_fetch.py;
 #  - sim: the Rust Fetch env vs gymnasium-robotics' env.step, the physics-only
-#    limit, and 1/2/4 environments side by side.
+#    limit, and 1/2/4 environments side by side;
+#  - epoch-fetch (not in `all`: minutes a round): one training epoch of the
+#    recipes of checkpoints/fetch-push-pqm, fetch-push-ddpg and
+#    fetch-multitask-pqm, sequential against --collect-ahead (the episodes
+#    collected on the second core), interleaved; epoch wall time and env /
+#    optimisation steps per second from each run's curve.csv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 which="${1:-all}"
@@ -67,5 +72,36 @@ if [ "$which" = all ] || [ "$which" = sim ]; then
         done
         br=$(best "${r[@]}"); bp=$(best "${p[@]}")
         echo "sim env=$env rust_steps_per_s=$br python_gym_steps_per_s=$bp ratio=$(ratio "$br" "$bp")"
+    done
+fi
+
+if [ "$which" = epoch-fetch ]; then
+    runs=$(mktemp -d)
+    trap 'rm -rf "$runs"' EXIT
+    # wall_s, env steps/s, optimisation steps/s of a run's one epoch.
+    epoch_figures() {
+        python3 - "$1/curve.csv" <<'PY'
+import csv, sys
+row = list(csv.DictReader(open(sys.argv[1])))[-1]
+wall = float(row["wall_s"])
+print(f"{wall:.1f} {int(row['env_steps']) / wall:.1f} {int(row['opt_steps']) / wall:.2f}")
+PY
+    }
+    for recipe in fetch-push-pqm fetch-push-ddpg fetch-multitask-pqm; do
+        seq_walls=(); ahead_walls=()
+        for round in $(seq "$rounds"); do
+            for mode in sequential ahead; do
+                flag=(); [ "$mode" = ahead ] && flag=(--collect-ahead)
+                out="$runs/$recipe-$mode-$round"
+                ./target/release/pqm train --config "checkpoints/$recipe/model/config.yaml" \
+                    --epochs 1 --seed 1 "${flag[@]}" --out "$out" >/dev/null 2>&1
+                read -r wall env_rate opt_rate <<<"$(epoch_figures "$out")"
+                echo "  epoch-fetch recipe=$recipe mode=$mode round=$round wall_s=$wall env_steps_per_s=$env_rate opt_steps_per_s=$opt_rate"
+                if [ "$mode" = ahead ]; then ahead_walls+=("$wall"); else seq_walls+=("$wall"); fi
+            done
+        done
+        bs=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" "${seq_walls[@]}")
+        ba=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" "${ahead_walls[@]}")
+        echo "epoch-fetch recipe=$recipe sequential_wall_s=$bs collect_ahead_wall_s=$ba speedup=$(ratio "$bs" "$ba")"
     done
 fi

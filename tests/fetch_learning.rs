@@ -44,6 +44,21 @@ fn ddpg_learns_fetch_reach() {
 }
 
 #[test]
+fn ddpg_learns_fetch_reach_collecting_ahead() {
+    // The episodes act with weights one cycle older: a run of its own,
+    // which must learn as the sequential one does.
+    let mut c = small(ContinuousAlgo::Ddpg, 1);
+    c.collect_ahead = true;
+    let s = best_success(c.clone());
+    assert!(
+        s.iter().any(|&x| x >= 0.8),
+        "DDPG+HER collecting ahead, success per epoch {s:?}"
+    );
+    c.collect_ahead = false;
+    assert_ne!(best_success(c), s, "the schedules differ");
+}
+
+#[test]
 fn pqm_learns_fetch_reach() {
     // PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256).
     let mut c = small(ContinuousAlgo::Pqm, 1);
@@ -112,12 +127,19 @@ fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
         .collect()
 }
 
-/// N epochs in one go and N/2 + resume + N/2 take exactly the same steps.
+/// N epochs in one go and N/2 + resume + N/2 take exactly the same steps,
+/// sequentially and collecting ahead (two runs on two threads: their
+/// timing does not enter the numbers).
 #[test]
 fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
-    for algo in [ContinuousAlgo::Pqm, ContinuousAlgo::Ddpg] {
+    let runs = [ContinuousAlgo::Pqm, ContinuousAlgo::Ddpg]
+        .into_iter()
+        .flat_map(|algo| [(algo, false), (algo, true)]);
+    for (algo, collect_ahead) in runs {
+        let algo_ahead = format!("{algo:?}, collect_ahead {collect_ahead}");
         let mut c = small(algo, 7);
-        c.cycles_per_epoch = 2;
+        c.collect_ahead = collect_ahead;
+        c.cycles_per_epoch = 3;
         c.opt_steps_per_cycle = 5;
         c.test_episodes = 3;
         c.epochs = 4;
@@ -138,11 +160,11 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
         for _ in 0..2 {
             second.run_epoch().unwrap();
         }
-        assert_eq!(second.steps(), whole.steps(), "{algo:?}: env/opt steps");
+        assert_eq!(second.steps(), whole.steps(), "{algo_ahead}: env/opt steps");
         assert_eq!(
             fingerprint(&second),
             fingerprint(&whole),
-            "{algo:?}: weights"
+            "{algo_ahead}: weights"
         );
         let curve = |t: &ContinuousTrainer| -> Vec<(usize, f64, f64)> {
             t.records()
@@ -153,7 +175,7 @@ fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
         assert_eq!(
             curve(&second),
             curve(&whole),
-            "{algo:?}: the curve continues"
+            "{algo_ahead}: the curve continues"
         );
     }
 }

@@ -114,6 +114,23 @@ fn bad_input_gets_errors_that_name_the_problem() {
         err.contains("--replay-k cannot change with --resume"),
         "{err}"
     );
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-push",
+        "--resume",
+        out_s,
+        "--collect-ahead",
+    ]);
+    assert!(
+        err.contains("--collect-ahead cannot change with --resume"),
+        "{err}"
+    );
+    let err = fails(&["train", "--collect-ahead", "--epochs", "1", "--out", out_s]);
+    assert!(
+        err.contains("--collect-ahead does not apply to a bit-flip run"),
+        "{err}"
+    );
     let err = fails(&["train", "--task", "middle", "--epochs", "1", "--out", out_s]);
     assert!(
         err.contains("unknown task `middle`") && err.contains("`first`, `last`"),

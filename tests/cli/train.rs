@@ -323,8 +323,25 @@ fn a_run_starts_from_a_configuration_file_with_the_flags_on_top() {
     std::fs::write(&file, serde_norway::to_string(&fetch).unwrap()).unwrap();
     ok(&["train", "--config", &file, "--seed", "5", "--out", &third]);
     fetch.seed = 5;
-    assert_eq!(config(&third), RunConfig::Fetch(fetch));
+    assert_eq!(config(&third), RunConfig::Fetch(fetch.clone()));
     let curve = std::fs::read_to_string(format!("{third}/curve.csv")).unwrap();
+    let row = curve.lines().nth(1).unwrap().to_string();
+    assert!(row.starts_with("1,200,80,"), "{row}");
+    // The same run collecting ahead: recorded as such, the same counts.
+    let fourth = path("fourth");
+    ok(&[
+        "train",
+        "--config",
+        &file,
+        "--seed",
+        "5",
+        "--collect-ahead",
+        "--out",
+        &fourth,
+    ]);
+    fetch.collect_ahead = true;
+    assert_eq!(config(&fourth), RunConfig::Fetch(fetch));
+    let curve = std::fs::read_to_string(format!("{fourth}/curve.csv")).unwrap();
     let row = curve.lines().nth(1).unwrap().to_string();
     assert!(row.starts_with("1,200,80,"), "{row}");
 

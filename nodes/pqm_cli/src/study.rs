@@ -142,7 +142,9 @@ pub fn run(args: StudyArgs) -> Result<()> {
             )
         })
         .collect();
-    let workers = args.jobs.unwrap_or_else(|| default_workers(phase1.len()));
+    let workers = args
+        .jobs
+        .unwrap_or_else(|| default_workers(phase1.len(), 1));
     let mut results: Vec<(Job, Vec<EpochRecord>)> = Vec::new();
     for phase in [phase1, phase2] {
         for (job, r) in phase.iter().zip(train_many(&phase, workers)) {

@@ -375,12 +375,11 @@ pub fn in_parallel<J: Sync>(
         .collect()
 }
 
-/// Default number of runs trained at once.
-pub fn default_workers(runs: usize) -> usize {
-    std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(runs)
-        .max(1)
+/// Default number of runs trained at once: one per `threads_per_run`
+/// cores, at most one per run.
+pub fn default_workers(runs: usize, threads_per_run: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cores / threads_per_run.max(1)).min(runs).max(1)
 }
 
 /// The transfer source of a seed: `dir/seed<K>` when it exists, else `dir`.
@@ -394,7 +393,7 @@ pub fn transfer_source(dir: &Path, seed: u64) -> PathBuf {
 }
 
 pub fn run(mut args: TrainArgs) -> Result<()> {
-    crate::set_compute_threads(1);
+    crate::set_compute_threads(usize::from(args.threads));
     if let Some(path) = args.config.clone() {
         args.adopt_config(&path)?;
     }
@@ -402,7 +401,10 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
         Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
         Err(_) => crate::train_jobs::bitflip_jobs(&args)?,
     };
-    let workers = args.jobs.unwrap_or_else(|| default_workers(jobs.len()));
+    let threads_per_run = usize::from(args.threads) + usize::from(args.collect_ahead);
+    let workers = args
+        .jobs
+        .unwrap_or_else(|| default_workers(jobs.len(), threads_per_run));
     let mut curves = Vec::new();
     for (job, result) in jobs.iter().zip(train_many(&jobs, workers)) {
         curves.push(result.with_context(|| format!("run {} failed", job.label))?);

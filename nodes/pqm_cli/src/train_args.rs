@@ -169,6 +169,15 @@ pub struct TrainArgs {
         "Adam learning rate of every network; with --resume, a step to this rate from the run's next epoch on (recorded in config.yaml as lr_steps)",
         fetch().pqm.adam.lr))]
     pub lr: Option<f64>,
+    /// Collect each cycle's episodes on a second thread while the cycle
+    /// before takes its optimisation steps: both cores for one run. The
+    /// episodes act with weights one cycle older than the sequential
+    /// schedule's and draw from streams of the seed and the cycle, so the
+    /// run is reproducible from its seed and resumes exactly, but its
+    /// numbers are its own (off: the HER baselines' sequential schedule,
+    /// as every earlier result). Runs at once default to one per two cores.
+    #[arg(long, help_heading = FETCH)]
+    pub collect_ahead: bool,
     /// Train from the episodes of a rosbag2 bag (its `/pqm/transitions`,
     /// as `pqm record` writes it from a training suite) instead of running
     /// the environment: each cycle takes the next --episodes-per-cycle
@@ -219,9 +228,15 @@ pub struct TrainArgs {
     /// Output folder: curve.csv, curve.png and model/ (the checkpoint).
     #[arg(long, required_unless_present = "resume", help_heading = OUTPUT)]
     pub out: Option<PathBuf>,
-    /// Runs trained at once (default: one per core, at most one per seed).
+    /// Runs trained at once (default: one per core a run takes, at most
+    /// one per seed).
     #[arg(long, help_heading = OUTPUT)]
     pub jobs: Option<usize>,
+    /// Threads of the networks' CPU kernels, for every run (1: runs side
+    /// by side take a core each; 2 lets one run's matrix products use two
+    /// cores, docs/BENCHMARKS.md).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256), help_heading = OUTPUT)]
+    pub threads: u16,
     /// Bit-flip: write the checkpoint every this many epochs (and at the
     /// end); Fetch runs write theirs, with the resume state, every epoch.
     #[arg(long, default_value_t = 50, help_heading = OUTPUT)]

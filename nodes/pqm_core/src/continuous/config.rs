@@ -71,6 +71,14 @@ pub struct ContinuousTrainConfig {
     /// paper's set-up; test episodes never use it.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub grasped_start_share: f64,
+    /// Collect each cycle's episodes on a second thread while the cycle
+    /// before takes its optimisation steps (both cores; the episodes act
+    /// with weights one cycle older than the sequential schedule's, and
+    /// draw from streams of the seed and the cycle: reproducible and
+    /// exactly resumable, not the sequential run's numbers). `false`, the
+    /// default, is the HER baselines' sequential schedule.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub collect_ahead: bool,
     #[serde(default)]
     pub pqm: ContinuousPqmConfig,
     #[serde(default)]
@@ -210,6 +218,7 @@ impl ContinuousTrainConfig {
             moved_share: 0.0,
             moved_min_motion: default_moved_min_motion(),
             grasped_start_share: 0.0,
+            collect_ahead: false,
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
             extra_tasks: Vec::new(),

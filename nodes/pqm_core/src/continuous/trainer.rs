@@ -124,7 +124,15 @@ impl ContinuousTrainer {
             turn_order: config.turn_order(lanes.len()),
         };
         let source = LocalEnvs::new(lanes, SuccessAt::LastStep);
-        let core = Trainer::new(agent, source, buffers, plan, progress);
+        let mut core = Trainer::new(agent, source, buffers, plan, progress);
+        if config.collect_ahead {
+            // The acting copy's own initial weights are overwritten before
+            // it acts: its draws come from a stream of their own, leaving
+            // the run's.
+            let mut scratch = ChaCha8Rng::seed_from_u64(config.seed);
+            let actor = assemble(&config, &facts, &mut scratch, device)?;
+            core = core.collecting_ahead(actor, config.seed);
+        }
         Ok(Self { config, core })
     }
 

@@ -12,8 +12,11 @@
 //! [`Agent`]), its action space's exploration (a value the loop applies),
 //! the schedule, and where episodes come from (local environments,
 //! [`local::LocalEnvs`]). [`bitflip`] and [`crate::continuous::trainer`]
-//! build trainers from their configurations and own the run folders.
+//! build trainers from their configurations and own the run folders. A
+//! run may collect ahead instead (`ahead`: the next cycle's episodes on a
+//! second thread while this one optimises, one cycle's lag).
 
+mod ahead;
 pub mod bitflip;
 pub mod local;
 pub mod stream;
@@ -307,6 +310,17 @@ impl<A: Agent> Learner<A> {
         self.agent.observe(self.aimers[task], episode)
     }
 
+    /// Stores episodes of `task` collected for a cycle and counts their
+    /// environment steps and dropped episodes.
+    fn store_collected(&mut self, task: usize, got: &Collected) -> Result<()> {
+        self.progress.env_steps += got.env_steps;
+        self.progress.dropped_episodes += got.dropped;
+        for ep in &got.episodes {
+            self.store(task, ep)?;
+        }
+        Ok(())
+    }
+
     /// Stores a training episode without the learner observing it (held
     /// weights stay as they were tested, normalisers included).
     pub fn store_only(&mut self, task: usize, episode: &Episode) {
@@ -409,6 +423,8 @@ impl<A: Agent> Learner<A> {
 pub struct Trainer<A: Agent, S: EpisodeSource<A>> {
     learner: Learner<A>,
     source: S,
+    /// Set: the cycles collect ahead ([`Trainer::collecting_ahead`]).
+    ahead: Option<ahead::Ahead<A>>,
 }
 
 impl<A: Agent, S: EpisodeSource<A>> std::ops::Deref for Trainer<A, S> {
@@ -424,7 +440,7 @@ impl<A: Agent, S: EpisodeSource<A>> std::ops::DerefMut for Trainer<A, S> {
     }
 }
 
-impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
+impl<A: Agent, S: EpisodeSource<A> + Send> Trainer<A, S> {
     /// A trainer of `agent` on `source`'s episodes, one buffer per task of
     /// the source, starting from `progress` (a fresh run's, or a saved one).
     pub fn new(
@@ -438,6 +454,7 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
         Self {
             learner: Learner::new(agent, buffers, plan, progress),
             source,
+            ahead: None,
         }
     }
 
@@ -455,16 +472,10 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
     /// appended to the curve and returned.
     pub fn run_epoch(&mut self) -> Result<EpochRecord> {
         let mut losses = LossTally::default();
-        let schedule = self.learner.plan.schedule;
-        for _ in 0..schedule.cycles_per_epoch {
-            let exploration = self.learner.plan.exploration.clone();
-            self.collect(schedule.episodes_per_cycle, &exploration)?;
-            if self.learner.buffers.iter().all(|b| b.episodes() == 0) {
-                continue;
-            }
-            self.learner
-                .optimise(schedule.opt_steps_per_cycle, &mut losses)?;
-            self.learner.end_cycle()?;
+        if self.ahead.is_some() {
+            self.cycles_ahead(&mut losses)?;
+        } else {
+            self.cycles(&mut losses)?;
         }
         let score = self.evaluate()?;
         let record = self.learner.close_epoch(score, &losses);
@@ -477,6 +488,22 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
             );
         }
         Ok(record)
+    }
+
+    /// An epoch's cycles in turn: collect, store, optimise, end.
+    fn cycles(&mut self, losses: &mut LossTally) -> Result<()> {
+        let schedule = self.learner.plan.schedule;
+        for _ in 0..schedule.cycles_per_epoch {
+            let exploration = self.learner.plan.exploration.clone();
+            self.collect(schedule.episodes_per_cycle, &exploration)?;
+            if self.learner.buffers.iter().all(|b| b.episodes() == 0) {
+                continue;
+            }
+            self.learner
+                .optimise(schedule.opt_steps_per_cycle, losses)?;
+            self.learner.end_cycle()?;
+        }
+        Ok(())
     }
 
     /// `n` training episodes of every task, exploring as `exploration`
@@ -492,11 +519,7 @@ impl<A: Agent, S: EpisodeSource<A>> Trainer<A, S> {
                 exploration,
                 &mut learner.progress.rng,
             )?;
-            learner.progress.env_steps += got.env_steps;
-            learner.progress.dropped_episodes += got.dropped;
-            for ep in &got.episodes {
-                learner.store(k, ep)?;
-            }
+            learner.store_collected(k, &got)?;
         }
         Ok(())
     }
