@@ -340,10 +340,17 @@ fn a_run_starts_from_a_configuration_file_with_the_flags_on_top() {
         &fourth,
     ]);
     fetch.collect_ahead = true;
-    assert_eq!(config(&fourth), RunConfig::Fetch(fetch));
+    assert_eq!(config(&fourth), RunConfig::Fetch(fetch.clone()));
     let curve = std::fs::read_to_string(format!("{fourth}/curve.csv")).unwrap();
     let row = curve.lines().nth(1).unwrap().to_string();
     assert!(row.starts_with("1,200,80,"), "{row}");
+    // --resume alone: the environment, learner and schedule are the folder's.
+    ok(&["train", "--resume", &fourth, "--epochs", "2"]);
+    let curve = std::fs::read_to_string(format!("{fourth}/curve.csv")).unwrap();
+    let row = curve.lines().nth(2).unwrap().to_string();
+    assert!(row.starts_with("2,400,160,"), "{row}");
+    fetch.epochs = 2;
+    assert_eq!(config(&fourth), RunConfig::Fetch(fetch));
 
     let err = fails(&[
         "train",

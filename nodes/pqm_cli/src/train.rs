@@ -158,6 +158,19 @@ impl Job {
         }
     }
 
+    /// Whether the run collects ahead (a second thread: its configuration,
+    /// or for a resumed run its folder's).
+    fn collects_ahead(&self) -> bool {
+        match &self.start {
+            Start::BitFlip(_) => false,
+            Start::Fetch(_, FetchStart::New { config, .. }) => config.collect_ahead,
+            Start::Fetch(_, FetchStart::Resume(_)) => {
+                pqm_core::continuous::trainer::read_run_config(&self.out)
+                    .is_ok_and(|c| c.collect_ahead)
+            }
+        }
+    }
+
     /// The run, started or continued.
     fn open(&self) -> Result<Box<dyn EpochRun>> {
         Ok(match &self.start {
@@ -397,11 +410,13 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
     if let Some(path) = args.config.clone() {
         args.adopt_config(&path)?;
     }
+    args.adopt_resumed_run();
     let (jobs, mean) = match pqm_envs::fetch::FetchModel::parse(&args.env) {
         Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
         Err(_) => crate::train_jobs::bitflip_jobs(&args)?,
     };
-    let threads_per_run = usize::from(args.threads) + usize::from(args.collect_ahead);
+    let ahead = jobs.iter().any(Job::collects_ahead);
+    let threads_per_run = usize::from(args.threads) + usize::from(ahead);
     let workers = args
         .jobs
         .unwrap_or_else(|| default_workers(jobs.len(), threads_per_run));

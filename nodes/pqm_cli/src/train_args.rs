@@ -120,7 +120,8 @@ pub struct TrainArgs {
     pub transfer_from: Option<PathBuf>,
     /// Fetch: continue the run in RUN_DIR from its last epoch (networks,
     /// optimisers, normalisers, replay buffer, RNG state, curve), writing
-    /// into RUN_DIR; with --seeds, RUN_DIR/seed<K> for each seed.
+    /// into RUN_DIR; with --seeds, RUN_DIR/seed<K> for each seed. Its
+    /// environment and learner are the folder's.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["out", "transfer_from"], help_heading = RUN)]
     pub resume: Option<PathBuf>,
     /// Start from this run configuration instead of the preset: a run
@@ -313,6 +314,28 @@ impl TrainArgs {
         }
         self.base = Some(run);
         Ok(())
+    }
+
+    /// Takes the environment and learner of the run `--resume` continues
+    /// (its folder's configuration; with --seeds, the first seed's) where
+    /// --env / --algo are not given, so `pqm train --resume DIR` needs no
+    /// more. A folder that cannot be read is left for the resume to report.
+    pub fn adopt_resumed_run(&mut self) {
+        let Some(root) = &self.resume else { return };
+        let first = self.seeds.as_ref().and_then(|s| s.first().copied());
+        let dir = crate::train_jobs::seed_dir(root, first.unwrap_or(0), first.is_some());
+        let Ok(run) = pqm_core::continuous::trainer::read_run_config(&dir) else {
+            return;
+        };
+        if !self.given("--env") {
+            self.env = run.env;
+        }
+        if !self.given("--algo") {
+            self.algo = match run.algo {
+                ContinuousAlgo::Pqm => AlgoArg::Pqm,
+                ContinuousAlgo::Ddpg => AlgoArg::Ddpg,
+            };
+        }
     }
 
     /// The flags of `pqm train` given on its command line (`matches`),

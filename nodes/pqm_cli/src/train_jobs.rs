@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// A seed's run folder: `root/seed<K>` of several seeds, else `root`.
-fn seed_dir(root: &Path, seed: u64, multi: bool) -> PathBuf {
+pub fn seed_dir(root: &Path, seed: u64, multi: bool) -> PathBuf {
     if multi {
         root.join(format!("seed{seed}"))
     } else {
