@@ -101,31 +101,15 @@ fn bad_input_gets_errors_that_name_the_problem() {
         err.contains("--batch-size") && err.contains("a whole number in 1..=65536"),
         "{err}"
     );
-    let err = fails(&[
-        "train",
-        "--env",
-        "fetch-push",
-        "--resume",
-        out_s,
-        "--replay-k",
-        "2",
-    ]);
-    assert!(
-        err.contains("--replay-k cannot change with --resume"),
-        "{err}"
-    );
-    let err = fails(&[
-        "train",
-        "--env",
-        "fetch-push",
-        "--resume",
-        out_s,
-        "--collect-ahead",
-    ]);
-    assert!(
-        err.contains("--collect-ahead cannot change with --resume"),
-        "{err}"
-    );
+    for change in [&["--replay-k", "2"][..], &["--collect-ahead"]] {
+        let mut line = vec!["train", "--env", "fetch-push", "--resume", out_s];
+        line.extend_from_slice(change);
+        let err = fails(&line);
+        assert!(
+            err.contains(&format!("{} cannot change with --resume", change[0])),
+            "{err}"
+        );
+    }
     let err = fails(&["train", "--collect-ahead", "--epochs", "1", "--out", out_s]);
     assert!(
         err.contains("--collect-ahead does not apply to a bit-flip run"),
