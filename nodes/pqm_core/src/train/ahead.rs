@@ -63,37 +63,35 @@ impl<A: Agent, S: EpisodeSource<A> + Send> Trainer<A, S> {
     /// An epoch's cycles collecting ahead ([`Trainer::collecting_ahead`]):
     /// cycle `c` stores the episodes collected for it, copies the weights
     /// into the acting copy, and optimises while a second thread collects
-    /// cycle `c + 1`'s episodes with that copy.
+    /// cycle `c + 1`'s episodes with that copy (the epoch's last cycle
+    /// collects none).
     pub(super) fn cycles_ahead(&mut self, losses: &mut LossTally) -> Result<()> {
-        let schedule = self.learner.plan.schedule;
-        let first = (self.learner.progress.epoch * schedule.cycles_per_epoch) as u64;
-        let mut next = Some(self.collect_ahead(first, None)?);
-        for c in 0..schedule.cycles_per_epoch {
-            let collected = next
-                .take()
-                .expect("each cycle's episodes are collected before it");
-            self.store_collected(collected)?;
-            let more = c + 1 < schedule.cycles_per_epoch;
-            if self.learner.buffers.iter().all(|b| b.episodes() == 0) {
-                if more {
-                    next = Some(self.collect_ahead(first + c as u64 + 1, None)?);
+        let cycles = self.learner.plan.schedule.cycles_per_epoch;
+        let first = (self.learner.progress.epoch * cycles) as u64;
+        let mut next = self.collect_ahead(first, None)?;
+        for c in 1..=cycles {
+            self.store_collected(std::mem::take(&mut next))?;
+            let upcoming = (c < cycles).then_some(first + c as u64);
+            let training = self.learner.has_episodes();
+            next = match upcoming {
+                Some(cycle) => self.collect_ahead(cycle, training.then_some(&mut *losses))?,
+                None if training => {
+                    self.learner.train_cycle(losses)?;
+                    Vec::new()
                 }
-                continue;
-            }
-            let cycle = more.then_some(first + c as u64 + 1);
-            next = self.optimise_collecting(cycle, losses)?;
+                None => Vec::new(),
+            };
         }
         Ok(())
     }
 
     /// Copies the learner's weights into the acting copy, then collects the
-    /// episodes of `cycle` with it: here, or (`optimising`) on a second
-    /// thread while this one takes the current cycle's optimisation steps
-    /// and ends it.
+    /// episodes of `cycle` with it: here, or (`training`) on a second
+    /// thread while this one trains the current cycle.
     fn collect_ahead(
         &mut self,
         cycle: u64,
-        optimising: Option<&mut LossTally>,
+        training: Option<&mut LossTally>,
     ) -> Result<Vec<Collected>> {
         let ahead = self.ahead.as_mut().expect("collecting ahead");
         let weights: crate::checkpoint::TensorMap =
@@ -107,37 +105,17 @@ impl<A: Agent, S: EpisodeSource<A> + Send> Trainer<A, S> {
         let exploration = self.learner.plan.exploration.clone();
         let rng = ahead_rng(ahead.seed, cycle);
         let (actor, source, learner) = (&mut ahead.actor, &mut self.source, &mut self.learner);
-        let Some(losses) = optimising else {
+        let Some(losses) = training else {
             return collect_tasks(source, actor, n, &exploration, rng);
         };
         std::thread::scope(|scope| {
             // `&mut`: the copy is the thread's alone (an `Agent` is `Send`).
             let collector =
                 scope.spawn(move || collect_tasks(source, &*actor, n, &exploration, rng));
-            let trained = learner
-                .optimise(learner.plan.schedule.opt_steps_per_cycle, losses)
-                .and_then(|_| learner.end_cycle());
+            let trained = learner.train_cycle(losses);
             let collected = collector.join().expect("the collecting thread panicked");
             trained.and(collected)
         })
-    }
-
-    /// The current cycle's optimisation steps and its end, collecting the
-    /// episodes of `cycle` (when there is one) meanwhile.
-    fn optimise_collecting(
-        &mut self,
-        cycle: Option<u64>,
-        losses: &mut LossTally,
-    ) -> Result<Option<Vec<Collected>>> {
-        match cycle {
-            Some(cycle) => self.collect_ahead(cycle, Some(losses)).map(Some),
-            None => {
-                let steps = self.learner.plan.schedule.opt_steps_per_cycle;
-                self.learner.optimise(steps, losses)?;
-                self.learner.end_cycle()?;
-                Ok(None)
-            }
-        }
     }
 
     /// Stores one cycle's episodes, task by task (counted, observed).
@@ -154,8 +132,8 @@ mod tests {
     use super::*;
     use crate::agent::{EpsilonGreedy, StepLosses};
     use crate::checkpoint::{LoadError, TensorMap};
-    use crate::replay::{Episode, ReplayBuffer, ReplayShape};
-    use crate::train::{Plan, Progress, Schedule, Score};
+    use crate::replay::{Episode, ReplayBuffer};
+    use crate::train::{fixtures, Progress, Schedule, Score};
     use candle_core::{Device, Tensor};
     use rand::Rng;
 
@@ -221,13 +199,8 @@ mod tests {
             rng: &mut ChaCha8Rng,
         ) -> Result<Collected> {
             self.seen.push((agent.steps, rng.random()));
-            let episode = Episode {
-                states: vec![0.0; 3],
-                actions: vec![0.0; 2],
-                goal: vec![1.0],
-            };
             Ok(Collected {
-                episodes: vec![episode; n],
+                episodes: vec![fixtures::episode(); n],
                 dropped: 0,
                 env_steps: 2 * n as u64,
             })
@@ -242,32 +215,16 @@ mod tests {
 
     /// A trainer of 4 cycles an epoch, one optimisation step a cycle.
     fn trainer() -> Trainer<Counting, Noting> {
-        let shape = ReplayShape {
-            state_dim: 1,
-            action_dim: 1,
-            goal_dim: 1,
-            episode_len: 2,
+        let schedule = Schedule {
+            cycles_per_epoch: 4,
+            episodes_per_cycle: 1,
+            opt_steps_per_cycle: 1,
         };
-        let plan = Plan {
-            schedule: Schedule {
-                cycles_per_epoch: 4,
-                episodes_per_cycle: 1,
-                opt_steps_per_cycle: 1,
-            },
-            exploration: EpsilonGreedy {
-                epsilon: 0.0,
-                n_actions: 2,
-            },
-            test_episodes: 1,
-            turn_order: vec![0],
-        };
-        let buffer = ReplayBuffer::new(shape, 100, 4.0, vec![0]);
-        let source = Noting::default();
         Trainer::new(
             Counting::default(),
-            source,
-            vec![buffer],
-            plan,
+            Noting::default(),
+            fixtures::buffers(1),
+            fixtures::plan(schedule, 1, 1),
             Progress::new(1),
         )
     }

@@ -18,6 +18,8 @@
 
 mod ahead;
 pub mod bitflip;
+#[cfg(test)]
+mod fixtures;
 pub mod local;
 pub mod stream;
 
@@ -404,6 +406,17 @@ impl<A: Agent> Learner<A> {
         self.progress.records = records;
     }
 
+    /// Whether any task has an episode stored (a cycle trains only then).
+    fn has_episodes(&self) -> bool {
+        self.buffers.iter().any(|b| b.episodes() > 0)
+    }
+
+    /// A whole cycle's optimisation steps, then its end.
+    fn train_cycle(&mut self, losses: &mut LossTally) -> Result<()> {
+        self.optimise(self.plan.schedule.opt_steps_per_cycle, losses)?;
+        self.end_cycle()
+    }
+
     /// Ends the cycle: the learner's target update.
     pub fn end_cycle(&mut self) -> Result<()> {
         self.cycle_step = 0;
@@ -496,12 +509,9 @@ impl<A: Agent, S: EpisodeSource<A> + Send> Trainer<A, S> {
         for _ in 0..schedule.cycles_per_epoch {
             let exploration = self.learner.plan.exploration.clone();
             self.collect(schedule.episodes_per_cycle, &exploration)?;
-            if self.learner.buffers.iter().all(|b| b.episodes() == 0) {
-                continue;
+            if self.learner.has_episodes() {
+                self.learner.train_cycle(losses)?;
             }
-            self.learner
-                .optimise(schedule.opt_steps_per_cycle, losses)?;
-            self.learner.end_cycle()?;
         }
         Ok(())
     }

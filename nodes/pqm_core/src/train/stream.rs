@@ -95,10 +95,10 @@ impl Stream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agent::{EpsilonGreedy, StepLosses};
+    use crate::agent::StepLosses;
     use crate::checkpoint::{LoadError, TensorMap};
-    use crate::replay::{ReplayBuffer, ReplayShape};
-    use crate::train::{Plan, Progress, Schedule};
+    use crate::replay::ReplayBuffer;
+    use crate::train::{fixtures, Progress, Schedule};
     use candle_core::Tensor;
     use rand_chacha::ChaCha8Rng;
 
@@ -145,37 +145,17 @@ mod tests {
     }
 
     fn learner(tasks: usize) -> Learner<Recorder> {
-        let shape = ReplayShape {
-            state_dim: 1,
-            action_dim: 1,
-            goal_dim: 1,
-            episode_len: 2,
+        let schedule = Schedule {
+            cycles_per_epoch: 1,
+            episodes_per_cycle: 2,
+            opt_steps_per_cycle: 4,
         };
-        let buffers = (0..tasks)
-            .map(|_| ReplayBuffer::new(shape, 100, 4.0, vec![0]))
-            .collect();
-        let plan = Plan {
-            schedule: Schedule {
-                cycles_per_epoch: 1,
-                episodes_per_cycle: 2,
-                opt_steps_per_cycle: 4,
-            },
-            exploration: EpsilonGreedy {
-                epsilon: 0.0,
-                n_actions: 2,
-            },
-            test_episodes: 0,
-            turn_order: (0..tasks).collect(),
-        };
-        Learner::new(Recorder::default(), buffers, plan, Progress::new(1))
-    }
-
-    fn episode() -> Episode {
-        Episode {
-            states: vec![0.0; 3],
-            actions: vec![0.0; 2],
-            goal: vec![1.0],
-        }
+        Learner::new(
+            Recorder::default(),
+            fixtures::buffers(tasks),
+            fixtures::plan(schedule, 0, tasks),
+            Progress::new(1),
+        )
     }
 
     /// A cycle is its episodes, then its steps (a slice at a time, the
@@ -185,15 +165,15 @@ mod tests {
     fn a_cycle_trains_after_its_episodes_and_ends_after_its_steps() {
         let mut l = learner(2);
         let mut s = Stream::default();
-        s.receive(&mut l, 0, &episode()).unwrap();
+        s.receive(&mut l, 0, &fixtures::episode()).unwrap();
         assert!(!s.owes());
         assert_eq!(s.train(&mut l, 10).unwrap(), 0);
-        s.receive(&mut l, 0, &episode()).unwrap();
+        s.receive(&mut l, 0, &fixtures::episode()).unwrap();
         assert!(s.owes());
         assert_eq!(s.train(&mut l, 3).unwrap(), 3);
         assert_eq!(l.cycle_step(), 3);
         assert!(!s.epoch_done(&l));
-        s.receive(&mut l, 1, &episode()).unwrap();
+        s.receive(&mut l, 1, &fixtures::episode()).unwrap();
         assert_eq!(s.train(&mut l, 3).unwrap(), 1);
         assert!(!s.owes());
         assert!(s.epoch_done(&l), "one cycle an epoch");
@@ -230,7 +210,7 @@ mod tests {
         let mut l = learner(1).with_aimers(vec![3]);
         let mut s = Stream::default();
         for _ in 0..2 {
-            s.receive(&mut l, 0, &episode()).unwrap();
+            s.receive(&mut l, 0, &fixtures::episode()).unwrap();
         }
         s.train(&mut l, 1).unwrap();
         assert_eq!(l.agent().calls, ["observe 3", "observe 3", "step 3"]);
