@@ -29,6 +29,7 @@ trainer_node:
     hold_window: 20           # integer, 1..100000: test episodes hold_success is taken over
     moved_share: 0.0          # double, 0..1: share of each batch from episodes whose object moved (0 = uniform, the paper; push: 0.5)
     moved_min_motion: 0.05    # double, 0..10: metres an episode's object must move to count as moved
+    new_task_critic_lr: 0.0   # double, 0..1: with new_task, the Adam rate at which the trainer's critic keeps learning from the new task's data (the actor stays frozen); 0 = frozen
     # The runner's scheduling settings (every node):
     managed: false            # bool: a managed (lifecycle) node: starts unconfigured, follows ~/change_state (configure, activate, deactivate, cleanup, shutdown) as a lifecycle manager drives it; docs/DESIGN.md
     use_sim_time: true        # bool: stamps carry the simulated time fetch_sim publishes on /clock (false: wall time)

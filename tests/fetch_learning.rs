@@ -614,7 +614,9 @@ fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
 
 /// A new task on a trained metric, in one process (`--freeze-metric`):
 /// its aimer and goal normaliser learn, while the critic, the actor, their
-/// targets and the state normaliser stay the source's bit for bit.
+/// targets and the state normaliser stay the source's bit for bit; with
+/// `new_task_critic_lr` the critic and its target learn on too, and the
+/// actor, its target and the state normaliser still stay.
 #[test]
 fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
     let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 5, 1);
@@ -629,41 +631,49 @@ fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
     let mut source = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
     source.run_epoch().unwrap();
     source.save(source_dir.path()).unwrap();
-    let mut new = c.clone();
-    new.seed = 6;
-    new.tasks = vec![pqm_envs::GoalSpace::builtin("push").unwrap()];
-    new.frozen_metric = true;
-    let mut run = ContinuousTrainer::new(new, &factory, &Device::Cpu).unwrap();
-    run.transfer_from(source_dir.path()).unwrap();
-    let before: std::collections::HashMap<String, Vec<u32>> =
-        fingerprint(&run).into_iter().collect();
-    run.run_epoch().unwrap();
-    assert_eq!(run.steps(), (200, 8));
-    let after: std::collections::HashMap<String, Vec<u32>> =
-        fingerprint(&run).into_iter().collect();
-    let shared = [
-        "critic.",
-        "actor.",
-        "critic_target.",
-        "actor_target.",
-        "state_norm.",
-    ];
     let source_weights: std::collections::HashMap<String, Vec<u32>> =
         fingerprint(&source).into_iter().collect();
-    let mut checked = 0;
-    for (name, v) in &after {
-        if shared.iter().any(|p| name.starts_with(p)) {
-            assert_eq!(Some(v), before.get(name), "{name} changed");
-            assert_eq!(
-                Some(v),
-                source_weights.get(name),
-                "{name} is not the source's"
-            );
-            checked += 1;
+    for critic_lr in [0.0, 1e-3] {
+        let mut new = c.clone();
+        new.seed = 6;
+        new.tasks = vec![pqm_envs::GoalSpace::builtin("push").unwrap()];
+        new.frozen_metric = true;
+        new.pqm.new_task_critic_lr = critic_lr;
+        let mut run = ContinuousTrainer::new(new, &factory, &Device::Cpu).unwrap();
+        run.transfer_from(source_dir.path()).unwrap();
+        let before: std::collections::HashMap<String, Vec<u32>> =
+            fingerprint(&run).into_iter().collect();
+        run.run_epoch().unwrap();
+        assert_eq!(run.steps(), (200, 8));
+        let after: std::collections::HashMap<String, Vec<u32>> =
+            fingerprint(&run).into_iter().collect();
+        let critic = ["critic.", "critic_target."];
+        let mut kept = vec!["actor.", "actor_target.", "state_norm."];
+        let mut learning = vec!["aimer.0.weight", "goal_norm.sum"];
+        if critic_lr > 0.0 {
+            learning.extend(["critic.0.weight", "critic_target.0.weight"]);
+        } else {
+            kept.extend(critic);
         }
-    }
-    assert!(checked >= 10, "only {checked} shared tensors");
-    for key in ["aimer.0.weight", "goal_norm.sum"] {
-        assert_ne!(after.get(key), before.get(key), "{key} did not learn");
+        let mut checked = 0;
+        for (name, v) in &after {
+            if kept.iter().any(|p| name.starts_with(p)) {
+                assert_eq!(Some(v), before.get(name), "{name} changed");
+                assert_eq!(
+                    Some(v),
+                    source_weights.get(name),
+                    "{name} is not the source's"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 10, "only {checked} shared tensors");
+        for key in learning {
+            assert_ne!(
+                after.get(key),
+                before.get(key),
+                "{key} did not learn (critic rate {critic_lr})"
+            );
+        }
     }
 }

@@ -327,6 +327,28 @@ fn a_run_starts_from_a_configuration_file_with_the_flags_on_top() {
     let curve = std::fs::read_to_string(format!("{third}/curve.csv")).unwrap();
     let row = curve.lines().nth(1).unwrap().to_string();
     assert!(row.starts_with("1,200,80,"), "{row}");
+    // A learner flag beside --pqm-config wins over that file's section.
+    let pqm_file = path("pqm.yaml");
+    std::fs::write(&pqm_file, serde_norway::to_string(&fetch.pqm).unwrap()).unwrap();
+    let flagged = path("flagged");
+    ok(&[
+        "train",
+        "--config",
+        &file,
+        "--pqm-config",
+        &pqm_file,
+        "--batch-size",
+        "32",
+        "--epochs",
+        "1",
+        "--out",
+        &flagged,
+    ]);
+    let RunConfig::Fetch(got) = config(&flagged) else {
+        panic!("a Fetch run")
+    };
+    assert_eq!(got.pqm.batch_size, 32, "--batch-size kept");
+    assert_eq!(got.pqm.hidden, fetch.pqm.hidden, "the file's networks");
     // The same run collecting ahead: recorded as such, the same counts.
     let fourth = path("fourth");
     ok(&[

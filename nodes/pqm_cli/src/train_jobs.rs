@@ -250,7 +250,6 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
     config.algo = plan.algo;
     config.epochs = args.epochs.unwrap_or(config.epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
-    args.knobs.apply(&mut config)?;
     config.grasped_start_share = args.grasped_start.unwrap_or(config.grasped_start_share);
     config.collect_ahead |= args.collect_ahead;
     config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
@@ -294,6 +293,9 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
     if let Some(h) = &args.aimer_hidden {
         config.pqm.aimer_hidden = h.clone();
     }
+    // The learner settings given as flags win over --config's and
+    // --pqm-config's (applied last, so that file cannot undo them).
+    args.knobs.apply(&mut config)?;
     if !plan.task_turns.is_empty() {
         config.set_task_turns(1, &plan.task_turns)?;
     }

@@ -107,9 +107,10 @@ pub struct ContinuousTrainConfig {
     /// PQM with `tasks`: train the aimers alone on the metric and actor as
     /// they start (transferred, [`ContinuousTrainer::transfer_with_aimers`]):
     /// the critic, actor, their targets and the state normaliser never
-    /// change; each task's goal normaliser follows its episodes. A new
-    /// task on a trained metric, in one process (the online trainer's
-    /// `new_task`).
+    /// change (the critic too, unless [`ContinuousPqmConfig::new_task_critic_lr`]
+    /// lets it learn on); each task's goal normaliser follows its episodes.
+    /// A new task on a trained metric, in one process (the online
+    /// trainer's `new_task`).
     #[serde(default, skip_serializing_if = "is_false")]
     pub frozen_metric: bool,
     /// Learning-rate steps taken when the run was resumed
@@ -376,11 +377,7 @@ impl ContinuousTrainConfig {
                 "`recorded_from` trains a single-task run from recorded episodes; this run has `tasks`".into(),
             ));
         }
-        if self.frozen_metric && self.tasks.is_empty() {
-            return Err(CoreError::Config(
-                "`frozen_metric` trains the aimers of `tasks` alone (pqm, `tasks` set); this run has no `tasks`".into(),
-            ));
-        }
+        self.check_frozen_metric()?;
         for t in &self.task_turns {
             if t.turns.len() != self.tasks.len() || t.turns.contains(&0) {
                 return bad(
@@ -389,6 +386,26 @@ impl ContinuousTrainConfig {
                     "one number >= 1 per task of `tasks`",
                 );
             }
+        }
+        Ok(())
+    }
+}
+
+impl ContinuousTrainConfig {
+    /// A frozen metric needs the tasks whose aimers it trains, and the
+    /// critic's own rate on it means nothing without one.
+    fn check_frozen_metric(&self) -> Result<()> {
+        if self.frozen_metric && self.tasks.is_empty() {
+            return Err(CoreError::Config(
+                "`frozen_metric` trains the aimers of `tasks` alone (pqm, `tasks` set); this run has no `tasks`".into(),
+            ));
+        }
+        if self.pqm.new_task_critic_lr > 0.0 && !self.frozen_metric {
+            return Err(CoreError::Config(format!(
+                "`new_task_critic_lr` = {} is the critic's rate on a frozen metric (`frozen_metric`, \
+                 --freeze-metric, a new task); this run trains the whole metric at `adam.lr`",
+                self.pqm.new_task_critic_lr
+            )));
         }
         Ok(())
     }
@@ -481,6 +498,14 @@ mod tests {
         c.frozen_metric = true;
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("`frozen_metric`"), "{e}");
+        // The critic's rate on a frozen metric, on a run that trains it all.
+        let mut whole = ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 1);
+        whole.pqm.new_task_critic_lr = 1e-4;
+        let e = whole.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("`new_task_critic_lr` = 0.0001") && e.contains("frozen metric"),
+            "{e}"
+        );
     }
 
     #[test]

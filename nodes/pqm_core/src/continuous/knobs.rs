@@ -37,7 +37,7 @@ pub struct Knob {
 }
 
 /// Every learner setting, in `--help` order.
-pub static KNOBS: [Knob; 5] = [
+pub static KNOBS: [Knob; 6] = [
     Knob {
         name: "batch_size",
         doc: "Minibatch size of each optimisation step",
@@ -90,6 +90,16 @@ pub static KNOBS: [Knob; 5] = [
         new_task_keeps_run: true,
         get: |c| f64::from(c.moved_min_motion),
         set: |c, v| c.moved_min_motion = v as f32,
+    },
+    Knob {
+        name: "new_task_critic_lr",
+        doc: "PQM, a new task on a frozen metric: Adam rate at which the critic alone keeps learning from the new task's data, so the new aimer cannot exploit a critic that never sees its targets (0 freezes it too; the actor stays frozen either way)",
+        kind: KnobKind::Real,
+        min: 0.0,
+        max: 1.0,
+        new_task_keeps_run: false,
+        get: |c| c.pqm.new_task_critic_lr,
+        set: |c, v| c.pqm.new_task_critic_lr = v,
     },
 ];
 

@@ -139,9 +139,9 @@ pub fn spec() -> NodeSpec {
 }
 
 /// The learner settings declared in the core ([`KNOBS`]: batch_size,
-/// buffer_size, replay_k, moved_share, moved_min_motion), as the node's
-/// parameters give them: a parameter each, described, ranged and
-/// defaulted by its declaration.
+/// buffer_size, replay_k, moved_share, moved_min_motion,
+/// new_task_critic_lr), as the node's parameters give them: a parameter
+/// each, described, ranged and defaulted by its declaration.
 pub(crate) struct KnobValues(Vec<(&'static Knob, f64)>);
 
 impl KnobValues {

@@ -42,6 +42,12 @@ fn borrowed<'a>(nets: &'a [(&'a Mlp, String)]) -> Vec<(&'a Mlp, &'a str)> {
 }
 
 impl ContinuousPqm {
+    /// Whether the critic goes on learning on a frozen metric
+    /// ([`ContinuousPqmConfig::new_task_critic_lr`]).
+    fn critic_learns_on_frozen_metric(&self) -> bool {
+        self.config.new_task_critic_lr > 0.0
+    }
+
     /// Polyak update of the critic's and the actor's target networks.
     pub fn update_targets(&mut self) -> Result<()> {
         self.critic_target
@@ -78,8 +84,15 @@ impl Agent for ContinuousPqm {
         rng: &mut ChaCha8Rng,
     ) -> Result<StepLosses> {
         if self.metric_frozen {
-            let aimer = self.train_aimer_step(task, buffer, rng)?;
+            self.check_task(task)?;
+            let value = if self.critic_learns_on_frozen_metric() {
+                self.critic_step(task, buffer, rng, false)?.loss
+            } else {
+                0.0
+            };
+            let aimer = self.aimer_step(task, buffer, rng)?;
             return Ok(StepLosses {
+                value,
                 aimer,
                 ..StepLosses::default()
             });
@@ -87,10 +100,14 @@ impl Agent for ContinuousPqm {
         self.train_task_step(task, buffer, rng)
     }
 
-    /// The critic's and actor's targets follow once per cycle (none on a
-    /// frozen metric).
+    /// The critic's and actor's targets follow once per cycle (on a frozen
+    /// metric the critic's alone, when it learns).
     fn end_cycle(&mut self) -> Result<()> {
         if self.metric_frozen {
+            if self.critic_learns_on_frozen_metric() {
+                self.critic_target
+                    .polyak_from(&self.critic, self.config.polyak)?;
+            }
             return Ok(());
         }
         self.update_targets()
@@ -178,8 +195,18 @@ impl ContinuousAgent for ContinuousPqm {
         Ok(())
     }
 
+    /// Only the aimers train from now on, and the critic at
+    /// [`ContinuousPqmConfig::new_task_critic_lr`] when that is set (its
+    /// optimiser then starts afresh at that rate).
     fn freeze_metric(&mut self) -> Result<()> {
         self.metric_frozen = true;
+        if self.critic_learns_on_frozen_metric() {
+            let adam = AdamConfig {
+                lr: self.config.new_task_critic_lr,
+                ..self.config.adam
+            };
+            self.critic_opt = Adam::new(self.critic.vars(), adam)?;
+        }
         Ok(())
     }
 }

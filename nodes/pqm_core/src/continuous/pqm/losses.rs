@@ -3,13 +3,42 @@
 
 use super::*;
 
+/// What a critic step leaves for the actor's step after it: its loss, the
+/// metric batch's normalised states and targets, and the goal batch's
+/// states with the aimer's targets when drawn.
+pub(super) struct CriticStep {
+    pub(super) loss: f32,
+    states: Tensor,
+    targets: Tensor,
+    aimed: Option<(Tensor, Tensor)>,
+}
+
 impl ContinuousPqm {
+    /// One step of the critic, then of the actor through it, on task `k`'s
+    /// replay. Returns both losses.
     pub(super) fn metric_step(
         &mut self,
         k: usize,
         buffer: &ReplayBuffer,
         rng: &mut ChaCha8Rng,
     ) -> Result<(f32, f32)> {
+        let for_actor = self.config.actor_aimer_weight > 0.0;
+        let step = self.critic_step(k, buffer, rng, for_actor)?;
+        let actor = self.actor_step(&step)?;
+        Ok((step.loss, actor))
+    }
+
+    /// One step of the critic on task `k`'s replay (equation 3, plus the
+    /// Bellman term on aimer `k`'s targets): what the actor's step after it
+    /// reads again. A goal batch and the aimer's targets for it are drawn
+    /// when the critic's term needs them or `for_actor` and the actor's does.
+    pub(super) fn critic_step(
+        &mut self,
+        k: usize,
+        buffer: &ReplayBuffer,
+        rng: &mut ChaCha8Rng,
+        for_actor: bool,
+    ) -> Result<CriticStep> {
         let b = self.config.batch_size;
         buffer.sample_metric(b, self.config.other_targets, rng, &mut self.metric_batch);
         let mb = &self.metric_batch;
@@ -33,13 +62,10 @@ impl ContinuousPqm {
         let aa = Tensor::cat(&[&a, &a], 0)?;
         let f = Self::f(&self.critic, &ss, &tt, &aa, false)?;
         let mut critic_loss = ((f - y)?.sqr()?.mean_all()? * 2.0)?;
-        let (w, wa) = (
-            self.config.aimer_target_weight,
-            self.config.actor_aimer_weight,
-        );
+        let w = self.config.aimer_target_weight;
         // One goal batch and the aimer's targets for it serve both terms on
         // those targets (the critic's and the actor's); the aimer is frozen.
-        let aimed = if w > 0.0 || wa > 0.0 {
+        let aimed = if w > 0.0 || for_actor {
             buffer.sample_goal(b, rng, &mut self.goal_batch);
             Some(self.goal_batch_targets(k)?)
         } else {
@@ -49,19 +75,32 @@ impl ContinuousPqm {
             critic_loss = (critic_loss + (self.aimer_target_loss(sg, h)? * f64::from(w))?)?;
         }
         self.critic_opt.backward_step(&critic_loss)?;
-        // Actor through the frozen critic.
-        let pre = Self::pre(&self.actor, &s, &t, false)?;
-        let f_pi = Self::f(&self.critic, &s, &t, &pre.tanh()?, true)?;
+        Ok(CriticStep {
+            loss: critic_loss.to_scalar()?,
+            states: s,
+            targets: t,
+            aimed,
+        })
+    }
+
+    /// One step of the actor through the critic as `step` left it, on that
+    /// step's states and targets (and the aimer's targets, weighted by
+    /// [`ContinuousPqmConfig::actor_aimer_weight`]). Returns its loss.
+    fn actor_step(&mut self, step: &CriticStep) -> Result<f32> {
+        let (s, t) = (&step.states, &step.targets);
+        let pre = Self::pre(&self.actor, s, t, false)?;
+        let f_pi = Self::f(&self.critic, s, t, &pre.tanh()?, true)?;
         let l2 = f64::from(self.config.action_l2);
         let mut actor_loss = (f_pi.mean_all()? + (pre.sqr()?.mean_all()? * l2)?)?;
-        if let Some((sg, h)) = aimed.as_ref().filter(|_| wa > 0.0) {
+        let wa = self.config.actor_aimer_weight;
+        if let Some((sg, h)) = step.aimed.as_ref().filter(|_| wa > 0.0) {
             let pre_h = Self::pre(&self.actor, sg, h, false)?;
             let f_h = Self::f(&self.critic, sg, h, &pre_h.tanh()?, true)?;
             let on_aimer = (f_h.mean_all()? + (pre_h.sqr()?.mean_all()? * l2)?)?;
             actor_loss = (actor_loss + (on_aimer * f64::from(wa))?)?;
         }
         self.actor_opt.backward_step(&actor_loss)?;
-        Ok((critic_loss.to_scalar()?, actor_loss.to_scalar()?))
+        Ok(actor_loss.to_scalar()?)
     }
 
     /// The goal batch's states and aimer `k`'s targets for them, both

@@ -77,6 +77,15 @@ pub struct ContinuousPqmConfig {
     /// mostly states where the object did not move, and it learns to move
     /// the gripper while ignoring the object in the aimer's target.
     pub actor_aimer_weight: f32,
+    /// A new task on a frozen metric ([`ContinuousAgent::freeze_metric`]):
+    /// the Adam rate at which the critic alone goes on learning from the new
+    /// task's replay (its loss with the Bellman term on the new aimer's
+    /// targets; its target network follows once a cycle), so the new aimer
+    /// cannot go on exploiting the errors of a critic that never sees its
+    /// targets (not in the paper; 0, the default, freezes the critic too).
+    /// The actor, its target and the state normaliser stay as they are,
+    /// so the policy of every other task is unchanged.
+    pub new_task_critic_lr: f64,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -98,6 +107,7 @@ impl Default for ContinuousPqmConfig {
             other_targets: OtherTargets::Random,
             aimer_anchor_weight: 0.0,
             actor_aimer_weight: 0.0,
+            new_task_critic_lr: 0.0,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -386,19 +396,6 @@ impl ContinuousPqm {
         load_all(map, &[(&self.aimers[k].net, "aimer")])?;
         *self.goal_of_mut(k).1 = norm;
         Ok(())
-    }
-
-    /// One optimisation step of task `k`'s aimer alone on that task's
-    /// replay: critic, actor, their targets and the other aimers do not
-    /// move (a new task learned on a frozen metric). Returns its loss.
-    pub fn train_aimer_step(
-        &mut self,
-        k: usize,
-        buffer: &ReplayBuffer,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<f32> {
-        self.check_task(k)?;
-        self.aimer_step(k, buffer, rng)
     }
 
     /// Updates task `k`'s goal normaliser alone with an episode of that

@@ -268,6 +268,63 @@ fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
     );
 }
 
+/// On a frozen metric with `new_task_critic_lr`, a step moves the critic
+/// exactly as the full metric step's critic part does at that rate (same
+/// batch, same loss), its target follows at the cycle's end, and the actor,
+/// its target and the state normaliser stay.
+#[test]
+fn a_frozen_metric_can_let_its_critic_alone_learn_on() {
+    let rate = 0.01;
+    let (mut frozen, buffer) = tiny(5);
+    frozen.config.new_task_critic_lr = rate;
+    ContinuousAgent::freeze_metric(&mut frozen).unwrap();
+    let (mut full, _) = tiny(5);
+    let adam = AdamConfig {
+        lr: rate,
+        ..full.config.adam
+    };
+    full.critic_opt = Adam::new(full.critic.vars(), adam).unwrap();
+    let kept = |a: &ContinuousPqm| {
+        (
+            a.actor.snapshot(),
+            a.actor_target.snapshot(),
+            a.state_norm.clone(),
+        )
+    };
+    let (before, critic_before) = (kept(&frozen), frozen.critic.snapshot());
+    let target_before = frozen.critic_target.snapshot();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let losses = frozen.train_step(0, &buffer, &mut rng).unwrap();
+    let (value, _) = full
+        .metric_step(0, &buffer, &mut ChaCha8Rng::seed_from_u64(7))
+        .unwrap();
+    assert_eq!(losses.value, value, "the critic's own loss");
+    assert_ne!(frozen.critic.snapshot(), critic_before, "the critic learns");
+    assert_eq!(frozen.critic.snapshot(), full.critic.snapshot());
+    assert_eq!(frozen.critic_target.snapshot(), target_before);
+    frozen.end_cycle().unwrap();
+    assert_ne!(
+        frozen.critic_target.snapshot(),
+        target_before,
+        "its target follows"
+    );
+    assert!(
+        kept(&frozen) == before,
+        "actor, its target and the state normaliser stay"
+    );
+    // Without the rate the frozen metric's critic does not move.
+    let (mut still, _) = tiny(5);
+    ContinuousAgent::freeze_metric(&mut still).unwrap();
+    let critic = (still.critic.snapshot(), still.critic_target.snapshot());
+    let losses = still.train_step(0, &buffer, &mut rng).unwrap();
+    still.end_cycle().unwrap();
+    assert_eq!(losses.value, 0.0);
+    assert_eq!(
+        (still.critic.snapshot(), still.critic_target.snapshot()),
+        critic
+    );
+}
+
 #[test]
 fn the_aimer_anchor_adds_its_distance_to_the_state_each_relabelled_goal_came_from() {
     let (mut agent, buffer) = tiny(5);
