@@ -36,6 +36,10 @@ Options:
   --hold-window N          test episodes the hold is judged on (default 30)
   --learn-lr R             with --learn-task: the new aimer's Adam rate
                            (default: the served run's)
+  --learn-anchor-weight W  with --learn-task: the new aimer's anchor on the
+                           data (trainer_node aimer_anchor_weight; default 5,
+                           which keeps the new aimer from falling off without
+                           a hold: docs/RESULTS.md; 0 = the paper's loss)
   --learn-critic-lr R      with --learn-task: the trainer's copy of the
                            critic keeps learning from the new task's data at
                            this Adam rate (trainer_node new_task_critic_lr;
@@ -72,7 +76,7 @@ Options:
 HELP
 }
 root="$(cd "$(dirname "$0")/.." && pwd)"
-camera_hz="" tasks="" learn="" hold_success=0.8 hold_window=30 learn_lr=0.0 learn_critic_lr=0.0 task_file="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
+camera_hz="" tasks="" learn="" hold_success=0.8 hold_window=30 learn_lr=0.0 learn_critic_lr=0.0 learn_anchor=5.0 task_file="" task=fetch-reach serve=0 weights="" domain="${ROS_DOMAIN_ID:-0}" extra="" run="" clock=lockstep also=() control_cpus="" aimer_cpus=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task="$2"; shift 2 ;;
@@ -83,6 +87,7 @@ while [ $# -gt 0 ]; do
     --hold-window) hold_window="$2"; shift 2 ;;
     --learn-lr) learn_lr="$2"; shift 2 ;;
     --learn-critic-lr) learn_critic_lr="$2"; shift 2 ;;
+    --learn-anchor-weight) learn_anchor="$2"; shift 2 ;;
     --task-file) task_file="$2"; shift 2 ;;
     --camera-hz) camera_hz="$2"; shift 2 ;;
     --weights) weights="$2"; shift 2 ;;
@@ -201,7 +206,7 @@ if [ -n "$learn" ]; then
   # (namespace /learn_NAME) whose transitions reach the one trainer.
   tf=(-p "task_file:=$task_file")
   start "aimer_$learn" aimer_node -r "__node:=aimer_$learn" "${set_common[@]}" -p "task:=$learn" "${tf[@]}"
-  start trainer trainer_node -r __node:=trainer_node -p "env:=$task" -p "new_task:=$learn" -p "init_weights:=$weights" "${tf[@]}" -p "checkpoint_dir:=$run/trainer_$learn" -p "hold_success:=$hold_success" -p "hold_window:=$hold_window" -p "lr:=$learn_lr" -p "new_task_critic_lr:=$learn_critic_lr"
+  start trainer trainer_node -r __node:=trainer_node -p "env:=$task" -p "new_task:=$learn" -p "init_weights:=$weights" "${tf[@]}" -p "checkpoint_dir:=$run/trainer_$learn" -p "hold_success:=$hold_success" -p "hold_window:=$hold_window" -p "lr:=$learn_lr" -p "new_task_critic_lr:=$learn_critic_lr" -p "aimer_anchor_weight:=$learn_anchor"
   ns=(-r "__ns:=/learn_$learn" -r pqm/transitions:=/pqm/transitions -r pqm/weights:=/pqm/weights)
   start "learn_pqm" pqm_node "${ns[@]}" -r __node:=pqm_node "${set_common[@]}"
   start "learn_aimer" aimer_node "${ns[@]}" -r "__node:=aimer_$learn" "${set_common[@]}" -p "task:=$learn" "${tf[@]}"

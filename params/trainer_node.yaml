@@ -23,12 +23,13 @@ trainer_node:
     new_task: ""              # string: a new task on the one arm of init_weights (built-in or of task_file): only its aimer trains, on the frozen metric and actor, from transitions naming it (fetch_sim tasks:=[NAME]); "" = train everything
     init_weights: ""          # string: with new_task, the one-arm run folder (pqm train --tasks) to start from
     task_file: ""             # string: YAML task definitions (params/tasks.yaml) that new_task may name
-    pqm_config: ""            # string: YAML of the PQM's hyper-parameters as `pqm train --pqm-config` reads it (lambda1, lambda2, action_l2, polyak, adam, ...); hidden, aimer_hidden, batch_size and lr apply on top; "" = the defaults
+    pqm_config: ""            # string: YAML of the PQM's hyper-parameters as `pqm train --pqm-config` reads it (lambda1, lambda2, action_l2, polyak, adam, ...); hidden, aimer_hidden, lr and the learner settings below (batch_size, aimer_anchor_weight, ...) apply on top; "" = the defaults
     lr: 0.0                   # double, 0..1: Adam rate of what trains (new_task: its aimer alone); 0 = the configuration's own (1e-3, or init_weights')
     hold_success: 0.0         # double, 0..1: early stopping on the test goals: once the last hold_window test episodes reach this success, training stops and the weights they ran on are kept and served; 0 = train on
     hold_window: 20           # integer, 1..100000: test episodes hold_success is taken over
     moved_share: 0.0          # double, 0..1: share of each batch from episodes whose object moved (0 = uniform, the paper; push: 0.5)
     moved_min_motion: 0.05    # double, 0..10: metres an episode's object must move to count as moved
+    aimer_anchor_weight: 0.0  # double, 0..1000: weight of the aimer's anchor on the data (toward the state each relabelled goal came from); 0 = off (the paper's loss)
     new_task_critic_lr: 0.0   # double, 0..1: with new_task, the Adam rate at which the trainer's critic keeps learning from the new task's data (the actor stays frozen); 0 = frozen
     # The runner's scheduling settings (every node):
     managed: false            # bool: a managed (lifecycle) node: starts unconfigured, follows ~/change_state (configure, activate, deactivate, cleanup, shutdown) as a lifecycle manager drives it; docs/DESIGN.md

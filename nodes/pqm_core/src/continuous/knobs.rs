@@ -37,7 +37,7 @@ pub struct Knob {
 }
 
 /// Every learner setting, in `--help` order.
-pub static KNOBS: [Knob; 6] = [
+pub static KNOBS: [Knob; 7] = [
     Knob {
         name: "batch_size",
         doc: "Minibatch size of each optimisation step",
@@ -90,6 +90,16 @@ pub static KNOBS: [Knob; 6] = [
         new_task_keeps_run: true,
         get: |c| f64::from(c.moved_min_motion),
         set: |c, v| c.moved_min_motion = v as f32,
+    },
+    Knob {
+        name: "aimer_anchor_weight",
+        doc: "PQM: weight of the aimer's anchor on the data, w |h - s_k|^2 toward the state each relabelled goal came from, so its targets stay near states the metric was trained on (0 turns it off, the paper's loss; a new task on a frozen metric: docs/RESULTS.md)",
+        kind: KnobKind::Real,
+        min: 0.0,
+        max: 1000.0,
+        new_task_keeps_run: false,
+        get: |c| f64::from(c.pqm.aimer_anchor_weight),
+        set: |c, v| c.pqm.aimer_anchor_weight = v as f32,
     },
     Knob {
         name: "new_task_critic_lr",

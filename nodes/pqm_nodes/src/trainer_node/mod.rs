@@ -110,9 +110,10 @@ crate::declare_params! {
         task_file: String = "", Range::Any;
         /// YAML of the PQM's hyper-parameters, as `pqm train --pqm-config`
         /// reads it (lambda1, lambda2, action_l2, aimer_target_weight,
-        /// max_steps, other_targets, aimer_anchor_weight,
-        /// actor_aimer_weight, polyak, adam, ...); hidden, aimer_hidden,
-        /// batch_size and lr apply on top; empty: the defaults
+        /// max_steps, other_targets, actor_aimer_weight, polyak, adam,
+        /// ...); hidden, aimer_hidden, lr and the learner settings
+        /// (batch_size, aimer_anchor_weight, ...: their own parameters)
+        /// apply on top; empty: the defaults
         pqm_config: String = "", Range::Any;
         /// Adam learning rate of what trains (with new_task: the new aimer
         /// alone); 0: the configuration's own (1e-3, or init_weights' with
@@ -140,7 +141,7 @@ pub fn spec() -> NodeSpec {
 
 /// The learner settings declared in the core ([`KNOBS`]: batch_size,
 /// buffer_size, replay_k, moved_share, moved_min_motion,
-/// new_task_critic_lr), as the node's parameters give them: a parameter
+/// aimer_anchor_weight, new_task_critic_lr), as the node's parameters give them: a parameter
 /// each, described, ranged and defaulted by its declaration.
 pub(crate) struct KnobValues(Vec<(&'static Knob, f64)>);
 
