@@ -43,8 +43,10 @@ Options:
   --learn-critic-lr R      with --learn-task: the trainer's copy of the
                            critic keeps learning from the new task's data at
                            this Adam rate (trainer_node new_task_critic_lr;
-                           default 0: frozen); the actor and the served
-                           tasks' answers stay as they are
+                           default 0: frozen); the actor stays, so the
+                           served tasks' targets and actions do not change
+                           (their steps-to-go estimates take the trainer's
+                           critic)
   --task-file FILE         task definitions for --learn-task (default
                            params/tasks.yaml)
   --weights DIR            the checkpoint run folder to serve

@@ -616,7 +616,8 @@ fn a_run_of_several_tasks_on_one_arm_tests_each_and_resumes_exactly() {
 /// its aimer and goal normaliser learn, while the critic, the actor, their
 /// targets and the state normaliser stay the source's bit for bit; with
 /// `new_task_critic_lr` the critic and its target learn on too, and the
-/// actor, its target and the state normaliser still stay.
+/// actor, its target and the state normaliser still stay; either resumes
+/// exactly.
 #[test]
 fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
     let mut c = ContinuousTrainConfig::fetch("fetch-pick-and-place", ContinuousAlgo::Pqm, 5, 1);
@@ -639,6 +640,7 @@ fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
         new.tasks = vec![pqm_envs::GoalSpace::builtin("push").unwrap()];
         new.frozen_metric = true;
         new.pqm.new_task_critic_lr = critic_lr;
+        new.epochs = 2;
         let mut run = ContinuousTrainer::new(new, &factory, &Device::Cpu).unwrap();
         run.transfer_from(source_dir.path()).unwrap();
         let before: std::collections::HashMap<String, Vec<u32>> =
@@ -675,5 +677,16 @@ fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
                 "{key} did not learn (critic rate {critic_lr})"
             );
         }
+        // It resumes exactly, the learning critic's optimiser included.
+        let dir = tempfile::tempdir().unwrap();
+        run.save(dir.path()).unwrap();
+        let mut resumed = resume_plain(dir.path(), &factory).unwrap();
+        run.run_epoch().unwrap();
+        resumed.run_epoch().unwrap();
+        assert_eq!(
+            fingerprint(&resumed),
+            fingerprint(&run),
+            "resumed on a frozen metric (critic rate {critic_lr})"
+        );
     }
 }
