@@ -389,9 +389,7 @@ impl ContinuousTrainConfig {
         }
         Ok(())
     }
-}
 
-impl ContinuousTrainConfig {
     /// A frozen metric needs the tasks whose aimers it trains, and the
     /// critic's own rate on it means nothing without one.
     fn check_frozen_metric(&self) -> Result<()> {
