@@ -11,8 +11,10 @@ trainer_node:
     episodes_per_cycle: 2     # integer, 1..10000: episodes per cycle: its optimisation steps, then a target-network update
     cycles_per_epoch: 50      # integer, 1..1e6: cycles per row of RUN/curve.csv (the offline epoch's), scored on the simulators' test episodes that came meanwhile
     # The learner settings declared once in the core (pqm_core::continuous::knobs,
-    # also `pqm train --batch-size`, ...); a new_task trainer keeps the run's
-    # replay_k, moved_share and moved_min_motion:
+    # also `pqm train --batch-size`, ...); each one not given keeps the run's
+    # value (pqm_config's, or new_task's init_weights run's), and a new_task
+    # trainer keeps the run's replay_k, moved_share and moved_min_motion even
+    # when given:
     batch_size: 256           # integer, 1..65536: minibatch size of each optimisation step
     buffer_size: 1000000      # integer, 1000..1e8: replay capacity in transitions (per task)
     replay_k: 4.0             # double, 0..64: HER relabelling ratio
@@ -23,7 +25,7 @@ trainer_node:
     new_task: ""              # string: a new task on the one arm of init_weights (built-in or of task_file): only its aimer trains, on the frozen metric and actor, from transitions naming it (fetch_sim tasks:=[NAME]); "" = train everything
     init_weights: ""          # string: with new_task, the one-arm run folder (pqm train --tasks) to start from
     task_file: ""             # string: YAML task definitions (params/tasks.yaml) that new_task may name
-    pqm_config: ""            # string: YAML of the PQM's hyper-parameters as `pqm train --pqm-config` reads it (lambda1, lambda2, action_l2, polyak, adam, ...); hidden, aimer_hidden, lr and the learner settings below (batch_size, aimer_anchor_weight, ...) apply on top; "" = the defaults
+    pqm_config: ""            # string: YAML of the PQM's hyper-parameters as `pqm train --pqm-config` reads it (lambda1, lambda2, action_l2, polyak, adam, ...); hidden, aimer_hidden and lr apply on top, and those of the learner settings below (batch_size, aimer_anchor_weight, ...) that are given (here, another file or -p; one left out keeps the file's); "" = the defaults
     lr: 0.0                   # double, 0..1: Adam rate of what trains (new_task: its aimer alone); 0 = the configuration's own (1e-3, or init_weights')
     hold_success: 0.0         # double, 0..1: early stopping on the test goals: once the last hold_window test episodes reach this success, training stops and the weights they ran on are kept and served; 0 = train on
     hold_window: 20           # integer, 1..100000: test episodes hold_success is taken over

@@ -119,24 +119,27 @@ impl Knob {
         (self.get)(config)
     }
 
-    /// Its value in the Fetch preset ([`ContinuousTrainConfig::fetch`]).
+    /// Its value in the Fetch preset ([`ContinuousTrainConfig::fetch`]),
+    /// as written there: an `f32` field's 0.05, not its widened
+    /// 0.05000000074505806 (every real knob's preset value is an `f32`'s or
+    /// an `f64`'s that an `f32` holds exactly, so the shortest `f32`
+    /// spelling is the one written).
     pub fn default_value(&self) -> f64 {
-        self.get(&ContinuousTrainConfig::fetch(
+        let v = self.get(&ContinuousTrainConfig::fetch(
             "fetch-reach",
             ContinuousAlgo::Pqm,
             1,
             0,
-        ))
+        ));
+        match self.kind {
+            KnobKind::Integer => v,
+            KnobKind::Real => (v as f32).to_string().parse().unwrap_or(v),
+        }
     }
 
-    /// Its preset value as `--help` shows it (`0.05`, not the f32's
-    /// `0.05000000074505806`).
+    /// Its preset value as `--help` shows it.
     pub fn default_text(&self) -> String {
-        let v = self.default_value();
-        match self.kind {
-            KnobKind::Integer => format!("{v}"),
-            KnobKind::Real => format!("{}", v as f32),
-        }
+        self.default_value().to_string()
     }
 
     /// Refuses a value out of range, or not whole for a count, naming the
@@ -189,7 +192,10 @@ mod tests {
         let preset = ContinuousTrainConfig::fetch("fetch-push", ContinuousAlgo::Pqm, 1, 1);
         for knob in KNOBS {
             let mut c = preset.clone();
-            assert_eq!(knob.get(&c), knob.default_value(), "{}", knob.name);
+            // The default as written sets the preset's very value.
+            knob.set(&mut c, knob.default_value()).unwrap();
+            assert_eq!(c, preset, "{}", knob.name);
+            assert_eq!(knob.default_text().parse(), Ok(knob.default_value()));
             let value = if knob.kind == KnobKind::Integer {
                 knob.min + 1.0
             } else {

@@ -266,6 +266,9 @@ fn show_yaml(v: &Value) -> String {
         .unwrap_or_else(|_| format!("{v:?}"))
 }
 
+/// The source of a value left at its declared default.
+const DEFAULT_SOURCE: &str = "default";
+
 /// The resolved parameters of a node.
 #[derive(Debug, Clone)]
 pub struct Params {
@@ -297,7 +300,7 @@ impl Params {
         let mut from = BTreeMap::new();
         for s in specs {
             values.insert(s.name, s.default.clone());
-            from.insert(s.name, "default".to_string());
+            from.insert(s.name, DEFAULT_SOURCE.to_string());
         }
         let spec_of = |name: &str| specs.iter().find(|s| s.name == name);
         let mut warnings = Vec::new();
@@ -373,6 +376,12 @@ impl Params {
     /// Where a value came from.
     pub fn source(&self, name: &str) -> &str {
         self.sources.get(name).map_or("?", String::as_str)
+    }
+
+    /// Whether the user gave a value (a parameter file, `-p`), not left
+    /// it at its declared default.
+    pub fn given(&self, name: &str) -> bool {
+        self.source(name) != DEFAULT_SOURCE
     }
 
     pub fn f64(&self, name: &str) -> f64 {

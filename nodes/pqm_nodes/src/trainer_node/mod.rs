@@ -141,9 +141,13 @@ pub fn spec() -> NodeSpec {
 
 /// The learner settings declared in the core ([`KNOBS`]: batch_size,
 /// buffer_size, replay_k, moved_share, moved_min_motion,
-/// aimer_anchor_weight, new_task_critic_lr), as the node's parameters give them: a parameter
-/// each, described, ranged and defaulted by its declaration.
-pub(crate) struct KnobValues(Vec<(&'static Knob, f64)>);
+/// aimer_anchor_weight, new_task_critic_lr), as the node's parameters give
+/// them: a parameter each, described, ranged and defaulted by its
+/// declaration. A value the user gave (a parameter file, `-p`) is kept
+/// apart from one left at its default, which sets nothing: the run's
+/// configuration (the preset, `pqm_config`'s file, `init_weights`'s run)
+/// keeps its own value.
+pub(crate) struct KnobValues(Vec<(&'static Knob, Option<f64>)>);
 
 impl KnobValues {
     /// The parameters' declarations.
@@ -157,10 +161,7 @@ impl KnobValues {
                         Range::Int(k.min as i64, k.max as i64),
                     ),
                     KnobKind::Real => (
-                        // As `--help` shows it: 0.05, not the f32's digits.
-                        ParameterValue::Double(
-                            k.default_text().parse().unwrap_or(k.default_value()),
-                        ),
+                        ParameterValue::Double(k.default_value()),
                         Range::Double(k.min, k.max),
                     ),
                 };
@@ -169,21 +170,31 @@ impl KnobValues {
             .collect()
     }
 
-    /// Their values in `params` (declared by [`Self::specs`]).
+    /// The values given in `params` (declared by [`Self::specs`]); those
+    /// left at their defaults are `None`.
     fn read(params: &Params) -> Self {
-        let value = |k: &Knob| match params.get(k.name) {
-            ParameterValue::Integer(v) => *v as f64,
-            ParameterValue::Double(v) => *v,
-            other => unreachable!("parameter `{}` is declared a number: {other:?}", k.name),
+        let given = |k: &Knob| {
+            if !params.given(k.name) {
+                return None;
+            }
+            Some(match params.get(k.name) {
+                ParameterValue::Integer(v) => *v as f64,
+                ParameterValue::Double(v) => *v,
+                other => unreachable!("parameter `{}` is declared a number: {other:?}", k.name),
+            })
         };
-        Self(KNOBS.iter().map(|k| (k, value(k))).collect())
+        Self(KNOBS.iter().map(|k| (k, given(k))).collect())
     }
 
-    /// Sets each in `config`; a trainer of a new task (`new_task`) keeps
-    /// the run's values of those whose declaration says so.
+    /// Sets each given value in `config`; a trainer of a new task
+    /// (`new_task`) keeps the run's values of those whose declaration says
+    /// so (what the run's data means), and says so when one was given.
     fn apply(&self, config: &mut ContinuousTrainConfig, new_task: bool) -> Result<()> {
         for (knob, value) in &self.0 {
-            if !(new_task && knob.new_task_keeps_run) {
+            let Some(value) = value else { continue };
+            if new_task && knob.new_task_keeps_run {
+                tracing::warn!(target: "pqm", parameter = knob.name, given = value, kept = knob.get(config), "a new task keeps its run's value of this parameter (its replay's sampling)");
+            } else {
                 knob.set(config, *value)?;
             }
         }

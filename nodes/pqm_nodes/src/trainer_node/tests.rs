@@ -92,20 +92,52 @@ fn the_parameters_set_every_learner_option() {
         (4, 80, 0.5)
     );
     assert_eq!(t.config.replay_k, 2.0);
-    // A new task's trainer keeps the run's sampling, takes its own sizes.
-    let mut run = preset.clone();
-    run.moved_share = 0.25;
-    kv.apply(&mut run, true).unwrap();
-    assert_eq!(
-        (run.moved_share, run.replay_k, run.pqm.batch_size),
-        (0.25, 4.0, 32)
-    );
     std::fs::write(&file, "lambda_one: 7.0\n").unwrap();
     let err = learner(&net, &tp, &kv).err().unwrap().to_string();
     assert!(
         err.contains("pqm_config") && err.contains("lambda_one"),
         "{err}"
     );
+}
+
+/// A learner setting left at its parameter's default sets nothing: the
+/// run keeps `pqm_config`'s value (a full trainer) or `init_weights`'s run's
+/// (a new task); one given wins, but for what a new task keeps of its run.
+#[test]
+fn a_learner_setting_left_at_its_default_keeps_the_runs_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("pqm.yaml");
+    let file_arg = file.display().to_string();
+    let preset = preset();
+    std::fs::write(&file, "batch_size: 4\naimer_anchor_weight: 3.0\n").unwrap();
+    let (net, tp, kv) = params(&[("pqm_config", &file_arg), ("hidden", "[8]")]);
+    let (t, _) = learner(&net, &tp, &kv).unwrap();
+    assert_eq!(
+        (t.config.pqm.batch_size, t.config.pqm.aimer_anchor_weight),
+        (4, 3.0)
+    );
+    // A new task's trainer keeps the run's sampling, takes its own sizes
+    // and anchor where given, and the run's where not.
+    let mut run = preset.clone();
+    (run.moved_share, run.pqm.aimer_anchor_weight) = (0.25, 2.0);
+    let (_, _, defaults) = params(&[]);
+    defaults.apply(&mut run, true).unwrap();
+    assert_eq!(
+        (run.pqm.batch_size, run.pqm.aimer_anchor_weight),
+        (256, 2.0)
+    );
+    let (_, _, given) = params(&[
+        ("batch_size", "32"),
+        ("moved_share", "0.5"),
+        ("replay_k", "2.0"),
+        ("aimer_anchor_weight", "5.0"),
+    ]);
+    given.apply(&mut run, true).unwrap();
+    assert_eq!(
+        (run.moved_share, run.replay_k, run.pqm.batch_size),
+        (0.25, 4.0, 32)
+    );
+    assert_eq!(run.pqm.aimer_anchor_weight, 5.0);
 }
 
 /// Each record's epoch, environment steps and optimisation steps.
