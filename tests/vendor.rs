@@ -27,7 +27,7 @@ fn the_vendored_crates_are_the_published_ones_plus_their_patches() {
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for crate_name in ["rustdds 0.15.1", "ros2-client 0.12.1"] {
+    for crate_name in ["rustdds 0.15.1", "ros2-client 0.12.1", "candle-core 0.11.1"] {
         assert!(
             stdout.contains(&format!("vendor: {crate_name} = the published crate")),
             "{stdout}"
