@@ -10,6 +10,7 @@ fetch_sim:
     episode_len: 50           # integer, 1..100000: steps per episode (training) or per goal (serve)
     test_every: 10            # integer, 0..: every n-th training episode is a greedy test episode (0: never)
     grasped_start_share: 0.0  # double, 0..1: training, pick-and-place: share of training episodes starting with the object held (HER paper's aid; 0 = the paper's)
+    grasped_start_max_lift: 0.1 # double, 0.02..0.45: training, pick-and-place: the most (m) a grasped start lifts the object, U(0.02, this)
     max_episodes: 0           # integer, 0..: stop after this many episodes (0: until SIGINT)
     seed: 1                   # integer, 0..: seed of resets and goals
     policy: external          # string, external (pqm/action) | random | zero (no policy node)

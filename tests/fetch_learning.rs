@@ -6,7 +6,7 @@ use pqm_core::continuous::trainer::EnvFactory;
 use pqm_core::continuous::{ContinuousTrainConfig, ContinuousTrainer, LrStep, ResumeOverrides};
 use pqm_core::ContinuousAlgo;
 use pqm_envs::fetch::{find_assets, FetchEnv, FetchModel};
-use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, Step, Task};
+use pqm_envs::{Action, ActionSpace, EnvError, GoalEnv, GraspedStarts, Step, Task};
 use rand_chacha::ChaCha8Rng;
 use std::sync::{Arc, Mutex};
 
@@ -282,9 +282,9 @@ impl GoalEnv for Recording {
     fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
         self.inner.reset_for_training(rng)
     }
-    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
-        self.shares.lock().unwrap().push(share);
-        self.inner.set_grasped_start_share(share)
+    fn set_grasped_starts(&mut self, starts: GraspedStarts) -> Result<(), EnvError> {
+        self.shares.lock().unwrap().push(starts.share);
+        self.inner.set_grasped_starts(starts)
     }
     fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
         self.inner.step(action)
@@ -334,9 +334,11 @@ fn the_trainer_sets_the_runs_grasped_starts_on_its_environments_and_keeps_them_o
     // An environment without grasped starts refuses a share, by name.
     let task = Task::parse_bitflip("first", 4).unwrap();
     let mut bitflip = pqm_envs::BitFlip::new(4, task).unwrap();
-    assert!(bitflip.set_grasped_start_share(0.0).is_ok());
+    assert!(bitflip
+        .set_grasped_starts(GraspedStarts::share(0.0))
+        .is_ok());
     let err = bitflip
-        .set_grasped_start_share(0.5)
+        .set_grasped_starts(GraspedStarts::share(0.5))
         .unwrap_err()
         .to_string();
     assert!(err.contains("grasped_start_share"), "{err}");

@@ -137,6 +137,36 @@ fn fetch_metric_accuracy_compares_estimates_with_steps_taken() {
     assert!(is_png(&prefix.with_extension("png")));
 }
 
+/// A row of `pqm evaluate --episodes-csv` (three goal coordinates).
+#[derive(Debug)]
+struct EpisodeRow {
+    success: bool,
+    goal: Vec<f64>,
+    start: Vec<f64>,
+    end: Vec<f64>,
+}
+
+fn episode_rows(path: &std::path::Path) -> Vec<EpisodeRow> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "episode,started_at_goal,first_reached,success,unstable,goal_0,goal_1,goal_2,start_0,start_1,start_2,end_0,end_1,end_2"
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let num = |r: std::ops::Range<usize>| f[r].iter().map(|v| v.parse().unwrap()).collect();
+            EpisodeRow {
+                success: f[3] == "1",
+                goal: num(5..8),
+                start: num(8..11),
+                end: num(11..14),
+            }
+        })
+        .collect()
+}
+
 /// `pqm evaluate` on the repository's checkpoints: many greedy episodes,
 /// success at the last step with its interval; PQM and DDPG alike.
 #[test]
@@ -172,12 +202,16 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
     assert!(!push.contains("above the object's start"), "{push}");
     // Pick-and-place: success split between goals only a lifted object
     // meets and the others; the two parts add up to the whole.
+    let dir = tempfile::tempdir().unwrap();
+    let episodes_csv = dir.path().join("episodes.csv");
     let pnp = ok(&[
         "evaluate",
         "--run",
         &ckpt("fetch-pick-and-place-pqm-epoch61"),
         "--episodes",
         "20",
+        "--episodes-csv",
+        episodes_csv.to_str().unwrap(),
     ]);
     let line = pnp
         .lines()
@@ -194,6 +228,16 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
     assert_eq!(fractions[0].1 + fractions[1].1, 20, "{line}");
     let successes = (rate(&pnp) * 20.0).round() as usize;
     assert_eq!(fractions[0].0 + fractions[1].0, successes, "{pnp}");
+    let rows = episode_rows(&episodes_csv);
+    assert_eq!(rows.len(), 20);
+    assert_eq!(rows.iter().filter(|r| r.success).count(), successes);
+    let lifted = rows.iter().filter(|r| r.goal[2] - r.start[2] > 0.05);
+    assert_eq!(lifted.count(), fractions[0].1, "{line}");
+    for r in &rows {
+        // Success at the last step: the block ended within 5 cm of the goal.
+        let end_distance = r.goal.iter().zip(&r.end).map(|(g, e)| (g - e).powi(2));
+        assert_eq!(r.success, end_distance.sum::<f64>().sqrt() < 0.05, "{r:?}");
+    }
     let err = fails(&[
         "evaluate",
         "--run",

@@ -41,6 +41,13 @@ pub struct EvaluateArgs {
     /// Folder holding fetch/*.xml (default: $PQM_FETCH_ASSETS, then .deps/assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
+    /// Also write one row per episode to this CSV file: whether it started
+    /// at the goal, the step it first reached it (empty: never), success at
+    /// the last step, unstable, then the goal and the achieved goal at the
+    /// start and at the end on the task's coordinates (`goal_0`,
+    /// `start_0`, `end_0`, ...): where the misses are.
+    #[arg(long, value_name = "FILE")]
+    pub episodes_csv: Option<PathBuf>,
 }
 
 /// How far (m) above the object's start a goal must be to count as one in
@@ -250,6 +257,39 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
     println!(
         "started at the goal: {at_start}; simulation unstable: {unstable}; median time to goal: {median} steps"
     );
+    if let Some(path) = &args.episodes_csv {
+        write_episodes_csv(path, &outcomes, &indices)?;
+    }
     println!("success_rate={:.4}", success as f64 / n as f64);
     Ok(())
+}
+
+/// `--episodes-csv`: one row per episode, its goal and the achieved goal
+/// at its start and end on the task's coordinates `indices`.
+fn write_episodes_csv(
+    path: &Path,
+    outcomes: &[pqm_core::eval::EpisodeOutcome],
+    indices: &[usize],
+) -> Result<()> {
+    use std::fmt::Write as _;
+    let names = |prefix: &'static str| (0..indices.len()).map(move |i| format!(",{prefix}_{i}"));
+    let mut text = String::from("episode,started_at_goal,first_reached,success,unstable");
+    text.extend(names("goal").chain(names("start")).chain(names("end")));
+    text.push('\n');
+    for (k, o) in outcomes.iter().enumerate() {
+        let reached = o.first_reached.map(|t| t.to_string()).unwrap_or_default();
+        let _ = write!(
+            text,
+            "{k},{},{reached},{},{}",
+            u8::from(o.started_at_goal),
+            u8::from(o.success),
+            u8::from(o.unstable)
+        );
+        let at = |state: &[f32]| indices.iter().map(|&i| state[i]).collect::<Vec<_>>();
+        for v in o.goal.iter().chain(&at(&o.start)).chain(&at(&o.end)) {
+            let _ = write!(text, ",{v}");
+        }
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("--episodes-csv {}", path.display()))
 }

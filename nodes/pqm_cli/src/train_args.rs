@@ -167,6 +167,10 @@ pub struct TrainArgs {
         fetch().grasped_start_share))]
     pub grasped_start: Option<f64>,
     #[arg(long, help_heading = FETCH, help = with_default(
+        "Pick-and-place: the most (m, above 0.02, at most 0.45) a grasped start lifts the object: U(0.02, this); goals higher than the training data ever got are goals the metric never saw reached",
+        fetch().grasped_start_max_lift))]
+    pub grasped_start_max_lift: Option<f64>,
+    #[arg(long, help_heading = FETCH, help = with_default(
         "Adam learning rate of every network; with --resume, a step to this rate from the run's next epoch on (recorded in config.yaml as lr_steps)",
         fetch().pqm.adam.lr))]
     pub lr: Option<f64>,

@@ -178,10 +178,11 @@ fn fetch_plan(args: &TrainArgs, task: FetchModel) -> Result<FetchPlan> {
         || args.aimer_hidden.is_some()
         || args.pqm_config.is_some()
         || args.grasped_start.is_some()
+        || args.grasped_start_max_lift.is_some()
         || args.collect_ahead;
     if args.resume.is_some() && immutable {
         bail!(
-            "--hidden/--aimer-hidden/--pqm-config/--grasped-start/--collect-ahead cannot change with --resume: the run keeps its configuration"
+            "--hidden/--aimer-hidden/--pqm-config/--grasped-start/--grasped-start-max-lift/--collect-ahead cannot change with --resume: the run keeps its configuration"
         );
     }
     if args.resume.is_some() && !args.knobs.is_empty() {
@@ -251,6 +252,9 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
     config.epochs = args.epochs.unwrap_or(config.epochs);
     config.episodes_per_cycle = args.episodes_per_cycle.unwrap_or(config.episodes_per_cycle);
     config.grasped_start_share = args.grasped_start.unwrap_or(config.grasped_start_share);
+    config.grasped_start_max_lift = args
+        .grasped_start_max_lift
+        .unwrap_or(config.grasped_start_max_lift);
     config.collect_ahead |= args.collect_ahead;
     config.test_episodes = args.test_episodes.unwrap_or(config.test_episodes);
     if args.tasks.is_some() {

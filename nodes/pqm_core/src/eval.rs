@@ -121,6 +121,8 @@ pub struct EpisodeOutcome {
     /// The goal holds at the episode's last step: the HER baselines' (and
     /// the training curves') definition of success.
     pub success: bool,
+    /// The state the episode ended in (where an unstable one was cut).
+    pub end: Vec<f32>,
     /// The simulation went unstable and the episode was cut short.
     pub unstable: bool,
 }
@@ -169,6 +171,7 @@ pub fn greedy_episodes(
             first_reached,
             success,
             unstable,
+            end: s,
         });
     }
     Ok(out)

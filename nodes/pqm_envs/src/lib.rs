@@ -106,6 +106,44 @@ pub struct StateDifference {
     pub per_unit: f64,
 }
 
+/// Which training episodes start with the object already held between the
+/// fingers, lifted off the table by a scripted grasp (the HER paper's
+/// exploration aid for pick-and-place: the learner sees lifted objects long
+/// before it learns to grasp). `share` 0, the default, is the paper's
+/// set-up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspedStarts {
+    /// Share of training episodes that start grasped, in 0..=1.
+    pub share: f64,
+    /// The most the grasp lifts the object (m): each grasped start lifts
+    /// it by U(0.02, max_lift). Goals higher than the data ever got are
+    /// goals the learner has never seen reached (docs/RESULTS.md).
+    pub max_lift: f64,
+}
+
+impl GraspedStarts {
+    /// The least a grasped start lifts the object (m), and the most it
+    /// lifted it before `max_lift` was a setting.
+    pub const MIN_LIFT: f64 = 0.02;
+    pub const DEFAULT_MAX_LIFT: f64 = 0.10;
+    /// The highest `max_lift` (m): pick-and-place's highest goal.
+    pub const HIGHEST_LIFT: f64 = 0.45;
+
+    /// `share` of the episodes, lifted as before (up to 0.10 m).
+    pub fn share(share: f64) -> Self {
+        Self {
+            share,
+            max_lift: Self::DEFAULT_MAX_LIFT,
+        }
+    }
+}
+
+impl Default for GraspedStarts {
+    fn default() -> Self {
+        Self::share(0.0)
+    }
+}
+
 /// A goal-conditioned environment whose goals constrain the coordinates of
 /// a [`Task`]. States are flat `f32` vectors; goals are the target values of
 /// the task's coordinates.
@@ -126,17 +164,16 @@ pub trait GoalEnv: Send {
     fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
         self.reset(rng)
     }
-    /// Sets the share of training episodes that start with the object
-    /// already held (Fetch's grasped starts, used by
-    /// [`Self::reset_for_training`]). An environment without that aid
-    /// accepts only 0.
-    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
-        if share == 0.0 {
+    /// Sets which training episodes start with the object already held
+    /// (Fetch's grasped starts, used by [`Self::reset_for_training`]). An
+    /// environment without that aid accepts only a share of 0.
+    fn set_grasped_starts(&mut self, starts: GraspedStarts) -> Result<(), EnvError> {
+        if starts.share == 0.0 {
             Ok(())
         } else {
             Err(EnvError::InvalidParameter {
                 name: "grasped_start_share",
-                value: share.to_string(),
+                value: starts.share.to_string(),
                 expected: "0 (this environment has no grasped starts)".into(),
             })
         }

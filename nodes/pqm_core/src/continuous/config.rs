@@ -6,7 +6,7 @@ use super::{ContinuousPqmConfig, DdpgConfig};
 use crate::agent::ContinuousAlgo;
 use crate::replay::{MovedPriority, ReplayBuffer, ReplayShape};
 use crate::{CoreError, Result};
-use pqm_envs::GoalSpace;
+use pqm_envs::{GoalSpace, GraspedStarts};
 use serde::{Deserialize, Serialize};
 
 /// Epochs of a Fetch run (the HER baselines' 50).
@@ -71,6 +71,15 @@ pub struct ContinuousTrainConfig {
     /// paper's set-up; test episodes never use it.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub grasped_start_share: f64,
+    /// The most (m) a grasped start lifts the object above the table:
+    /// U(0.02, this). Goals above what the data ever reached are goals the
+    /// metric never saw reached (pick-and-place's go up to 0.45 m:
+    /// docs/RESULTS.md). 0.10, the default, is what it always was.
+    #[serde(
+        default = "default_grasped_start_max_lift",
+        skip_serializing_if = "is_default_grasped_start_max_lift"
+    )]
+    pub grasped_start_max_lift: f64,
     /// Collect each cycle's episodes on a second thread while the cycle
     /// before takes its optimisation steps (both cores; the episodes act
     /// with weights one cycle older than the sequential schedule's, and
@@ -219,6 +228,7 @@ impl ContinuousTrainConfig {
             moved_share: 0.0,
             moved_min_motion: default_moved_min_motion(),
             grasped_start_share: 0.0,
+            grasped_start_max_lift: default_grasped_start_max_lift(),
             collect_ahead: false,
             pqm: ContinuousPqmConfig::default(),
             ddpg: DdpgConfig::default(),
@@ -312,6 +322,14 @@ impl ContinuousTrainConfig {
         )
     }
 
+    /// The grasped starts its training environments make.
+    pub fn grasped_starts(&self) -> GraspedStarts {
+        GraspedStarts {
+            share: self.grasped_start_share,
+            max_lift: self.grasped_start_max_lift,
+        }
+    }
+
     /// Checks ranges; the error names the field and the allowed range.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, value: String, allowed: &str| {
@@ -329,6 +347,7 @@ impl ContinuousTrainConfig {
                 return bad(field, v.to_string(), "0.0..=1.0");
             }
         }
+        check_max_lift(self.grasped_start_max_lift)?;
         for (field, v) in [
             ("cycles_per_epoch", self.cycles_per_epoch),
             ("episodes_per_cycle", self.episodes_per_cycle),
@@ -419,6 +438,26 @@ fn is_zero(x: &f64) -> bool {
 
 fn default_moved_min_motion() -> f32 {
     0.05
+}
+
+/// Refuses a grasped start's most lift out of its range, naming the field.
+fn check_max_lift(lift: f64) -> Result<()> {
+    if lift > GraspedStarts::MIN_LIFT && lift <= GraspedStarts::HIGHEST_LIFT {
+        return Ok(());
+    }
+    Err(CoreError::Config(format!(
+        "`grasped_start_max_lift` = {lift} is out of range: allowed metres, above {} and at most {}",
+        GraspedStarts::MIN_LIFT,
+        GraspedStarts::HIGHEST_LIFT
+    )))
+}
+
+fn default_grasped_start_max_lift() -> f64 {
+    pqm_envs::GraspedStarts::DEFAULT_MAX_LIFT
+}
+
+fn is_default_grasped_start_max_lift(x: &f64) -> bool {
+    *x == default_grasped_start_max_lift()
 }
 
 #[cfg(test)]
@@ -554,6 +593,18 @@ mod tests {
             c.grasped_start_share = bad;
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("`grasped_start_share`"), "{e}");
+        }
+        // The most lift: written only when not the default, range-checked.
+        c.grasped_start_share = 0.5;
+        assert!(!text.contains("grasped_start_max_lift"), "{text}");
+        c.grasped_start_max_lift = 0.45;
+        let text = serde_norway::to_string(&c).unwrap();
+        let back: ContinuousTrainConfig = serde_norway::from_str(&text).unwrap();
+        assert_eq!(back.grasped_starts(), c.grasped_starts());
+        for bad in [0.02, 0.46, f64::NAN] {
+            c.grasped_start_max_lift = bad;
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("`grasped_start_max_lift`"), "{e}");
         }
     }
 }

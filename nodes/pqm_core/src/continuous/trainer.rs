@@ -94,7 +94,7 @@ impl ContinuousTrainer {
             let envs = (0..n_envs)
                 .map(|_| {
                     let mut env = make_env(*space)?;
-                    env.set_grasped_start_share(config.grasped_start_share)?;
+                    env.set_grasped_starts(config.grasped_starts())?;
                     Ok(env)
                 })
                 .collect::<Result<Vec<_>>>()?;

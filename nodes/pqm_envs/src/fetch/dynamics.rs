@@ -58,11 +58,14 @@ impl FetchEnv {
         let above = [object[0], object[1], object[2] + 0.06];
         let at = [object[0], object[1], object[2]];
         let up = [object[0], object[1], object[2] + lift];
+        // A held object rises about 3 cm a step: 12 steps lift it 0.3 m,
+        // higher lifts get the steps they need.
+        let lift_steps = 12.max((lift / 0.025).ceil() as usize);
         for (target, fingers, max_steps, tolerance) in [
             (above, 1.0, 20, 0.01),
             (at, 1.0, 12, 0.006),
             (at, -1.0, 6, f64::INFINITY),
-            (up, -1.0, 12, 0.01),
+            (up, -1.0, lift_steps, 0.01),
         ] {
             for k in 0..max_steps {
                 let grip = self.site_xpos(self.grip_site);

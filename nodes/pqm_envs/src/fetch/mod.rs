@@ -131,7 +131,7 @@ pub struct FetchEnv {
     physics: std::time::Duration,
     callback_physics: std::time::Duration,
     reward_type: RewardType,
-    grasped_start_share: f64,
+    grasped_starts: crate::GraspedStarts,
     /// The robot description read from the model (URDF, link frames).
     robot: Robot,
 }
@@ -262,7 +262,7 @@ impl FetchEnv {
             physics: std::time::Duration::ZERO,
             callback_physics: std::time::Duration::ZERO,
             reward_type: RewardType::Sparse,
-            grasped_start_share: 0.0,
+            grasped_starts: crate::GraspedStarts::default(),
             robot,
         };
         env.env_setup()?;
@@ -382,21 +382,33 @@ pub fn hold_still(action: &[f32]) -> Vec<f32> {
 }
 
 impl GoalEnv for FetchEnv {
-    /// Makes [`GoalEnv::reset_for_training`] start this share of training
-    /// episodes with the object already held between the fingers, a few
-    /// centimetres above the table (the HER paper's exploration aid for
-    /// pick-and-place: the learner sees lifted objects long before it
-    /// learns to grasp). Tasks whose gripper is blocked or that have no
-    /// object ignore it. 0, the default, is the paper's set-up.
-    fn set_grasped_start_share(&mut self, share: f64) -> Result<(), EnvError> {
-        if !(0.0..=1.0).contains(&share) {
+    /// Makes [`GoalEnv::reset_for_training`] start `starts.share` of the
+    /// training episodes with the object already held between the fingers,
+    /// lifted U(0.02, `starts.max_lift`) m above the table (the HER paper's
+    /// exploration aid for pick-and-place). Tasks whose gripper is blocked
+    /// or that have no object ignore it. A share of 0, the default, is the
+    /// paper's set-up.
+    fn set_grasped_starts(&mut self, starts: crate::GraspedStarts) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&starts.share) {
             return Err(EnvError::InvalidParameter {
                 name: "grasped_start_share",
-                value: share.to_string(),
+                value: starts.share.to_string(),
                 expected: "a share in 0.0..=1.0".into(),
             });
         }
-        self.grasped_start_share = share;
+        let lifts = crate::GraspedStarts::MIN_LIFT..=crate::GraspedStarts::HIGHEST_LIFT;
+        if !(lifts.contains(&starts.max_lift) && starts.max_lift > *lifts.start()) {
+            return Err(EnvError::InvalidParameter {
+                name: "grasped_start_max_lift",
+                value: starts.max_lift.to_string(),
+                expected: format!(
+                    "metres, above {} and at most {}",
+                    lifts.start(),
+                    lifts.end()
+                ),
+            });
+        }
+        self.grasped_starts = starts;
         Ok(())
     }
 
@@ -430,8 +442,9 @@ impl GoalEnv for FetchEnv {
     }
 
     fn reset_for_training(&mut self, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
-        if self.grasped_start_share > 0.0 && rng.random_bool(self.grasped_start_share) {
-            let lift = rng.random_range(0.02..0.10);
+        let starts = self.grasped_starts;
+        if starts.share > 0.0 && rng.random_bool(starts.share) {
+            let lift = rng.random_range(crate::GraspedStarts::MIN_LIFT..starts.max_lift);
             match self.reset_grasped(rng, lift) {
                 Ok(s) if s.unstable.is_none() => {
                     return (to_f32(&s.observation), to_f32(&s.desired_goal))

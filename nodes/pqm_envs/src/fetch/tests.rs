@@ -1,6 +1,7 @@
 //! The Fetch tasks' names, sizes, sampling and dynamics.
 
 use super::*;
+use crate::GraspedStarts;
 
 #[test]
 fn tasks_are_named_once_as_environments_and_as_goal_spaces() {
@@ -25,6 +26,30 @@ use rand::SeedableRng;
 
 fn env(task: FetchModel) -> FetchEnv {
     FetchEnv::new(task, &find_assets(None).expect("run ./scripts/setup.sh")).unwrap()
+}
+
+/// Grasped starts lift the object by U(0.02, max_lift): up to 0.10 m by
+/// default, as high as pick-and-place's goals with max_lift 0.45.
+#[test]
+fn a_grasped_start_lifts_the_object_up_to_its_max_lift() {
+    let mut e = env(FetchModel::PickAndPlace);
+    let table = e.reset_f64(&mut ChaCha8Rng::seed_from_u64(0)).observation[5];
+    let mut lifts = |max_lift: f64| -> Vec<f64> {
+        e.set_grasped_starts(GraspedStarts {
+            share: 1.0,
+            max_lift,
+        })
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        (0..12)
+            .map(|_| f64::from(e.reset_for_training(&mut rng).0[5]) - table)
+            .collect()
+    };
+    let low = lifts(GraspedStarts::DEFAULT_MAX_LIFT);
+    assert!(low.iter().all(|&h| h < 0.12), "{low:?}");
+    let high = lifts(0.45);
+    assert!(high.iter().all(|&h| h < 0.47), "{high:?}");
+    assert!(high.iter().filter(|&&h| h > 0.2).count() >= 4, "{high:?}");
 }
 
 #[test]
@@ -65,7 +90,17 @@ fn a_grasped_start_holds_the_object_and_lifts_it_with_the_gripper() {
         .reset_grasped(&mut ChaCha8Rng::seed_from_u64(3), 0.05)
         .unwrap();
     assert_eq!(plain.observation, grasped.observation);
-    assert!(e.set_grasped_start_share(1.5).is_err());
+    assert!(e.set_grasped_starts(GraspedStarts::share(1.5)).is_err());
+    for max_lift in [0.02, 0.5, f64::NAN] {
+        let err = e
+            .set_grasped_starts(GraspedStarts {
+                share: 0.5,
+                max_lift,
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("grasped_start_max_lift"), "{err}");
+    }
 }
 
 fn arm(space: &str) -> FetchEnv {

@@ -112,6 +112,10 @@ crate::declare_params! {
         /// the table, after a scripted grasp (the HER paper's exploration
         /// aid; `pqm train --grasped-start`); 0 = the paper's set-up
         grasped_start_share: f64 = crate::serving::model::learner_preset().grasped_start_share, Range::Double(0.0, 1.0);
+        /// training, pick-and-place: the most (m) a grasped start lifts the
+        /// object above the table, U(0.02, this) (`pqm train
+        /// --grasped-start-max-lift`)
+        grasped_start_max_lift: f64 = crate::serving::model::learner_preset().grasped_start_max_lift, Range::Double(pqm_envs::GraspedStarts::MIN_LIFT, pqm_envs::GraspedStarts::HIGHEST_LIFT);
         /// stop after this many episodes (0: run until SIGINT)
         max_episodes: u64 = 0u64, Range::Int(0, i64::MAX);
         /// seed of resets and goals
@@ -276,7 +280,10 @@ impl Settings {
     /// A simulation of the first task's goal space.
     fn new_env(&self) -> Result<FetchEnv> {
         let mut env = FetchEnv::with_goal_space(self.task, self.spaces[0].clone(), &self.assets)?;
-        env.set_grasped_start_share(self.params.grasped_start_share)?;
+        env.set_grasped_starts(pqm_envs::GraspedStarts {
+            share: self.params.grasped_start_share,
+            max_lift: self.params.grasped_start_max_lift,
+        })?;
         Ok(env)
     }
 }
