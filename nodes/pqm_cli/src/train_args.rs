@@ -66,7 +66,7 @@ fn bitflip() -> TrainConfig {
 
 /// The Fetch preset the defaults are read from.
 fn fetch() -> ContinuousTrainConfig {
-    ContinuousTrainConfig::fetch("fetch-reach", ContinuousAlgo::Pqm, 1, FETCH_EPOCHS)
+    ContinuousTrainConfig::fetch_defaults()
 }
 
 /// `text` with the preset's default.

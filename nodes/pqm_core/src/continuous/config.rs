@@ -209,6 +209,13 @@ impl ResumeOverrides {
 }
 
 impl ContinuousTrainConfig {
+    /// The Fetch preset's defaults, which do not depend on the environment
+    /// or the run (FetchReach, PQM, seed 1, no epochs): what `pqm train
+    /// --help`, the knobs and the node parameters show as defaults.
+    pub fn fetch_defaults() -> Self {
+        Self::fetch("fetch-reach", ContinuousAlgo::Pqm, 1, 0)
+    }
+
     /// The HER baselines' Fetch set-up for one worker.
     pub fn fetch(env: &str, algo: ContinuousAlgo, seed: u64, epochs: usize) -> Self {
         Self {

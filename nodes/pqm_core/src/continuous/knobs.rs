@@ -6,7 +6,6 @@
 //! generate_parameter_library declare a parameter once.
 
 use super::ContinuousTrainConfig;
-use crate::agent::ContinuousAlgo;
 use crate::{CoreError, Result};
 
 /// Whether a knob holds a count or a real number.
@@ -125,12 +124,7 @@ impl Knob {
     /// an `f64`'s that an `f32` holds exactly, so the shortest `f32`
     /// spelling is the one written).
     pub fn default_value(&self) -> f64 {
-        let v = self.get(&ContinuousTrainConfig::fetch(
-            "fetch-reach",
-            ContinuousAlgo::Pqm,
-            1,
-            0,
-        ));
+        let v = self.get(&ContinuousTrainConfig::fetch_defaults());
         match self.kind {
             KnobKind::Integer => v,
             KnobKind::Real => (v as f32).to_string().parse().unwrap_or(v),
@@ -186,6 +180,7 @@ impl Knob {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::agent::ContinuousAlgo;
 
     #[test]
     fn every_knob_reads_back_what_it_sets_and_refuses_out_of_range() {

@@ -55,7 +55,7 @@ crate::declare_params! {
 /// The learner's Fetch preset (the HER baselines' set-up): where the
 /// nodes' learning and exploration parameters take their defaults.
 pub fn learner_preset() -> ContinuousTrainConfig {
-    ContinuousTrainConfig::fetch(FetchModel::Reach.name(), ContinuousAlgo::Pqm, 1, 0)
+    ContinuousTrainConfig::fetch_defaults()
 }
 
 /// What a learner needs to know of the Fetch arm `task` ([`EnvFacts`]),
