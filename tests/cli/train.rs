@@ -144,6 +144,7 @@ struct EpisodeRow {
     goal: Vec<f64>,
     start: Vec<f64>,
     end: Vec<f64>,
+    aim_start: Vec<f64>,
 }
 
 fn episode_rows(path: &std::path::Path) -> Vec<EpisodeRow> {
@@ -151,7 +152,7 @@ fn episode_rows(path: &std::path::Path) -> Vec<EpisodeRow> {
     let mut lines = text.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "episode,started_at_goal,first_reached,success,unstable,goal_0,goal_1,goal_2,start_0,start_1,start_2,end_0,end_1,end_2"
+        "episode,started_at_goal,first_reached,success,unstable,goal_0,goal_1,goal_2,start_0,start_1,start_2,end_0,end_1,end_2,aim_start_0,aim_start_1,aim_start_2,aim_end_0,aim_end_1,aim_end_2"
     );
     lines
         .map(|l| {
@@ -162,6 +163,7 @@ fn episode_rows(path: &std::path::Path) -> Vec<EpisodeRow> {
                 goal: num(5..8),
                 start: num(8..11),
                 end: num(11..14),
+                aim_start: num(14..17),
             }
         })
         .collect()
@@ -237,6 +239,8 @@ fn evaluate_reports_success_with_its_interval_for_pqm_and_ddpg_runs() {
         // Success at the last step: the block ended within 5 cm of the goal.
         let end_distance = r.goal.iter().zip(&r.end).map(|(g, e)| (g - e).powi(2));
         assert_eq!(r.success, end_distance.sum::<f64>().sqrt() < 0.05, "{r:?}");
+        // The aimer's first target moves the block off its start.
+        assert_ne!(r.aim_start, r.start, "{r:?}");
     }
     let err = fails(&[
         "evaluate",

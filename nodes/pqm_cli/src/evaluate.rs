@@ -45,7 +45,9 @@ pub struct EvaluateArgs {
     /// at the goal, the step it first reached it (empty: never), success at
     /// the last step, unstable, then the goal and the achieved goal at the
     /// start and at the end on the task's coordinates (`goal_0`,
-    /// `start_0`, `end_0`, ...): where the misses are.
+    /// `start_0`, `end_0`, ...), and a PQM's aimer's target from the start
+    /// and from the end state on them (`aim_start_0`, `aim_end_0`, ...;
+    /// empty for DDPG): where the misses are, and where it aimed.
     #[arg(long, value_name = "FILE")]
     pub episodes_csv: Option<PathBuf>,
 }
@@ -258,24 +260,34 @@ pub fn run(args: EvaluateArgs) -> Result<()> {
         "started at the goal: {at_start}; simulation unstable: {unstable}; median time to goal: {median} steps"
     );
     if let Some(path) = &args.episodes_csv {
-        write_episodes_csv(path, &outcomes, &indices)?;
+        write_episodes_csv(path, &outcomes, &indices, agent.as_ref())?;
     }
     println!("success_rate={:.4}", success as f64 / n as f64);
     Ok(())
 }
 
 /// `--episodes-csv`: one row per episode, its goal and the achieved goal
-/// at its start and end on the task's coordinates `indices`.
+/// at its start and end on the task's coordinates `indices`, and (a PQM)
+/// where its aimer aims from the start and from the end state.
 fn write_episodes_csv(
     path: &Path,
     outcomes: &[pqm_core::eval::EpisodeOutcome],
     indices: &[usize],
+    agent: &dyn pqm_core::continuous::ContinuousAgent,
 ) -> Result<()> {
     use std::fmt::Write as _;
     let names = |prefix: &'static str| (0..indices.len()).map(move |i| format!(",{prefix}_{i}"));
     let mut text = String::from("episode,started_at_goal,first_reached,success,unstable");
-    text.extend(names("goal").chain(names("start")).chain(names("end")));
+    let columns = ["goal", "start", "end", "aim_start", "aim_end"];
+    text.extend(columns.into_iter().flat_map(names));
     text.push('\n');
+    let at = |state: &[f32]| indices.iter().map(|&i| state[i]).collect::<Vec<_>>();
+    let aim = |state: &[f32], goal: &[f32]| -> Result<Vec<Option<f32>>> {
+        Ok(match agent.aim(state, goal)? {
+            Some(target) => at(&target).into_iter().map(Some).collect(),
+            None => vec![None; indices.len()],
+        })
+    };
     for (k, o) in outcomes.iter().enumerate() {
         let reached = o.first_reached.map(|t| t.to_string()).unwrap_or_default();
         let _ = write!(
@@ -285,9 +297,13 @@ fn write_episodes_csv(
             u8::from(o.success),
             u8::from(o.unstable)
         );
-        let at = |state: &[f32]| indices.iter().map(|&i| state[i]).collect::<Vec<_>>();
-        for v in o.goal.iter().chain(&at(&o.start)).chain(&at(&o.end)) {
-            let _ = write!(text, ",{v}");
+        let (start, end) = (at(&o.start), at(&o.end));
+        let known = o.goal.iter().chain(&start).chain(&end).map(|v| Some(*v));
+        let aims = aim(&o.start, &o.goal)?
+            .into_iter()
+            .chain(aim(&o.end, &o.goal)?);
+        for v in known.chain(aims) {
+            let _ = write!(text, ",{}", v.map(|v| v.to_string()).unwrap_or_default());
         }
         text.push('\n');
     }

@@ -173,7 +173,8 @@ impl ContinuousPqm {
 
     /// The validity penalty per sample (see the module doc).
     pub(super) fn validity(&self, h_norm: &Tensor, raw: &Tensor) -> candle_core::Result<Tensor> {
-        let mut v = (h_norm.abs()? - 3.0)?.relu()?.sqr()?.sum(1)?;
+        let box_sigmas = f64::from(self.config.validity_sigmas);
+        let mut v = (h_norm.abs()? - box_sigmas)?.relu()?.sqr()?.sum(1)?;
         for d in &self.differences {
             let minuend = raw.narrow(1, d.minuend, d.len)?;
             let subtrahend = raw.narrow(1, d.subtrahend, d.len)?;

@@ -11,9 +11,10 @@
 //!   critic and actor frozen; `d` the Euclidean distance over the task's
 //!   coordinates (metres); `v` the validity penalty (below).
 //!
-//! Validity `v(h)`, per sample: `sum_j relu(|h_j| - 3)^2` over the
-//! normalised coordinates (a target state stays within 3 standard
-//! deviations of the states seen), plus, for every block of coordinates
+//! Validity `v(h)`, per sample: `sum_j relu(|h_j| - k)^2` over the
+//! normalised coordinates (a target state stays within `k` =
+//! `validity_sigmas`, 3 by default, standard deviations of the states
+//! seen), plus, for every block of coordinates
 //! the environment declares a difference of two others
 //! ([`pqm_envs::StateDifference`]; Fetch: the relative position `obs[6..9]`
 //! of `obs[3..6] - obs[0..3]`), the squared inconsistency in its units (1 cm).
@@ -46,6 +47,15 @@ pub struct ContinuousPqmConfig {
     pub lambda1: f32,
     /// Weight of the validity penalty (paper: 50).
     pub lambda2: f32,
+    /// The validity penalty's box: a target coordinate more than this many
+    /// standard deviations of the states seen from their mean is penalised
+    /// (ours: the paper does not say how validity is judged; 3, the
+    /// default, is what it always was). Pick-and-place's highest goals lie
+    /// about 7 deviations above the states' mean object height (most
+    /// states rest on the table): a box of 3 keeps every target below
+    /// 0.21 m of lift (docs/RESULTS.md).
+    #[serde(skip_serializing_if = "is_default_validity_sigmas")]
+    pub validity_sigmas: f32,
     /// Weight of the squared actor pre-activations (1.0).
     pub action_l2: f32,
     /// Weight of the Bellman term on the aimer's own targets in the critic
@@ -94,6 +104,13 @@ pub struct ContinuousPqmConfig {
     pub adam: AdamConfig,
 }
 
+/// [`ContinuousPqmConfig::validity_sigmas`]'s default.
+const DEFAULT_VALIDITY_SIGMAS: f32 = 3.0;
+
+fn is_default_validity_sigmas(x: &f32) -> bool {
+    *x == DEFAULT_VALIDITY_SIGMAS
+}
+
 impl Default for ContinuousPqmConfig {
     fn default() -> Self {
         Self {
@@ -101,6 +118,7 @@ impl Default for ContinuousPqmConfig {
             aimer_hidden: vec![256, 256, 256],
             lambda1: 500.0,
             lambda2: 50.0,
+            validity_sigmas: DEFAULT_VALIDITY_SIGMAS,
             action_l2: 1.0,
             aimer_target_weight: 1.0,
             max_steps: None,

@@ -220,8 +220,9 @@ fn transfer_takes_metric_actor_and_normalisers_and_keeps_the_fresh_aimer() {
 
 /// The tiny agent's aimer loss over `gb` by hand: `h(s, g) = 0.5 s + g`
 /// (normalisers are the identity before any update), lambda1 500,
-/// lambda2 50, and the anchor with weight `anchor_w`.
-fn expected_aimer_loss(gb: &GoalBatch, anchor_w: f64) -> f64 {
+/// lambda2 50 over a validity box of `sigmas`, and the anchor with weight
+/// `anchor_w`.
+fn expected_aimer_loss(gb: &GoalBatch, anchor_w: f64, sigmas: f64) -> f64 {
     let n = gb.goals.len();
     (0..n)
         .map(|i| {
@@ -229,7 +230,7 @@ fn expected_aimer_loss(gb: &GoalBatch, anchor_w: f64) -> f64 {
             let h = 0.5 * s + g;
             let f = sp(s + 2.0 * h + 0.5 * (h - s).tanh());
             let d = ((h - g).powi(2) + 1e-8).sqrt();
-            let v = (h.abs() - 3.0).max(0.0).powi(2);
+            let v = (h.abs() - sigmas).max(0.0).powi(2);
             let anchor = f64::from(gb.goal_from_state[i]) * (h - gb.goal_states[i] as f64).powi(2);
             (f + 500.0 * d + 50.0 * v + anchor_w * anchor) / n as f64
         })
@@ -243,7 +244,7 @@ fn aimer_loss_matches_hand_computation_and_leaves_critic_and_actor_alone() {
     let mut probe = rng.clone();
     let mut gb = GoalBatch::default();
     buffer.sample_goal(5, &mut probe, &mut gb);
-    let expected = expected_aimer_loss(&gb, 0.0);
+    let expected = expected_aimer_loss(&gb, 0.0, 3.0);
     // h(s, g) = 0.5 s + g in raw units (identity normalisers); DDPG has no aimer.
     let h = ContinuousAgent::aim(&agent, &[0.5], &[2.0])
         .unwrap()
@@ -325,6 +326,28 @@ fn a_frozen_metric_can_let_its_critic_alone_learn_on() {
     );
 }
 
+/// The validity box is `validity_sigmas` wide: a narrower one penalises
+/// the targets beyond it, as the hand computation does.
+#[test]
+fn the_validity_penalty_holds_targets_within_its_box() {
+    let (mut agent, buffer) = tiny(5);
+    agent.config.validity_sigmas = 1.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut probe = rng.clone();
+    let mut gb = GoalBatch::default();
+    buffer.sample_goal(5, &mut probe, &mut gb);
+    let expected = expected_aimer_loss(&gb, 0.0, 1.0);
+    assert!(
+        expected > expected_aimer_loss(&gb, 0.0, 3.0) + 1.0,
+        "no target beyond the narrow box: the test shows nothing"
+    );
+    let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
+    assert!(
+        (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
+        "{loss} vs {expected}"
+    );
+}
+
 #[test]
 fn the_aimer_anchor_adds_its_distance_to_the_state_each_relabelled_goal_came_from() {
     let (mut agent, buffer) = tiny(5);
@@ -333,7 +356,7 @@ fn the_aimer_anchor_adds_its_distance_to_the_state_each_relabelled_goal_came_fro
     let mut probe = rng.clone();
     let mut gb = GoalBatch::default();
     buffer.sample_goal(5, &mut probe, &mut gb);
-    let expected = expected_aimer_loss(&gb, 3.0);
+    let expected = expected_aimer_loss(&gb, 3.0, 3.0);
     assert!(
         gb.goal_from_state.contains(&1.0),
         "no relabelled goal drawn"
