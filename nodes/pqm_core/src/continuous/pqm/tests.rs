@@ -326,45 +326,42 @@ fn a_frozen_metric_can_let_its_critic_alone_learn_on() {
     );
 }
 
-/// The validity box is `validity_sigmas` wide: a narrower one penalises
-/// the targets beyond it, as the hand computation does.
-#[test]
-fn the_validity_penalty_holds_targets_within_its_box() {
+/// The tiny agent's aimer step with the anchor weight `anchor_w` and the
+/// validity box `sigmas` checked against the hand computation; returns the
+/// goal batch it drew.
+fn aimer_step_matches_hand_computation(anchor_w: f32, sigmas: f32) -> GoalBatch {
     let (mut agent, buffer) = tiny(5);
-    agent.config.validity_sigmas = 1.0;
+    agent.config.aimer_anchor_weight = anchor_w;
+    agent.config.validity_sigmas = sigmas;
     let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let mut probe = rng.clone();
     let mut gb = GoalBatch::default();
-    buffer.sample_goal(5, &mut probe, &mut gb);
-    let expected = expected_aimer_loss(&gb, 0.0, 1.0);
-    assert!(
-        expected > expected_aimer_loss(&gb, 0.0, 3.0) + 1.0,
-        "no target beyond the narrow box: the test shows nothing"
-    );
+    buffer.sample_goal(5, &mut rng.clone(), &mut gb);
+    let expected = expected_aimer_loss(&gb, f64::from(anchor_w), f64::from(sigmas));
     let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
     assert!(
         (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
         "{loss} vs {expected}"
+    );
+    gb
+}
+
+/// The validity box is `validity_sigmas` wide: a narrower one penalises
+/// the targets beyond it, as the hand computation does.
+#[test]
+fn the_validity_penalty_holds_targets_within_its_box() {
+    let gb = aimer_step_matches_hand_computation(0.0, 1.0);
+    assert!(
+        expected_aimer_loss(&gb, 0.0, 1.0) > expected_aimer_loss(&gb, 0.0, 3.0) + 1.0,
+        "no target beyond the narrow box: the test shows nothing"
     );
 }
 
 #[test]
 fn the_aimer_anchor_adds_its_distance_to_the_state_each_relabelled_goal_came_from() {
-    let (mut agent, buffer) = tiny(5);
-    agent.config.aimer_anchor_weight = 3.0;
-    let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let mut probe = rng.clone();
-    let mut gb = GoalBatch::default();
-    buffer.sample_goal(5, &mut probe, &mut gb);
-    let expected = expected_aimer_loss(&gb, 3.0, 3.0);
+    let gb = aimer_step_matches_hand_computation(3.0, 3.0);
     assert!(
         gb.goal_from_state.contains(&1.0),
         "no relabelled goal drawn"
-    );
-    let loss = agent.aimer_step(0, &buffer, &mut rng).unwrap();
-    assert!(
-        (f64::from(loss) - expected).abs() < 1e-3 * expected.max(1.0),
-        "{loss} vs {expected}"
     );
 }
 
