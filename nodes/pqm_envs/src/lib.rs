@@ -129,6 +129,21 @@ impl GraspedStarts {
     /// The highest `max_lift` (m): pick-and-place's highest goal.
     pub const HIGHEST_LIFT: f64 = 0.45;
 
+    /// Whether `max_lift` is one a grasped start can draw up to: above
+    /// [`Self::MIN_LIFT`], at most [`Self::HIGHEST_LIFT`].
+    pub fn allows_max_lift(max_lift: f64) -> bool {
+        max_lift > Self::MIN_LIFT && max_lift <= Self::HIGHEST_LIFT
+    }
+
+    /// The allowed `max_lift`s, as the refusals say them.
+    pub fn max_lift_range() -> String {
+        format!(
+            "metres, above {} and at most {}",
+            Self::MIN_LIFT,
+            Self::HIGHEST_LIFT
+        )
+    }
+
     /// `share` of the episodes, lifted as before (up to 0.10 m).
     pub fn share(share: f64) -> Self {
         Self {

@@ -449,13 +449,12 @@ fn default_moved_min_motion() -> f32 {
 
 /// Refuses a grasped start's most lift out of its range, naming the field.
 fn check_max_lift(lift: f64) -> Result<()> {
-    if lift > GraspedStarts::MIN_LIFT && lift <= GraspedStarts::HIGHEST_LIFT {
+    if GraspedStarts::allows_max_lift(lift) {
         return Ok(());
     }
     Err(CoreError::Config(format!(
-        "`grasped_start_max_lift` = {lift} is out of range: allowed metres, above {} and at most {}",
-        GraspedStarts::MIN_LIFT,
-        GraspedStarts::HIGHEST_LIFT
+        "`grasped_start_max_lift` = {lift} is out of range: allowed {}",
+        GraspedStarts::max_lift_range()
     )))
 }
 

@@ -396,16 +396,11 @@ impl GoalEnv for FetchEnv {
                 expected: "a share in 0.0..=1.0".into(),
             });
         }
-        let lifts = crate::GraspedStarts::MIN_LIFT..=crate::GraspedStarts::HIGHEST_LIFT;
-        if !(lifts.contains(&starts.max_lift) && starts.max_lift > *lifts.start()) {
+        if !crate::GraspedStarts::allows_max_lift(starts.max_lift) {
             return Err(EnvError::InvalidParameter {
                 name: "grasped_start_max_lift",
                 value: starts.max_lift.to_string(),
-                expected: format!(
-                    "metres, above {} and at most {}",
-                    lifts.start(),
-                    lifts.end()
-                ),
+                expected: crate::GraspedStarts::max_lift_range(),
             });
         }
         self.grasped_starts = starts;
