@@ -121,6 +121,9 @@ def main():
         entry = {"i": i, "path": path, "task": task, "values": values, "f32": f32(values),
                  "sent_at": time.time(), "first_target": None, "accepted": None, "result_seq": None,
                  "result": None, "bad": bad and path == "action"}
+        # Listed before it is sent: a target that comes while the action's
+        # reply is awaited (drained then) is this goal's.
+        sent.append(entry)
         if path == "topic":
             goal_w.write(Goal(Time(0, 0), task, values))
         else:
@@ -132,7 +135,6 @@ def main():
             drain()
             entry["accepted"] = None if r is None else r.accepted
             entry["result_seq"] = action.send("get_result", goal_id=gid)
-        sent.append(entry)
 
     # The last answers.
     end = time.time() + args.answer_timeout
