@@ -20,7 +20,7 @@ Options:
                            pick-and-place model takes the goals of each, one
                            aimer_node per task answers its own on the one
                            metric (default checkpoint:
-                           checkpoints/fetch-multitask-pqm)
+                           checkpoints/fetch-multitask-pqm-v2)
   --learn-task NAME        with --tasks: a new task goes live on the arm (one
                            of --task-file, e.g. lift): a training fetch_sim,
                            pqm_node and aimer in namespace /learn_NAME feed
@@ -118,7 +118,7 @@ if [ -n "$tasks" ]; then
     case "$t" in reach|push|slide|pick_and_place) ;; *) echo "suite.sh: --tasks: unknown task $t (expected reach, push, slide, pick_and_place; a task of a task file goes live with --learn-task)" >&2; exit 2 ;; esac
   done
   task=fetch-pick-and-place
-  weights="${weights:-$root/checkpoints/fetch-multitask-pqm}"
+  weights="${weights:-$root/checkpoints/fetch-multitask-pqm-v2}"
 fi
 if [ -n "$learn" ]; then
   [ "${#served[@]}" -gt 0 ] || { echo "suite.sh: --learn-task goes with --serve --tasks (a new task on the one arm)" >&2; exit 2; }

@@ -6,7 +6,7 @@
 # runs/demo-<time>/episode.gif and records every topic of the episode as a
 # rosbag2 bag in runs/demo-<time>/bag/ (MCAP), then stops every node.
 #
-# With checkpoints/fetch-multitask-pqm present, the suite is one arm
+# With checkpoints/fetch-multitask-pqm-v2 present, the suite is one arm
 # serving reach, push and pick_and_place on one metric (suite.sh --tasks);
 # otherwise the task's own single-task checkpoint.
 #
@@ -33,8 +33,8 @@ if [ $# -eq 3 ]; then goal=("$@"); else goal=("${default_goal[@]}"); fi
 ./scripts/setup.sh
 domain="${ROS_DOMAIN_ID:-$((100 + RANDOM % 100))}"
 run="runs/demo-$(date +%Y%m%d-%H%M%S)"
-if [ -f checkpoints/fetch-multitask-pqm/model/weights.safetensors ]; then
-  suite_args=(--tasks reach,push,pick_and_place --weights "${PQM_WEIGHTS:-checkpoints/fetch-multitask-pqm}")
+if [ -f checkpoints/fetch-multitask-pqm-v2/model/weights.safetensors ]; then
+  suite_args=(--tasks reach,push,pick_and_place --weights "${PQM_WEIGHTS:-checkpoints/fetch-multitask-pqm-v2}")
 else
   suite_args=(--task "fetch-${task//_/-}" --weights "${PQM_WEIGHTS:-$single}")
 fi
