@@ -251,6 +251,8 @@ fn tiny_one_arm_run(dir: &Path) {
     ) = (2, 1, 4, 1);
     c.pqm.hidden = vec![32];
     c.pqm.aimer_hidden = vec![32];
+    // As the served one arm's run: push takes two turns of every round.
+    c.set_task_turns(1, &[("push".into(), 2)]).unwrap();
     let mut t = ContinuousTrainer::new(c, &factory, &candle_core::Device::Cpu).unwrap();
     t.run_epoch().unwrap();
     t.save(dir).unwrap();
@@ -340,6 +342,8 @@ fn a_new_task_learns_its_aimer_online_on_a_frozen_metric() {
     let config = pqm_core::continuous::trainer::read_run_config(&ckpt).unwrap();
     let names: Vec<&str> = config.tasks.iter().map(|t| t.name.as_str()).collect();
     assert_eq!(names, ["reach", "push", "lift"]);
+    // A consistent run: the run's turns (two tasks) are not carried over.
+    config.validate().unwrap();
     // A bad start: new_task without the run it learns on.
     let without_a_run = Node::trainer()
         .labelled("bad")

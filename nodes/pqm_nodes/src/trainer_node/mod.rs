@@ -386,6 +386,9 @@ fn new_task_learner(
         )));
     }
     config.tasks.push(space.clone());
+    // The run's turns shared its own rounds among its own tasks; here the
+    // new aimer is the one that trains, so they would name one task too few.
+    config.task_turns.clear();
     // Only the new aimer trains: observing an episode updates its goal
     // normaliser alone, a step moves its aimer alone, no target updates.
     config.frozen_metric = true;
