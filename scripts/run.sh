@@ -33,8 +33,9 @@ if [ $# -eq 3 ]; then goal=("$@"); else goal=("${default_goal[@]}"); fi
 ./scripts/setup.sh
 domain="${ROS_DOMAIN_ID:-$((100 + RANDOM % 100))}"
 run="runs/demo-$(date +%Y%m%d-%H%M%S)"
-if [ -f checkpoints/fetch-multitask-pqm-v2/model/weights.safetensors ]; then
-  suite_args=(--tasks reach,push,pick_and_place --weights "${PQM_WEIGHTS:-checkpoints/fetch-multitask-pqm-v2}")
+one_arm=checkpoints/fetch-multitask-pqm-v2
+if [ -f "$one_arm/model/weights.safetensors" ]; then
+  suite_args=(--tasks reach,push,pick_and_place --weights "${PQM_WEIGHTS:-$one_arm}")
 else
   suite_args=(--task "fetch-${task//_/-}" --weights "${PQM_WEIGHTS:-$single}")
 fi
