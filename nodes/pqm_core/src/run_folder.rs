@@ -290,9 +290,14 @@ impl RunFolder {
     }
 
     /// Writes the resume file (tensors, and JSON metadata under `key`): the
-    /// last one becomes the previous one first (linked, or copied, under a
-    /// temporary name, then renamed), so that at every instant a whole
-    /// resume file is on disk.
+    /// new one is written whole beside it first (`resume.next.safetensors`),
+    /// then the last one is renamed the previous one and the new one the
+    /// last, so that at every instant a whole resume file is on disk (the
+    /// last one but for the instant between the two renames, when the
+    /// previous one is: [`Self::resume_with`] tries both), and the two never
+    /// share their bytes (a hard link did: a kill -9 before the new file was
+    /// in place left one inode under both names, and damage to one was
+    /// damage to both).
     pub fn write_resume(
         &self,
         tensors: &[(String, Tensor)],
@@ -300,14 +305,12 @@ impl RunFolder {
         json: String,
     ) -> Result<()> {
         let (current, previous) = (self.resume_path(), self.previous_resume_path());
+        let next = self.model_dir().join("resume.next.safetensors");
+        save_tensors_with_metadata(&next, tensors, [(key.to_string(), json)].into())?;
         if current.exists() {
-            let tmp = previous.with_extension("safetensors.tmp");
-            let _ = std::fs::remove_file(&tmp);
-            std::fs::hard_link(&current, &tmp)
-                .or_else(|_| std::fs::copy(&current, &tmp).map(|_| ()))?;
-            std::fs::rename(&tmp, &previous)?;
+            std::fs::rename(&current, &previous)?;
         }
-        save_tensors_with_metadata(&current, tensors, [(key.to_string(), json)].into())?;
+        std::fs::rename(&next, &current)?;
         Ok(())
     }
 
