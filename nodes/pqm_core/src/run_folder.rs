@@ -13,6 +13,8 @@
 //!                                        runs, trainer_node)
 //! RUN/model/resume.previous.safetensors  the resume file before it: the
 //!                                        fallback when the last is refused
+//! RUN/model/resume.next.safetensors      a resume file being put in place
+//!                                        (left only by a kill; never read)
 //! ```
 //!
 //! Older folders still read: bit-flip manifests of format 1 and the bare
@@ -228,6 +230,12 @@ impl RunFolder {
         self.model_dir().join("resume.previous.safetensors")
     }
 
+    /// `RUN/model/resume.next.safetensors`: where [`Self::write_resume`]
+    /// writes a new resume file whole before renaming it the last one.
+    fn next_resume_path(&self) -> PathBuf {
+        self.model_dir().join("resume.next.safetensors")
+    }
+
     /// Whether the folder holds a resume file (the last or the previous).
     pub fn has_resume(&self) -> bool {
         self.resume_path().exists() || self.previous_resume_path().exists()
@@ -305,7 +313,7 @@ impl RunFolder {
         json: String,
     ) -> Result<()> {
         let (current, previous) = (self.resume_path(), self.previous_resume_path());
-        let next = self.model_dir().join("resume.next.safetensors");
+        let next = self.next_resume_path();
         save_tensors_with_metadata(&next, tensors, [(key.to_string(), json)].into())?;
         if current.exists() {
             std::fs::rename(&current, &previous)?;
