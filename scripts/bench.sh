@@ -10,8 +10,14 @@
 #  - epoch-fetch (not in `all`: minutes a round): one training epoch of the
 #    recipes of checkpoints/fetch-push-pqm, fetch-push-ddpg and
 #    fetch-multitask-pqm, sequential against --collect-ahead (the episodes
-#    collected on the second core), interleaved; epoch wall time and env /
-#    optimisation steps per second from each run's curve.csv.
+#    collected on the second core) and, for PQM, --parallel-updates (the
+#    critic's update on the second core) and both, interleaved; epoch wall
+#    time and env / optimisation steps per second from each run's curve.csv;
+#  - time-to-09 (not in `all`: an hour or more): Stable-Baselines3's
+#    DDPG+HER on gymnasium-robotics' FetchPush-v4 (benches/sb3_fetch_push.py,
+#    installed into .venv-sb3 on first use, several GB) until its test
+#    success reaches 0.9 or EPOCHS (60) epochs, one core; its curve.csv goes
+#    to runs/sb3-push-ddpg-her-s$SEED for `pqm compare --x wall`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 which="${1:-all}"
@@ -87,21 +93,48 @@ wall = float(row["wall_s"])
 print(f"{wall:.1f} {int(row['env_steps']) / wall:.1f} {int(row['opt_steps']) / wall:.2f}")
 PY
     }
+    # The schedules of a recipe: sequential, collecting ahead and, for PQM,
+    # the critic's update beside the actor's and aimer's, alone and with
+    # collecting ahead.
+    schedule_flags() {
+        case "$1" in
+            sequential) ;;
+            ahead) echo --collect-ahead ;;
+            parallel) echo --parallel-updates ;;
+            both) echo --collect-ahead --parallel-updates ;;
+        esac
+    }
     for recipe in fetch-push-pqm fetch-push-ddpg fetch-multitask-pqm; do
-        seq_walls=(); ahead_walls=()
+        modes=(sequential ahead)
+        [ "$recipe" != fetch-push-ddpg ] && modes+=(parallel both)
+        declare -A walls=()
         for round in $(seq "$rounds"); do
-            for mode in sequential ahead; do
-                flag=(); [ "$mode" = ahead ] && flag=(--collect-ahead)
+            for mode in "${modes[@]}"; do
+                read -r -a flag <<<"$(schedule_flags "$mode")"
                 out="$runs/$recipe-$mode-$round"
                 ./target/release/pqm train --config "checkpoints/$recipe/model/config.yaml" \
                     --epochs 1 --seed 1 "${flag[@]}" --out "$out" >/dev/null 2>&1
                 read -r wall env_rate opt_rate <<<"$(epoch_figures "$out")"
                 echo "  epoch-fetch recipe=$recipe mode=$mode round=$round wall_s=$wall env_steps_per_s=$env_rate opt_steps_per_s=$opt_rate"
-                if [ "$mode" = ahead ]; then ahead_walls+=("$wall"); else seq_walls+=("$wall"); fi
+                walls[$mode]="${walls[$mode]:-} $wall"
             done
         done
-        bs=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" "${seq_walls[@]}")
-        ba=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" "${ahead_walls[@]}")
-        echo "epoch-fetch recipe=$recipe sequential_wall_s=$bs collect_ahead_wall_s=$ba speedup=$(ratio "$bs" "$ba")"
+        # Each schedule's best round against the sequential one's.
+        bs=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" ${walls[sequential]})
+        for mode in "${modes[@]}"; do
+            bm=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" ${walls[$mode]})
+            echo "epoch-fetch recipe=$recipe mode=$mode wall_s=$bm speedup=$(ratio "$bs" "$bm")"
+        done
+        unset walls
     done
+fi
+
+if [ "$which" = time-to-09 ]; then
+    if ! .venv-sb3/bin/python -c 'import torch, stable_baselines3, gymnasium_robotics' 2>/dev/null; then
+        python3 -m venv .venv-sb3
+        .venv-sb3/bin/pip install -q torch stable-baselines3 gymnasium==1.4.0 gymnasium-robotics==1.4.2 mujoco==3.17.0
+    fi
+    seed="${SEED:-1}"
+    .venv-sb3/bin/python benches/sb3_fetch_push.py --seed "$seed" --epochs "${EPOCHS:-60}" \
+        --out "runs/sb3-push-ddpg-her-s$seed"
 fi

@@ -131,14 +131,52 @@ fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
 /// sequentially and collecting ahead (two runs on two threads: their
 /// timing does not enter the numbers).
 #[test]
+fn pqm_learns_fetch_reach_with_parallel_updates() {
+    // The actor and aimer read the critic one update older: a run of its
+    // own, which must learn as the sequential one does (pqm_learns_fetch_reach)
+    // and take other steps.
+    let mut c = small(ContinuousAlgo::Pqm, 1);
+    c.pqm.hidden = vec![128, 128, 128];
+    c.pqm.aimer_hidden = vec![128, 128];
+    c.cycles_per_epoch = 25;
+    c.epochs = 6;
+    c.pqm.parallel_updates = true;
+    let factory = reach_factory();
+    let mut parallel = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
+    let s: Vec<f64> = (0..c.epochs)
+        .map(|_| parallel.run_epoch().unwrap().success_rate)
+        .collect();
+    assert!(
+        s.iter().any(|&x| x >= 0.8),
+        "PQM with parallel updates, success per epoch {s:?}"
+    );
+    let one_epoch = |parallel: bool| {
+        let mut c = small(ContinuousAlgo::Pqm, 1);
+        (c.cycles_per_epoch, c.opt_steps_per_cycle, c.test_episodes) = (3, 5, 1);
+        c.pqm.parallel_updates = parallel;
+        let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
+        t.run_epoch().unwrap();
+        fingerprint(&t)
+    };
+    assert_ne!(one_epoch(true), one_epoch(false), "the schedules differ");
+}
+
+#[test]
 fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
+    // (algo, collect ahead, parallel updates): every schedule.
     let runs = [ContinuousAlgo::Pqm, ContinuousAlgo::Ddpg]
         .into_iter()
-        .flat_map(|algo| [(algo, false), (algo, true)]);
-    for (algo, collect_ahead) in runs {
-        let algo_ahead = format!("{algo:?}, collect_ahead {collect_ahead}");
+        .flat_map(|algo| [(algo, false, false), (algo, true, false)])
+        .chain([
+            (ContinuousAlgo::Pqm, false, true),
+            (ContinuousAlgo::Pqm, true, true),
+        ]);
+    for (algo, collect_ahead, parallel) in runs {
+        let algo_ahead =
+            format!("{algo:?}, collect_ahead {collect_ahead}, parallel_updates {parallel}");
         let mut c = small(algo, 7);
         c.collect_ahead = collect_ahead;
+        c.pqm.parallel_updates = parallel;
         c.cycles_per_epoch = 3;
         c.opt_steps_per_cycle = 5;
         c.test_episodes = 3;

@@ -101,7 +101,11 @@ fn bad_input_gets_errors_that_name_the_problem() {
         err.contains("--batch-size") && err.contains("a whole number in 1..=65536"),
         "{err}"
     );
-    for change in [&["--replay-k", "2"][..], &["--collect-ahead"]] {
+    for change in [
+        &["--replay-k", "2"][..],
+        &["--collect-ahead"],
+        &["--parallel-updates"],
+    ] {
         let mut line = vec!["train", "--env", "fetch-push", "--resume", out_s];
         line.extend_from_slice(change);
         let err = fails(&line);
@@ -115,6 +119,17 @@ fn bad_input_gets_errors_that_name_the_problem() {
         err.contains("--collect-ahead does not apply to a bit-flip run"),
         "{err}"
     );
+    let err = fails(&[
+        "train",
+        "--env",
+        "fetch-reach",
+        "--algo",
+        "ddpg",
+        "--parallel-updates",
+        "--out",
+        out_s,
+    ]);
+    assert!(err.contains("--parallel-updates needs --algo pqm"), "{err}");
     let err = fails(&["train", "--task", "middle", "--epochs", "1", "--out", out_s]);
     assert!(
         err.contains("unknown task `middle`") && err.contains("`first`, `last`"),

@@ -158,17 +158,21 @@ impl Job {
         }
     }
 
-    /// Whether the run collects ahead (a second thread: its configuration,
-    /// or for a resumed run its folder's).
-    fn collects_ahead(&self) -> bool {
-        match &self.start {
-            Start::BitFlip(_) => false,
-            Start::Fetch(_, FetchStart::New { config, .. }) => config.collect_ahead,
+    /// The threads the run keeps busy beside its compute threads: one
+    /// collecting ahead, one for the critic's parallel updates (its
+    /// configuration, or for a resumed run its folder's).
+    fn threads_beside(&self) -> usize {
+        let config = match &self.start {
+            Start::BitFlip(_) => return 0,
+            Start::Fetch(_, FetchStart::New { config, .. }) => Some(config.as_ref().clone()),
             Start::Fetch(_, FetchStart::Resume(_)) => {
-                pqm_core::continuous::trainer::read_run_config(&self.out)
-                    .is_ok_and(|c| c.collect_ahead)
+                pqm_core::continuous::trainer::read_run_config(&self.out).ok()
             }
-        }
+        };
+        config.map_or(0, |c| {
+            let parallel = c.algo == pqm_core::ContinuousAlgo::Pqm && c.pqm.parallel_updates;
+            usize::from(c.collect_ahead) + usize::from(parallel)
+        })
     }
 
     /// The run, started or continued.
@@ -415,8 +419,8 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
         Ok(task) => crate::train_jobs::fetch_jobs(&args, task)?,
         Err(_) => crate::train_jobs::bitflip_jobs(&args)?,
     };
-    let ahead = jobs.iter().any(Job::collects_ahead);
-    let threads_per_run = usize::from(args.threads) + usize::from(ahead);
+    let beside = jobs.iter().map(Job::threads_beside).max().unwrap_or(0);
+    let threads_per_run = usize::from(args.threads) + beside;
     let workers = args
         .jobs
         .unwrap_or_else(|| default_workers(jobs.len(), threads_per_run));

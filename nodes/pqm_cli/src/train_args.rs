@@ -183,6 +183,15 @@ pub struct TrainArgs {
     /// as every earlier result). Runs at once default to one per two cores.
     #[arg(long, help_heading = FETCH)]
     pub collect_ahead: bool,
+    /// PQM: each optimisation step's critic update on a second thread
+    /// beside the actor's and the aimer's, which then read the critic as
+    /// the step found it, not as its update left it: both cores for the
+    /// optimisation steps (with --collect-ahead, both for all of it). The
+    /// run is reproducible from its seed and resumes exactly, but its
+    /// numbers are its own (off: the sequential order of every earlier
+    /// result).
+    #[arg(long, help_heading = FETCH)]
+    pub parallel_updates: bool,
     /// Train from the episodes of a rosbag2 bag (its `/pqm/transitions`,
     /// as `pqm record` writes it from a training suite) instead of running
     /// the environment: each cycle takes the next --episodes-per-cycle

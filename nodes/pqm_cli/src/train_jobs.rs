@@ -174,16 +174,29 @@ fn fetch_plan(args: &TrainArgs, task: FetchModel) -> Result<FetchPlan> {
     if args.transfer_from.is_some() && !pqm {
         bail!("--transfer-from needs --algo pqm: only PQM has a metric and actor to transfer");
     }
-    let immutable = args.hidden.is_some()
-        || args.aimer_hidden.is_some()
-        || args.pqm_config.is_some()
-        || args.grasped_start.is_some()
-        || args.grasped_start_max_lift.is_some()
-        || args.collect_ahead;
-    if args.resume.is_some() && immutable {
+    let immutable: Vec<&str> = [
+        ("--hidden", args.hidden.is_some()),
+        ("--aimer-hidden", args.aimer_hidden.is_some()),
+        ("--pqm-config", args.pqm_config.is_some()),
+        ("--grasped-start", args.grasped_start.is_some()),
+        (
+            "--grasped-start-max-lift",
+            args.grasped_start_max_lift.is_some(),
+        ),
+        ("--collect-ahead", args.collect_ahead),
+        ("--parallel-updates", args.parallel_updates),
+    ]
+    .into_iter()
+    .filter_map(|(flag, given)| given.then_some(flag))
+    .collect();
+    if args.resume.is_some() && !immutable.is_empty() {
         bail!(
-            "--hidden/--aimer-hidden/--pqm-config/--grasped-start/--grasped-start-max-lift/--collect-ahead cannot change with --resume: the run keeps its configuration"
+            "{} cannot change with --resume: the run keeps its configuration",
+            immutable.join(", ")
         );
+    }
+    if args.parallel_updates && !pqm {
+        bail!("--parallel-updates needs --algo pqm: it runs PQM's critic update beside its actor's and aimer's");
     }
     if args.resume.is_some() && !args.knobs.is_empty() {
         bail!(
@@ -269,6 +282,7 @@ fn new_start(args: &TrainArgs, plan: &FetchPlan, seed: u64) -> Result<FetchStart
     if let Some(pqm) = &plan.pqm_config {
         config.pqm = pqm.clone();
     }
+    config.pqm.parallel_updates |= args.parallel_updates;
     let transfer = args
         .transfer_from
         .as_deref()

@@ -12,7 +12,7 @@ use std::collections::HashMap;
 
 /// One affine layer, weight stored `(in, out)` so the forward pass is a
 /// plain contiguous matmul.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Layer {
     w: Var,
     b: Var,
@@ -107,6 +107,16 @@ impl Mlp {
                     .expect("f32 parameters")
             })
             .collect()
+    }
+
+    /// A second handle on these weights, not a copy: what is written through
+    /// one is read through the other. For reading a network on another
+    /// thread while its owner is borrowed and nothing writes it.
+    pub fn share(&self) -> Self {
+        Self {
+            sizes: self.sizes.clone(),
+            layers: self.layers.clone(),
+        }
     }
 
     /// A new MLP with a copy of these weights (for target networks).

@@ -96,6 +96,14 @@ pub struct ContinuousPqmConfig {
     /// The actor, its target and the state normaliser stay as they are,
     /// so the policy of every other task is unchanged.
     pub new_task_critic_lr: f64,
+    /// Each optimisation step's critic update on a second thread beside the
+    /// actor's and the aimer's, which then read the critic as the step found
+    /// it instead of as its update left it (ours, to train on both cores:
+    /// docs/BENCHMARKS.md; `false`, the default, is the sequential order of
+    /// every earlier result). Reproducible from the seed and exactly
+    /// resumable, but its numbers are its own.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub parallel_updates: bool,
     /// Polyak decay of the target networks (0.95).
     pub polyak: f64,
     /// Minibatch size (256).
@@ -126,6 +134,7 @@ impl Default for ContinuousPqmConfig {
             aimer_anchor_weight: 0.0,
             actor_aimer_weight: 0.0,
             new_task_critic_lr: 0.0,
+            parallel_updates: false,
             polyak: 0.95,
             batch_size: 256,
             adam: AdamConfig::default(),
@@ -500,6 +509,9 @@ impl ContinuousPqm {
         rng: &mut ChaCha8Rng,
     ) -> Result<StepLosses> {
         self.check_task(k)?;
+        if self.config.parallel_updates {
+            return self.train_task_step_parallel(k, buffer, rng);
+        }
         let (value, actor) = self.metric_step(k, buffer, rng)?;
         let aimer = self.aimer_step(k, buffer, rng)?;
         Ok(StepLosses {

@@ -104,6 +104,53 @@ fn critic_and_actor_losses_match_hand_computation() {
 }
 
 #[test]
+fn parallel_updates_learn_the_same_critic_and_an_actor_through_the_critic_the_step_found() {
+    let (mut sequential, buffer) = tiny(6);
+    let (mut parallel, _) = tiny(6);
+    parallel.config.parallel_updates = true;
+    let (mut r_seq, mut r_par) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+    let mut probe = r_par.clone();
+    let mut mb = MetricBatch::default();
+    buffer.sample_metric(6, OtherTargets::Random, &mut probe, &mut mb);
+    let seq = sequential.train_task_step(0, &buffer, &mut r_seq).unwrap();
+    let par = parallel.train_task_step(0, &buffer, &mut r_par).unwrap();
+    assert_eq!(r_seq, r_par, "the same draws in the same order");
+    // The critic's update reads nothing the actor's or aimer's writes.
+    assert_eq!(seq.value.to_bits(), par.value.to_bits());
+    assert_eq!(sequential.critic.snapshot(), parallel.critic.snapshot());
+    assert_eq!(
+        parallel.critic_opt.steps(),
+        1,
+        "the critic's optimiser came back"
+    );
+    // The actor learnt through the critic as the step found it:
+    // mean f_old(s, t, tanh(t - s)) + mean (t - s)^2.
+    let f_old = |s: f64, t: f64, a: f64| sp(s + 2.0 * t + 0.5 * a);
+    let expected: f64 = (0..6)
+        .map(|i| {
+            let (s, t) = (f64::from(mb.states[i]), f64::from(mb.targets[i]));
+            (f_old(s, t, (t - s).tanh()) + (t - s).powi(2)) / 6.0
+        })
+        .sum();
+    assert!(
+        (f64::from(par.actor) - expected).abs() < 1e-4,
+        "{} vs {expected}",
+        par.actor
+    );
+    assert!(
+        (seq.actor - par.actor).abs() > 1e-6,
+        "the sequential actor read the updated critic"
+    );
+    // Within a cycle the critic reads only the target networks: the next
+    // step, from the restored critic and optimiser, keeps them equal.
+    let again = parallel.train_task_step(0, &buffer, &mut r_par).unwrap();
+    let again_seq = sequential.train_task_step(0, &buffer, &mut r_seq).unwrap();
+    assert_eq!(again.value.to_bits(), again_seq.value.to_bits());
+    assert_eq!(parallel.critic_opt.steps(), 2);
+    assert_eq!(sequential.critic.snapshot(), parallel.critic.snapshot());
+}
+
+#[test]
 fn critic_loss_includes_the_bellman_term_on_aimer_targets() {
     let (mut agent, buffer) = tiny(6);
     agent.config.aimer_target_weight = 0.5;
