@@ -58,15 +58,20 @@ fn ddpg_learns_fetch_reach_collecting_ahead() {
     assert_ne!(best_success(c), s, "the schedules differ");
 }
 
-#[test]
-fn pqm_learns_fetch_reach() {
-    // PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256).
+/// PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256):
+/// larger networks and 6 epochs of 25 cycles.
+fn pqm_reach() -> ContinuousTrainConfig {
     let mut c = small(ContinuousAlgo::Pqm, 1);
     c.pqm.hidden = vec![128, 128, 128];
     c.pqm.aimer_hidden = vec![128, 128];
     c.cycles_per_epoch = 25;
     c.epochs = 6;
-    let s = best_success(c);
+    c
+}
+
+#[test]
+fn pqm_learns_fetch_reach() {
+    let s = best_success(pqm_reach());
     assert!(s.iter().any(|&x| x >= 0.8), "PQM success per epoch {s:?}");
 }
 
@@ -127,25 +132,15 @@ fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
         .collect()
 }
 
-/// N epochs in one go and N/2 + resume + N/2 take exactly the same steps,
-/// sequentially and collecting ahead (two runs on two threads: their
-/// timing does not enter the numbers).
 #[test]
 fn pqm_learns_fetch_reach_with_parallel_updates() {
     // The actor and aimer read the critic one update older: a run of its
     // own, which must learn as the sequential one does (pqm_learns_fetch_reach)
     // and take other steps.
-    let mut c = small(ContinuousAlgo::Pqm, 1);
-    c.pqm.hidden = vec![128, 128, 128];
-    c.pqm.aimer_hidden = vec![128, 128];
-    c.cycles_per_epoch = 25;
-    c.epochs = 6;
+    let mut c = pqm_reach();
     c.pqm.parallel_updates = true;
+    let s = best_success(c);
     let factory = reach_factory();
-    let mut parallel = ContinuousTrainer::new(c.clone(), &factory, &Device::Cpu).unwrap();
-    let s: Vec<f64> = (0..c.epochs)
-        .map(|_| parallel.run_epoch().unwrap().success_rate)
-        .collect();
     assert!(
         s.iter().any(|&x| x >= 0.8),
         "PQM with parallel updates, success per epoch {s:?}"
@@ -161,6 +156,9 @@ fn pqm_learns_fetch_reach_with_parallel_updates() {
     assert_ne!(one_epoch(true), one_epoch(false), "the schedules differ");
 }
 
+/// N epochs in one go and N/2 + resume + N/2 take exactly the same steps,
+/// in every schedule: sequential, collecting ahead, parallel updates and
+/// both (runs on two threads: their timing does not enter the numbers).
 #[test]
 fn resumed_runs_match_uninterrupted_ones_bit_for_bit() {
     // (algo, collect ahead, parallel updates): every schedule.
@@ -728,5 +726,100 @@ fn a_new_task_trains_its_aimer_alone_on_a_frozen_metric() {
             fingerprint(&run),
             "resumed on a frozen metric (critic rate {critic_lr})"
         );
+    }
+}
+
+// The sequential schedule gives the bytes it always gave: a small FetchReach
+// run of each learner hashed (weights, optimiser moments, normalisers and
+// curve) against the hash committed when the two-core schedules came
+// (issue 30: collecting ahead, parallel updates; the hashes were checked
+// against the code before them, b15b076). Floating-point results depend on
+// the matrix kernels the CPU runs (gemm picks AVX2+FMA or AVX-512 ones at
+// run time), so the expectation is kept per kernel level; on a level with
+// none recorded the run is still checked to reproduce itself, and the test
+// says what to record.
+
+/// The committed hashes: (learner, kernel level, FNV-1a 64 of the run).
+const EXPECTED: &[(&str, &str, u64)] = &[
+    ("pqm", "x86-v3", 0x3309_ed2d_9759_7ae3),
+    ("ddpg", "x86-v3", 0xece2_4e9d_26b3_f2cb),
+];
+
+/// Which matrix kernels this CPU runs.
+fn kernel_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx512f") {
+            return "x86-v4";
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            return "x86-v3";
+        }
+    }
+    "other"
+}
+
+/// FNV-1a, 64 bits.
+fn fnv(hash: &mut u64, bytes: &[u8]) {
+    for b in bytes {
+        *hash ^= u64::from(*b);
+        *hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+}
+
+/// Two epochs of a small sequential run of `algo`: the hash of every named
+/// tensor (weights, optimiser moments, normalisers; sorted by name, each
+/// value's bits, widened to f64 exactly) and of the curve's success rates and losses.
+fn run_hash(algo: ContinuousAlgo) -> u64 {
+    let mut c = ContinuousTrainConfig::fetch("fetch-reach", algo, 7, 2);
+    c.cycles_per_epoch = 3;
+    c.opt_steps_per_cycle = 5;
+    c.test_episodes = 3;
+    c.ddpg.hidden = vec![64, 64];
+    c.pqm.hidden = vec![64, 64];
+    c.pqm.aimer_hidden = vec![64, 64];
+    c.pqm.actor_aimer_weight = 1.0;
+    let mut t = ContinuousTrainer::new(c, &reach_factory(), &Device::Cpu).unwrap();
+    for _ in 0..2 {
+        t.run_epoch().unwrap();
+    }
+    let agent = t.agent();
+    let tensors = agent
+        .weights()
+        .unwrap()
+        .into_iter()
+        .chain(agent.optimizer_state().unwrap())
+        .collect();
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for (name, values) in values(tensors) {
+        fnv(&mut hash, name.as_bytes());
+        for v in values {
+            fnv(&mut hash, &v.to_bits().to_le_bytes());
+        }
+    }
+    for r in t.records() {
+        for x in [r.success_rate, r.value_loss, r.aimer_loss] {
+            fnv(&mut hash, &x.to_bits().to_le_bytes());
+        }
+    }
+    hash
+}
+
+#[test]
+fn the_sequential_schedule_gives_the_committed_bytes() {
+    let level = kernel_level();
+    for (algo, name) in [(ContinuousAlgo::Pqm, "pqm"), (ContinuousAlgo::Ddpg, "ddpg")] {
+        let hash = run_hash(algo);
+        assert_eq!(hash, run_hash(algo), "{name}: a run reproduces itself");
+        match EXPECTED.iter().find(|(n, l, _)| *n == name && *l == level) {
+            Some((_, _, expected)) => assert_eq!(
+                hash, *expected,
+                "{name} on {level}: the sequential schedule's bytes changed (hash {hash:#018x})"
+            ),
+            None => eprintln!(
+                "{name}: no committed hash for kernel level {level}; this CPU's is {hash:#018x} \
+                 (record it in EXPECTED from a build known to give the old bytes)"
+            ),
+        }
     }
 }
