@@ -15,15 +15,16 @@
 #    time and env / optimisation steps per second from each run's curve.csv;
 #  - time-to-09 (not in `all`: an hour or more): Stable-Baselines3's
 #    DDPG+HER on gymnasium-robotics' FetchPush-v4 (benches/sb3_fetch_push.py,
-#    installed into .venv-sb3 on first use, several GB) until its test
-#    success reaches 0.9 or EPOCHS (60) epochs, one core; its curve.csv goes
-#    to runs/sb3-push-ddpg-her-s$SEED for `pqm compare --x wall`.
+#    installed into .venv-sb3 on first use, several GB) for EPOCHS (60)
+#    epochs of 20 000 env steps, one core; its curve.csv goes to
+#    runs/sb3-push-ddpg-her-s$SEED for `pqm compare --reach 0.9`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 which="${1:-all}"
 ./scripts/setup.sh
 rounds="${ROUNDS:-3}"
 best() { python3 -c "import sys; print(max(float(x) for x in sys.argv[1:]))" "$@"; }
+fastest() { python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" "$@"; }
 ratio() { python3 -c "import sys; print(f'{float(sys.argv[1]) / float(sys.argv[2]):.2f}')" "$1" "$2"; }
 
 torch_venv() {
@@ -120,9 +121,9 @@ PY
             done
         done
         # Each schedule's best round against the sequential one's.
-        bs=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" ${walls[sequential]})
+        bs=$(fastest ${walls[sequential]})
         for mode in "${modes[@]}"; do
-            bm=$(python3 -c "import sys; print(min(float(x) for x in sys.argv[1:]))" ${walls[$mode]})
+            bm=$(fastest ${walls[$mode]})
             echo "epoch-fetch recipe=$recipe mode=$mode wall_s=$bm speedup=$(ratio "$bs" "$bm")"
         done
         unset walls

@@ -117,8 +117,9 @@ fn values(tensors: Vec<(String, candle_core::Tensor)>) -> Vec<(String, Vec<f64>)
     all
 }
 
-/// All weights, optimiser moments and normalisers of a run, bit for bit.
-fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
+/// All weights, optimiser moments and normalisers of a run as values,
+/// sorted by name.
+fn named_values(t: &ContinuousTrainer) -> Vec<(String, Vec<f64>)> {
     let agent = t.agent();
     let tensors = agent
         .weights()
@@ -127,6 +128,11 @@ fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
         .chain(agent.optimizer_state().unwrap())
         .collect();
     values(tensors)
+}
+
+/// All weights, optimiser moments and normalisers of a run, bit for bit.
+fn fingerprint(t: &ContinuousTrainer) -> Vec<(String, Vec<u32>)> {
+    named_values(t)
         .into_iter()
         .map(|(name, v)| (name, v.iter().map(|x| (*x as f32).to_bits()).collect()))
         .collect()
@@ -771,27 +777,20 @@ fn fnv(hash: &mut u64, bytes: &[u8]) {
 /// tensor (weights, optimiser moments, normalisers; sorted by name, each
 /// value's bits, widened to f64 exactly) and of the curve's success rates and losses.
 fn run_hash(algo: ContinuousAlgo) -> u64 {
-    let mut c = ContinuousTrainConfig::fetch("fetch-reach", algo, 7, 2);
-    c.cycles_per_epoch = 3;
-    c.opt_steps_per_cycle = 5;
-    c.test_episodes = 3;
-    c.ddpg.hidden = vec![64, 64];
-    c.pqm.hidden = vec![64, 64];
-    c.pqm.aimer_hidden = vec![64, 64];
+    let mut c = small(algo, 7);
+    (
+        c.epochs,
+        c.cycles_per_epoch,
+        c.opt_steps_per_cycle,
+        c.test_episodes,
+    ) = (2, 3, 5, 3);
     c.pqm.actor_aimer_weight = 1.0;
     let mut t = ContinuousTrainer::new(c, &reach_factory(), &Device::Cpu).unwrap();
     for _ in 0..2 {
         t.run_epoch().unwrap();
     }
-    let agent = t.agent();
-    let tensors = agent
-        .weights()
-        .unwrap()
-        .into_iter()
-        .chain(agent.optimizer_state().unwrap())
-        .collect();
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
-    for (name, values) in values(tensors) {
+    for (name, values) in named_values(&t) {
         fnv(&mut hash, name.as_bytes());
         for v in values {
             fnv(&mut hash, &v.to_bits().to_le_bytes());

@@ -162,17 +162,17 @@ impl Job {
     /// collecting ahead, one for the critic's parallel updates (its
     /// configuration, or for a resumed run its folder's).
     fn threads_beside(&self) -> usize {
-        let config = match &self.start {
-            Start::BitFlip(_) => return 0,
-            Start::Fetch(_, FetchStart::New { config, .. }) => Some(config.as_ref().clone()),
-            Start::Fetch(_, FetchStart::Resume(_)) => {
-                pqm_core::continuous::trainer::read_run_config(&self.out).ok()
-            }
-        };
-        config.map_or(0, |c| {
+        let beside = |c: &pqm_core::continuous::ContinuousTrainConfig| {
             let parallel = c.algo == pqm_core::ContinuousAlgo::Pqm && c.pqm.parallel_updates;
             usize::from(c.collect_ahead) + usize::from(parallel)
-        })
+        };
+        match &self.start {
+            Start::BitFlip(_) => 0,
+            Start::Fetch(_, FetchStart::New { config, .. }) => beside(config),
+            Start::Fetch(_, FetchStart::Resume(_)) => {
+                pqm_core::continuous::trainer::read_run_config(&self.out).map_or(0, |c| beside(&c))
+            }
+        }
     }
 
     /// The run, started or continued.
