@@ -141,19 +141,24 @@ where
 
 fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
     register_font();
-    let width = 560 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (width, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e:?}"))?;
-    let root = root
-        .titled(title, ("sans-serif", 22))
-        .map_err(|e| anyhow!("plot: {e:?}"))?;
-    let areas = root.split_evenly((1, panels.len()));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel)?;
+    let (width, height) = (560 * panels.len() as u32, 500);
+    // Drawn into memory and written by the `png` crate the frames use, so
+    // plotters needs no image encoder of its own (`image`, about 25 s of a
+    // cold build: docs/BENCHMARKS.md, "Cold build").
+    let mut rgb = vec![0u8; (width * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("plot: {e:?}"))?;
+        let root = root
+            .titled(title, ("sans-serif", 22))
+            .map_err(|e| anyhow!("plot: {e:?}"))?;
+        let areas = root.split_evenly((1, panels.len()));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel)?;
+        }
+        root.present().map_err(|e| anyhow!("plot: {e:?}"))?;
     }
-    root.present()
-        .map_err(|e| anyhow!("cannot write {}: {e:?}", path.display()))?;
-    Ok(())
+    crate::frames::write_png(path, width, height, &rgb)
 }
 
 /// Mean and (population) standard deviation; (0, 0) for no values.
