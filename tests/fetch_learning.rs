@@ -26,11 +26,15 @@ fn small(algo: ContinuousAlgo, seed: u64) -> ContinuousTrainConfig {
     c
 }
 
+/// Success per epoch, up to the first epoch at 0.8 or more (the learning
+/// tests' bar: the epochs after it would only cost the test command time).
 fn best_success(config: ContinuousTrainConfig) -> Vec<f64> {
     let mut t = ContinuousTrainer::new(config.clone(), &reach_factory(), &Device::Cpu).unwrap();
-    (0..config.epochs)
-        .map(|_| t.run_epoch().unwrap().success_rate)
-        .collect()
+    let mut rates = Vec::new();
+    while rates.len() < config.epochs && !rates.iter().any(|&x| x >= 0.8) {
+        rates.push(t.run_epoch().unwrap().success_rate);
+    }
+    rates
 }
 
 #[test]
@@ -54,8 +58,11 @@ fn ddpg_learns_fetch_reach_collecting_ahead() {
         s.iter().any(|&x| x >= 0.8),
         "DDPG+HER collecting ahead, success per epoch {s:?}"
     );
-    c.collect_ahead = false;
-    assert_ne!(best_success(c), s, "the schedules differ");
+    assert_ne!(
+        one_short_epoch(ContinuousAlgo::Ddpg, |c| c.collect_ahead = true),
+        one_short_epoch(ContinuousAlgo::Ddpg, |_| ()),
+        "the schedules differ"
+    );
 }
 
 /// PQM needs more optimisation steps than DDPG here (about 4000 at 3 x 256):
@@ -146,20 +153,29 @@ fn pqm_learns_fetch_reach_with_parallel_updates() {
     let mut c = pqm_reach();
     c.pqm.parallel_updates = true;
     let s = best_success(c);
-    let factory = reach_factory();
     assert!(
         s.iter().any(|&x| x >= 0.8),
         "PQM with parallel updates, success per epoch {s:?}"
     );
-    let one_epoch = |parallel: bool| {
-        let mut c = small(ContinuousAlgo::Pqm, 1);
-        (c.cycles_per_epoch, c.opt_steps_per_cycle, c.test_episodes) = (3, 5, 1);
-        c.pqm.parallel_updates = parallel;
-        let mut t = ContinuousTrainer::new(c, &factory, &Device::Cpu).unwrap();
-        t.run_epoch().unwrap();
-        fingerprint(&t)
-    };
-    assert_ne!(one_epoch(true), one_epoch(false), "the schedules differ");
+    assert_ne!(
+        one_short_epoch(ContinuousAlgo::Pqm, |c| c.pqm.parallel_updates = true),
+        one_short_epoch(ContinuousAlgo::Pqm, |_| ()),
+        "the schedules differ"
+    );
+}
+
+/// The weights' bits after one short epoch of a small run on the schedule
+/// `set` gives it: two schedules that take other steps differ here.
+fn one_short_epoch(
+    algo: ContinuousAlgo,
+    set: impl Fn(&mut ContinuousTrainConfig),
+) -> Vec<(String, Vec<u32>)> {
+    let mut c = small(algo, 1);
+    (c.cycles_per_epoch, c.opt_steps_per_cycle, c.test_episodes) = (3, 5, 1);
+    set(&mut c);
+    let mut t = ContinuousTrainer::new(c, &reach_factory(), &Device::Cpu).unwrap();
+    t.run_epoch().unwrap();
+    fingerprint(&t)
 }
 
 /// N epochs in one go and N/2 + resume + N/2 take exactly the same steps,
