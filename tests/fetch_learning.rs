@@ -26,12 +26,16 @@ fn small(algo: ContinuousAlgo, seed: u64) -> ContinuousTrainConfig {
     c
 }
 
-/// Success per epoch, up to the first epoch at 0.8 or more (the learning
-/// tests' bar: the epochs after it would only cost the test command time).
-fn best_success(config: ContinuousTrainConfig) -> Vec<f64> {
+/// The success rate on the test episodes that counts a small Reach run as
+/// learned: the bar of every learning test here.
+const LEARNED: f64 = 0.8;
+
+/// Success per epoch, up to the first epoch at `LEARNED` or more (the
+/// epochs after it would only cost the test command time).
+fn success_until_learned(config: ContinuousTrainConfig) -> Vec<f64> {
     let mut t = ContinuousTrainer::new(config.clone(), &reach_factory(), &Device::Cpu).unwrap();
     let mut rates = Vec::new();
-    while rates.len() < config.epochs && !rates.iter().any(|&x| x >= 0.8) {
+    while rates.len() < config.epochs && !rates.iter().any(|&x| x >= LEARNED) {
         rates.push(t.run_epoch().unwrap().success_rate);
     }
     rates
@@ -40,9 +44,9 @@ fn best_success(config: ContinuousTrainConfig) -> Vec<f64> {
 #[test]
 fn ddpg_learns_fetch_reach() {
     // An untrained policy reaches the goal in about 5-10 % of test episodes.
-    let s = best_success(small(ContinuousAlgo::Ddpg, 1));
+    let s = success_until_learned(small(ContinuousAlgo::Ddpg, 1));
     assert!(
-        s.iter().any(|&x| x >= 0.8),
+        s.iter().any(|&x| x >= LEARNED),
         "DDPG+HER success per epoch {s:?}"
     );
 }
@@ -53,9 +57,9 @@ fn ddpg_learns_fetch_reach_collecting_ahead() {
     // which must learn as the sequential one does.
     let mut c = small(ContinuousAlgo::Ddpg, 1);
     c.collect_ahead = true;
-    let s = best_success(c.clone());
+    let s = success_until_learned(c);
     assert!(
-        s.iter().any(|&x| x >= 0.8),
+        s.iter().any(|&x| x >= LEARNED),
         "DDPG+HER collecting ahead, success per epoch {s:?}"
     );
     assert_ne!(
@@ -78,8 +82,11 @@ fn pqm_reach() -> ContinuousTrainConfig {
 
 #[test]
 fn pqm_learns_fetch_reach() {
-    let s = best_success(pqm_reach());
-    assert!(s.iter().any(|&x| x >= 0.8), "PQM success per epoch {s:?}");
+    let s = success_until_learned(pqm_reach());
+    assert!(
+        s.iter().any(|&x| x >= LEARNED),
+        "PQM success per epoch {s:?}"
+    );
 }
 
 #[test]
@@ -152,9 +159,9 @@ fn pqm_learns_fetch_reach_with_parallel_updates() {
     // and take other steps.
     let mut c = pqm_reach();
     c.pqm.parallel_updates = true;
-    let s = best_success(c);
+    let s = success_until_learned(c);
     assert!(
-        s.iter().any(|&x| x >= 0.8),
+        s.iter().any(|&x| x >= LEARNED),
         "PQM with parallel updates, success per epoch {s:?}"
     );
     assert_ne!(
